@@ -1,0 +1,1 @@
+"""rosbag2 bags with MCAP storage (write and read) and the TSO CSV exchange format."""

@@ -1,0 +1,100 @@
+"""
+CDR (little-endian, XCDR1) encoding of the few message types the graph uses, in bulk.
+
+``std_msgs/msg/Float64``: 4-byte encapsulation header + float64. ``std_msgs/msg/Bool``: header +
+one byte. ``std_msgs/msg/String``: header + uint32 length (with NUL) + bytes + NUL.
+``rosgraph_msgs/msg/Clock``: header + int32 sec + uint32 nanosec.
+"""
+
+import struct
+
+import numpy as np
+
+from ..topics import BOOL, CLOCK, FLOAT64, STRING
+
+HEADER = b'\x00\x01\x00\x00'
+
+#: ros2msg schema text of each type, as rosbag2 and mcap_ros2 expect.
+SCHEMAS = {
+    FLOAT64: 'float64 data\n',
+    BOOL: 'bool data\n',
+    STRING: 'string data\n',
+    CLOCK: ('builtin_interfaces/Time clock\n'
+            '================================================================================\n'
+            'MSG: builtin_interfaces/Time\n'
+            'int32 sec\n'
+            'uint32 nanosec\n'),
+}
+
+
+def float64_batch(values):
+    """Return one CDR message per value as an (n, 12) uint8 array."""
+    values = np.ascontiguousarray(values, dtype='<f8')
+    out = np.empty((len(values), 12), dtype=np.uint8)
+    out[:, :4] = np.frombuffer(HEADER, dtype=np.uint8)
+    out[:, 4:] = values.view(np.uint8).reshape(-1, 8)
+    return out
+
+
+def bool_batch(values):
+    """(n, 5) uint8 CDR messages of Bool."""
+    out = np.empty((len(values), 5), dtype=np.uint8)
+    out[:, :4] = np.frombuffer(HEADER, dtype=np.uint8)
+    out[:, 4] = np.asarray(values, dtype=bool)
+    return out
+
+
+def clock_batch(stamps_ns):
+    """(n, 12) uint8 CDR messages of Clock for integer nanosecond stamps."""
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    body = np.empty(len(stamps_ns), dtype=[('sec', '<i4'), ('nsec', '<u4')])
+    body['sec'] = stamps_ns // 1_000_000_000
+    body['nsec'] = stamps_ns % 1_000_000_000
+    out = np.empty((len(stamps_ns), 12), dtype=np.uint8)
+    out[:, :4] = np.frombuffer(HEADER, dtype=np.uint8)
+    out[:, 4:] = body.view(np.uint8).reshape(-1, 8)
+    return out
+
+
+def encode_float64(value):
+    return HEADER + struct.pack('<d', value)
+
+
+def encode_bool(value):
+    return HEADER + (b'\x01' if value else b'\x00')
+
+
+def encode_string(text):
+    raw = text.encode('utf-8') + b'\x00'
+    return HEADER + struct.pack('<I', len(raw)) + raw
+
+
+def encode_clock(stamp_ns):
+    return HEADER + struct.pack('<iI', stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+
+
+def decode_float64_batch(blobs):
+    """Decode a list of Float64 CDR messages to a float array."""
+    raw = b''.join(blobs)
+    if len(raw) != 12 * len(blobs):
+        raise ValueError('Float64 messages: expected 12 bytes each')
+    return np.frombuffer(raw, dtype=np.uint8).reshape(-1, 12)[:, 4:].copy().view('<f8')[:, 0]
+
+
+def decode_bool_batch(blobs):
+    raw = b''.join(blobs)
+    if len(raw) != 5 * len(blobs):
+        raise ValueError('Bool messages: expected 5 bytes each')
+    return np.frombuffer(raw, dtype=np.uint8).reshape(-1, 5)[:, 4].astype(bool)
+
+
+def decode_string(blob):
+    (length,) = struct.unpack_from('<I', blob, 4)
+    return bytes(blob[8:8 + length - 1]).decode('utf-8')
+
+
+def decode_clock_batch(blobs):
+    raw = b''.join(blobs)
+    body = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 12)[:, 4:].copy()
+    parts = body.view([('sec', '<i4'), ('nsec', '<u4')])[:, 0]
+    return parts['sec'].astype(np.int64) * 1_000_000_000 + parts['nsec']

@@ -1,0 +1,157 @@
+"""
+The TSOs' logged-data exchange format (docs/requirements.md): CSV, comma-delimited, '.'
+decimals, CRLF records, first field ``DateTime`` as ``YYYYMMDDThhmmss.nnn``, a header row of
+column names; sine files carry the period in every header (``DateTime40``, ``InsAcPow40``).
+Blank fields are non-applicable (read as NaN).
+
+File name: ``[Resource]_[Service]_[TestType]_[Area]_[Timezone]_[Interval]_[SamplingRate]_[Date].csv``
+with ``Service`` one of ``Fcrn``, ``FcrdUp``, ``FcrdDo``.
+"""
+
+import csv
+import re
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+
+import numpy as np
+
+SERVICES = {'fcr-n': 'Fcrn', 'fcr-d-up': 'FcrdUp', 'fcr-d-down': 'FcrdDo'}
+PRODUCTS = {v.lower(): k for k, v in SERVICES.items()}
+TIME_FORMAT = '%Y%m%dT%H%M%S.%f'
+#: Default start time of exported simulated runs (sim time 0).
+DEFAULT_START = datetime(2026, 1, 1, tzinfo=timezone.utc)
+
+
+@dataclass
+class TsoLog:
+    """One TSO CSV file: time (s from the first record), columns, and what the name says."""
+
+    path: Path
+    t: np.ndarray
+    columns: dict = field(default_factory=dict)
+    start: datetime = DEFAULT_START
+    period_s: float = 0.0
+    service: str = ''
+    test_type: str = ''
+    resource: str = ''
+
+    @property
+    def product(self):
+        return PRODUCTS.get(self.service.lower(), '')
+
+    def column(self, name):
+        if name not in self.columns:
+            raise ValueError(f'{self.path}: no column {name!r} (has '
+                             f'{", ".join(self.columns) or "none"})')
+        return self.columns[name]
+
+
+def parse_datetime(text):
+    try:
+        return datetime.strptime(text.strip(), TIME_FORMAT).replace(tzinfo=timezone.utc)
+    except ValueError:
+        raise ValueError(f'DateTime {text!r}: expected YYYYMMDDThhmmss.nnn, e.g. '
+                         '20160330T093702.012') from None
+
+
+def parse_name(path):
+    """``(resource, service, test_type, period_s)`` from a TSO file name (blank if absent)."""
+    parts = Path(path).stem.split('_')
+    if len(parts) < 3:
+        return '', '', '', 0.0
+    resource, service, test_type = parts[0], parts[1], parts[2]
+    match = re.search(r'(\d+(?:\.\d+)?)$', test_type)
+    period = float(match.group(1)) if match and 'sin' in test_type.lower() else 0.0
+    return resource, service, test_type, period
+
+
+def read_tso_csv(path):
+    """Read a TSO CSV file; raises ValueError naming the file, line and field when malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f'{path}: no such file')
+    with open(path, newline='') as fh:
+        rows = list(csv.reader(fh))
+    rows = [r for r in rows if r and any(cell.strip() for cell in r)]
+    if len(rows) < 3:
+        raise ValueError(f'{path}: expected a header and at least two records')
+    header = [h.strip() for h in rows[0]]
+    match = re.fullmatch(r'DateTime(\d*(?:\.\d+)?)', header[0])
+    if not match:
+        raise ValueError(f'{path}: first column is {header[0]!r}, expected DateTime')
+    period = float(match.group(1)) if match.group(1) else 0.0
+    names = [re.sub(r'\d+(?:\.\d+)?$', '', h) if period else h for h in header]
+    times, data = [], [[] for _ in names[1:]]
+    for line, row in enumerate(rows[1:], start=2):
+        if len(row) > len(names):
+            raise ValueError(f'{path}, line {line}: {len(row)} fields, header has {len(names)}')
+        row = row + [''] * (len(names) - len(row))
+        times.append(parse_datetime(row[0]))
+        for j, cell in enumerate(row[1:]):
+            cell = cell.strip()
+            try:
+                data[j].append(float(cell) if cell else np.nan)
+            except ValueError:
+                raise ValueError(f'{path}, line {line}, column {names[j + 1]}: {cell!r} is not '
+                                 "a number (expected '.' decimals)") from None
+    start = times[0]
+    t = np.array([(x - start).total_seconds() for x in times])
+    resource, service, test_type, name_period = parse_name(path)
+    return TsoLog(path, t, {n: np.array(v) for n, v in zip(names[1:], data)}, start,
+                  period or name_period, service, test_type, resource)
+
+
+def read_frequency_csv(path):
+    """
+    ``(t, f)`` from a CSV: TSO format (``ApplFreqSig``, else ``GridFreq``) or plain two
+    columns ``time_s,frequency_hz`` with an optional header.
+    """
+    path = Path(path)
+    with open(path) as fh:
+        first = fh.readline()
+    if first.startswith('DateTime'):
+        log = read_tso_csv(path)
+        for name in ('ApplFreqSig', 'GridFreq'):
+            if name in log.columns and np.isfinite(log.columns[name]).any():
+                return log.t, log.columns[name]
+        raise ValueError(f'{path}: no ApplFreqSig or GridFreq column with values')
+    try:
+        table = np.loadtxt(path, delimiter=',', ndmin=2,
+                           skiprows=0 if first[:1].isdigit() or first[:1] == '-' else 1)
+    except ValueError as exc:
+        raise ValueError(f'{path}: expected time_s,frequency_hz rows ({exc})') from None
+    if table.shape[1] < 2:
+        raise ValueError(f'{path}: expected two columns time_s,frequency_hz')
+    return table[:, 0], table[:, 1]
+
+
+def file_name(resource, product, test_type, start, duration_s, rate_hz, area='SE3',
+              tz='UTC'):
+    """The TSO file name for a test (``Interval`` as start-end times of day)."""
+    end = start + timedelta(seconds=duration_s)
+    interval = f'{start:%H%M%S}-{end:%H%M%S}'
+    service = SERVICES.get(product, 'Fcrn')
+    return f'{resource}_{service}_{test_type}_{area}_{tz}_{interval}_{rate_hz:g}Hz_{start:%Y%m%d}.csv'
+
+
+def write_tso_csv(path, t, columns, start=DEFAULT_START, period_s=0.0, decimals=None):
+    """
+    Write columns (name -> array, NaN = blank) with a DateTime first column, CRLF records.
+
+    ``decimals`` maps column names to the digits written (default 6).
+    """
+    decimals = decimals or {}
+    suffix = f'{period_s:g}' if period_s else ''
+    names = list(columns)
+    lines = [','.join([f'DateTime{suffix}'] + [f'{n}{suffix}' for n in names])]
+    stamps = [start + timedelta(seconds=float(x)) for x in t]
+    formatted = []
+    for n in names:
+        digits = decimals.get(n, 6)
+        formatted.append(['' if not np.isfinite(v) else f'{v:.{digits}f}' for v in columns[n]])
+    for i, stamp in enumerate(stamps):
+        text = stamp.strftime('%Y%m%dT%H%M%S.') + f'{stamp.microsecond // 1000:03d}'
+        lines.append(','.join([text] + [col[i] for col in formatted]))
+    Path(path).write_bytes(('\r\n'.join(lines) + '\r\n').encode('ascii'))
+    return Path(path)

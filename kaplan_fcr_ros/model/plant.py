@@ -1,0 +1,88 @@
+"""
+The Kaplan plant: GV servo -> combination curve -> runner servo -> characteristic ->
+(optional) compensation low-pass -> water column (docs/model.md, "Signal chain").
+
+Moore form: ``outputs()`` depends on state only; ``step(setpoint)`` advances the state. The
+runner setpoint is the combination curve of the measured GV position.
+"""
+
+import numpy as np
+
+from ._lanes import lanes
+from .servo import Servo
+from .waterway import WaterColumn
+
+OUTPUTS = ('gv_position', 'runner_angle', 'power_mw', 'flow', 'head')
+
+
+class KaplanPlant:
+    """
+    Lane-parallel Kaplan plant.
+
+    Parameters
+    ----------
+    n : int
+        Lanes.
+    characteristic : TurbineCharacteristic
+        Shared by all lanes.
+    head_ratio : scalar or (n,)
+        ``h_act / h_nom``.
+    combination : (6,) array
+        Combination polynomial (highest power first), fitted at the head.
+    rated_power_mw : scalar or (n,)
+    gv_servo, runner_servo : dict
+        Keyword arguments of :class:`Servo` (without ``n`` and ``dt``), scalars or (n,).
+    water_time_constant_s, compensation_time_constant_s : scalar or (n,)
+    dt : float
+    """
+
+    def __init__(self, n, characteristic, head_ratio, combination, rated_power_mw, gv_servo,
+                 runner_servo, water_time_constant_s, compensation_time_constant_s, dt):
+        self.n = n
+        self.characteristic = characteristic
+        self.head_ratio = lanes(head_ratio, n, 'head_ratio')
+        self.combination = np.asarray(combination, dtype=float)
+        self.rated_power_mw = lanes(rated_power_mw, n, 'rated_power_mw')
+        self.gv = Servo(n, dt=dt, **gv_servo)
+        self.runner = Servo(n, dt=dt, **runner_servo)
+        self.water = WaterColumn(n, water_time_constant_s, compensation_time_constant_s, dt)
+        self.reset(np.full(n, 0.6))
+
+    def cam(self, gv):
+        """Runner angle setpoint on the combination curve for GV opening ``gv``."""
+        c = self.combination
+        a = c[0]
+        for coefficient in c[1:]:
+            a = a * gv + coefficient
+        return np.minimum(np.maximum(a, 0.0), 1.0)
+
+    def reset(self, gv_setpoint):
+        """Steady state at ``gv_setpoint`` (n,): servos settled, runner on the cam, Q = G."""
+        gv_setpoint = lanes(gv_setpoint, self.n, 'gv_setpoint')
+        self.gv.reset(gv_setpoint)
+        self.runner.reset(self.cam(self.gv.measured))
+        self.water.reset(self._gate())
+
+    def _gate(self):
+        return self.characteristic.power(self.gv.measured, self.runner.measured,
+                                         self.head_ratio)
+
+    def outputs(self):
+        """Current outputs: GV and runner positions (pu), power (MW), flow and head (pu)."""
+        return {
+            'gv_position': self.gv.measured,
+            'runner_angle': self.runner.measured,
+            'power_mw': self.water.power() * self.rated_power_mw,
+            'flow': self.water.flow,
+            'head': self.water.head(),
+        }
+
+    def power_pu(self):
+        """Current power in pu of ``P_nom``."""
+        return self.water.power()
+
+    def step(self, gv_setpoint):
+        """Advance one step with the GV setpoint (n,)."""
+        gv = self.gv.step(gv_setpoint)
+        self.runner.step(self.cam(gv))
+        self.water.step(self._gate())

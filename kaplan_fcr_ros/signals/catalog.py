@@ -1,0 +1,71 @@
+"""
+The tests a run can perform, named as on the command line.
+
+``fcr-n-step``, ``fcr-d-up-ramp``, ``fcr-d-down-ramp``, ``fcr-n-sine:PERIOD``,
+``fcr-d-up-sine:PERIOD``, ``fcr-d-down-sine:PERIOD``, ``replay:PATH``.
+"""
+
+from dataclasses import dataclass
+
+PRODUCTS = ('fcr-n', 'fcr-d-up', 'fcr-d-down')
+KINDS = ('step', 'ramp', 'sine', 'replay')
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    """What a test is: kind, product, sine period or replay source."""
+
+    __test__ = False  # not a pytest class
+
+    kind: str
+    product: str
+    period_s: float = 0.0
+    source: str = ''
+
+    @property
+    def name(self):
+        """The command-line name of the test."""
+        if self.kind == 'replay':
+            return f'replay:{self.source}'
+        if self.kind == 'sine':
+            return f'{self.product}-sine:{self.period_s:g}'
+        return f'{self.product}-{self.kind}'
+
+    @property
+    def direction(self):
+        """``up``, ``down`` or ``both`` (FCR-N, replay)."""
+        return {'fcr-d-up': 'up', 'fcr-d-down': 'down'}.get(self.product, 'both')
+
+
+def parse_test(text):
+    """Parse a test name; raises ValueError naming what was expected."""
+    text = str(text).strip()
+    if text.startswith('replay:'):
+        source = text[len('replay:'):]
+        if not source:
+            raise ValueError("test 'replay:': expected replay:PATH to a bag or CSV")
+        return TestSpec('replay', 'fcr-n', source=source)
+    name, _, period = text.partition(':')
+    for product in PRODUCTS:
+        for kind in ('step', 'ramp', 'sine'):
+            if name != f'{product}-{kind}':
+                continue
+            if kind == 'sine':
+                try:
+                    value = float(period)
+                except ValueError:
+                    raise ValueError(f'test {text!r}: expected {name}:PERIOD with the period in '
+                                     's, e.g. {name}:40') from None
+                if not value > 0:
+                    raise ValueError(f'test {text!r}: period must be > 0 s')
+                return TestSpec('sine', product, value)
+            if period:
+                raise ValueError(f'test {text!r}: {name} takes no period')
+            if kind == 'step' and product != 'fcr-n':
+                break
+            if kind == 'ramp' and product == 'fcr-n':
+                break
+            return TestSpec(kind, product)
+    raise ValueError(
+        f'test {text!r}: expected one of fcr-n-step, fcr-d-up-ramp, fcr-d-down-ramp, '
+        'fcr-n-sine:PERIOD, fcr-d-up-sine:PERIOD, fcr-d-down-sine:PERIOD, replay:PATH')

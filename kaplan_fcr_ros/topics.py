@@ -1,0 +1,71 @@
+"""
+Topic names, message types and QoS of the node graph: the one source of truth.
+
+Pure data, no rclpy: the bag writer, the in-process runner and the ROS adapters all read it
+(docs/architecture.md, "The node graph"). Topic names are relative, so a namespace isolates a run.
+"""
+
+from dataclasses import dataclass
+
+FLOAT64 = 'std_msgs/msg/Float64'
+BOOL = 'std_msgs/msg/Bool'
+STRING = 'std_msgs/msg/String'
+CLOCK = 'rosgraph_msgs/msg/Clock'
+
+
+@dataclass(frozen=True)
+class Topic:
+    """A topic of the graph: relative name, message type, unit and durability."""
+
+    name: str
+    msgtype: str
+    unit: str
+    description: str
+    latched: bool = False  # transient-local durability (late joiners and the bag get it)
+
+
+CLOCK_TOPIC = Topic('/clock', CLOCK, 's', 'sim time, owned by the injector in stepped mode')
+FREQUENCY = Topic('fcr/frequency', FLOAT64, 'Hz', 'measured grid frequency (the FME output)')
+GV_SETPOINT = Topic('governor/gv_setpoint', FLOAT64, 'pu', 'guide-vane opening setpoint')
+PERF_UP = Topic('governor/performance_mode_up', BOOL, '', 'FCR-D up performance mode on')
+PERF_DOWN = Topic('governor/performance_mode_down', BOOL, '', 'FCR-D down performance mode on')
+GV_POSITION = Topic('plant/gv_position', FLOAT64, 'pu', 'measured guide-vane opening')
+RUNNER_ANGLE = Topic('plant/runner_angle', FLOAT64, 'pu', 'measured runner-blade angle')
+POWER = Topic('plant/power', FLOAT64, 'MW', 'active power')
+FLOW = Topic('plant/flow', FLOAT64, 'pu', 'water flow')
+HEAD = Topic('plant/head', FLOAT64, 'pu', 'head at the turbine')
+RUN_METADATA = Topic('run/metadata', STRING, 'JSON', 'unit, test, edition, mode, version',
+                     latched=True)
+RESULTS = Topic('evaluator/results', STRING, 'JSON', 'requirement results', latched=True)
+
+#: The per-tick signal topics, in the order one tick publishes them.
+SIGNAL_TOPICS = (FREQUENCY, GV_SETPOINT, PERF_UP, PERF_DOWN, GV_POSITION, RUNNER_ANGLE,
+                 POWER, FLOW, HEAD)
+#: Every topic a run records.
+ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS)
+
+#: Reliable, keep-last depth for the 100 Hz signals: deep enough that lockstep drops nothing.
+SIGNAL_QOS_DEPTH = 1000
+
+
+def absolute(topic_name, namespace=''):
+    """Return the fully qualified name of a relative topic under ``namespace``."""
+    if topic_name.startswith('/'):
+        return topic_name
+    ns = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    return f'{ns}/{topic_name}'
+
+
+def qos_profile(topic):
+    """Return the QoS of ``topic`` as plain data (rosbag2 metadata field names)."""
+    return {
+        'history': 'keep_last',
+        'depth': 1 if topic.latched else SIGNAL_QOS_DEPTH,
+        'reliability': 'reliable',
+        'durability': 'transient_local' if topic.latched else 'volatile',
+        'deadline': {'sec': 0, 'nsec': 0},
+        'lifespan': {'sec': 0, 'nsec': 0},
+        'liveliness': 'automatic',
+        'liveliness_lease_duration': {'sec': 0, 'nsec': 0},
+        'avoid_ros_namespace_conventions': False,
+    }
