@@ -63,21 +63,135 @@ def _add_test_options(p):
     p.add_argument('--out', default='runs', metavar='DIR', help='where bags go (default runs/)')
 
 
+def _settings(args):
+    from .evaluation.settings import EvaluationSettings
+    return EvaluationSettings().with_(t_fme_s=getattr(args, 't_fme', None))
+
+
+def _print_result(test):
+    status = 'pass' if test['passed'] else ('not evaluable' if not test['evaluable'] else 'FAIL')
+    print(f'{test["test"]} ({test.get("source") or test["edition"]}): {status}')
+    for note in test.get('notes', []):
+        print(f'  note: {note}')
+    for r in test['results']:
+        verdict = {True: 'pass', False: 'FAIL', None: '-'}[r['passed']]
+        limit = r['limit'] if r['limit'] is not None else '-'
+        print(f'  {r["requirement"]:>9} {r["quantity"]:<26} {r["value"]!s:>12} {r["unit"]:<10}'
+              f' limit {limit!s:<26} {verdict}')
+
+
+def _write_json(path, data):
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(data, indent=1))
+
+
+def _add_csv_options(p):
+    p.add_argument('--test', default=None, help='the test a CSV holds (default: from its name)')
+    p.add_argument('--capacity', type=float, default=None, metavar='MW',
+                   help="the unit's dP_theo for a CSV's test (MW)")
+    p.add_argument('--period', type=float, default=None, metavar='S',
+                   help='sine period of a CSV when its name and headers do not say')
+    p.add_argument('--fcr-n-capacity', type=float, default=None, metavar='MW',
+                   help='FCR-N dP_theo for Requirement 1b of a combination ramp CSV')
+
+
 def cmd_run(args):
+    if getattr(args, 'backend', 'inprocess') == 'ros':
+        return cmd_launch(args)
     from .bag.writer import write_run
+    from .evaluation.score import score_run
     from .sim.runner import make_request, simulate
     unit = _unit(args)
     request = make_request(args.test, args.load, args.droop, args.fcr_n_droop, unit,
                            args.edition, args.endurance)
     started = time.monotonic()
     result = simulate(request, label=request.test.name)[0]
+    score = score_run(result.t, result.signals, result.metadata, _settings(args)).to_dict()
     path = unique_dir(args.out, bag_name(unit, request.test, request.op))
-    write_run(path, result)
+    write_run(path, result, results=score)
     elapsed = time.monotonic() - started
     print(f'{request.test.name}: {result.t[-1] + 0.01:.0f} s simulated in {elapsed:.1f} s, '
           f'dP_theo {result.metadata["capacity_mw"]:.3f} MW')
+    _print_result(score)
+    if args.json:
+        _write_json(args.json, [score])
     print(f'bag: {path}')
     return 0
+
+
+def cmd_score(args):
+    from .evaluation.recordings import expand, load_recording
+    from .evaluation.score import score_run, score_sine_group
+    settings = _settings(args)
+    options = {'test': args.test, 'capacity_mw': args.capacity, 'period_s': args.period,
+               'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025'}
+    singles, sines = [], {}
+    for path in expand(args.paths):
+        t, signals, meta, notes = load_recording(path, **options)
+        if meta.get('kind') == 'sine':
+            sines.setdefault(meta['product'], []).append((t, signals, meta, notes))
+        else:
+            singles.append((t, signals, meta, notes))
+    out = []
+    for t, signals, meta, notes in singles:
+        result = score_run(t, signals, meta, settings, args.edition)
+        result.notes = notes + result.notes
+        out.append(result.to_dict())
+    for product, items in sines.items():
+        if len(items) == 1:
+            t, signals, meta, notes = items[0]
+            result = score_run(t, signals, meta, settings, args.edition)
+        else:
+            result = score_sine_group([i[:3] for i in items], settings, args.edition)
+        result.notes = [n for i in items for n in i[3]] + result.notes
+        out.append(result.to_dict())
+    for test in out:
+        _print_result(test)
+    if args.json:
+        _write_json(args.json, out)
+    return 0 if all(t['evaluable'] for t in out) else 1
+
+
+def cmd_prequal(args):
+    from .prequal.programme import run_programme
+    from .prequal.report import write_report
+    out = Path(args.out) if args.out else unique_dir('prequal', _slug(
+        f'{_unit(args).get("unit.name")}_{args.edition}'))
+    document, scored, groups = run_programme(args.programme, _unit(args), args.edition, out,
+                                             _settings(args), workers=args.workers)
+    report = write_report(document, scored, groups, out)
+    for product, s in document['summary'].items():
+        failed = [r for r, ok in s['requirements'].items() if not ok]
+        print(f'{product:<11} prequalified: {"yes" if s["prequalified"] else "no ":<4} '
+              f'capacity {s["prequalified_capacity_mw"]:6.2f} MW  K_red,ss '
+              f'{s["k_red_ss"]}  K_red,dyn {s["k_red_dyn"]}  failing: '
+              f'{", ".join(failed) or "none"}')
+    print(f'{len(document["tests"])} results in {document["timing_s"]["total"]:.0f} s')
+    print(f'results: {out / "results.json"}')
+    print(f'report: {report}')
+    return 0
+
+
+def cmd_import_csv(args):
+    from .evaluation.recordings import import_csv
+    path = unique_dir(args.out, _slug(Path(args.csv).stem))
+    import_csv(args.csv, path, test=args.test, capacity_mw=args.capacity,
+               period_s=args.period, fcr_n_capacity_mw=args.fcr_n_capacity,
+               edition=args.edition or '2025')
+    print(f'bag: {path}')
+    return 0
+
+
+def cmd_export_csv(args):
+    from .bag.tso_csv import export_bag
+    from .evaluation.recordings import expand
+    for bag in expand(args.bags):
+        print(export_bag(bag, args.out, args.rate, args.area))
+    return 0
+
+
+def cmd_launch(args):
+    raise ValueError('the ROS backend is not available in this build')
 
 
 def cmd_unit_show(args):
@@ -103,7 +217,48 @@ def build_parser():
 
     p = sub.add_parser('run', help='simulate one test in-process and record it to a bag')
     _add_test_options(p)
+    p.add_argument('--json', metavar='FILE', help='write the results JSON here')
+    p.add_argument('--t-fme', type=float, default=None, metavar='S',
+                   help='FME time constant for sine scoring (default 1 s)')
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser('score', help='score recorded runs (bags) or TSO CSV files')
+    p.add_argument('paths', nargs='+', metavar='PATH',
+                   help='bags, TSO CSV files, or folders of them (a sine set scores as one)')
+    p.add_argument('--json', metavar='FILE', help='write the results JSON here')
+    p.add_argument('--edition', default=None, choices=available_editions(),
+                   help="requirements edition (default: the bag's, or 2025)")
+    p.add_argument('--t-fme', type=float, default=None, metavar='S',
+                   help='FME time constant multiplied into F(jw) (default 1 s; 0 = off)')
+    _add_csv_options(p)
+    p.set_defaults(func=cmd_score)
+
+    p = sub.add_parser('prequal', help='run, score and report a whole programme')
+    p.add_argument('--programme', default=None, metavar='FILE',
+                   help='programme YAML (default config/programmes/study.yaml)')
+    p.add_argument('--unit', default=None, metavar='FILE')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
+    p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
+    p.add_argument('--t-fme', type=float, default=None, metavar='S')
+    p.add_argument('--out', default=None, metavar='DIR',
+                   help='output folder (default prequal/<unit>_<edition>)')
+    p.add_argument('--workers', type=int, default=2, help='processes writing bags (default 2)')
+    p.set_defaults(func=cmd_prequal)
+
+    p = sub.add_parser('import-csv', help='convert a TSO CSV file to a bag')
+    p.add_argument('csv', metavar='FILE')
+    p.add_argument('--out', default='runs', metavar='DIR')
+    p.add_argument('--edition', default=None, choices=available_editions())
+    _add_csv_options(p)
+    p.set_defaults(func=cmd_import_csv)
+
+    p = sub.add_parser('export-csv', help='write bags as TSO CSV files (TSO file names)')
+    p.add_argument('bags', nargs='+', metavar='BAG')
+    p.add_argument('--out', default='csv', metavar='DIR')
+    p.add_argument('--rate', type=float, default=None, metavar='HZ',
+                   help='downsample to this rate (default: every sample)')
+    p.add_argument('--area', default='SE3', help='bidding area in the file name')
+    p.set_defaults(func=cmd_export_csv)
 
     unit = sub.add_parser('unit', help='show a unit or its theoretical capacity')
     unit_sub = unit.add_subparsers(dest='unit_command', required=True)

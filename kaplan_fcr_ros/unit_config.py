@@ -118,6 +118,11 @@ SCHEMA = {
         'lfsm_droop': Field(float, 0.0, 'pu', 'Ep_LFSM', 'LFSM droop (0 = take the FCR-D droop)',
                             0.0, 1.0),
     },
+    'capacity': {
+        'fcr_n_method': Field(str, 'mean', '', '',
+                              "FCR-N dP_theo from the up and down responses: 'mean' or 'min' "
+                              '(the TSOs allow either)', choices=('mean', 'min')),
+    },
 }
 
 

@@ -39,3 +39,5 @@ governor:
     max_on_s: 10.0
     block_s: 300.0
   lfsm_droop: 0.0               # 0 = take the FCR-D droop
+capacity:
+  fcr_n_method: mean            # FCR-N dP_theo: mean | min of the up and down responses

@@ -155,3 +155,58 @@ def write_tso_csv(path, t, columns, start=DEFAULT_START, period_s=0.0, decimals=
         lines.append(','.join([text] + [col[i] for col in formatted]))
     Path(path).write_bytes(('\r\n'.join(lines) + '\r\n').encode('ascii'))
     return Path(path)
+
+
+def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
+    """
+    Write a run's bag as a TSO CSV file in ``out_dir`` with the TSO file name; returns its path.
+
+    Columns: ``InsAcPow`` (MW, 0.01), ``GridFreq`` and ``ApplFreqSig`` (Hz, 0.001),
+    ``CalcBaseline`` (MW), ``GuideVane``, ``BladeAng`` and ``ContSetP`` (%), ``PerfModeUp`` and
+    ``PerfModeDown`` (0/1). ``rate_hz`` downsamples (by whole samples); default: every sample.
+    """
+    from .reader import read_bag
+    bag = read_bag(bag_path)
+    meta = bag.metadata or {}
+    t, f = bag.series('fcr/frequency')
+    step = 1
+    if rate_hz:
+        native = 1.0 / float(np.median(np.diff(t)))
+        step = max(1, int(round(native / rate_hz)))
+    idx = slice(None, None, step)
+
+    def column(topic, scale=1.0):
+        try:
+            _t, values = bag.series(topic)
+        except ValueError:
+            return np.full(len(t), np.nan)[idx]
+        return np.asarray(values, dtype=float)[: len(t)][idx] * scale
+
+    columns = {
+        'InsAcPow': column('plant/power'),
+        'GridFreq': np.asarray(f)[idx],
+        'ApplFreqSig': np.asarray(f)[idx],
+        'CalcBaseline': np.full(len(t[idx]), meta.get('baseline_mw', np.nan) or np.nan),
+        'GuideVane': column('plant/gv_position', 100.0),
+        'BladeAng': column('plant/runner_angle', 100.0),
+        'ContSetP': column('governor/gv_setpoint', 100.0),
+        'PerfModeUp': column('governor/performance_mode_up'),
+        'PerfModeDown': column('governor/performance_mode_down'),
+    }
+    decimals = {'InsAcPow': 2, 'GridFreq': 3, 'ApplFreqSig': 3, 'CalcBaseline': 2,
+                'GuideVane': 3, 'BladeAng': 3, 'ContSetP': 3, 'PerfModeUp': 0,
+                'PerfModeDown': 0}
+    kind = meta.get('kind', 'replay')
+    period = meta.get('period_s') or 0.0
+    test_type = {'step': 'Step', 'ramp': 'Ramp', 'replay': 'Normal'}.get(
+        kind, f'Sine{period:g}')
+    resource = str((meta.get('unit') or {}).get('unit', {}).get('name', 'unit'))
+    resource = re.sub(r'[^A-Za-z0-9]', '', resource) or 'unit'
+    rate = (1.0 / float(np.median(np.diff(t)))) / step
+    tt = t[idx]
+    name = file_name(resource, meta.get('product', 'fcr-n'), test_type, DEFAULT_START,
+                     float(tt[-1] - tt[0]), round(rate, 3), area)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return write_tso_csv(out_dir / name, tt - tt[0], columns, DEFAULT_START,
+                         period if kind == 'sine' else 0.0, decimals)

@@ -18,7 +18,8 @@ Each is ``y = (Kp + Ki/s)(e - Ep y)`` with ``Kp = K/Ep``, ``Ki = 1/(Ep T)``, so 
 ``dI/dt = (e/Ep - I)/((1 + K) T)``, integrated exactly for ``e`` held over a step.
 
 FCR-D mode shifting (per direction): performance mode (``T_feedback`` of the performance
-tuning) switches on when the deviation reaches the threshold (0.2 Hz), stays on for at most
+tuning) switches on when the deviation crosses the threshold (0.2 Hz: an event, so a deviation
+still held when a block expires does not switch it on again), stays on for at most
 ``max_on_s`` (10 s), then is blocked for ``block_s`` (300 s). Switching is bumpless: the
 integrator is carried over (re-based only if the gain ``K`` differs between modes, so ``y``
 is continuous).
@@ -149,6 +150,7 @@ class FcrGovernor:
         self.performance = np.zeros((self.n, 2), dtype=bool)
         self.on_since = np.zeros((self.n, 2), dtype=np.int64)
         self.blocked_until = np.zeros((self.n, 2), dtype=np.int64)
+        self._beyond = self._deviation(f) >= self.threshold_hz[:, None] - 1e-9
         self._step = 0
         self.base_power = (_interp_rows(self.setpoint_gv, self.cam_gv, self.cam_power)
                            if self._uses_cam else np.zeros(self.n))
@@ -172,15 +174,21 @@ class FcrGovernor:
                 u = np.where(tab, mapped, u)
         return np.minimum(np.maximum(u, 0.0), 1.0)
 
+    @staticmethod
+    def _deviation(f):
+        return (F_NOMINAL - f)[:, None] * _DIRECTION
+
     def _shift_modes(self, f):
         k = self._step
-        deviation = (F_NOMINAL - f)[:, None] * _DIRECTION
+        beyond = self._deviation(f) >= self.threshold_hz[:, None] - 1e-9
+        crossed = beyond & ~self._beyond
+        self._beyond = beyond
         expire = self.performance & (k - self.on_since >= self.max_on[:, None])
         if expire.any():
             self.performance &= ~expire
             self.blocked_until = np.where(expire, k + self.block[:, None], self.blocked_until)
-        start = (~self.performance & self.mode_shift[:, None] & (k >= self.blocked_until)
-                 & (deviation >= self.threshold_hz[:, None] - 1e-9))
+        start = (crossed & ~self.performance & self.mode_shift[:, None]
+                 & (k >= self.blocked_until))
         if start.any():
             self.performance |= start
             self.on_since = np.where(start, k, self.on_since)

@@ -6,7 +6,8 @@ theoretical capacity ``dP_theo`` of each product at an operating point.
 unit with known steady-state curve ``P(Y)``), with ``P`` the power along the unit's own
 combination curve at the test head and ``dY = df / (Ep * 50 Hz)``:
 
-* FCR-N: ``(P(Y0 + dY_0.1) - P(Y0 - dY_0.1)) / 2`` (mean of up and down);
+* FCR-N: ``(P(Y0 + dY_0.1) - P(Y0 - dY_0.1)) / 2`` (mean of up and down), or the smaller of
+  the two when the unit's ``capacity.fcr_n_method`` is ``min``;
 * FCR-D up: ``P(Y0 + dY_0.4) - P(Y0)``, or ``P(Y0 + dY_0.1 + dY_0.4) - P(Y0 + dY_0.1)`` when
   FCR-N runs beside it; down mirrored.
 
@@ -99,7 +100,11 @@ class UnitModel:
             return d_y * self.rated_power_mw
         p = self.cam_power_mw
         if product == 'fcr-n':
-            return float((p(load_gv + d_y) - p(load_gv - d_y))[0] / 2.0)
+            up = float((p(load_gv + d_y) - p(load_gv))[0])
+            down = float((p(load_gv) - p(load_gv - d_y))[0])
+            if self.config.get('capacity.fcr_n_method') == 'min':
+                return min(up, down)
+            return (up + down) / 2.0
         offset = 0.1 / (fcr_n_droop * F_NOMINAL) if fcr_n_droop > 0 else 0.0
         if product == 'fcr-d-up':
             return float((p(load_gv + offset + d_y) - p(load_gv + offset))[0])

@@ -52,6 +52,9 @@ class RunRequest:
 
     def metadata(self, model=None, mode='in-process'):
         """The run's ``run/metadata`` record (JSON-serialisable; deterministic)."""
+        model = model or UnitModel(self.unit)
+        fcr_n_capacity = (model.capacity_mw('fcr-n', self.op.load_gv, self.op.fcr_n_droop)
+                          if self.op.fcr_n_droop > 0 else None)
         return {
             'software': {'name': 'kaplan_fcr_ros', 'version': __version__},
             'test': self.test.name,
@@ -63,6 +66,8 @@ class RunRequest:
             'endurance': self.endurance,
             'operating_point': self.op.to_dict(),
             'capacity_mw': self.capacity_mw(model),
+            'fcr_n_capacity_mw': fcr_n_capacity,
+            'baseline_mw': float(model.cam_power_mw(self.op.load_gv)[0]),
             'unit': self.unit.to_dict(),
             'unit_source': self.unit.source,
             'characteristic': str(self.unit.characteristic_path),

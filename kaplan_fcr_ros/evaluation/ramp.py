@@ -1,0 +1,198 @@
+"""
+FCR-D ramp sequence requirements (docs/requirements.md, "FCR-D ramp sequence"):
+1 (steady state), 1b (FCR-N + FCR-D combination), 2 and 3 (ramp 5, at 7.5 s), the no-drop-back
+rule after 7.5 s, 4 (deactivation overshoot energy), 12 (activation retained) and 13 (mode
+shifting). Down-direction formulas mirror the up ones with ``dP -> -dP``.
+"""
+
+import numpy as np
+
+from .reduction import largest_factor
+from .results import Result, at_least, at_most, bounded
+from .series import NotEvaluable, integral, running_integral, value_at, window_mean
+
+
+def _by_number(ramps):
+    return {int(r['ramp']): r for r in ramps}
+
+
+def steady_state_rows(x, d, sign, limits, requirement, quantity):
+    """``x`` = power change (MW) against theoretical ``d`` (> 0) with edition limits."""
+    lo, hi = limits['up'] if sign > 0 else limits['down']
+    low, high = (d * (1 + lo), d * (1 + hi)) if sign > 0 else (d * (lo - 1), d * (hi - 1))
+    return bounded(requirement, quantity, x, low, high, 'MW', d)
+
+
+def _intervals(t, flags):
+    """``[(on_s, off_s or None)]`` of True runs in a boolean series."""
+    flags = np.asarray(flags, dtype=bool)
+    edges = np.diff(flags.astype(np.int8), prepend=0, append=0)
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)
+    return [(float(t[s]), float(t[e]) if e < len(t) else None) for s, e in zip(starts, ends)]
+
+
+def score_mode_shifting(t, f, modes, ramps, sign, limits, mode_shift_enabled):
+    """Requirement 13 rows from the recorded performance-mode flags of the tested direction."""
+    if modes is None:
+        return [Result('13', 'mode_sequence', None, 0, 'violations', None,
+                       note='no performance-mode signal recorded')]
+    spans = _intervals(t, modes)
+    if not mode_shift_enabled and not spans:
+        return [Result('13', 'mode_sequence', 0, 0, 'violations', None,
+                       note='mode shifting disabled on this unit: not applicable')]
+    r = _by_number(ramps)
+    dt = float(np.median(np.diff(t)))
+    rows = []
+    durations = [(off if off is not None else t[-1]) - on for on, off in spans]
+    longest = max(durations) if durations else 0.0
+    rows.append(at_most('13', 'performance_on_max_s', longest, limits['max_on_s'] + dt, 's',
+                        limits['max_on_s']))
+    gaps = [spans[i + 1][0] - spans[i][1] for i in range(len(spans) - 1)
+            if spans[i][1] is not None]
+    if gaps:
+        rows.append(at_least('13', 'performance_block_min_s', min(gaps), limits['block_min_s'],
+                             's', limits['block_min_s']))
+    threshold = limits['threshold_hz']
+    worst = min((sign * (50.0 - np.interp(on, t, f)) for on, _ in spans), default=threshold)
+    rows.append(at_least('13', 'switch_on_deviation_hz', worst, threshold - 0.005, 'Hz',
+                         threshold))
+
+    def any_on(a, b):
+        mask = (t >= a) & (t < b)
+        return bool(np.asarray(modes)[mask].any())
+
+    violations = []
+    if not any_on(r[1]['start_s'], r[2]['hold_until_s']):
+        violations.append('not on in ramp 1')
+    if any_on(r[3]['start_s'], r[5]['start_s']):
+        violations.append('not in stability mode in ramps 3-4')
+    if not any_on(r[5]['start_s'], r[5]['start_s'] + 15.0):
+        violations.append('not on in ramp 5')
+    if any_on(r[6]['start_s'], r[6]['hold_until_s']):
+        violations.append('not in stability mode in ramp 6')
+    rows.append(Result('13', 'mode_sequence', len(violations), 0, 'violations',
+                       not violations, None, '; '.join(violations)))
+    return rows
+
+
+def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
+                     fcr_n_capacity_mw=0.0, modes=None, mode_shift_enabled=True,
+                     k_min=0.75):
+    """
+    Score an FCR-D ramp test.
+
+    Parameters
+    ----------
+    t, f, p : arrays
+        Time (s), frequency (Hz), power (MW).
+    ramps : list of dict
+        Ramp events (``ramp``, ``start_s``, ``end_s``, ``hold_until_s``, ``target_hz``).
+    direction : ``up`` or ``down``
+    capacity_mw : float
+        ``|dP_theo|`` of FCR-D.
+    limits : dict
+        The edition's ``limits``.
+    fcr_n_capacity_mw : float
+        ``|dP_N|`` for Requirement 1b (combination ramps 7 and 8, when present).
+    modes : bool array or None
+        Recorded performance mode of this direction.
+
+    Returns
+    -------
+    rows : list of Result
+    info : dict
+        Levels, times and curves for plots, plus ``k_red_ss`` and ``k_red_dyn``.
+    """
+    sign = 1.0 if direction == 'up' else -1.0
+    d = abs(capacity_mw)
+    if not d > 0:
+        raise NotEvaluable(f'capacity: {capacity_mw!r} MW, expected > 0')
+    r = _by_number(ramps)
+    missing = [n for n in range(1, 7) if n not in r]
+    if missing:
+        raise NotEvaluable(f'ramp sequence: ramps {missing} missing')
+    w = settings.steady_state_window_s
+    rows, info = [], {'direction': direction, 'windows': {}}
+
+    # Requirement 1: P_ss,3 - P_ss,4.
+    p3 = window_mean(t, p, r[3]['hold_until_s'], w)
+    p4 = window_mean(t, p, r[4]['hold_until_s'], w)
+    info['windows'].update({'P_ss3': (r[3]['hold_until_s'] - w, r[3]['hold_until_s'], p3),
+                            'P_ss4': (r[4]['hold_until_s'] - w, r[4]['hold_until_s'], p4)})
+    x = p3 - p4
+    lim1 = limits['fcr_d_steady_state']
+    rows.append(steady_state_rows(x, d, sign, lim1, '1', 'dP_ss'))
+    info['k_red_ss'] = largest_factor(
+        lambda k: steady_state_rows(x, d * k, sign, lim1, '1', 'dP_ss').passed, k_min,
+        step=settings.reduction_step)
+
+    # Requirement 1b: combination ramps present in the data and checked by this edition.
+    comb = limits['fcr_d_combination']
+    if fcr_n_capacity_mw and 6 in r:
+        p6 = window_mean(t, p, r[6]['hold_until_s'], w)
+        info['windows']['P_ss6'] = (r[6]['hold_until_s'] - w, r[6]['hold_until_s'], p6)
+        for number in comb['ramps']:
+            if number not in r:
+                continue
+            px = window_mean(t, p, r[number]['hold_until_s'], w)
+            info['windows'][f'P_ss{number}'] = (r[number]['hold_until_s'] - w,
+                                                r[number]['hold_until_s'], px)
+            df = abs(r[number]['target_hz'] - r[6]['target_hz'])
+            theo = abs(fcr_n_capacity_mw) + (df - 0.1) / 0.4 * d
+            rows.append(steady_state_rows(px - p6, theo, sign, comb, '1b',
+                                          f'dP_ss_ramp{number}'))
+
+    # Requirements 2 and 3: the fast activation of ramp 5.
+    act = limits['fcr_d_activation']
+    t0 = r[5]['start_s']
+    base5 = window_mean(t, p, t0, settings.baseline_window_s)
+    dp = sign * (p - base5)
+    dp75 = value_at(t, dp, t0 + act['at_s'])
+    e75 = integral(t, dp, t0, t0 + act['at_s'])
+    rows.append(at_least('2', 'dP_7.5s', dp75, act['power_fraction'] * d, 'MW', d))
+    rows.append(at_least('3', 'E_7.5s', e75, act['energy_s'] * d, 'MWs', act['energy_s'] * d))
+    after = (t > t0 + act['at_s']) & (t < r[6]['start_s'])
+    low_after = float(dp[after].min()) if after.any() else dp75
+    rows.append(at_least('drop-back', 'dP_min_after_7.5s', low_after,
+                         dp75 - settings.drop_back_tolerance * d, 'MW', d))
+    info['k_red_dyn'] = largest_factor(
+        lambda k: dp75 >= act['power_fraction'] * d * k and e75 >= act['energy_s'] * d * k,
+        k_min, step=settings.reduction_step)
+    info.update(t_activation=t0, baseline_activation=base5, dP_7_5s=dp75, E_7_5s=e75)
+
+    # Requirement 4: deactivation after ramp 1-2.
+    deact = limits['fcr_d_deactivation']
+    t1 = r[1]['start_s']
+    base1 = window_mean(t, p, t1, settings.baseline_window_s)
+    dp1 = sign * (p - base1)
+    t_nadir = t1 + deact['nadir_after_s']
+    dp_nadir = value_at(t, dp1, t_nadir)
+    level = min(abs(dp_nadir), deact['nadir_cap_fraction'] * d)
+    times, cumulative = running_integral(t, dp1 - level, t_nadir, t_nadir + deact['window_s'])
+    e_over = float(cumulative.max())
+    rows.append(Result('4', 'dP_nadir', dp_nadir, None, 'MW', None))
+    rows.append(at_most('4', 'E_overshoot', e_over, deact['energy_s'] * d, 'MWs',
+                        deact['energy_s'] * d))
+    info.update(t_deactivation=t1, baseline_deactivation=base1, t_nadir=t_nadir,
+                dP_nadir=dp_nadir, overshoot_level=level, E_overshoot=e_over,
+                t_overshoot_peak=float(times[int(np.argmax(cumulative))]))
+
+    # Requirement 12: activation held while the deviation persists (ramp-3 hold): the
+    # activation at the end of the hold against the highest 10 s mean reached in it.
+    base3 = window_mean(t, p, r[3]['start_s'], settings.baseline_window_s)
+    hold = (t >= r[3]['end_s'] + settings.retention_settle_s) & (t < r[3]['hold_until_s'])
+    if hold.sum() > 2:
+        a = sign * (p[hold] - base3)
+        n = max(1, int(round(10.0 / float(np.median(np.diff(t))))))
+        means = np.convolve(a, np.ones(n) / n, mode='valid') if len(a) > n else a
+        end_level = sign * (p3 - base3)
+        peak = float(means.max())
+        retained = end_level / peak if peak > 0 else 0.0
+        rows.append(at_least('12', 'activation_retained', retained,
+                             settings.retention_min_fraction, '', 1.0))
+
+    # Requirement 13: mode shifting.
+    rows += score_mode_shifting(t, f, modes, ramps, sign, limits['mode_shift'],
+                                mode_shift_enabled)
+    return rows, info

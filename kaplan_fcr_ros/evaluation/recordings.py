@@ -1,0 +1,188 @@
+"""
+Load recorded data for scoring: a run's bag (self-describing through ``run/metadata``) or a
+CSV in the TSO exchange format (the test, capacity and, for sines, period named by the caller
+or by the file name; event times found in the recorded frequency).
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from ..bag.reader import read_bag
+from ..bag.tso_csv import read_tso_csv
+from ..signals.catalog import parse_test
+from .events import detect_ramp_events, detect_step_windows
+from .series import NotEvaluable
+
+SIGNAL_TOPICS = {'frequency': 'fcr/frequency', 'power_mw': 'plant/power',
+                 'performance_up': 'governor/performance_mode_up',
+                 'performance_down': 'governor/performance_mode_down',
+                 'gv_position': 'plant/gv_position', 'flow': 'plant/flow'}
+
+
+def is_bag(path):
+    path = Path(path)
+    return (path.is_dir() and (any(path.glob('*.mcap')) or (path / 'metadata.yaml').exists())) \
+        or path.suffix == '.mcap'
+
+
+def expand(paths):
+    """Bags and CSV files named by ``paths`` (a folder of them is expanded, sorted)."""
+    out = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise ValueError(f'{p}: no such file or directory')
+        if is_bag(p) or p.suffix.lower() == '.csv':
+            out.append(p)
+        elif p.is_dir():
+            children = sorted(c for c in p.iterdir() if is_bag(c) or c.suffix.lower() == '.csv')
+            if not children:
+                raise ValueError(f'{p}: holds no bag and no .csv file')
+            out += children
+        else:
+            raise ValueError(f'{p}: expected a bag directory, an .mcap file or a TSO .csv')
+    return out
+
+
+def load_bag(path):
+    """``(t, signals, meta, notes)`` of a bag; time from the frequency topic."""
+    bag = read_bag(path)
+    meta = bag.metadata
+    if meta is None:
+        raise ValueError(f'bag {path}: holds no run/metadata; import field data with '
+                         '`kaplan-fcr import-csv`')
+    t_ns, _f = bag.topics[bag.find_topic('fcr/frequency')]
+    signals, notes = {}, []
+    for key, topic in SIGNAL_TOPICS.items():
+        try:
+            stamps, values = bag.topics[bag.find_topic(topic)]
+        except ValueError:
+            continue
+        if len(stamps) != len(t_ns) or not np.array_equal(stamps, t_ns):
+            common = min(len(stamps), len(t_ns))
+            if key in ('frequency', 'power_mw'):
+                notes.append(f'{topic}: {len(stamps)} samples, frequency has {len(t_ns)}; '
+                             f'scoring the first {common}')
+            t_ns, values = t_ns[:common], values[:common]
+            for k in signals:
+                signals[k] = signals[k][:common]
+        signals[key] = values
+    if bag.truncated:
+        notes.append('bag ends early (cut short by a crash?): scored what it holds')
+    meta = dict(meta, source=str(path))
+    return t_ns * 1e-9, signals, meta, notes
+
+
+def _test_from_name(log):
+    kind = log.test_type.lower()
+    product = log.product
+    if not product:
+        return None
+    if 'step' in kind:
+        return 'fcr-n-step'
+    if 'ramp' in kind:
+        return f'{product}-ramp'
+    if 'sin' in kind and log.period_s:
+        return f'{product}-sine:{log.period_s:g}'
+    return None
+
+
+def csv_signals(log):
+    """Signals of a TSO log (``ApplFreqSig`` preferred for the frequency)."""
+    freq = None
+    for name in ('ApplFreqSig', 'GridFreq'):
+        if name in log.columns and np.isfinite(log.columns[name]).any():
+            freq = log.columns[name]
+            break
+    if freq is None:
+        raise ValueError(f'{log.path}: no ApplFreqSig or GridFreq column with values')
+    signals = {'frequency': freq, 'power_mw': log.column('InsAcPow')}
+    for key, name in (('performance_up', 'PerfModeUp'), ('performance_down', 'PerfModeDown')):
+        if name in log.columns and np.isfinite(log.columns[name]).all():
+            signals[key] = log.columns[name] > 0.5
+    if 'GuideVane' in log.columns and np.isfinite(log.columns['GuideVane']).all():
+        signals['gv_position'] = log.columns['GuideVane'] / 100.0
+    return signals
+
+
+def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
+                 fcr_n_capacity_mw=None, edition='2025'):
+    """Run metadata for a TSO log; event times found in the frequency."""
+    name = test or _test_from_name(log)
+    if name is None:
+        raise ValueError(f'{log.path}: cannot tell the test from the file name; give --test')
+    if period_s and name.endswith('-sine'):
+        name = f'{name}:{period_s:g}'
+    spec = parse_test(name)
+    if spec.kind == 'sine' and period_s:
+        spec = parse_test(f'{spec.product}-sine:{period_s:g}')
+    if capacity_mw is None:
+        raise ValueError(f'{log.path}: give --capacity MW (the unit\'s dP_theo for this test)')
+    f = signals['frequency']
+    events = {'kind': spec.kind}
+    if spec.kind == 'step':
+        events['windows'] = {k: list(v) for k, v in detect_step_windows(t, f, edition).items()}
+    elif spec.kind == 'ramp':
+        events['ramps'] = detect_ramp_events(t, f, spec.direction, edition)
+    elif spec.kind == 'sine':
+        from ..signals.sequences import sine_periods
+        table = {row['period_s']: row for row in sine_periods(edition)}
+        events['stationary_periods'] = table.get(spec.period_s, {}).get('stationary', 5)
+    return {'test': spec.name, 'kind': spec.kind, 'product': spec.product,
+            'direction': spec.direction, 'period_s': spec.period_s or None,
+            'edition': str(edition), 'capacity_mw': float(capacity_mw),
+            'fcr_n_capacity_mw': fcr_n_capacity_mw, 'events': events,
+            'operating_point': {}, 'source': str(log.path), 'mode': 'field data',
+            'start_utc': log.start.isoformat()}
+
+
+def load_csv(path, test=None, capacity_mw=None, period_s=None, fcr_n_capacity_mw=None,
+             edition='2025'):
+    """``(t, signals, meta, notes)`` of a TSO CSV file."""
+    log = read_tso_csv(path)
+    signals = csv_signals(log)
+    try:
+        meta = csv_metadata(log, log.t, signals, test, capacity_mw, period_s,
+                            fcr_n_capacity_mw, edition)
+    except NotEvaluable as exc:
+        raise ValueError(f'{path}: {exc}') from None
+    return log.t, signals, meta, []
+
+
+def load_recording(path, **csv_options):
+    """A bag or a TSO CSV as ``(t, signals, meta, notes)``."""
+    path = Path(path)
+    if path.suffix.lower() == '.csv':
+        return load_csv(path, **csv_options)
+    return load_bag(path)
+
+
+def import_csv(path, out, **csv_options):
+    """
+    Convert a TSO CSV file to a bag at ``out`` (the file's own sample times), with a
+    ``run/metadata`` record holding the test, capacity and the event times found.
+    """
+    import json
+
+    from ..bag import cdr
+    from ..bag.writer import BagWriter
+    from ..topics import (BOOL, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER,
+                          RUN_METADATA, absolute, qos_profile)
+    t, signals, meta, _notes = load_csv(path, **csv_options)
+    stamps = np.rint((t - t[0]) * 1e9).astype(np.int64)
+    topics = [(FREQUENCY, 'frequency'), (POWER, 'power_mw'), (GV_POSITION, 'gv_position'),
+              (PERF_UP, 'performance_up'), (PERF_DOWN, 'performance_down')]
+    with BagWriter(out) as bag:
+        name = absolute(RUN_METADATA.name)
+        bag.add_topic(name, RUN_METADATA.msgtype, qos_profile(RUN_METADATA))
+        bag.write(name, 0, cdr.encode_string(json.dumps(meta)))
+        for topic, key in topics:
+            if key not in signals:
+                continue
+            name = absolute(topic.name)
+            bag.add_topic(name, topic.msgtype, qos_profile(topic))
+            batch = (cdr.bool_batch if topic.msgtype == BOOL else cdr.float64_batch)(
+                signals[key])
+            for stamp, row in zip(stamps, batch):
+                bag.write(name, int(stamp), row.tobytes())
+    return Path(out)

@@ -1,0 +1,105 @@
+"""
+Result records: one row per checked quantity, one record per test.
+
+JSON shape (``TestResult.to_dict``)::
+
+    {"test", "product", "direction", "edition", "operating_point", "capacity_mw",
+     "evaluable", "notes", "results": [{"requirement", "quantity", "value", "limit", "unit",
+     "passed", "margin"}], "sine": [...], "reduction": {...}}
+
+``limit`` is a number (a bound; which side is told by the requirement) or ``[low, high]``.
+``margin`` is signed and normalised (positive passes): for a bound, the distance to it divided
+by ``|dP_theo|`` or by the limit itself; for a margin requirement, the reported margin.
+``passed`` is None where a row is informational or could not be evaluated.
+"""
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Result:
+    requirement: str
+    quantity: str
+    value: float
+    limit: object
+    unit: str
+    passed: object  # True, False or None (informational / not evaluable)
+    margin: object = None
+    note: str = ''
+
+    def to_dict(self):
+        out = {'requirement': self.requirement, 'quantity': self.quantity,
+               'value': _num(self.value), 'limit': _num(self.limit), 'unit': self.unit,
+               'passed': self.passed, 'margin': _num(self.margin)}
+        if self.note:
+            out['note'] = self.note
+        return out
+
+
+def _num(x):
+    if isinstance(x, (list, tuple)):
+        return [_num(v) for v in x]
+    if x is None:
+        return None
+    if isinstance(x, complex):
+        return [_num(x.real), _num(x.imag)]
+    try:
+        value = float(x)
+    except (TypeError, ValueError):
+        return x
+    return round(value, 6) if value == value else None
+
+
+@dataclass
+class TestResult:
+    __test__ = False
+
+    test: str
+    product: str
+    direction: str
+    edition: str
+    operating_point: dict
+    capacity_mw: float
+    results: list = field(default_factory=list)
+    sine: list = field(default_factory=list)
+    reduction: dict = field(default_factory=dict)
+    evaluable: bool = True
+    notes: list = field(default_factory=list)
+    source: str = ''
+    info: dict = field(default_factory=dict, repr=False)  # plot data, not in the JSON
+
+    @property
+    def passed(self):
+        flags = [r.passed for r in self.results if r.passed is not None]
+        return self.evaluable and bool(flags) and all(flags)
+
+    def to_dict(self):
+        out = {'test': self.test, 'product': self.product, 'direction': self.direction,
+               'edition': self.edition, 'operating_point': self.operating_point,
+               'capacity_mw': _num(self.capacity_mw), 'evaluable': self.evaluable,
+               'passed': self.passed, 'notes': list(self.notes),
+               'results': [r.to_dict() for r in self.results]}
+        if self.sine:
+            out['sine'] = [{k: _num(v) for k, v in row.items()} for row in self.sine]
+        if self.reduction:
+            out['reduction'] = {k: _num(v) for k, v in self.reduction.items()}
+        if self.source:
+            out['source'] = self.source
+        return out
+
+
+def bounded(requirement, quantity, value, low, high, unit, scale):
+    """A row checking ``low <= value <= high``; margin in units of ``scale``."""
+    passed = bool(low <= value <= high)
+    margin = min(value - low, high - value) / scale if scale else None
+    return Result(requirement, quantity, value, [low, high], unit, passed, margin)
+
+
+def at_least(requirement, quantity, value, limit, unit, scale):
+    return Result(requirement, quantity, value, limit, unit, bool(value >= limit),
+                  (value - limit) / scale if scale else None)
+
+
+def at_most(requirement, quantity, value, limit, unit, scale):
+    return Result(requirement, quantity, value, limit, unit, bool(value <= limit),
+                  (limit - value) / scale if scale else None)

@@ -1,0 +1,169 @@
+"""
+Score a recorded run: from sampled signals and the run's metadata to a :class:`TestResult`.
+
+One entry point for live runs, bags and imported field measurements: ``score_run`` for step,
+ramp and replay tests and for one sine period, ``score_sine_group`` for a product's set of
+sine periods (one ``F(jw)``).
+"""
+
+import numpy as np
+
+from ..signals.editions import load_edition
+from .ramp import score_fcr_d_ramp
+from .results import Result, TestResult, bounded
+from .settings import EvaluationSettings
+from .series import NotEvaluable, check_series
+from .sine import score_sine_set, sine_period
+from .steady import score_fcr_n_step
+
+
+def _k_min(edition_data, product):
+    key = 'fcr-n' if product == 'fcr-n' else 'fcr-d'
+    return edition_data['limits']['reduction'][key]['min']
+
+
+def _base(meta, edition):
+    return TestResult(test=meta.get('test', '?'), product=meta.get('product', ''),
+                      direction=meta.get('direction', ''), edition=str(edition),
+                      operating_point=meta.get('operating_point') or {},
+                      capacity_mw=meta.get('capacity_mw'), source=meta.get('source', ''))
+
+
+def score_run(t, signals, meta, settings=None, edition=None):
+    """
+    Score one run.
+
+    Parameters
+    ----------
+    t : array
+        Time (s).
+    signals : dict
+        ``frequency`` (Hz) and ``power_mw`` (MW); optionally ``performance_up`` /
+        ``performance_down`` (bool) for Requirement 13.
+    meta : dict
+        The run's metadata (``kind``, ``product``, ``direction``, ``capacity_mw``, ``events``,
+        ``edition``...), as written to ``run/metadata``.
+    settings : EvaluationSettings
+    edition : str
+        Overrides the edition in ``meta``.
+
+    Returns
+    -------
+    TestResult (``evaluable`` False, with the reason in ``notes``, when the data cannot
+    answer).
+    """
+    settings = settings or EvaluationSettings()
+    edition = str(edition or meta.get('edition') or '2025')
+    data = load_edition(edition)
+    result = _base(meta, edition)
+    try:
+        t, f, p = check_series(t, signals.get('frequency'), signals.get('power_mw'),
+                               names=('frequency', 'power'))
+        _score_into(result, t, f, p, signals, meta, settings, data)
+    except NotEvaluable as exc:
+        result.evaluable = False
+        result.notes.append(str(exc))
+    return result
+
+
+def _capacity(meta):
+    capacity = meta.get('capacity_mw')
+    if capacity is None or not np.isfinite(capacity) or capacity <= 0:
+        raise NotEvaluable(f'capacity_mw: {capacity!r}, expected dP_theo > 0 MW '
+                           '(give --capacity for field data)')
+    return float(capacity)
+
+
+def _score_into(result, t, f, p, signals, meta, settings, data):
+    kind = meta.get('kind')
+    limits = data['limits']
+    events = meta.get('events') or {}
+    if kind == 'step':
+        capacity = _capacity(meta)
+        windows = {k: tuple(v) for k, v in events['windows'].items()}
+        rows, levels = score_fcr_n_step(t, p, windows, capacity, limits['fcr_n_step'], settings)
+        result.results += rows
+        from .reduction import largest_factor
+        k_min = _k_min(data, 'fcr-n')
+        k_ss = largest_factor(lambda k: all(r.passed for r in score_fcr_n_step(
+            t, p, windows, capacity, limits['fcr_n_step'], settings, k)[0]), k_min,
+            step=settings.reduction_step)
+        result.reduction = {'k_red_ss': k_ss}
+        result.info = {'levels': levels, 'windows': windows}
+    elif kind == 'ramp':
+        capacity = _capacity(meta)
+        direction = meta.get('direction')
+        modes = signals.get(f'performance_{direction}')
+        op = meta.get('operating_point') or {}
+        rows, info = score_fcr_d_ramp(
+            t, f, p, events['ramps'], direction, capacity, limits, settings,
+            fcr_n_capacity_mw=meta.get('fcr_n_capacity_mw') or 0.0, modes=modes,
+            mode_shift_enabled=op.get('mode_shift', True), k_min=_k_min(data, 'fcr-d'))
+        result.results += rows
+        result.reduction = {'k_red_ss': info['k_red_ss'], 'k_red_dyn': info['k_red_dyn']}
+        result.info = info
+    elif kind == 'sine':
+        capacity = _capacity(meta)
+        period = float(meta.get('period_s') or 0)
+        start = events.get('stationary_start_s')
+        if start is None:
+            stationary = events.get('stationary_periods', 5)
+            start = max(t[0], t[-1] + (t[1] - t[0]) - stationary * period)
+        row = sine_period(t, f, p, period, start, result.product, capacity, settings.t_fme_s)
+        result.sine = [row]
+        lin = limits['linearity']['max_ratio']
+        r = bounded('10', 'linearity', row['linearity'], 0.0, lin, '', lin)
+        r.passed = bool(row['linearity'] < lin)
+        result.results.append(r)
+        result.info = {'stationary_start_s': start}
+    elif kind == 'replay':
+        flow = signals.get('flow')
+        result.results.append(Result('normal-operation', 'power_std_mw', float(np.std(p)),
+                                     None, 'MW', None))
+        if flow is not None:
+            result.results.append(Result('normal-operation', 'flow_std_pu',
+                                         float(np.std(flow)), None, 'pu', None))
+        gv = signals.get('gv_position')
+        if gv is not None:
+            result.results.append(Result('normal-operation', 'gv_travel_pu',
+                                         float(np.sum(np.abs(np.diff(gv)))), None, 'pu', None))
+        result.info = {}
+    else:
+        raise NotEvaluable(f'test kind {kind!r}: expected step, ramp, sine or replay')
+
+
+def score_sine_group(items, settings=None, edition=None):
+    """
+    Score a product's sine-test set into one result with ``F(jw)``.
+
+    ``items``: list of ``(t, signals, meta)``, one per period, all of one product.
+    """
+    settings = settings or EvaluationSettings()
+    if not items:
+        raise ValueError('sine group: no periods given')
+    meta0 = items[0][2]
+    edition = str(edition or meta0.get('edition') or '2025')
+    data = load_edition(edition)
+    product = meta0.get('product')
+    result = _base(dict(meta0, test=f'{product}-sine'), edition)
+    rows = []
+    for t, signals, meta in items:
+        if meta.get('product') != product:
+            raise ValueError(f'sine group: mixes {product} and {meta.get("product")}')
+        single = score_run(t, signals, meta, settings, edition)
+        if not single.evaluable:
+            result.notes += [f'{meta.get("period_s")} s: {n}' for n in single.notes]
+            continue
+        rows += single.sine
+    rows.sort(key=lambda r: r['period_s'])
+    result.sine = rows
+    try:
+        res, info = score_sine_set(rows, product, data['limits'], data['power_system'],
+                                   settings, _k_min(data, product))
+        result.results += res
+        result.reduction = {'k_red_dyn': info['k_red_dyn']}
+        result.info = info
+    except NotEvaluable as exc:
+        result.evaluable = False
+        result.notes.append(str(exc))
+    return result

@@ -1,0 +1,37 @@
+"""
+Evaluation choices the TSO documents leave open, as settings with documented defaults.
+
+``steady_state_window_s``: each ``P_ss`` is the mean power over the last 60 s of its hold (as
+public evaluators do). ``baseline_window_s``: the pre-event baseline of an activation (ramp 1,
+ramp 5) is the mean power over the 10 s before the ramp starts (the steady-state power before
+the event, usable for measured data as well). ``t_fme_s``: the FME time constant multiplied
+into ``F(jw)`` when the test signal bypasses the frequency measurement (the simulator injects
+it directly: default 1 s as the TSOs prescribe; the study used 0). ``nyquist_points``: the
+Nyquist curve is interpolated between tested periods on a log-spaced frequency grid,
+log-magnitude and unwrapped phase linear in log frequency. ``drop_back_tolerance``: after
+7.5 s the activated power may dip below ``dP_7.5s`` by this fraction of ``dP_theo`` (small,
+well-damped oscillations). ``retention_settle_s`` / ``retention_min_fraction``: Requirement
+12, the activation at the end of the ramp-3 hold (its ``P_ss,3`` window) must be at least
+this fraction of the highest 10 s mean reached in the hold from ``retention_settle_s`` after
+the ramp (a response that decays fails; one still rising passes). ``reduction_step``: resolution of the reduction-factor search.
+"""
+
+from dataclasses import asdict, dataclass, replace
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    steady_state_window_s: float = 60.0
+    baseline_window_s: float = 10.0
+    t_fme_s: float = 1.0
+    nyquist_points: int = 2000
+    drop_back_tolerance: float = 0.01
+    retention_settle_s: float = 60.0
+    retention_min_fraction: float = 0.95
+    reduction_step: float = 0.001
+
+    def with_(self, **changes):
+        return replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def to_dict(self):
+        return asdict(self)

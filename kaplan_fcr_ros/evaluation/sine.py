@@ -1,0 +1,154 @@
+"""
+Sine tests (docs/requirements.md, "Sine tests"): the sine fit, the normalised response
+``F(jw)``, Requirement 8 (stability margin on an interpolated Nyquist curve), 9 (disturbance
+suppression, performance margin) and 10 (linearity).
+
+``F(jw) = (A_P / A_f) * (df_X / |dP_theo|) * exp(j phase)``, phase of power against the
+frequency control error ``e = f_ref - f`` (negative when power lags). If the test signal
+bypasses the FME, ``F`` is multiplied by ``1/(T_FME s + 1)``.
+Power system model: ``G(jw) = (dP_X/df_X)(f0/S_n) / (2 H jw + K_f f0)``.
+"""
+
+import numpy as np
+
+from .reduction import largest_factor
+from .results import Result, at_least, at_most
+from .series import NotEvaluable
+
+FULL_BAND = {'fcr-n': 0.1, 'fcr-d-up': 0.4, 'fcr-d-down': 0.4}
+
+
+def fit_sine(t, y, period_s):
+    """
+    Least-squares fit ``y = c + A sin(w t + phi)`` with the known period.
+
+    Returns ``(A, phi, c, fitted)``.
+    """
+    w = 2.0 * np.pi / period_s
+    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+    (a, b, c), *_ = np.linalg.lstsq(basis, y, rcond=None)
+    return float(np.hypot(a, b)), float(np.arctan2(b, a)), float(c), basis @ np.array([a, b, c])
+
+
+def _wrap(angle):
+    """Wrap a phase (rad) into (-3 pi / 2, pi / 2]: lags continue past -180 degrees."""
+    return (angle - np.pi / 2) % (-2 * np.pi) + np.pi / 2
+
+
+def sine_period(t, f, p, period_s, start_s, product, capacity_mw, t_fme_s=0.0):
+    """
+    Fit one sine-test period file over its stationary part (``t >= start_s``).
+
+    Returns a dict: ``period_s``, ``amplitude_mw``, ``amplitude_hz``, ``phase_deg``,
+    ``gain_normalized``, ``F`` (complex, FME-corrected), ``linearity``, ``periods_fitted``.
+    """
+    mask = t >= start_s - 1e-9
+    fitted_periods = (t[mask][-1] - t[mask][0] + (t[1] - t[0])) / period_s if mask.any() else 0
+    if fitted_periods < 2.0 - 1e-6:
+        raise NotEvaluable(f'sine {period_s:g} s: {fitted_periods:.2f} stationary periods, '
+                           'expected at least 2')
+    tt, ff, pp = t[mask], f[mask], p[mask]
+    a_f, phi_f, _cf, _ = fit_sine(tt, ff, period_s)
+    a_p, phi_p, _cp, p_est = fit_sine(tt, pp, period_s)
+    if a_f < 1e-4:
+        raise NotEvaluable(f'sine {period_s:g} s: frequency amplitude {a_f * 1000:.2f} mHz, '
+                           'expected a sine test signal')
+    phase = _wrap(phi_p - (phi_f + np.pi))  # against e = f_ref - f
+    gain = a_p / a_f * FULL_BAND[product] / abs(capacity_mw)
+    w = 2 * np.pi / period_s
+    F = gain * np.exp(1j * phase) / (1 + 1j * w * t_fme_s)
+    residual = np.sqrt(np.sum((pp - p_est) ** 2))
+    spread = np.sqrt(np.sum((p_est - p_est.mean()) ** 2))
+    return {'period_s': float(period_s), 'amplitude_mw': a_p, 'amplitude_hz': a_f,
+            'phase_deg': float(np.degrees(np.angle(F))), 'gain_normalized': float(abs(F)),
+            'F': complex(F), 'linearity': float(residual / spread) if spread > 0 else np.inf,
+            'periods_fitted': float(fitted_periods)}
+
+
+def power_system(case, w):
+    """``G(jw)`` of a power-system case dict (dP_mw, df_hz, S_n_mw, H_s) and f0, K_f."""
+    return (case['dP_mw'] / case['df_hz']) * (case['f0_hz'] / case['S_n_mw']) / (
+        2 * case['H_s'] * 1j * w + case['k_f_pu_hz'] * case['f0_hz'])
+
+
+def interpolate_response(periods, responses, points):
+    """
+    ``F`` on a log-spaced frequency grid between the tested periods: log-magnitude and
+    unwrapped phase linear in log frequency. Returns ``(w, F)``.
+    """
+    w_tested = 2 * np.pi / np.asarray(periods, dtype=float)
+    order = np.argsort(w_tested)
+    w_tested = w_tested[order]
+    resp = np.asarray(responses)[order]
+    w = np.logspace(np.log10(w_tested[0]), np.log10(w_tested[-1]), points)
+    log_mag = np.interp(np.log(w), np.log(w_tested), np.log(np.abs(resp)))
+    phase = np.interp(np.log(w), np.log(w_tested), np.unwrap(np.angle(resp)))
+    return w, np.exp(log_mag) * np.exp(1j * phase)
+
+
+def _cases(power, product):
+    key = 'fcr-n' if product == 'fcr-n' else 'fcr-d'
+    cases = power['cases'][key]
+    extra = {'f0_hz': power['f0_hz'], 'k_f_pu_hz': power['k_f_pu_hz']}
+    return dict(cases['stability'], **extra), dict(cases['performance'], **extra)
+
+
+def stability(w, F, case):
+    """``(margin R = min|1 + G0|, right_of_minus_one, G0)`` for ``G0 = F G``."""
+    g0 = F * power_system(case, w)
+    margin = float(np.min(np.abs(1 + g0)))
+    crossings = np.flatnonzero(np.diff(np.sign(g0.imag)) != 0)
+    left = [g0.real[i] for i in crossings if g0.real[i] < -1]
+    return margin, not left, g0
+
+
+def performance(w, F, case, limits, k_red=1.0):
+    """``(margin, worst period, curve)`` of ``0.95 |G/(1 + F G / k)| < |1/D|``."""
+    g = power_system(case, w)
+    gc = g / (1 + (F / k_red) * g)
+    inv_d = np.abs(1 + 1j * w * limits['disturbance_time_constant_s'])
+    margins = (inv_d - limits['factor'] * np.abs(gc)) / inv_d
+    i = int(np.argmin(margins))
+    return float(margins[i]), float(2 * np.pi / w[i]), {'abs_gc': np.abs(gc), 'inv_d': inv_d}
+
+
+def score_sine_set(rows, product, limits, power, settings, k_min):
+    """
+    Requirements 8, 9 and 10 from fitted periods (``sine_period`` dicts of one product).
+
+    Returns ``(results, info)``; ``info`` holds the interpolated curves and ``k_red_dyn``.
+    """
+    if len(rows) < 2:
+        raise NotEvaluable(f'sine tests of {product}: {len(rows)} period(s), expected at least '
+                           '2 to build a Nyquist curve')
+    periods = [r['period_s'] for r in rows]
+    w, F = interpolate_response(periods, [r['F'] for r in rows], settings.nyquist_points)
+    stab_case, perf_case = _cases(power, product)
+    stab = limits['stability']
+    margin, right, g0 = stability(w, F, stab_case)
+    results = []
+    row = Result('8', 'stability_margin', margin, stab['margin'], '',
+                 bool(margin >= stab['margin_reduced'] and right),
+                 (margin - stab['margin']) / stab['margin'])
+    if not right:
+        row.note = 'Nyquist curve passes left of -1'
+    elif stab['margin_reduced'] <= margin < stab['margin']:
+        row.note = f'accepted with reduced margin (>= {stab["margin_reduced"]})'
+    results.append(row)
+    perf_limits = limits['performance']
+    p_margin, worst, curves = performance(w, F, perf_case, perf_limits)
+    results.append(Result('9', 'performance_margin', p_margin, 0.0, '', bool(p_margin > 0),
+                          p_margin))
+    results.append(Result('9', 'performance_worst_period_s', worst, None, 's', None))
+    worst_lin = max(r['linearity'] for r in rows)
+    worst_lin_period = rows[int(np.argmax([r['linearity'] for r in rows]))]['period_s']
+    lin = at_most('10', 'linearity', worst_lin, limits['linearity']['max_ratio'], '',
+                  limits['linearity']['max_ratio'])
+    lin.passed = bool(worst_lin < limits['linearity']['max_ratio'])
+    lin.note = f'worst at {worst_lin_period:g} s'
+    results.append(lin)
+    k_dyn = largest_factor(lambda k: performance(w, F, perf_case, perf_limits, k)[0] > 0,
+                           k_min, step=settings.reduction_step * 5)
+    info = {'w': w, 'F': F, 'G0': g0, 'k_red_dyn': k_dyn, 'performance': curves,
+            'stability_margin': margin}
+    return results, info

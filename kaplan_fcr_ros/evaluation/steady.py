@@ -1,0 +1,53 @@
+"""
+Requirement 1 for the FCR-N step sequence (docs/requirements.md, "FCR-N step sequence").
+
+``dP_ss,1 = P_ss,1 - (P_ss,0 + P_ss,3)/2``, ``dP_ss,2 = P_ss,2 - (P_ss,0 + P_ss,3)/2``; up:
+``lo <= (dP_ss,1 - |dP_theo|)/|dP_theo| <= hi``, down: ``lo <= (dP_ss,2 + |dP_theo|)/|dP_theo|
+<= hi`` with the edition's limits. Each ``P_ss`` is the mean over the last
+``steady_state_window_s`` of its hold.
+"""
+
+from .results import bounded
+from .series import window_mean
+
+
+def steady_levels(t, p, windows, length_s):
+    """``P_ss`` of each hold label (mean over the last ``length_s`` of the hold)."""
+    return {label: window_mean(t, p, end, length_s) for label, (_start, end, *_f) in
+            windows.items() if label.startswith('P_ss')}
+
+
+def score_fcr_n_step(t, p, windows, capacity_mw, limits, settings, k_red=1.0):
+    """
+    Requirement 1 rows for an FCR-N step test.
+
+    Parameters
+    ----------
+    t, p : arrays
+        Time (s) and power (MW).
+    windows : dict
+        Hold label -> ``(start_s, end_s, f_hz)``, labels ``P_ss0`` .. ``P_ss3``.
+    capacity_mw : float
+        ``|dP_theo|``.
+    limits : dict
+        Edition ``limits.fcr_n_step`` (``up``, ``down``: ``[lo, hi]``).
+    k_red : float
+        Reduction factor applied to ``dP_theo``.
+
+    Returns
+    -------
+    rows : list of Result
+    levels : dict of the ``P_ss`` values (MW)
+    """
+    levels = steady_levels(t, p, windows, settings.steady_state_window_s)
+    base = (levels['P_ss0'] + levels['P_ss3']) / 2.0
+    d = abs(capacity_mw) * k_red
+    up = levels['P_ss1'] - base
+    down = levels['P_ss2'] - base
+    lo_u, hi_u = limits['up']
+    lo_d, hi_d = limits['down']
+    rows = [
+        bounded('1', 'dP_ss_up', up, d * (1 + lo_u), d * (1 + hi_u), 'MW', d),
+        bounded('1', 'dP_ss_down', down, d * (lo_d - 1), d * (hi_d - 1), 'MW', d),
+    ]
+    return rows, dict(levels, dP_ss_up=up, dP_ss_down=down)

@@ -1,0 +1,171 @@
+"""Report figures (matplotlib, Agg): time series with evaluation points, Bode, Nyquist and
+disturbance suppression. Every function returns a Figure; the caller saves it."""
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..evaluation.sine import power_system  # noqa: E402
+
+
+def _series(ax, t, f, p, title):
+    ax.plot(t, p, color='tab:blue', lw=1.0, label='power')
+    ax.set_ylabel('power (MW)', color='tab:blue')
+    ax.set_xlabel('time (s)')
+    ax.grid(alpha=0.3)
+    twin = ax.twinx()
+    twin.plot(t, f, color='tab:red', lw=0.8, alpha=0.7, label='frequency')
+    twin.set_ylabel('frequency (Hz)', color='tab:red')
+    ax.set_title(title, fontsize=10)
+    return twin
+
+
+def _windows(ax, windows):
+    for label, (start, end, level) in windows.items():
+        ax.axvspan(start, end, color='tab:green', alpha=0.15)
+        ax.hlines(level, start, end, color='tab:green', lw=2)
+        ax.annotate(label.replace('P_ss', 'P_ss,'), (end, level), fontsize=7,
+                    xytext=(2, 4), textcoords='offset points')
+
+
+def step_figure(t, f, p, score):
+    fig, ax = plt.subplots(figsize=(10, 3.6))
+    _series(ax, t, f, p, f'{score.test} at Y0 = {score.operating_point.get("load_gv")}')
+    levels = score.info.get('levels', {})
+    windows = {k: (v[1] - 60.0, v[1], levels[k]) for k, v in score.info.get('windows', {}).items()
+               if k in levels}
+    _windows(ax, windows)
+    fig.tight_layout()
+    return fig
+
+
+def ramp_figure(t, f, p, score):
+    info = score.info
+    sign = 1.0 if info.get('direction') == 'up' else -1.0
+    fig = plt.figure(figsize=(10, 7))
+    grid = fig.add_gridspec(2, 2, height_ratios=[1, 1])
+    ax = fig.add_subplot(grid[0, :])
+    _series(ax, t, f, p, f'{score.test} at Y0 = {score.operating_point.get("load_gv")}, '
+                         f'FCR-D droop {score.operating_point.get("fcr_d_droop")}')
+    _windows(ax, info.get('windows', {}))
+    # Deactivation (Requirement 4).
+    ax4 = fig.add_subplot(grid[1, 0])
+    t1, tn = info['t_deactivation'], info['t_nadir']
+    m = (t >= t1 - 5) & (t <= tn + 45)
+    dp = sign * (p - info['baseline_deactivation'])
+    ax4.plot(t[m], dp[m], lw=1.0, label='activated power dP')
+    ax4.axhline(info['overshoot_level'], color='gray', ls='--', lw=0.8,
+                label='min(|dP_nadir|, 0.5 dP_theo)')
+    ax4.plot([tn], [info['dP_nadir']], 'o', color='tab:orange', label='nadir (t1 + 4.4 s)')
+    area = (t >= tn) & (t <= info['t_overshoot_peak'])
+    ax4.fill_between(t[area], info['overshoot_level'], dp[area],
+                     where=dp[area] > info['overshoot_level'], color='tab:red', alpha=0.3,
+                     label=f'E_overshoot = {info["E_overshoot"]:.1f} MWs')
+    ax4.set_xlabel('time (s)')
+    ax4.set_ylabel('dP (MW)')
+    ax4.set_title('Deactivation, Requirement 4', fontsize=9)
+    ax4.legend(fontsize=7)
+    ax4.grid(alpha=0.3)
+    # Activation (Requirements 2, 3).
+    ax2 = fig.add_subplot(grid[1, 1])
+    t0 = info['t_activation']
+    m = (t >= t0 - 3) & (t <= t0 + 20)
+    dp = sign * (p - info['baseline_activation'])
+    ax2.plot(t[m], dp[m], lw=1.0, label='activated power dP')
+    fill = (t >= t0) & (t <= t0 + 7.5)
+    ax2.fill_between(t[fill], 0, dp[fill], alpha=0.2, label=f'E_7.5s = {info["E_7_5s"]:.1f} MWs')
+    ax2.axvline(t0 + 7.5, color='tab:orange', ls='--', lw=0.8)
+    ax2.plot([t0 + 7.5], [info['dP_7_5s']], 'o', color='tab:orange',
+             label=f'dP_7.5s = {info["dP_7_5s"]:.2f} MW')
+    ax2.axhline(0.86 * score.capacity_mw, color='gray', ls=':', lw=0.8,
+                label='0.86 dP_theo')
+    ax2.set_xlabel('time (s)')
+    ax2.set_ylabel('dP (MW)')
+    ax2.set_title('Activation, Requirements 2 and 3', fontsize=9)
+    ax2.legend(fontsize=7)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def bode_figure(groups):
+    fig, (am, ph) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    for g in groups:
+        periods = np.array([r['period_s'] for r in g.sine])
+        gains = np.array([r['gain_normalized'] for r in g.sine])
+        phases = np.array([r['phase_deg'] for r in g.sine])
+        w = 2 * np.pi / periods
+        am.loglog(w, gains, 'o', label=g.product)
+        ph.semilogx(w, phases, 'o', label=g.product)
+        if 'w' in g.info:
+            am.loglog(g.info['w'], np.abs(g.info['F']), lw=0.8)
+            ph.semilogx(g.info['w'], np.degrees(np.unwrap(np.angle(g.info['F']))), lw=0.8)
+    am.set_ylabel('|F(jw)| (normalised)')
+    ph.set_ylabel('phase of F (deg)')
+    ph.set_xlabel('angular frequency w (rad/s)')
+    am.set_title('Normalised FCR response F(jw)', fontsize=10)
+    for ax in (am, ph):
+        ax.grid(alpha=0.3, which='both')
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def nyquist_figure(groups, limits):
+    fig, ax = plt.subplots(figsize=(6, 6))
+    circle = np.linspace(0, 2 * np.pi, 400)
+    for radius, style in ((limits['margin'], '-'), (limits['margin_reduced'], '--')):
+        ax.plot(-1 + radius * np.cos(circle), radius * np.sin(circle), style, color='tab:red',
+                lw=0.9, label=f'|1 + G0| = {radius}')
+    for g in groups:
+        if 'G0' in g.info:
+            g0 = g.info['G0']
+            ax.plot(g0.real, g0.imag, lw=1.2,
+                    label=f'{g.product}: R = {g.info["stability_margin"]:.3f}')
+    ax.plot([-1], [0], 'x', color='k')
+    ax.axhline(0, color='gray', lw=0.5)
+    ax.axvline(0, color='gray', lw=0.5)
+    ax.set_xlim(-2.5, 1.5)
+    ax.set_ylim(-2.5, 1.5)
+    ax.set_aspect('equal')
+    ax.set_xlabel('Re G0(jw)')
+    ax.set_ylabel('Im G0(jw)')
+    ax.set_title('Nyquist curve of G0 = F G (stability case), Requirement 8', fontsize=10)
+    ax.legend(fontsize=7, loc='lower right')
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def disturbance_figure(groups, perf_limits):
+    fig, ax = plt.subplots(figsize=(7, 4))
+    drawn = False
+    for g in groups:
+        if 'performance' not in g.info:
+            continue
+        w = g.info['w']
+        curves = g.info['performance']
+        if not drawn:
+            ax.loglog(w, curves['inv_d'], 'k--', lw=1, label='|1/D(jw)|, D = 1/(70 s + 1)')
+            drawn = True
+        ax.loglog(w, perf_limits['factor'] * curves['abs_gc'], lw=1.2,
+                  label=f'{g.product}: 0.95 |G/(1 + F G)|')
+    ax.set_xlabel('angular frequency w (rad/s)')
+    ax.set_ylabel('magnitude (pu)')
+    ax.set_title('Disturbance suppression (performance case), Requirement 9', fontsize=10)
+    ax.grid(alpha=0.3, which='both')
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path):
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+__all__ = ['step_figure', 'ramp_figure', 'bode_figure', 'nyquist_figure',
+           'disturbance_figure', 'save', 'power_system']

@@ -1,0 +1,162 @@
+"""
+The prequalification report: one self-contained HTML page (figures embedded as PNG data) with
+the summary, a pass/fail table per test (value, limit, margin), and the figures; the PNGs are
+also written beside it for pasting into other reports.
+"""
+
+import base64
+import html
+from pathlib import Path
+
+from ..signals.editions import load_edition
+from . import plots
+
+REQUIREMENT_ORDER = ['1', '1b', '2', '3', 'drop-back', '4', '8', '9', '10', '12', '13']
+
+CSS = """
+body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px;color:#222;
+max-width:1200px}
+h1{font-size:22px}h2{font-size:18px;margin-top:32px;border-bottom:1px solid #ccc}
+h3{font-size:15px;margin-bottom:4px}
+table{border-collapse:collapse;margin:8px 0 16px 0;font-size:13px}
+th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f0f0f0}
+td.l,th.l{text-align:left}.pass{background:#d9f2d9}.fail{background:#f8d0d0}
+.na{color:#888}.meta{color:#555;font-size:13px}img{max-width:100%;border:1px solid #eee}
+"""
+
+
+def _fmt(x, digits=3):
+    if x is None:
+        return '&ndash;'
+    if isinstance(x, (list, tuple)):
+        return ' .. '.join(_fmt(v, digits) for v in x)
+    if isinstance(x, bool):
+        return 'yes' if x else 'no'
+    if isinstance(x, (int, float)):
+        return f'{x:.{digits}f}'
+    return html.escape(str(x))
+
+
+def _verdict(passed):
+    if passed is None:
+        return '<td class="na">&ndash;</td>'
+    return '<td class="pass">pass</td>' if passed else '<td class="fail">FAIL</td>'
+
+
+def _img(path):
+    data = base64.b64encode(Path(path).read_bytes()).decode('ascii')
+    return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
+
+
+def _summary_table(summary):
+    head = ''.join(f'<th>Req {r}</th>' for r in REQUIREMENT_ORDER)
+    rows = []
+    for s in summary.values():
+        cells = ''.join(_verdict(s['requirements'].get(r)) for r in REQUIREMENT_ORDER)
+        rows.append(
+            f'<tr><td class="l">{s["product"]}</td>{cells}<td>{_fmt(s["k_red_ss"])}</td>'
+            f'<td>{_fmt(s["k_red_dyn"])}</td>{_verdict(s["prequalified"])}'
+            f'<td>{_fmt(s["prequalified_capacity_mw"], 2)}</td></tr>')
+    return (f'<table><tr><th class="l">product</th>{head}<th>K_red,ss</th><th>K_red,dyn</th>'
+            '<th>prequalified</th><th>capacity (MW)</th></tr>' + ''.join(rows) + '</table>')
+
+
+def _points_table(summary):
+    rows = []
+    for s in summary.values():
+        for p in s['points']:
+            op = p['operating_point']
+            rows.append(f'<tr><td class="l">{s["product"]}</td><td class="l">{p["test"]}</td>'
+                        f'<td>{_fmt(op.get("load_gv"), 2)}</td>'
+                        f'<td>{_fmt(p["dP_theo_mw"], 2)}</td><td>{_fmt(p["k_red"])}</td>'
+                        f'<td>{_fmt(p["capacity_mw"], 2)}</td></tr>')
+    return ('<table><tr><th class="l">product</th><th class="l">test</th><th>Y0</th>'
+            '<th>dP_theo (MW)</th><th>K_red</th><th>capacity (MW)</th></tr>' + ''.join(rows) +
+            '</table>')
+
+
+def _test_table(test):
+    rows = []
+    for r in test['results']:
+        note = html.escape(r.get('note', ''))
+        rows.append(f'<tr><td class="l">{r["requirement"]}</td><td class="l">{r["quantity"]}'
+                    f'</td><td>{_fmt(r["value"])}</td><td>{_fmt(r["limit"])}</td>'
+                    f'<td class="l">{html.escape(r["unit"])}</td><td>{_fmt(r["margin"])}</td>'
+                    f'{_verdict(r["passed"])}<td class="l">{note}</td></tr>')
+    return ('<table><tr><th class="l">req</th><th class="l">quantity</th><th>value</th>'
+            '<th>limit</th><th class="l">unit</th><th>margin</th><th>verdict</th>'
+            '<th class="l">note</th></tr>' + ''.join(rows) + '</table>')
+
+
+def _sine_table(test):
+    rows = ''.join(f'<tr><td>{_fmt(r["period_s"], 0)}</td><td>{_fmt(r["amplitude_mw"])}</td>'
+                   f'<td>{_fmt(r["phase_deg"], 1)}</td><td>{_fmt(r["gain_normalized"])}</td>'
+                   f'<td>{_fmt(r["linearity"])}</td></tr>' for r in test.get('sine', []))
+    return ('<table><tr><th>period (s)</th><th>amplitude (MW)</th><th>phase (deg)</th>'
+            '<th>|F| normalised</th><th>linearity</th></tr>' + rows + '</table>')
+
+
+def write_report(document, scored, sine_groups, out):
+    """Write ``out/report.html`` and ``out/report/*.png``; returns the HTML path."""
+    out = Path(out)
+    figures = out / 'report'
+    figures.mkdir(parents=True, exist_ok=True)
+    limits = load_edition(document['edition'])['limits']
+    images = {}
+    for entry, request, result, score in scored:
+        if request.test.kind not in ('step', 'ramp') or not score.evaluable:
+            continue
+        t, f, p = result
+        fig = (plots.step_figure if request.test.kind == 'step' else plots.ramp_figure)(
+            t, f, p, score)
+        name = f'test_{entry["id"]}_{request.test.name}.png'
+        images[entry['id']] = plots.save(fig, figures / name)
+    sine_images = []
+    if sine_groups:
+        sine_images = [
+            plots.save(plots.bode_figure(sine_groups), figures / 'bode.png'),
+            plots.save(plots.nyquist_figure(sine_groups, limits['stability']),
+                       figures / 'nyquist.png'),
+            plots.save(plots.disturbance_figure(sine_groups, limits['performance']),
+                       figures / 'disturbance.png'),
+        ]
+    unit = document['unit']['unit']
+    settings = document['settings']
+    parts = [
+        f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>FCR prequalification: '
+        f'{html.escape(unit["name"])}</title><style>{CSS}</style></head><body>',
+        f'<h1>FCR prequalification report: {html.escape(unit["name"])}</h1>',
+        f'<p class="meta">Programme <b>{html.escape(document["programme"])}</b>, requirements '
+        f'edition <b>{document["edition"]}</b>, {unit["rated_power_mw"]:g} MW at '
+        f'{unit["head_m"]:g} m head (unit file {html.escape(document["unit_source"])}). '
+        f'T_FME = {settings["t_fme_s"]:g} s; P_ss over the last '
+        f'{settings["steady_state_window_s"]:g} s of each hold. Simulated in '
+        f'{document["timing_s"]["simulation"]:.0f} s, {document["timing_s"]["total"]:.0f} s in '
+        f'all.</p>',
+        '<h2>Summary</h2>', _summary_table(document['summary']),
+        '<h3>Capacity per tested operating point</h3>', _points_table(document['summary']),
+    ]
+    if sine_images:
+        parts.append('<h2>Frequency response</h2>')
+        parts += [_img(p) for p in sine_images]
+    parts.append('<h2>Tests</h2>')
+    for test in document['tests']:
+        op = test['operating_point']
+        status = 'pass' if test['passed'] else ('not evaluable' if not test['evaluable']
+                                                 else 'FAIL')
+        parts.append(f'<h3>Test {html.escape(test["id"])}: {html.escape(test["test"])} '
+                     f'&mdash; {status}</h3>')
+        parts.append(f'<p class="meta">Y0 = {_fmt(op.get("load_gv"), 2)}, FCR-N droop '
+                     f'{_fmt(op.get("fcr_n_droop"), 4)}, FCR-D droop '
+                     f'{_fmt(op.get("fcr_d_droop"), 4)}, dP_theo = '
+                     f'{_fmt(test["capacity_mw"], 3)} MW. '
+                     + html.escape(' '.join(test.get('notes', []))) + '</p>')
+        if test.get('sine'):
+            parts.append(_sine_table(test))
+        parts.append(_test_table(test))
+        if test['id'] in images and not test.get('sine'):
+            parts.append(_img(images[test['id']]))
+    parts.append('</body></html>')
+    path = out / 'report.html'
+    path.write_text('\n'.join(parts))
+    return path
