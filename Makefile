@@ -18,7 +18,7 @@ $(STAMP): requirements.txt setup.py setup.cfg
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/kaplan-fcr run fcr-d-up-ramp --load 0.45 --droop 0.04 --out runs
+	$(BIN)/kaplan-fcr prequal
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q test

@@ -20,19 +20,26 @@ LEVEL_TOLERANCE_HZ = 0.015
 
 def _smooth(t, f, seconds=0.5):
     dt = float(np.median(np.diff(t)))
-    n = max(1, int(round(seconds / dt)))
-    if n == 1:
+    half = int(round(seconds / dt / 2))
+    if half < 1:
         return f
-    kernel = np.ones(n) / n
-    padded = np.concatenate([np.full(n // 2, f[0]), f, np.full(n - 1 - n // 2, f[-1])])
-    return np.convolve(padded, kernel, mode='valid')
+    n = 2 * half + 1  # odd, centred: no time shift on a ramp
+    padded = np.concatenate([np.full(half, f[0]), f, np.full(half, f[-1])])
+    return np.convolve(padded, np.ones(n) / n, mode='valid')
 
 
 def _crossing(t, fs, after_s, level, target):
+    """Time (interpolated between samples) at which ``fs`` passes half-way to ``target``."""
     threshold = level + 0.5 * (target - level)
     beyond = (fs - threshold) * np.sign(target - level) > 0
     idx = np.flatnonzero(beyond & (t > after_s))
-    return float(t[idx[0]]) if len(idx) else None
+    if not len(idx):
+        return None
+    i = int(idx[0])
+    if i == 0 or fs[i] == fs[i - 1]:
+        return float(t[i])
+    share = (threshold - fs[i - 1]) / (fs[i] - fs[i - 1])
+    return float(t[i - 1] + min(max(share, 0.0), 1.0) * (t[i] - t[i - 1]))
 
 
 def _check_level(t, f, start, end, expected, label, test):

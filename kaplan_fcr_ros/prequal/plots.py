@@ -6,6 +6,7 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from ..evaluation.sine import power_system  # noqa: E402
 
@@ -92,16 +93,19 @@ def ramp_figure(t, f, p, score):
 
 def bode_figure(groups):
     fig, (am, ph) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
-    for g in groups:
+    for i, g in enumerate(groups):
+        color = f'C{i}'
         periods = np.array([r['period_s'] for r in g.sine])
         gains = np.array([r['gain_normalized'] for r in g.sine])
         phases = np.array([r['phase_deg'] for r in g.sine])
         w = 2 * np.pi / periods
-        am.loglog(w, gains, 'o', label=g.product)
-        ph.semilogx(w, phases, 'o', label=g.product)
+        am.loglog(w, gains, 'o', color=color, label=f'{g.product} (tested periods)')
+        ph.semilogx(w, phases, 'o', color=color, label=g.product)
         if 'w' in g.info:
-            am.loglog(g.info['w'], np.abs(g.info['F']), lw=0.8)
-            ph.semilogx(g.info['w'], np.degrees(np.unwrap(np.angle(g.info['F']))), lw=0.8)
+            am.loglog(g.info['w'], np.abs(g.info['F']), lw=0.8, color=color,
+                      label=f'{g.product} (interpolated)')
+            ph.semilogx(g.info['w'], np.degrees(np.unwrap(np.angle(g.info['F']))), lw=0.8,
+                        color=color)
     am.set_ylabel('|F(jw)| (normalised)')
     ph.set_ylabel('phase of F (deg)')
     ph.set_xlabel('angular frequency w (rad/s)')
@@ -109,6 +113,8 @@ def bode_figure(groups):
     for ax in (am, ph):
         ax.grid(alpha=0.3, which='both')
         ax.legend(fontsize=8)
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     return fig
 
@@ -157,6 +163,7 @@ def disturbance_figure(groups, perf_limits):
     ax.set_title('Disturbance suppression (performance case), Requirement 9', fontsize=10)
     ax.grid(alpha=0.3, which='both')
     ax.legend(fontsize=7)
+    ax.xaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     return fig
 

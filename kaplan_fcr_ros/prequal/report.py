@@ -71,7 +71,7 @@ def _points_table(summary):
                         f'<td>{_fmt(p["dP_theo_mw"], 2)}</td><td>{_fmt(p["k_red"])}</td>'
                         f'<td>{_fmt(p["capacity_mw"], 2)}</td></tr>')
     return ('<table><tr><th class="l">product</th><th class="l">test</th><th>Y0</th>'
-            '<th>dP_theo (MW)</th><th>K_red</th><th>capacity (MW)</th></tr>' + ''.join(rows) +
+            '<th>dP_theo (MW)</th><th>K_red</th><th>capacity if prequalified (MW)</th></tr>' + ''.join(rows) +
             '</table>')
 
 
