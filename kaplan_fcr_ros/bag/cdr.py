@@ -73,19 +73,25 @@ def encode_clock(stamp_ns):
     return HEADER + struct.pack('<iI', stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
 
 
+def _fixed(blobs, size, name):
+    """Stack messages of one payload size; serializers may add trailing alignment padding."""
+    raw = b''.join(blobs)
+    if len(raw) == size * len(blobs):
+        return np.frombuffer(raw, dtype=np.uint8).reshape(-1, size)
+    if any(len(b) < size for b in blobs):
+        raise ValueError(f'{name} messages: expected at least {size} bytes each')
+    return np.frombuffer(b''.join(bytes(b[:size]) for b in blobs),
+                         dtype=np.uint8).reshape(-1, size)
+
+
 def decode_float64_batch(blobs):
     """Decode a list of Float64 CDR messages to a float array."""
-    raw = b''.join(blobs)
-    if len(raw) != 12 * len(blobs):
-        raise ValueError('Float64 messages: expected 12 bytes each')
-    return np.frombuffer(raw, dtype=np.uint8).reshape(-1, 12)[:, 4:].copy().view('<f8')[:, 0]
+    return _fixed(blobs, 12, 'Float64')[:, 4:].copy().view('<f8')[:, 0]
 
 
 def decode_bool_batch(blobs):
-    raw = b''.join(blobs)
-    if len(raw) != 5 * len(blobs):
-        raise ValueError('Bool messages: expected 5 bytes each')
-    return np.frombuffer(raw, dtype=np.uint8).reshape(-1, 5)[:, 4].astype(bool)
+    """Decode a list of Bool CDR messages (5 bytes, or 8 with padding) to a bool array."""
+    return _fixed(blobs, 5, 'Bool')[:, 4].astype(bool)
 
 
 def decode_string(blob):

@@ -80,7 +80,15 @@ class BagWriter:
             self._last = stamp_ns
 
     def flush(self):
-        """Push buffered data to disk and rewrite metadata.yaml (crash safety)."""
+        """
+        Close the open chunk, push it to disk and rewrite metadata.yaml (crash safety: a bag
+        cut short afterwards still holds everything written up to here).
+        """
+        if self._closed:
+            return
+        finalize = getattr(self._writer, '_Writer__finalize_chunk', None)  # mcap 1.x
+        if finalize is not None:
+            finalize()
         self._stream.flush()
         self._write_metadata()
 

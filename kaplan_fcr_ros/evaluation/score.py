@@ -10,7 +10,7 @@ import numpy as np
 
 from ..signals.editions import load_edition
 from .ramp import score_fcr_d_ramp
-from .results import Result, TestResult, bounded
+from .results import Result, TestResult, at_most
 from .settings import EvaluationSettings
 from .series import NotEvaluable, check_series
 from .sine import score_sine_set, sine_period
@@ -112,7 +112,7 @@ def _score_into(result, t, f, p, signals, meta, settings, data):
         row = sine_period(t, f, p, period, start, result.product, capacity, settings.t_fme_s)
         result.sine = [row]
         lin = limits['linearity']['max_ratio']
-        r = bounded('10', 'linearity', row['linearity'], 0.0, lin, '', lin)
+        r = at_most('10', 'linearity', row['linearity'], lin, '', lin)
         r.passed = bool(row['linearity'] < lin)
         result.results.append(r)
         result.info = {'stationary_start_s': start}

@@ -3,7 +3,8 @@ The in-process loop: injector -> governor -> plant at 100 Hz, for one lane or a 
 
 Tick ``k`` (time ``k * 10 ms``) follows the node graph's lockstep exactly
 (docs/architecture.md): the injector emits ``f_k``; the governor answers with ``Y*_k`` using
-the latest plant feedback it holds (the plant outputs of tick ``k - 1``); the plant publishes
+the latest plant feedback it holds (the plant outputs of tick ``k - 1``, none at tick 0, where
+the governor starts from its own steady state); the plant publishes
 its outputs of tick ``k`` (Moore form: from state only) and then advances with ``Y*_k``.
 Every run starts in steady state at its first frequency sample (docs/model.md, Simulation).
 
@@ -215,7 +216,7 @@ def simulate(requests, progress=True, label='simulating'):
         freq[lengths[i]:, i] = r.signal.f[-1]
     rec = {name: np.empty((steps, n)) for name in SIGNALS}
     plant.reset(governor.reset(freq[0]))
-    power_feedback = plant.power_pu()
+    power_feedback = None  # tick 0 has no plant sample before it (as in the node graph)
     bar = _Progress(steps, label, progress)
     r_f, r_u, r_up, r_dn = (rec['frequency'], rec['gv_setpoint'], rec['performance_up'],
                             rec['performance_down'])

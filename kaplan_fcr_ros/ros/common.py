@@ -1,0 +1,149 @@
+"""Shared pieces of the nodes: QoS, run parameters, signal handling and the spin loop."""
+
+import json
+import os
+import signal
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..signals.editions import DEFAULT_EDITION
+from ..topics import SIGNAL_QOS_DEPTH
+from ..unit_config import UnitConfig, parse_set
+
+RUN_STATUS = 'run/status'  # String JSON (latched): running / done / failed, from the injector
+
+
+def qos(topic):
+    """The rclpy QoS of a topic (reliable; transient local for latched topics)."""
+    if getattr(topic, 'latched', False):
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SIGNAL_QOS_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_TYPES = {str: ParameterType.PARAMETER_STRING, float: ParameterType.PARAMETER_DOUBLE,
+          bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+          list: ParameterType.PARAMETER_STRING_ARRAY}
+
+#: Run parameters shared by the injector, governor, plant and evaluator: (default, unit, text).
+RUN_PARAMETERS = {
+    'test': ('fcr-d-up-ramp', '', 'test name, e.g. fcr-n-sine:40 or replay:PATH'),
+    'load': (0.6, 'pu', 'load setpoint Y0 as GV opening'),
+    'droop': (0.04, 'pu', "the tested product's droop (0.04 = 4 %)"),
+    'fcr_n_droop': (0.0, 'pu', 'FCR-N droop beside FCR-D (0 = off)'),
+    'endurance': (False, '', 'endurance variant of the sequence'),
+    'edition': (DEFAULT_EDITION, '', 'requirements edition'),
+    'unit_file': ('', '', 'unit YAML ("" = the shipped study unit)'),
+    'unit_overrides': (['none'], '', 'KEY=VALUE overrides of unit keys ("none" = no override)'),
+    'mode': ('stepped', '', 'stepped (lockstep, sim time) or realtime'),
+}
+
+
+def declare(node, name, default, unit='', text=''):
+    """Declare a typed parameter whose descriptor carries its unit; return its value."""
+    descriptor = ParameterDescriptor(name=name, type=_TYPES[type(default)],
+                                     description=f'{text} [{unit}]' if unit else text)
+    return node.declare_parameter(name, default, descriptor).value
+
+
+def declare_run(node):
+    """Declare the run parameters on ``node``; returns them as a dict."""
+    return {name: declare(node, name, *spec) for name, spec in RUN_PARAMETERS.items()}
+
+
+def run_request(params):
+    """The :class:`~kaplan_fcr_ros.sim.runner.RunRequest` the run parameters describe."""
+    from ..sim.runner import make_request
+    unit = UnitConfig.load(params['unit_file'] or None)
+    overrides = [o for o in params['unit_overrides'] if o and o != 'none']
+    if overrides:
+        unit = unit.with_overrides(parse_set(overrides))
+    return make_request(params['test'], params['load'], params['droop'],
+                        params['fcr_n_droop'] or None, unit, params['edition'],
+                        params['endurance'])
+
+
+def run_parameters(request, mode='stepped', unit_file='', overrides=()):
+    """The run parameters (as a dict) for a request (the launcher's side of ``run_request``)."""
+    return {'test': request.test.name, 'load': float(request.op.load_gv),
+            'droop': float(request.op.fcr_n_droop if request.test.product == 'fcr-n'
+                           and request.test.kind != 'ramp' else request.op.fcr_d_droop),
+            'fcr_n_droop': float(request.op.fcr_n_droop if request.test.kind == 'ramp'
+                                 else 0.0),
+            'endurance': bool(request.endurance), 'edition': str(request.edition),
+            'unit_file': str(unit_file or ''), 'unit_overrides': list(overrides) or ['none'],
+            'mode': mode}
+
+
+def status(state, **extra):
+    return json.dumps(dict(state=state, **extra))
+
+
+class Stop:
+    """SIGINT/SIGTERM set a flag the spin loop checks (a blocked spin ignores signals)."""
+
+    def __init__(self):
+        self.requested = False
+        self.signal = None
+
+    def install(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, _frame):
+        self.requested = True
+        self.signal = signum
+
+
+def localhost_only():
+    """Limit discovery to this machine unless the user chose otherwise."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+def make_executor(context):
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def spin_node(node_factory, args=None):
+    """
+    Standalone node process: init a context, build the node, spin with timeouts until the
+    node says it is done or a signal arrives; exit code 0, or 1 when the node failed.
+    """
+    localhost_only()
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop = Stop().install()
+    code = 0
+    node = None
+    try:
+        node = node_factory(context)
+        executor = make_executor(context)
+        executor.add_node(node)
+        while context.ok() and not stop.requested and not getattr(node, 'done', False):
+            executor.spin_once(timeout_sec=0.1)
+        if stop.requested and hasattr(node, 'on_stop'):
+            node.on_stop()
+        code = 1 if getattr(node, 'failed', False) else 0
+    except ValueError as exc:
+        print(f'{getattr(node, "name", "node")}: error: {exc}', flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            if hasattr(node, 'close'):
+                node.close()
+            node.destroy_node()
+        if context.ok():
+            rclpy.shutdown(context=context)
+    return code

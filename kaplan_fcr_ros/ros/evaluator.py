@@ -1,0 +1,109 @@
+"""
+fcr_evaluator: scores the run live and publishes ``evaluator/results`` (JSON, latched).
+
+Partial results go out as requirements become determinable (at the end of each hold or
+ramp window in the run's events, and every ``partial_every_s`` of sim time); the final
+result, when the injector reports the run done, is ``score_run`` on everything received:
+the same function and data as ``kaplan-fcr score`` on the bag.
+"""
+
+import json
+
+import numpy as np
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64, String
+
+from .. import DT
+from ..evaluation.score import score_run
+from ..evaluation.settings import EvaluationSettings
+from ..topics import FLOW, FREQUENCY, PERF_DOWN, PERF_UP, POWER, RESULTS, RUN_METADATA
+from .common import LATCHED, RUN_STATUS, declare, qos, spin_node
+
+
+class FcrEvaluatorNode(Node):
+    def __init__(self, context, namespace='', parameter_overrides=None):
+        super().__init__('fcr_evaluator', namespace=namespace, context=context,
+                         parameter_overrides=parameter_overrides or [])
+        self.t_fme = declare(self, 't_fme_s', 1.0, 's', 'FME time constant for sine scoring')
+        self.partial_every_s = declare(self, 'partial_every_s', 60.0, 's',
+                                       'publish partial results this often (sim time)')
+        self.settings = EvaluationSettings(t_fme_s=self.t_fme)
+        self.data = {k: [] for k in ('frequency', 'power_mw', 'performance_up',
+                                     'performance_down', 'flow')}
+        for topic, key, kind in ((FREQUENCY, 'frequency', Float64), (POWER, 'power_mw', Float64),
+                                 (PERF_UP, 'performance_up', Bool),
+                                 (PERF_DOWN, 'performance_down', Bool),
+                                 (FLOW, 'flow', Float64)):
+            self.create_subscription(kind, topic.name, self._appender(key), qos(topic))
+        self.create_subscription(String, RUN_METADATA.name, self._on_metadata, LATCHED)
+        self.create_subscription(String, RUN_STATUS, self._on_status, LATCHED)
+        self.results_pub = self.create_publisher(String, RESULTS.name, LATCHED)
+        self.metadata = None
+        self.checkpoints = []
+        self.final = None
+
+    def _appender(self, key):
+        store = self.data[key]
+        if key == 'power_mw':
+            def append(msg):
+                store.append(msg.data)
+                self._maybe_partial(len(store))
+            return append
+        return lambda msg: store.append(msg.data)
+
+    def _on_metadata(self, msg):
+        self.metadata = json.loads(msg.data)
+        events = self.metadata.get('events', {})
+        times = []
+        for window in (events.get('windows') or {}).values():
+            times.append(window[1])
+        for ramp in events.get('ramps') or []:
+            times += [ramp['start_s'] + 7.5, ramp['hold_until_s']]
+        self.checkpoints = sorted(int(round(x / DT)) for x in times)
+
+    def _maybe_partial(self, n):
+        if self.metadata is None or self.final is not None:
+            return
+        every = max(1, int(round(self.partial_every_s / DT)))
+        due = (self.checkpoints and n >= self.checkpoints[0]) or n % every == 0
+        if not due:
+            return
+        while self.checkpoints and n >= self.checkpoints[0]:
+            self.checkpoints.pop(0)
+        self.publish(partial=True)
+
+    def _arrays(self):
+        n = min(len(self.data['frequency']), len(self.data['power_mw']))
+        signals = {}
+        for key, values in self.data.items():
+            if len(values) >= n:
+                arr = np.asarray(values[:n])
+                signals[key] = arr.astype(bool) if key.startswith('performance') else arr
+        return np.arange(n) * DT, signals
+
+    def score(self):
+        t, signals = self._arrays()
+        return score_run(t, signals, self.metadata, self.settings).to_dict()
+
+    def publish(self, partial):
+        result = self.score()
+        if partial:
+            # Rows that cannot be answered yet are simply absent: only determinable ones.
+            result = dict(result, partial=True)
+        else:
+            result = dict(result, partial=False)
+            self.final = result
+        self.results_pub.publish(String(data=json.dumps(result)))
+
+    def _on_status(self, msg):
+        state = json.loads(msg.data).get('state')
+        if state == 'done' and self.metadata is not None and self.final is None:
+            self.publish(partial=False)
+
+
+def main(args=None):
+    raise SystemExit(spin_node(lambda ctx: FcrEvaluatorNode(ctx), args))
+
+
+if __name__ == '__main__':
+    main()

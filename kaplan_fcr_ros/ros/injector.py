@@ -1,0 +1,197 @@
+"""
+fcr_injector: plays the frequency measurement equipment (FME) and owns time.
+
+Stepped mode: for tick k it publishes ``clock`` then ``fcr/frequency`` and sends tick k + 1
+only after ``plant/power`` for tick k arrived; it starts when every expected peer is matched
+and fails, naming the node and topic it waited for, when a peer stalls. Real-time mode: a
+100 Hz wall-clock timer; tick lateness is measured and written into ``run/metadata``.
+"""
+
+import json
+import time
+
+import numpy as np
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, String
+
+from .. import DT
+from ..topics import FREQUENCY, GV_SETPOINT, POWER, RUN_METADATA, absolute
+from .common import LATCHED, RUN_STATUS, declare, declare_run, qos, run_request, spin_node, \
+    status
+
+LATE_S = 0.005
+
+
+class FcrInjector(Node):
+    def __init__(self, context, namespace='', parameter_overrides=None):
+        super().__init__('fcr_injector', namespace=namespace, context=context,
+                         parameter_overrides=parameter_overrides or [])
+        self.params = declare_run(self)
+        self.watchdog_s = declare(self, 'watchdog_s', 5.0, 's',
+                                  'fail when a peer has not answered a tick for this long')
+        self.start_timeout_s = declare(self, 'start_timeout_s', 30.0, 's',
+                                       'fail when the graph is not complete after this long')
+        self.expected = declare(self, 'expected_frequency_subscribers', 3, '',
+                                'subscribers of fcr/frequency to wait for (governor, '
+                                'evaluator, recorder)')
+        self.settle_s = declare(self, 'settle_s', 0.5, 's', 'wait after the graph is complete')
+        self.request = run_request(self.params)
+        self.frequency = np.asarray(self.request.signal.f, dtype=float)
+        self.realtime = self.params['mode'] == 'realtime'
+        self.clock_pub = self.create_publisher(Clock, 'clock', qos(FREQUENCY))
+        self.freq_pub = self.create_publisher(Float64, FREQUENCY.name, qos(FREQUENCY))
+        self.meta_pub = self.create_publisher(String, RUN_METADATA.name, LATCHED)
+        self.status_pub = self.create_publisher(String, RUN_STATUS, LATCHED)
+        self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
+        self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
+        self.metadata = self.request.metadata(mode=self.params['mode'])
+        self.sent = 0
+        self.powers = 0
+        self.setpoints = 0
+        self.state = 'waiting'
+        self.done = False
+        self.failed = False
+        self.reason = ''
+        self.created = time.monotonic()
+        self.ready_since = None
+        self.last_progress = None
+        self.lateness = []
+        self.control = self.create_timer(0.1, self._supervise)
+        self.ticker = None
+
+    # -- start -------------------------------------------------------------------------
+    def _missing_peers(self):
+        ns = self.get_namespace()
+        missing = []
+        subs = self.count_subscribers(FREQUENCY.name)
+        if subs < self.expected:
+            names = sorted({i.node_name for i in
+                            self.get_subscriptions_info_by_topic(self.freq_pub.topic_name)})
+            missing.append(f'{self.expected - subs} more subscriber(s) of '
+                           f'{absolute(FREQUENCY.name, ns)} (matched: '
+                           f'{", ".join(names) or "none"})')
+        if self.count_publishers(GV_SETPOINT.name) < 1:
+            missing.append(f'a governor publishing {absolute(GV_SETPOINT.name, ns)}')
+        if self.count_subscribers(GV_SETPOINT.name) < 2:
+            missing.append(f'kaplan_plant subscribing {absolute(GV_SETPOINT.name, ns)}')
+        if self.count_publishers(POWER.name) < 1:
+            missing.append(f'kaplan_plant publishing {absolute(POWER.name, ns)}')
+        return missing
+
+    def _start(self):
+        self.meta_pub.publish(String(data=json.dumps(self.metadata)))
+        self.status_pub.publish(String(data=status('running', ticks=len(self.frequency))))
+        self.state = 'running'
+        self.started = time.monotonic()
+        self.last_progress = self.started
+        if self.realtime:
+            self.ticker = self.create_timer(DT, self._realtime_tick)
+        else:
+            self._send()
+
+    def _supervise(self):
+        now = time.monotonic()
+        if self.state == 'waiting':
+            missing = self._missing_peers()
+            if missing:
+                self.ready_since = None
+                if now - self.created > self.start_timeout_s:
+                    self._fail(f'graph incomplete after {self.start_timeout_s:g} s: waiting for '
+                               + '; '.join(missing))
+                return
+            self.ready_since = self.ready_since or now
+            if now - self.ready_since >= self.settle_s:
+                self._start()
+        elif self.state == 'running' and not self.realtime:
+            if now - self.last_progress > self.watchdog_s:
+                k = self.sent - 1
+                ns = self.get_namespace()
+                if self.setpoints < self.sent:
+                    self._fail(f'watchdog: fcr_governor did not answer tick {k} '
+                               f'({absolute(FREQUENCY.name, ns)}) on '
+                               f'{absolute(GV_SETPOINT.name, ns)} within {self.watchdog_s:g} s')
+                else:
+                    self._fail(f'watchdog: kaplan_plant did not answer tick {k} '
+                               f'({absolute(GV_SETPOINT.name, ns)}) on '
+                               f'{absolute(POWER.name, ns)} within {self.watchdog_s:g} s')
+
+    # -- ticks -------------------------------------------------------------------------
+    def _publish_tick(self, k):
+        stamp = k * 10_000_000
+        clock = Clock()
+        clock.clock.sec = stamp // 1_000_000_000
+        clock.clock.nanosec = stamp % 1_000_000_000
+        self.clock_pub.publish(clock)
+        self.freq_pub.publish(Float64(data=float(self.frequency[k])))
+
+    def _send(self):
+        self._publish_tick(self.sent)
+        self.sent += 1
+
+    def _on_setpoint(self, _msg):
+        self.setpoints += 1
+
+    def _on_power(self, _msg):
+        self.powers += 1
+        self.last_progress = time.monotonic()
+        if self.state != 'running' or self.realtime:
+            return
+        if self.powers >= len(self.frequency):
+            self._finish()
+        elif self.powers == self.sent:
+            self._send()
+
+    def _realtime_tick(self):
+        k = self.sent
+        if k >= len(self.frequency):
+            self.ticker.cancel()
+            self._finish()
+            return
+        self.lateness.append(time.monotonic() - (self.started + k * DT))
+        self._publish_tick(k)
+        self.sent += 1
+
+    # -- end ---------------------------------------------------------------------------
+    def timing(self):
+        if not self.lateness:
+            return None
+        late = np.asarray(self.lateness)
+        jitter = np.diff(late) if len(late) > 1 else np.zeros(1)
+        return {'ticks': int(len(late)), 'late_threshold_s': LATE_S,
+                'late_ticks': int(np.count_nonzero(late > LATE_S)),
+                'late_share': float(np.mean(late > LATE_S)),
+                'lateness_max_s': float(late.max()),
+                'lateness_p99_s': float(np.percentile(late, 99)),
+                'jitter_std_s': float(np.std(jitter))}
+
+    def _finish(self):
+        if self.state in ('done', 'failed'):
+            return
+        self.state = 'done'
+        elapsed = time.monotonic() - self.started
+        timing = self.timing()
+        if timing is not None:
+            self.metadata['timing'] = timing
+            self.meta_pub.publish(String(data=json.dumps(self.metadata)))
+        self.status_pub.publish(String(data=status(
+            'done', ticks=self.sent, elapsed_s=elapsed,
+            real_time_factor=self.sent * DT / elapsed if elapsed > 0 else None,
+            timing=timing)))
+        self.done = True
+
+    def _fail(self, reason):
+        self.state = 'failed'
+        self.failed = True
+        self.reason = reason
+        self.get_logger().error(reason)
+        self.status_pub.publish(String(data=status('failed', reason=reason, ticks=self.sent)))
+        self.done = True
+
+
+def main(args=None):
+    raise SystemExit(spin_node(lambda ctx: FcrInjector(ctx), args))
+
+
+if __name__ == '__main__':
+    main()
