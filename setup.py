@@ -22,6 +22,7 @@ setup(
         ('share/' + package_name + '/config/requirements', files('config/requirements/*.yaml')),
         ('share/' + package_name + '/config/programmes', files('config/programmes/*.yaml')),
         ('share/' + package_name + '/config/ros', files('config/ros/*.yaml')),
+        ('share/' + package_name + '/bags', files('bags/**/*')),
     ],
     install_requires=['setuptools'],
     zip_safe=False,
@@ -34,6 +35,11 @@ setup(
     entry_points={
         'console_scripts': [
             'kaplan-fcr = kaplan_fcr_ros.cli:main',
+            'fcr_injector = kaplan_fcr_ros.ros.injector:main',
+            'fcr_governor = kaplan_fcr_ros.ros.governor:main',
+            'kaplan_plant = kaplan_fcr_ros.ros.plant:main',
+            'fcr_evaluator = kaplan_fcr_ros.ros.evaluator:main',
+            'mcap_recorder = kaplan_fcr_ros.ros.recorder:main',
         ],
     },
 )

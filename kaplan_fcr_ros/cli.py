@@ -69,7 +69,8 @@ def _settings(args):
 
 
 def _print_result(test):
-    status = 'pass' if test['passed'] else ('not evaluable' if not test['evaluable'] else 'FAIL')
+    status = ('not evaluable' if not test['evaluable'] else 'informational'
+              if test['passed'] is None else 'pass' if test['passed'] else 'FAIL')
     print(f'{test["test"]} ({test.get("source") or test["edition"]}): {status}')
     for note in test.get('notes', []):
         print(f'  note: {note}')
@@ -191,7 +192,62 @@ def cmd_export_csv(args):
 
 
 def cmd_launch(args):
-    raise ValueError('the ROS backend is not available in this build')
+    from .ros.launcher import launch
+    from .sim.runner import make_request
+    unit = _unit(args)
+    request = make_request(args.test, args.load, args.droop, args.fcr_n_droop, unit,
+                           args.edition, args.endurance)
+    result = launch(request, mode=args.mode, layout=args.layout, governor=args.governor,
+                    namespace=args.namespace, domain_id=args.domain_id, out=args.out,
+                    bag_name='ros_' + bag_name(unit, request.test, request.op),
+                    unit_file=args.unit or '', overrides=args.set, watchdog_s=args.watchdog,
+                    start_timeout_s=args.start_timeout,
+                    t_fme_s=args.t_fme if args.t_fme is not None else 1.0)
+    status = result.status or {}
+    if status.get('real_time_factor'):
+        print(f'{request.test.name}: {status["ticks"]} ticks, {args.mode} {args.layout}, '
+              f'{status["real_time_factor"]:.1f}x real time')
+    timing = (result.metadata or {}).get('timing')
+    if timing:
+        print(f'real time: {timing["late_ticks"]} of {timing["ticks"]} ticks more than '
+              f'{timing["late_threshold_s"] * 1000:g} ms late, max lateness '
+              f'{timing["lateness_max_s"] * 1000:.1f} ms')
+    if result.results:
+        _print_result(result.results)
+        if args.json:
+            _write_json(args.json, [result.results])
+    if result.returncode:
+        print(f'kaplan-fcr: launch failed: {result.message}', file=sys.stderr)
+    print(f'bag: {result.bag}')
+    return result.returncode
+
+
+def cmd_check_governor(args):
+    from .ros.check import check_governor
+    problems, stats = check_governor(args.namespace, args.domain_id, args.timeout)
+    for key, value in stats.items():
+        print(f'{key}: {value:.4g}' if isinstance(value, float) else f'{key}: {value}')
+    if problems:
+        for problem in problems:
+            print(f'FAIL: {problem}')
+        return 1
+    print('governor conforms: one finite setpoint in [0, 1] per frequency message, '
+          'rising when frequency falls')
+    return 0
+
+
+def _add_graph_options(p):
+    p.add_argument('--mode', default='stepped', choices=('stepped', 'realtime'))
+    p.add_argument('--layout', default='single', choices=('single', 'multi'),
+                   help='all nodes in one process, or one process per node')
+    p.add_argument('--governor', default='builtin', choices=('builtin', 'external'),
+                   help='external: wait for your own governor node instead')
+    p.add_argument('--namespace', default='', help='namespace isolating this run')
+    p.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID of this run')
+    p.add_argument('--watchdog', type=float, default=5.0, metavar='S',
+                   help='fail when a peer does not answer a tick for this long (stepped)')
+    p.add_argument('--start-timeout', type=float, default=30.0, metavar='S',
+                   help='fail when the graph is not complete after this long')
 
 
 def cmd_unit_show(args):
@@ -221,6 +277,25 @@ def build_parser():
     p.add_argument('--t-fme', type=float, default=None, metavar='S',
                    help='FME time constant for sine scoring (default 1 s)')
     p.set_defaults(func=cmd_run)
+
+    p.add_argument('--backend', default='inprocess', choices=('inprocess', 'ros'),
+                   help='ros: the same as `kaplan-fcr launch`')
+    _add_graph_options(p)
+
+    p = sub.add_parser('launch', help='run one test on the ROS 2 node graph')
+    _add_test_options(p)
+    _add_graph_options(p)
+    p.add_argument('--json', metavar='FILE', help='write the final results JSON here')
+    p.add_argument('--t-fme', type=float, default=None, metavar='S')
+    p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser('check-governor',
+                       help='run a conformance sequence against the governor on the graph')
+    p.add_argument('--namespace', default='')
+    p.add_argument('--domain-id', type=int, default=None)
+    p.add_argument('--timeout', type=float, default=10.0, metavar='S',
+                   help='how long to wait for a governor to appear')
+    p.set_defaults(func=cmd_check_governor)
 
     p = sub.add_parser('score', help='score recorded runs (bags) or TSO CSV files')
     p.add_argument('paths', nargs='+', metavar='PATH',

@@ -70,8 +70,11 @@ class TestResult:
 
     @property
     def passed(self):
+        """True or False; None when nothing was checked (informational, e.g. replay)."""
         flags = [r.passed for r in self.results if r.passed is not None]
-        return self.evaluable and bool(flags) and all(flags)
+        if self.evaluable and not flags:
+            return None
+        return self.evaluable and all(flags)
 
     def to_dict(self):
         out = {'test': self.test, 'product': self.product, 'direction': self.direction,

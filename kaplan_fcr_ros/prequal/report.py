@@ -142,8 +142,8 @@ def write_report(document, scored, sine_groups, out):
     parts.append('<h2>Tests</h2>')
     for test in document['tests']:
         op = test['operating_point']
-        status = 'pass' if test['passed'] else ('not evaluable' if not test['evaluable']
-                                                 else 'FAIL')
+        status = ('not evaluable' if not test['evaluable'] else 'informational'
+                  if test['passed'] is None else 'pass' if test['passed'] else 'FAIL')
         parts.append(f'<h3>Test {html.escape(test["id"])}: {html.escape(test["test"])} '
                      f'&mdash; {status}</h3>')
         parts.append(f'<p class="meta">Y0 = {_fmt(op.get("load_gv"), 2)}, FCR-N droop '

@@ -16,7 +16,8 @@ from std_msgs.msg import Bool, Float64, String
 from .. import DT
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
-from ..topics import FLOW, FREQUENCY, PERF_DOWN, PERF_UP, POWER, RESULTS, RUN_METADATA
+from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
+                      RUN_METADATA)
 from .common import LATCHED, RUN_STATUS, declare, qos, spin_node
 
 
@@ -29,11 +30,11 @@ class FcrEvaluatorNode(Node):
                                        'publish partial results this often (sim time)')
         self.settings = EvaluationSettings(t_fme_s=self.t_fme)
         self.data = {k: [] for k in ('frequency', 'power_mw', 'performance_up',
-                                     'performance_down', 'flow')}
+                                     'performance_down', 'flow', 'gv_position')}
         for topic, key, kind in ((FREQUENCY, 'frequency', Float64), (POWER, 'power_mw', Float64),
                                  (PERF_UP, 'performance_up', Bool),
                                  (PERF_DOWN, 'performance_down', Bool),
-                                 (FLOW, 'flow', Float64)):
+                                 (FLOW, 'flow', Float64), (GV_POSITION, 'gv_position', Float64)):
             self.create_subscription(kind, topic.name, self._appender(key), qos(topic))
         self.create_subscription(String, RUN_METADATA.name, self._on_metadata, LATCHED)
         self.create_subscription(String, RUN_STATUS, self._on_status, LATCHED)

@@ -1,0 +1,37 @@
+"""
+ROS 2 launch file for users with a full ROS 2 install (ros2 launch kaplan_fcr_ros
+kaplan_fcr.launch.py). Without one, `kaplan-fcr launch` does the same in Python.
+
+Arguments: params_file (default: the package's config/ros/study_params.yaml), namespace,
+governor (builtin | external).
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    share = get_package_share_directory('kaplan_fcr_ros')
+    params = LaunchConfiguration('params_file')
+    namespace = LaunchConfiguration('namespace')
+    builtin = PythonExpression(["'", LaunchConfiguration('governor'), "' == 'builtin'"])
+    nodes = [
+        Node(package='kaplan_fcr_ros', executable=name, name=name, namespace=namespace,
+             parameters=[params], output='screen',
+             condition=IfCondition(builtin) if name == 'fcr_governor' else None)
+        for name in ('mcap_recorder', 'fcr_evaluator', 'kaplan_plant', 'fcr_governor',
+                     'fcr_injector')
+    ]
+    return LaunchDescription([
+        DeclareLaunchArgument('params_file', default_value=os.path.join(
+            share, 'config', 'ros', 'study_params.yaml')),
+        DeclareLaunchArgument('namespace', default_value=''),
+        DeclareLaunchArgument('governor', default_value='builtin'),
+        *nodes,
+    ])
