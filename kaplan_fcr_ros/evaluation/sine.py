@@ -12,7 +12,7 @@ Power system model: ``G(jw) = (dP_X/df_X)(f0/S_n) / (2 H jw + K_f f0)``.
 import numpy as np
 
 from .reduction import largest_factor
-from .results import Result, at_least, at_most
+from .results import Result, at_most
 from .series import NotEvaluable
 
 FULL_BAND = {'fcr-n': 0.1, 'fcr-d-up': 0.4, 'fcr-d-down': 0.4}

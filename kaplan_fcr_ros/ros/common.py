@@ -94,6 +94,7 @@ class Stop:
     def __init__(self):
         self.requested = False
         self.signal = None
+        self.futures = []  # completed on a signal, so a busy executor returns at once
 
     def install(self):
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -103,11 +104,37 @@ class Stop:
     def _handle(self, signum, _frame):
         self.requested = True
         self.signal = signum
+        for future in self.futures:
+            if not future.done():
+                future.set_result('stopped')
 
 
 def localhost_only():
     """Limit discovery to this machine unless the user chose otherwise."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+def finished_future(node):
+    """Give ``node`` a ``finished`` future (set by ``mark_done``) and a ``done`` flag."""
+    from rclpy.task import Future
+    node.finished = Future()
+    node.done = False
+
+
+def mark_done(node):
+    node.done = True
+    if not node.finished.done():
+        node.finished.set_result(True)
+
+
+def spin_until(executor, context, future, stop):
+    """
+    Spin until ``future`` completes, the context ends or a signal asks to stop. Spins in C++
+    for up to 0.2 s at a time (cheap per callback; signals are seen within 0.2 s).
+    """
+    stop.futures.append(future)
+    while context.ok() and not stop.requested and not future.done():
+        executor.spin_until_future_complete(future, timeout_sec=0.2)
 
 
 def make_executor(context):
@@ -129,10 +156,11 @@ def spin_node(node_factory, args=None):
     node = None
     try:
         node = node_factory(context)
+        if not hasattr(node, 'finished'):
+            finished_future(node)  # a node that runs until it is stopped
         executor = make_executor(context)
         executor.add_node(node)
-        while context.ok() and not stop.requested and not getattr(node, 'done', False):
-            executor.spin_once(timeout_sec=0.1)
+        spin_until(executor, context, node.finished, stop)
         if stop.requested and hasattr(node, 'on_stop'):
             node.on_stop()
         code = 1 if getattr(node, 'failed', False) else 0

@@ -8,6 +8,7 @@ the same function and data as ``kaplan-fcr score`` on the bag.
 """
 
 import json
+import time
 
 import numpy as np
 from rclpy.node import Node
@@ -28,6 +29,10 @@ class FcrEvaluatorNode(Node):
         self.t_fme = declare(self, 't_fme_s', 1.0, 's', 'FME time constant for sine scoring')
         self.partial_every_s = declare(self, 'partial_every_s', 60.0, 's',
                                        'publish partial results this often (sim time)')
+        self.final_timeout_s = declare(self, 'final_timeout_s', 3.0, 's',
+                                       'wait this long for the last ticks after the run ends')
+        self.mode_realtime = declare(self, 'mode', 'stepped', '', 'stepped or realtime') == \
+            'realtime'
         self.settings = EvaluationSettings(t_fme_s=self.t_fme)
         self.data = {k: [] for k in ('frequency', 'power_mw', 'performance_up',
                                      'performance_down', 'flow', 'gv_position')}
@@ -42,6 +47,9 @@ class FcrEvaluatorNode(Node):
         self.metadata = None
         self.checkpoints = []
         self.final = None
+        self.expected_ticks = None
+        self.done_at = None
+        self.create_timer(0.5, self._final_timeout)
 
     def _appender(self, key):
         store = self.data[key]
@@ -49,8 +57,15 @@ class FcrEvaluatorNode(Node):
             def append(msg):
                 store.append(msg.data)
                 self._maybe_partial(len(store))
+                if self.expected_ticks is not None:
+                    self._try_final()
             return append
-        return lambda msg: store.append(msg.data)
+
+        def append_other(msg):
+            store.append(msg.data)
+            if self.expected_ticks is not None:
+                self._try_final()
+        return append_other
 
     def _on_metadata(self, msg):
         self.metadata = json.loads(msg.data)
@@ -97,8 +112,23 @@ class FcrEvaluatorNode(Node):
         self.results_pub.publish(String(data=json.dumps(result)))
 
     def _on_status(self, msg):
-        state = json.loads(msg.data).get('state')
-        if state == 'done' and self.metadata is not None and self.final is None:
+        status = json.loads(msg.data)
+        if status.get('state') == 'done' and self.final is None:
+            # Topics from other publishers may still be in flight: wait for every tick.
+            self.expected_ticks = int(status.get('ticks', 0))
+            self.done_at = time.monotonic()
+            self._try_final()
+
+    def _try_final(self):
+        if self.final is not None or self.metadata is None:
+            return
+        if self.mode_realtime or all(len(v) >= self.expected_ticks for v in self.data.values()):
+            self.publish(partial=False)
+
+    def _final_timeout(self):
+        if self.final is None and self.done_at is not None and self.metadata is not None \
+                and time.monotonic() - self.done_at > self.final_timeout_s:
+            self.get_logger().warning('final result from incomplete data: some ticks missing')
             self.publish(partial=False)
 
 

@@ -17,8 +17,8 @@ from std_msgs.msg import Float64, String
 
 from .. import DT
 from ..topics import FREQUENCY, GV_SETPOINT, POWER, RUN_METADATA, absolute
-from .common import LATCHED, RUN_STATUS, declare, declare_run, qos, run_request, spin_node, \
-    status
+from .common import (LATCHED, RUN_STATUS, declare, declare_run, finished_future, mark_done,
+                     qos, run_request, spin_node, status)
 
 LATE_S = 0.005
 
@@ -50,7 +50,7 @@ class FcrInjector(Node):
         self.powers = 0
         self.setpoints = 0
         self.state = 'waiting'
-        self.done = False
+        finished_future(self)
         self.failed = False
         self.reason = ''
         self.created = time.monotonic()
@@ -148,7 +148,11 @@ class FcrInjector(Node):
             self.ticker.cancel()
             self._finish()
             return
-        self.lateness.append(time.monotonic() - (self.started + k * DT))
+        now = time.monotonic()
+        if k == 0:
+            self.first_tick = now  # ticks are due every 10 ms from the first one
+            self.start_delay_s = now - self.started
+        self.lateness.append(now - (self.first_tick + k * DT))
         self._publish_tick(k)
         self.sent += 1
 
@@ -159,6 +163,7 @@ class FcrInjector(Node):
         late = np.asarray(self.lateness)
         jitter = np.diff(late) if len(late) > 1 else np.zeros(1)
         return {'ticks': int(len(late)), 'late_threshold_s': LATE_S,
+                'start_delay_s': float(self.start_delay_s),
                 'late_ticks': int(np.count_nonzero(late > LATE_S)),
                 'late_share': float(np.mean(late > LATE_S)),
                 'lateness_max_s': float(late.max()),
@@ -178,7 +183,7 @@ class FcrInjector(Node):
             'done', ticks=self.sent, elapsed_s=elapsed,
             real_time_factor=self.sent * DT / elapsed if elapsed > 0 else None,
             timing=timing)))
-        self.done = True
+        mark_done(self)
 
     def _fail(self, reason):
         self.state = 'failed'
@@ -186,7 +191,7 @@ class FcrInjector(Node):
         self.reason = reason
         self.get_logger().error(reason)
         self.status_pub.publish(String(data=status('failed', reason=reason, ticks=self.sent)))
-        self.done = True
+        mark_done(self)
 
 
 def main(args=None):

@@ -21,7 +21,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,12 +47,12 @@ class LaunchResult:
 
 
 def _parameters(request, mode, unit_file, overrides, bag, watchdog_s, start_timeout_s,
-                t_fme_s, governor):
+                t_fme_s):
+    """Every node's parameters for one run (each node reads the ones it declares)."""
     params = run_parameters(request, mode, unit_file, overrides)
     params.update({'bag_path': str(bag), 'watchdog_s': float(watchdog_s),
                    'start_timeout_s': float(start_timeout_s), 't_fme_s': float(t_fme_s),
                    'expected_frequency_subscribers': 3})
-    del governor
     return params
 
 
@@ -77,7 +76,7 @@ def _finish(bag, code, message, wall):
 
 def launch(request, mode='stepped', layout='single', governor='builtin', namespace='',
            domain_id=None, out='runs', bag_name=None, unit_file='', overrides=(),
-           watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0, log=print):
+           watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0):
     """Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`) on the node graph."""
     if mode not in ('stepped', 'realtime'):
         raise ValueError(f'--mode {mode!r}: expected stepped or realtime')
@@ -91,13 +90,13 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     bag = unique_dir(out, bag_name or f'ros_{request.test.name.replace(":", "_")}')
     Path(out).mkdir(parents=True, exist_ok=True)
     params = _parameters(request, mode, unit_file, overrides, bag, watchdog_s,
-                         start_timeout_s, t_fme_s, governor)
+                         start_timeout_s, t_fme_s)
     localhost_only()
     started = time.monotonic()
     if layout == 'single':
         code, message = _run_single(params, governor, namespace, domain_id)
     else:
-        code, message = _run_multi(params, governor, namespace, domain_id, bag, log)
+        code, message = _run_multi(params, governor, namespace, domain_id, bag)
     return _finish(bag, code, message, time.monotonic() - started)
 
 
@@ -105,7 +104,7 @@ def _run_single(params, governor, namespace, domain_id):
     import rclpy
     from rclpy.parameter import Parameter
 
-    from .common import make_executor
+    from .common import make_executor, spin_until
     from .evaluator import FcrEvaluatorNode
     from .governor import FcrGovernorNode
     from .injector import FcrInjector
@@ -129,8 +128,7 @@ def _run_single(params, governor, namespace, domain_id):
             nodes.append(cls(context, namespace=namespace, parameter_overrides=overrides))
             executor.add_node(nodes[-1])
         recorder, injector = nodes[0], nodes[-1]
-        while context.ok() and not recorder.done and not stop.requested:
-            executor.spin_once(timeout_sec=0.05)
+        spin_until(executor, context, recorder.finished, stop)
         if stop.requested:
             recorder.close()
             return 130, 'interrupted'
@@ -148,7 +146,7 @@ def _run_single(params, governor, namespace, domain_id):
             signal.signal(sig, handler)
 
 
-def _run_multi(params, governor, namespace, domain_id, bag, log):
+def _run_multi(params, governor, namespace, domain_id, bag):
     logs = Path(str(bag) + '_logs')
     logs.mkdir(parents=True, exist_ok=True)
     params_file = logs / 'params.yaml'
@@ -252,4 +250,4 @@ def _stop_all(children):
         out.close()
 
 
-__all__ = ['launch', 'LaunchResult', 'tempfile']
+__all__ = ['launch', 'LaunchResult']

@@ -20,7 +20,7 @@ from std_msgs.msg import Bool, Float64, String
 from ..bag import cdr
 from ..bag.writer import BagWriter
 from ..topics import ALL_TOPICS, BOOL, CLOCK, FLOAT64, STRING, absolute, qos_profile
-from .common import LATCHED, RUN_STATUS, declare, qos, spin_node
+from .common import LATCHED, RUN_STATUS, declare, finished_future, mark_done, qos, spin_node
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
 
@@ -41,7 +41,7 @@ class McapRecorderNode(Node):
         self.t0 = None
         self.ended_at = None
         self.have_final = False
-        self.done = False
+        finished_future(self)
         self.failed = False
         self.closed = False
         ns = self.get_namespace()
@@ -103,7 +103,7 @@ class McapRecorderNode(Node):
         if not self.closed:
             self.closed = True
             self.bag.close()
-        self.done = True
+        mark_done(self)
 
     def on_stop(self):
         self.close()
