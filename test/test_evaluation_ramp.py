@@ -132,3 +132,24 @@ def test_decaying_activation_fails_requirement_12():
     rows, _ = score_fcr_d_ramp(t, f, p, ramps, 'up', D, load_edition('2025')['limits'],
                                EvaluationSettings(), modes=modes)
     assert not rows_by_quantity(rows)['activation_retained'].passed
+
+
+def test_partial_data_gives_the_requirements_already_determinable():
+    # 400 s into the sequence: deactivation (needs 74.4 s) and the ramp-3 hold (390 s) are
+    # determinable; Requirement 1 (P_ss,4 ends at 690 s), 2 and 3 (ramp 5) and 13 (ramps 1-6)
+    # are pending: three blocks (no combination ramps in this test).
+    t, f, p, ramps, modes = synthetic()
+    cut = t < 400.0
+    limits = load_edition('2025')['limits']
+    rows, info = score_fcr_d_ramp(t[cut], f[cut], p[cut], ramps, 'up', D, limits,
+                                  EvaluationSettings(), modes=modes[cut], partial=True)
+    assert {r.requirement for r in rows} == {'4', '12'}
+    assert len(info['pending']) == 3
+    full, _ = score_fcr_d_ramp(t, f, p, ramps, 'up', D, limits, EvaluationSettings(),
+                               modes=modes)
+    early = {r.quantity: r.value for r in rows}
+    assert early['E_overshoot'] == next(r.value for r in full if r.quantity == 'E_overshoot')
+    from kaplan_fcr_ros.evaluation.series import NotEvaluable
+    with pytest.raises(NotEvaluable):
+        score_fcr_d_ramp(t[cut], f[cut], p[cut], ramps, 'up', D, limits,
+                         EvaluationSettings(), modes=modes[cut])

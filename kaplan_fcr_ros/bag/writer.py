@@ -4,10 +4,13 @@ version 9) and one ``.mcap`` file with zstd-compressed chunks, ros2msg schemas a
 
 The same writer serves the in-process runner (``write_run``, vectorised) and the ROS
 recorder (``BagWriter.write`` with CDR bytes as received). ``metadata.yaml`` is rewritten on
-every ``flush`` so a bag cut short by a crash still names its topics.
+a ``flush`` (at most every 10 s; the data at every flush) so a bag cut short by a crash still
+names its topics.
 """
 
 import json
+import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +22,9 @@ from ..topics import ALL_TOPICS, BOOL, CLOCK, FLOAT64, SIGNAL_TOPICS, absolute, 
 from . import cdr
 
 NS_PER_TICK = 10_000_000
+_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)  # libyaml when present: 10x faster
+#: metadata.yaml is rewritten on a flush at most this often (the data itself every flush).
+METADATA_EVERY_S = 10.0
 
 
 class BagWriter:
@@ -49,6 +55,7 @@ class BagWriter:
         self._first = None
         self._last = None
         self._closed = False
+        self._metadata_written = -math.inf
 
     def add_topic(self, name, msgtype, qos=None):
         """Register a topic (absolute name) of ``msgtype``; returns its channel id."""
@@ -90,9 +97,12 @@ class BagWriter:
         if finalize is not None:
             finalize()
         self._stream.flush()
-        self._write_metadata()
+        now = time.monotonic()
+        if now - self._metadata_written >= METADATA_EVERY_S:
+            self._write_metadata()
 
     def _write_metadata(self):
+        self._metadata_written = time.monotonic()
         first = self._first or 0
         duration = (self._last - first) if self._last is not None else 0
         count = sum(self._counts.values())
@@ -120,7 +130,7 @@ class BagWriter:
             'ros_distro': 'kilted',
         }}
         tmp = self.path / 'metadata.yaml.tmp'
-        tmp.write_text(yaml.safe_dump(info, sort_keys=False))
+        tmp.write_text(yaml.dump(info, Dumper=_DUMPER, sort_keys=False))
         tmp.replace(self.path / 'metadata.yaml')
 
     def close(self):

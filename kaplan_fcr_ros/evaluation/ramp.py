@@ -76,9 +76,14 @@ def score_mode_shifting(t, f, modes, ramps, sign, limits, mode_shift_enabled):
     return rows
 
 
+def _covers(t, end_s, what):
+    if t[-1] < end_s - 0.05:
+        raise NotEvaluable(f'{what}: needs data up to {end_s:.1f} s, have {t[-1]:.1f} s')
+
+
 def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
                      fcr_n_capacity_mw=0.0, modes=None, mode_shift_enabled=True,
-                     k_min=0.75):
+                     k_min=0.75, partial=False):
     """
     Score an FCR-D ramp test.
 
@@ -97,6 +102,9 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
         ``|dP_N|`` for Requirement 1b (combination ramps 7 and 8, when present).
     modes : bool array or None
         Recorded performance mode of this direction.
+    partial : bool
+        Data of a run still going: requirements whose windows are not yet covered are left
+        out (listed in ``info['pending']``) instead of making the whole test not evaluable.
 
     Returns
     -------
@@ -113,23 +121,25 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
     if missing:
         raise NotEvaluable(f'ramp sequence: ramps {missing} missing')
     w = settings.steady_state_window_s
-    rows, info = [], {'direction': direction, 'windows': {}}
+    rows, info = [], {'direction': direction, 'windows': {}, 'pending': [],
+                      'k_red_ss': None, 'k_red_dyn': None}
 
-    # Requirement 1: P_ss,3 - P_ss,4.
-    p3 = window_mean(t, p, r[3]['hold_until_s'], w)
-    p4 = window_mean(t, p, r[4]['hold_until_s'], w)
-    info['windows'].update({'P_ss3': (r[3]['hold_until_s'] - w, r[3]['hold_until_s'], p3),
-                            'P_ss4': (r[4]['hold_until_s'] - w, r[4]['hold_until_s'], p4)})
-    x = p3 - p4
-    lim1 = limits['fcr_d_steady_state']
-    rows.append(steady_state_rows(x, d, sign, lim1, '1', 'dP_ss'))
-    info['k_red_ss'] = largest_factor(
-        lambda k: steady_state_rows(x, d * k, sign, lim1, '1', 'dP_ss').passed, k_min,
-        step=settings.reduction_step)
+    def steady_state():  # Requirement 1: P_ss,3 - P_ss,4.
+        p3 = window_mean(t, p, r[3]['hold_until_s'], w)
+        p4 = window_mean(t, p, r[4]['hold_until_s'], w)
+        info['windows'].update({'P_ss3': (r[3]['hold_until_s'] - w, r[3]['hold_until_s'], p3),
+                                'P_ss4': (r[4]['hold_until_s'] - w, r[4]['hold_until_s'], p4)})
+        x = p3 - p4
+        lim1 = limits['fcr_d_steady_state']
+        rows.append(steady_state_rows(x, d, sign, lim1, '1', 'dP_ss'))
+        info['k_red_ss'] = largest_factor(
+            lambda k: steady_state_rows(x, d * k, sign, lim1, '1', 'dP_ss').passed, k_min,
+            step=settings.reduction_step)
 
-    # Requirement 1b: combination ramps present in the data and checked by this edition.
-    comb = limits['fcr_d_combination']
-    if fcr_n_capacity_mw and 6 in r:
+    def combination():  # Requirement 1b: ramps present in the data, checked by this edition.
+        comb = limits['fcr_d_combination']
+        if not fcr_n_capacity_mw:
+            return
         p6 = window_mean(t, p, r[6]['hold_until_s'], w)
         info['windows']['P_ss6'] = (r[6]['hold_until_s'] - w, r[6]['hold_until_s'], p6)
         for number in comb['ramps']:
@@ -143,56 +153,76 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
             rows.append(steady_state_rows(px - p6, theo, sign, comb, '1b',
                                           f'dP_ss_ramp{number}'))
 
-    # Requirements 2 and 3: the fast activation of ramp 5.
-    act = limits['fcr_d_activation']
-    t0 = r[5]['start_s']
-    base5 = window_mean(t, p, t0, settings.baseline_window_s)
-    dp = sign * (p - base5)
-    dp75 = value_at(t, dp, t0 + act['at_s'])
-    e75 = integral(t, dp, t0, t0 + act['at_s'])
-    rows.append(at_least('2', 'dP_7.5s', dp75, act['power_fraction'] * d, 'MW', d))
-    rows.append(at_least('3', 'E_7.5s', e75, act['energy_s'] * d, 'MWs', act['energy_s'] * d))
-    after = (t > t0 + act['at_s']) & (t < r[6]['start_s'])
-    low_after = float(dp[after].min()) if after.any() else dp75
-    rows.append(at_least('drop-back', 'dP_min_after_7.5s', low_after,
-                         dp75 - settings.drop_back_tolerance * d, 'MW', d))
-    info['k_red_dyn'] = largest_factor(
-        lambda k: dp75 >= act['power_fraction'] * d * k and e75 >= act['energy_s'] * d * k,
-        k_min, step=settings.reduction_step)
-    info.update(t_activation=t0, baseline_activation=base5, dP_7_5s=dp75, E_7_5s=e75)
+    def activation():  # Requirements 2 and 3 and the drop-back rule: ramp 5.
+        act = limits['fcr_d_activation']
+        t0 = r[5]['start_s']
+        _covers(t, r[6]['start_s'], 'activation (ramp 5)')
+        base5 = window_mean(t, p, t0, settings.baseline_window_s)
+        dp = sign * (p - base5)
+        dp75 = value_at(t, dp, t0 + act['at_s'])
+        e75 = integral(t, dp, t0, t0 + act['at_s'])
+        rows.append(at_least('2', 'dP_7.5s', dp75, act['power_fraction'] * d, 'MW', d))
+        rows.append(at_least('3', 'E_7.5s', e75, act['energy_s'] * d, 'MWs',
+                             act['energy_s'] * d))
+        after = (t > t0 + act['at_s']) & (t < r[6]['start_s'])
+        low_after = float(dp[after].min()) if after.any() else dp75
+        rows.append(at_least('drop-back', 'dP_min_after_7.5s', low_after,
+                             dp75 - settings.drop_back_tolerance * d, 'MW', d))
+        info['k_red_dyn'] = largest_factor(
+            lambda k: dp75 >= act['power_fraction'] * d * k and e75 >= act['energy_s'] * d * k,
+            k_min, step=settings.reduction_step)
+        info.update(t_activation=t0, baseline_activation=base5, dP_7_5s=dp75, E_7_5s=e75)
 
-    # Requirement 4: deactivation after ramp 1-2.
-    deact = limits['fcr_d_deactivation']
-    t1 = r[1]['start_s']
-    base1 = window_mean(t, p, t1, settings.baseline_window_s)
-    dp1 = sign * (p - base1)
-    t_nadir = t1 + deact['nadir_after_s']
-    dp_nadir = value_at(t, dp1, t_nadir)
-    level = min(abs(dp_nadir), deact['nadir_cap_fraction'] * d)
-    times, cumulative = running_integral(t, dp1 - level, t_nadir, t_nadir + deact['window_s'])
-    e_over = float(cumulative.max())
-    rows.append(Result('4', 'dP_nadir', dp_nadir, None, 'MW', None))
-    rows.append(at_most('4', 'E_overshoot', e_over, deact['energy_s'] * d, 'MWs',
-                        deact['energy_s'] * d))
-    info.update(t_deactivation=t1, baseline_deactivation=base1, t_nadir=t_nadir,
-                dP_nadir=dp_nadir, overshoot_level=level, E_overshoot=e_over,
-                t_overshoot_peak=float(times[int(np.argmax(cumulative))]))
+    def deactivation():  # Requirement 4: after ramps 1 and 2.
+        deact = limits['fcr_d_deactivation']
+        t1 = r[1]['start_s']
+        t_nadir = t1 + deact['nadir_after_s']
+        _covers(t, t_nadir + deact['window_s'], 'deactivation (ramps 1-2)')
+        base1 = window_mean(t, p, t1, settings.baseline_window_s)
+        dp1 = sign * (p - base1)
+        dp_nadir = value_at(t, dp1, t_nadir)
+        level = min(abs(dp_nadir), deact['nadir_cap_fraction'] * d)
+        times, cumulative = running_integral(t, dp1 - level, t_nadir,
+                                             t_nadir + deact['window_s'])
+        e_over = float(cumulative.max())
+        rows.append(Result('4', 'dP_nadir', dp_nadir, None, 'MW', None))
+        rows.append(at_most('4', 'E_overshoot', e_over, deact['energy_s'] * d, 'MWs',
+                            deact['energy_s'] * d))
+        info.update(t_deactivation=t1, baseline_deactivation=base1, t_nadir=t_nadir,
+                    dP_nadir=dp_nadir, overshoot_level=level, E_overshoot=e_over,
+                    t_overshoot_peak=float(times[int(np.argmax(cumulative))]))
 
-    # Requirement 12: activation held while the deviation persists (ramp-3 hold): the
-    # activation at the end of the hold against the highest 10 s mean reached in it.
-    base3 = window_mean(t, p, r[3]['start_s'], settings.baseline_window_s)
-    hold = (t >= r[3]['end_s'] + settings.retention_settle_s) & (t < r[3]['hold_until_s'])
-    if hold.sum() > 2:
-        a = sign * (p[hold] - base3)
-        n = max(1, int(round(10.0 / float(np.median(np.diff(t))))))
-        means = np.convolve(a, np.ones(n) / n, mode='valid') if len(a) > n else a
-        end_level = sign * (p3 - base3)
-        peak = float(means.max())
-        retained = end_level / peak if peak > 0 else 0.0
-        rows.append(at_least('12', 'activation_retained', retained,
-                             settings.retention_min_fraction, '', 1.0))
+    def retention():
+        # Requirement 12: activation held while the deviation persists (ramp-3 hold): the
+        # activation at the end of the hold against the highest 10 s mean reached in it.
+        _covers(t, r[3]['hold_until_s'], 'activation retained (ramp-3 hold)')
+        base3 = window_mean(t, p, r[3]['start_s'], settings.baseline_window_s)
+        p3 = window_mean(t, p, r[3]['hold_until_s'], w)
+        hold = (t >= r[3]['end_s'] + settings.retention_settle_s) & (t < r[3]['hold_until_s'])
+        if hold.sum() > 2:
+            a = sign * (p[hold] - base3)
+            n = max(1, int(round(10.0 / float(np.median(np.diff(t))))))
+            means = np.convolve(a, np.ones(n) / n, mode='valid') if len(a) > n else a
+            peak = float(means.max())
+            retained = sign * (p3 - base3) / peak if peak > 0 else 0.0
+            rows.append(at_least('12', 'activation_retained', retained,
+                                 settings.retention_min_fraction, '', 1.0))
 
-    # Requirement 13: mode shifting.
-    rows += score_mode_shifting(t, f, modes, ramps, sign, limits['mode_shift'],
-                                mode_shift_enabled)
+    def mode_shifting():  # Requirement 13.
+        _covers(t, r[6]['hold_until_s'], 'mode shifting (ramps 1-6)')
+        rows.extend(score_mode_shifting(t, f, modes, ramps, sign, limits['mode_shift'],
+                                        mode_shift_enabled))
+
+    for block in (steady_state, combination, activation, deactivation, retention,
+                  mode_shifting):
+        try:
+            block()
+        except NotEvaluable as exc:
+            if not partial:
+                raise
+            info['pending'].append(str(exc))
+    rows.sort(key=lambda row: _ORDER.get(row.requirement, 99))
     return rows, info
+
+
+_ORDER = {'1': 0, '1b': 1, '2': 2, '3': 3, 'drop-back': 4, '4': 5, '12': 6, '13': 7}

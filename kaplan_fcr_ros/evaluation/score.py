@@ -29,7 +29,7 @@ def _base(meta, edition):
                       capacity_mw=meta.get('capacity_mw'), source=meta.get('source', ''))
 
 
-def score_run(t, signals, meta, settings=None, edition=None):
+def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     """
     Score one run.
 
@@ -46,6 +46,9 @@ def score_run(t, signals, meta, settings=None, edition=None):
     settings : EvaluationSettings
     edition : str
         Overrides the edition in ``meta``.
+    partial : bool
+        Data of a run still going: give the requirements already determinable (ramp tests)
+        and list the others in ``notes`` as pending.
 
     Returns
     -------
@@ -59,7 +62,7 @@ def score_run(t, signals, meta, settings=None, edition=None):
     try:
         t, f, p = check_series(t, signals.get('frequency'), signals.get('power_mw'),
                                names=('frequency', 'power'))
-        _score_into(result, t, f, p, signals, meta, settings, data)
+        _score_into(result, t, f, p, signals, meta, settings, data, partial)
     except NotEvaluable as exc:
         result.evaluable = False
         result.notes.append(str(exc))
@@ -74,7 +77,7 @@ def _capacity(meta):
     return float(capacity)
 
 
-def _score_into(result, t, f, p, signals, meta, settings, data):
+def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
     kind = meta.get('kind')
     limits = data['limits']
     events = meta.get('events') or {}
@@ -98,8 +101,10 @@ def _score_into(result, t, f, p, signals, meta, settings, data):
         rows, info = score_fcr_d_ramp(
             t, f, p, events['ramps'], direction, capacity, limits, settings,
             fcr_n_capacity_mw=meta.get('fcr_n_capacity_mw') or 0.0, modes=modes,
-            mode_shift_enabled=op.get('mode_shift', True), k_min=_k_min(data, 'fcr-d'))
+            mode_shift_enabled=op.get('mode_shift', True), k_min=_k_min(data, 'fcr-d'),
+            partial=partial)
         result.results += rows
+        result.notes += [f'pending: {x}' for x in info['pending']]
         result.reduction = {'k_red_ss': info['k_red_ss'], 'k_red_dyn': info['k_red_dyn']}
         result.info = info
     elif kind == 'sine':

@@ -3,6 +3,7 @@
 import json
 import os
 import signal
+import time
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -112,6 +113,36 @@ class Stop:
 def localhost_only():
     """Limit discovery to this machine unless the user chose otherwise."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+class PacedTicker:
+    """
+    Wall-clock ticks every ``period_s`` on a fixed schedule from the first one, without drift.
+
+    A 1 ms timer checks which ticks are due and runs ``callback(k, lateness_s)`` for each
+    (an executor timer re-armed after each callback drifts by its own latency).
+    """
+
+    def __init__(self, node, period_s, callback, poll_s=0.001):
+        self.period_s = period_s
+        self.callback = callback
+        self.k = 0
+        self.first = None
+        self.timer = node.create_timer(poll_s, self._poll)
+
+    def _poll(self):
+        now = time.monotonic()
+        if self.first is None:
+            self.first = now
+        while now >= self.first + self.k * self.period_s:
+            k = self.k
+            self.k += 1
+            if self.callback(k, now - (self.first + k * self.period_s)) is False:
+                self.cancel()
+                return
+
+    def cancel(self):
+        self.timer.cancel()
 
 
 def finished_future(node):

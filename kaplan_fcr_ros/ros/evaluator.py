@@ -29,6 +29,8 @@ class FcrEvaluatorNode(Node):
         self.t_fme = declare(self, 't_fme_s', 1.0, 's', 'FME time constant for sine scoring')
         self.partial_every_s = declare(self, 'partial_every_s', 60.0, 's',
                                        'publish partial results this often (sim time)')
+        self.partial_results = declare(self, 'partial_results', True, '',
+                                       'publish partial results while the run goes on')
         self.final_timeout_s = declare(self, 'final_timeout_s', 3.0, 's',
                                        'wait this long for the last ticks after the run ends')
         self.mode_realtime = declare(self, 'mode', 'stepped', '', 'stepped or realtime') == \
@@ -78,7 +80,7 @@ class FcrEvaluatorNode(Node):
         self.checkpoints = sorted(int(round(x / DT)) for x in times)
 
     def _maybe_partial(self, n):
-        if self.metadata is None or self.final is not None:
+        if self.metadata is None or self.final is not None or not self.partial_results:
             return
         every = max(1, int(round(self.partial_every_s / DT)))
         due = (self.checkpoints and n >= self.checkpoints[0]) or n % every == 0
@@ -97,12 +99,12 @@ class FcrEvaluatorNode(Node):
                 signals[key] = arr.astype(bool) if key.startswith('performance') else arr
         return np.arange(n) * DT, signals
 
-    def score(self):
+    def score(self, partial=False):
         t, signals = self._arrays()
-        return score_run(t, signals, self.metadata, self.settings).to_dict()
+        return score_run(t, signals, self.metadata, self.settings, partial=partial).to_dict()
 
     def publish(self, partial):
-        result = self.score()
+        result = self.score(partial)
         if partial:
             # Rows that cannot be answered yet are simply absent: only determinable ones.
             result = dict(result, partial=True)

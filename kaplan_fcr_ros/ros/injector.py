@@ -17,8 +17,8 @@ from std_msgs.msg import Float64, String
 
 from .. import DT
 from ..topics import FREQUENCY, GV_SETPOINT, POWER, RUN_METADATA, absolute
-from .common import (LATCHED, RUN_STATUS, declare, declare_run, finished_future, mark_done,
-                     qos, run_request, spin_node, status)
+from .common import (LATCHED, RUN_STATUS, PacedTicker, declare, declare_run, finished_future,
+                     mark_done, qos, run_request, spin_node, status)
 
 LATE_S = 0.005
 
@@ -86,7 +86,8 @@ class FcrInjector(Node):
         self.started = time.monotonic()
         self.last_progress = self.started
         if self.realtime:
-            self.ticker = self.create_timer(DT, self._realtime_tick)
+            self.start_delay_s = 0.0
+            self.ticker = PacedTicker(self, DT, self._realtime_tick)
         else:
             self._send()
 
@@ -142,19 +143,16 @@ class FcrInjector(Node):
         elif self.powers == self.sent:
             self._send()
 
-    def _realtime_tick(self):
-        k = self.sent
+    def _realtime_tick(self, k, lateness_s):
         if k >= len(self.frequency):
-            self.ticker.cancel()
             self._finish()
-            return
-        now = time.monotonic()
+            return False
         if k == 0:
-            self.first_tick = now  # ticks are due every 10 ms from the first one
-            self.start_delay_s = now - self.started
-        self.lateness.append(now - (self.first_tick + k * DT))
+            self.start_delay_s = time.monotonic() - self.started
+        self.lateness.append(lateness_s)  # ticks are due every 10 ms from the first one
         self._publish_tick(k)
         self.sent += 1
+        return True
 
     # -- end ---------------------------------------------------------------------------
     def timing(self):

@@ -91,6 +91,8 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     Path(out).mkdir(parents=True, exist_ok=True)
     params = _parameters(request, mode, unit_file, overrides, bag, watchdog_s,
                          start_timeout_s, t_fme_s)
+    # Partial scoring would stall the shared executor, and with it the real-time ticks.
+    params['partial_results'] = not (mode == 'realtime' and layout == 'single')
     localhost_only()
     started = time.monotonic()
     if layout == 'single':

@@ -13,7 +13,7 @@ from std_msgs.msg import Float64
 
 from .. import DT
 from ..topics import FLOW, GV_POSITION, GV_SETPOINT, HEAD, POWER, RUNNER_ANGLE
-from .common import declare_run, qos, run_request, spin_node
+from .common import PacedTicker, declare_run, qos, run_request, spin_node
 
 
 class KaplanPlantNode(Node):
@@ -31,7 +31,7 @@ class KaplanPlantNode(Node):
         self.setpoint = None
         self.ticks = 0
         if self.params['mode'] == 'realtime':
-            self.create_timer(DT, self._tick)
+            self.ticker = PacedTicker(self, DT, lambda _k, _late: self._tick())
 
     def _on_setpoint(self, msg):
         self.setpoint = np.array([msg.data])
