@@ -162,39 +162,35 @@ def test_missing_external_governor_times_out_with_a_clear_message(tmp_path, sine
     assert read_bag(result.bag).metadata is None  # nothing ran, the bag is still readable
 
 
+def check_against(governor_cmd, domain_id, *extra):
+    """Run `kaplan-fcr check-governor` against a governor process (None: no governor)."""
+    gov = subprocess.Popen(governor_cmd, env=env_for(domain_id)) if governor_cmd else None
+    try:
+        return subprocess.run([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'check-governor',
+                               '--domain-id', str(domain_id), *extra], capture_output=True,
+                              text=True, timeout=120, env=env_for(domain_id))
+    finally:
+        if gov is not None:
+            gov.send_signal(signal.SIGTERM)
+            gov.wait(timeout=10)
+
+
 @pytest.mark.parametrize('fault,expected', [
     ('double', 'wrong rate'), ('nan', 'NaN'), ('range', 'outside [0, 1]'),
     ('sign', 'wrong sign')])
 def test_check_governor_reports_faults(fault, expected):
     d = domain(10 + ['double', 'nan', 'range', 'sign'].index(fault))
-    gov = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'governors' /
-                                                'faulty_governor.py'), fault], env=env_for(d))
-    try:
-        check = subprocess.run([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'check-governor',
-                                '--domain-id', str(d)], capture_output=True, text=True,
-                               timeout=120, env=env_for(d))
-    finally:
-        gov.send_signal(signal.SIGTERM)
-        gov.wait(timeout=10)
+    check = check_against([sys.executable, str(ROOT / 'test' / 'governors' /
+                                               'faulty_governor.py'), fault], d)
     assert check.returncode == 1
     assert expected in check.stdout
 
 
 def test_check_governor_passes_the_example_and_flags_silence():
-    d = domain(20)
-    gov = subprocess.Popen([sys.executable, str(ROOT / 'examples' / 'simple_governor.py')],
-                           env=env_for(d))
-    try:
-        ok = subprocess.run([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'check-governor',
-                             '--domain-id', str(d)], capture_output=True, text=True,
-                            timeout=120, env=env_for(d))
-    finally:
-        gov.send_signal(signal.SIGTERM)
-        gov.wait(timeout=10)
+    ok = check_against([sys.executable, str(ROOT / 'examples' / 'simple_governor.py')],
+                       domain(20))
     assert ok.returncode == 0, ok.stdout
-    silent = subprocess.run([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'check-governor',
-                             '--domain-id', str(domain(21)), '--timeout', '2'],
-                            capture_output=True, text=True, timeout=60, env=env_for(domain(21)))
+    silent = check_against(None, domain(21), '--timeout', '2')
     assert silent.returncode == 1 and 'no node publishes' in silent.stdout
 
 

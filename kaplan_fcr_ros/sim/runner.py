@@ -215,7 +215,7 @@ def simulate(requests, progress=True, label='simulating'):
         freq[:lengths[i], i] = r.signal.f
         freq[lengths[i]:, i] = r.signal.f[-1]
     rec = {name: np.empty((steps, n)) for name in SIGNALS}
-    plant.reset(governor.reset(freq[0]))
+    governor.reset(freq[0])
     power_feedback = None  # tick 0 has no plant sample before it (as in the node graph)
     bar = _Progress(steps, label, progress)
     r_f, r_u, r_up, r_dn = (rec['frequency'], rec['gv_setpoint'], rec['performance_up'],
@@ -226,6 +226,8 @@ def simulate(requests, progress=True, label='simulating'):
     for k in range(steps):
         f = freq[k]
         u = governor.step(f, power_feedback)
+        if k == 0:
+            plant.reset(u)  # steady state at the first setpoint, as kaplan_plant does
         r_f[k] = f
         r_u[k] = u
         r_up[k] = governor.performance[:, 0]
