@@ -33,7 +33,7 @@ def deliveries_per_tick(namespace, domain_id, stop):
     rclpy.init(context=context, domain_id=domain_id)
     node = Node('bench_probe', namespace=namespace, context=context)
     best = 0
-    names = ['clock' if t.name == '/clock' else t.name for t in ALL_TOPICS if not t.latched]
+    names = [t.name for t in ALL_TOPICS if not t.latched]
     for _ in range(3):  # sample a few times early on, then stay out of the way (GIL)
         if stop.wait(1.5):
             break

@@ -24,7 +24,8 @@ class Topic:
     latched: bool = False  # transient-local durability (late joiners and the bag get it)
 
 
-CLOCK_TOPIC = Topic('/clock', CLOCK, 's', 'sim time, owned by the injector in stepped mode')
+CLOCK_TOPIC = Topic('clock', CLOCK, 's', 'sim time, owned by the injector (/clock in the root '
+                    'namespace)')
 FREQUENCY = Topic('fcr/frequency', FLOAT64, 'Hz', 'measured grid frequency (the FME output)')
 GV_SETPOINT = Topic('governor/gv_setpoint', FLOAT64, 'pu', 'guide-vane opening setpoint')
 PERF_UP = Topic('governor/performance_mode_up', BOOL, '', 'FCR-D up performance mode on')
@@ -37,12 +38,14 @@ HEAD = Topic('plant/head', FLOAT64, 'pu', 'head at the turbine')
 RUN_METADATA = Topic('run/metadata', STRING, 'JSON', 'unit, test, edition, mode, version',
                      latched=True)
 RESULTS = Topic('evaluator/results', STRING, 'JSON', 'requirement results', latched=True)
+RUN_STATUS = Topic('run/status', STRING, 'JSON', "the injector's running / done / failed notice",
+                   latched=True)
 
 #: The per-tick signal topics, in the order one tick publishes them.
 SIGNAL_TOPICS = (FREQUENCY, GV_SETPOINT, PERF_UP, PERF_DOWN, GV_POSITION, RUNNER_ANGLE,
                  POWER, FLOW, HEAD)
 #: Every topic a run records.
-ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS)
+ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS, RUN_STATUS)
 
 #: Reliable, keep-last depth for the 100 Hz signals: deep enough that lockstep drops nothing.
 SIGNAL_QOS_DEPTH = 1000

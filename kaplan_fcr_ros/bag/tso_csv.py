@@ -165,14 +165,14 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
     ``CalcBaseline`` (MW), ``GuideVane``, ``BladeAng`` and ``ContSetP`` (%), ``PerfModeUp`` and
     ``PerfModeDown`` (0/1). ``rate_hz`` downsamples (by whole samples); default: every sample.
     """
+    from ..topics import (FREQUENCY, GV_POSITION, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER,
+                          RUNNER_ANGLE)
     from .reader import read_bag
     bag = read_bag(bag_path)
     meta = bag.metadata or {}
-    t, f = bag.series('fcr/frequency')
-    step = 1
-    if rate_hz:
-        native = 1.0 / float(np.median(np.diff(t)))
-        step = max(1, int(round(native / rate_hz)))
+    t, f = bag.series(FREQUENCY.name)
+    native = 1.0 / float(np.median(np.diff(t)))
+    step = max(1, int(round(native / rate_hz))) if rate_hz else 1
     idx = slice(None, None, step)
 
     def column(topic, scale=1.0):
@@ -183,15 +183,15 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
         return np.asarray(values, dtype=float)[: len(t)][idx] * scale
 
     columns = {
-        'InsAcPow': column('plant/power'),
+        'InsAcPow': column(POWER.name),
         'GridFreq': np.asarray(f)[idx],
         'ApplFreqSig': np.asarray(f)[idx],
         'CalcBaseline': np.full(len(t[idx]), meta.get('baseline_mw', np.nan) or np.nan),
-        'GuideVane': column('plant/gv_position', 100.0),
-        'BladeAng': column('plant/runner_angle', 100.0),
-        'ContSetP': column('governor/gv_setpoint', 100.0),
-        'PerfModeUp': column('governor/performance_mode_up'),
-        'PerfModeDown': column('governor/performance_mode_down'),
+        'GuideVane': column(GV_POSITION.name, 100.0),
+        'BladeAng': column(RUNNER_ANGLE.name, 100.0),
+        'ContSetP': column(GV_SETPOINT.name, 100.0),
+        'PerfModeUp': column(PERF_UP.name),
+        'PerfModeDown': column(PERF_DOWN.name),
     }
     decimals = {'InsAcPow': 2, 'GridFreq': 3, 'ApplFreqSig': 3, 'CalcBaseline': 2,
                 'GuideVane': 3, 'BladeAng': 3, 'ContSetP': 3, 'PerfModeUp': 0,
@@ -202,7 +202,7 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
         kind, f'Sine{period:g}')
     resource = str((meta.get('unit') or {}).get('unit', {}).get('name', 'unit'))
     resource = re.sub(r'[^A-Za-z0-9]', '', resource) or 'unit'
-    rate = (1.0 / float(np.median(np.diff(t)))) / step
+    rate = native / step
     tt = t[idx]
     name = file_name(resource, meta.get('product', 'fcr-n'), test_type, DEFAULT_START,
                      float(tt[-1] - tt[0]), round(rate, 3), area)

@@ -11,13 +11,14 @@ import numpy as np
 from ..bag.reader import read_bag
 from ..bag.tso_csv import read_tso_csv
 from ..signals.catalog import parse_test
+from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER
 from .events import detect_ramp_events, detect_step_windows
 from .series import NotEvaluable
 
-SIGNAL_TOPICS = {'frequency': 'fcr/frequency', 'power_mw': 'plant/power',
-                 'performance_up': 'governor/performance_mode_up',
-                 'performance_down': 'governor/performance_mode_down',
-                 'gv_position': 'plant/gv_position', 'flow': 'plant/flow'}
+#: Signals the scorers read, by the topic that carries them.
+SCORED_TOPICS = {'frequency': FREQUENCY.name, 'power_mw': POWER.name,
+                 'performance_up': PERF_UP.name, 'performance_down': PERF_DOWN.name,
+                 'gv_position': GV_POSITION.name, 'flow': FLOW.name}
 
 
 def is_bag(path):
@@ -51,9 +52,9 @@ def load_bag(path):
     if meta is None:
         raise ValueError(f'bag {path}: holds no run/metadata; import field data with '
                          '`kaplan-fcr import-csv`')
-    t_ns, _f = bag.topics[bag.find_topic('fcr/frequency')]
+    t_ns, _f = bag.topics[bag.find_topic(FREQUENCY.name)]
     signals, notes = {}, []
-    for key, topic in SIGNAL_TOPICS.items():
+    for key, topic in SCORED_TOPICS.items():
         try:
             stamps, values = bag.topics[bag.find_topic(topic)]
         except ValueError:

@@ -77,10 +77,6 @@ class KaplanPlant:
             'head': self.water.head(),
         }
 
-    def power_pu(self):
-        """Current power in pu of ``P_nom``."""
-        return self.water.power()
-
     def step(self, gv_setpoint):
         """Advance one step with the GV setpoint (n,)."""
         gv = self.gv.step(gv_setpoint)

@@ -13,7 +13,6 @@ from ..signals.editions import DEFAULT_EDITION
 from ..topics import SIGNAL_QOS_DEPTH
 from ..unit_config import UnitConfig, parse_set
 
-RUN_STATUS = 'run/status'  # String JSON (latched): running / done / failed, from the injector
 
 
 def qos(topic):

@@ -18,8 +18,8 @@ from .. import DT
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
-                      RUN_METADATA)
-from .common import LATCHED, RUN_STATUS, declare, qos, spin_node
+                      RUN_METADATA, RUN_STATUS)
+from .common import LATCHED, declare, qos, spin_node
 
 
 class FcrEvaluatorNode(Node):
@@ -44,7 +44,7 @@ class FcrEvaluatorNode(Node):
                                  (FLOW, 'flow', Float64), (GV_POSITION, 'gv_position', Float64)):
             self.create_subscription(kind, topic.name, self._appender(key), qos(topic))
         self.create_subscription(String, RUN_METADATA.name, self._on_metadata, LATCHED)
-        self.create_subscription(String, RUN_STATUS, self._on_status, LATCHED)
+        self.create_subscription(String, RUN_STATUS.name, self._on_status, LATCHED)
         self.results_pub = self.create_publisher(String, RESULTS.name, LATCHED)
         self.metadata = None
         self.checkpoints = []

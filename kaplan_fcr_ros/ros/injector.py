@@ -16,8 +16,9 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
 from .. import DT
-from ..topics import FREQUENCY, GV_SETPOINT, POWER, RUN_METADATA, absolute
-from .common import (LATCHED, RUN_STATUS, PacedTicker, declare, declare_run, finished_future,
+from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, POWER, RUN_METADATA, RUN_STATUS,
+                      absolute)
+from .common import (LATCHED, PacedTicker, declare, declare_run, finished_future,
                      mark_done, qos, run_request, spin_node, status)
 
 LATE_S = 0.005
@@ -39,10 +40,10 @@ class FcrInjector(Node):
         self.request = run_request(self.params)
         self.frequency = np.asarray(self.request.signal.f, dtype=float)
         self.realtime = self.params['mode'] == 'realtime'
-        self.clock_pub = self.create_publisher(Clock, 'clock', qos(FREQUENCY))
+        self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC.name, qos(CLOCK_TOPIC))
         self.freq_pub = self.create_publisher(Float64, FREQUENCY.name, qos(FREQUENCY))
         self.meta_pub = self.create_publisher(String, RUN_METADATA.name, LATCHED)
-        self.status_pub = self.create_publisher(String, RUN_STATUS, LATCHED)
+        self.status_pub = self.create_publisher(String, RUN_STATUS.name, LATCHED)
         self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
         self.metadata = self.request.metadata(mode=self.params['mode'])

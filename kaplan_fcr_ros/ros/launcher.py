@@ -27,6 +27,7 @@ from pathlib import Path
 
 import yaml
 
+from ..topics import RUN_STATUS
 from .common import Stop, localhost_only, run_parameters
 
 NODES = (('fcr_injector', 'injector'), ('fcr_governor', 'governor'), ('kaplan_plant', 'plant'),
@@ -67,7 +68,7 @@ def _finish(bag, code, message, wall):
     result.results = data.results
     result.metadata = data.metadata or {}
     try:
-        stamps, values = data.topics[data.find_topic('run/status')]
+        stamps, values = data.topics[data.find_topic(RUN_STATUS.name)]
         result.status = json.loads(values[-1]) if len(values) else None
     except ValueError:
         pass

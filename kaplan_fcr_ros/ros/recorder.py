@@ -19,8 +19,9 @@ from std_msgs.msg import Bool, Float64, String
 
 from ..bag import cdr
 from ..bag.writer import BagWriter
-from ..topics import ALL_TOPICS, BOOL, CLOCK, FLOAT64, STRING, absolute, qos_profile
-from .common import LATCHED, RUN_STATUS, declare, finished_future, mark_done, qos, spin_node
+from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, RESULTS, RUN_STATUS, STRING, absolute,
+                      qos_profile)
+from .common import declare, finished_future, mark_done, qos, spin_node
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
 
@@ -45,17 +46,13 @@ class McapRecorderNode(Node):
         self.failed = False
         self.closed = False
         ns = self.get_namespace()
-        topics = [(t.name if t.name != '/clock' else 'clock', t.msgtype, t.latched)
-                  for t in ALL_TOPICS] + [(RUN_STATUS, STRING, True)]
-        for name, msgtype, latched in topics:
-            full = absolute(name, ns)
-            spec = next((t for t in ALL_TOPICS if t.msgtype == msgtype and t.latched == latched),
-                        ALL_TOPICS[1])
-            self.bag.add_topic(full, msgtype, qos_profile(spec))
+        for topic in ALL_TOPICS:
+            full = absolute(topic.name, ns)
+            self.bag.add_topic(full, topic.msgtype, qos_profile(topic))
             self.counts[full] = 0
-            self.create_subscription(MSG_CLASSES[msgtype], name, self._writer(full, msgtype,
-                                                                              latched),
-                                     LATCHED if latched else qos(spec), raw=True)
+            self.create_subscription(MSG_CLASSES[topic.msgtype], topic.name,
+                                     self._writer(full, topic.msgtype, topic.latched),
+                                     qos(topic), raw=True)
         self.create_timer(1.0, self._flush)
 
     def _writer(self, full, msgtype, latched):
@@ -76,12 +73,12 @@ class McapRecorderNode(Node):
             self.last_stamp = max(self.last_stamp, stamp)
             self.bag.write(full, stamp, raw)
             self.counts[full] += 1
-            if full.endswith(RUN_STATUS):
+            if full.endswith(RUN_STATUS.name):
                 state = json.loads(cdr.decode_string(raw)).get('state')
                 if state in ('done', 'failed'):
                     self.ended_at = time.monotonic()
                     self.failed = state == 'failed'
-            elif full.endswith('evaluator/results'):
+            elif full.endswith(RESULTS.name):
                 if json.loads(cdr.decode_string(raw)).get('partial') is False:
                     self.have_final = True
             if self.ended_at is not None and (self.have_final or not self.expect_results

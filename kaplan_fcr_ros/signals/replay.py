@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import DT
+from ..topics import FREQUENCY
 from .sequences import Signal
 
 
@@ -51,7 +52,7 @@ def load_frequency(path, topic=None):
     if path.is_dir() or path.suffix == '.mcap':
         from ..bag.reader import read_bag
         bag = read_bag(path)
-        name = topic or bag.find_topic('fcr/frequency')
+        name = topic or bag.find_topic(FREQUENCY.name)
         t, f = bag.series(name)
     else:
         from ..bag.tso_csv import read_frequency_csv
