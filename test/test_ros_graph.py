@@ -24,7 +24,9 @@ from kaplan_fcr_ros.sim.runner import SIGNALS
 from kaplan_fcr_ros.topics import SIGNAL_TOPICS
 
 ROOT = Path(__file__).resolve().parent.parent
-BASE_DOMAIN = 100 + os.getpid() % 60  # distinct from other test sessions on this machine
+# Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base (each
+# session its own block of 30 ids), otherwise the pid picks one.
+BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
