@@ -3,18 +3,128 @@ The ``kaplan-fcr`` command line.
 
 ``run`` simulates one test in-process and records it; ``unit`` shows a unit and its
 theoretical capacities. Later subcommands (score, prequal, launch) build on the same pieces.
+
+Every command ends with one exit code of :mod:`kaplan_fcr_ros.errors`: 0 work completed and
+scored (whatever the verdict), 1 with ``--strict`` a requirement failed, 2 usage or input error
+(one line on stderr), 3 run incomplete (interrupted, failed, crashed) or not evaluable.
 """
 
 import argparse
 import json
+import math
 import re
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from . import __version__
+from .errors import EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INPUT, EXIT_OK, InputError
+from .signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S
 from .signals.editions import DEFAULT_EDITION, available_editions
 from .unit_config import UnitConfig, parse_set
+
+#: ROS 2 namespace: tokens of letters, digits and '_' (not starting with a digit), '/'
+#: between them, an optional leading '/'.
+NAMESPACE = re.compile(r'/?([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)?')
+AREA = re.compile(r'[A-Za-z0-9]{1,16}')
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error (exit 2)."""
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f'{self.prog}: error: {message} (see {self.prog} --help)\n')
+
+
+def number(low=-math.inf, high=math.inf, low_open=False, unit=''):
+    """An argparse type: a finite float in [low, high] (``(low, high]`` with ``low_open``)."""
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        above = value > low if low_open else value >= low
+        if not (math.isfinite(value) and above and value <= high):
+            bound = f'{"above " if low_open else ""}{low:g} to {high:g}{unit}'
+            raise argparse.ArgumentTypeError(f'{text!r}: expected a finite number, {bound}')
+        return value
+    return parse
+
+
+def integer(low, high):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not an integer') from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f'{value}: expected {low} to {high}')
+        return value
+    return parse
+
+
+def namespace(text):
+    """An argparse type: a ROS 2 namespace (``g1``, ``/lab/g1``; empty = the root)."""
+    if len(text) > 200 or not NAMESPACE.fullmatch(text):
+        raise argparse.ArgumentTypeError(
+            f'{text[:60]!r}: expected a ROS namespace: letters, digits and _ in tokens that do '
+            "not start with a digit, separated by single '/' (e.g. g1 or /lab/g1)")
+    return text
+
+
+def area(text):
+    if not AREA.fullmatch(text):
+        raise argparse.ArgumentTypeError(
+            f'{text[:60]!r}: expected a bidding area of letters and digits, e.g. SE3')
+    return text
+
+
+LOAD = number(0.0, 1.0, low_open=True, unit=' pu')
+DROOP = number(0.0, 1.0, unit=' pu')
+SECONDS = number(0.0, 86400.0, low_open=True, unit=' s')
+T_FME = number(0.0, 60.0, unit=' s')
+PERIOD = number(MIN_PERIOD_S, MAX_PERIOD_S, unit=' s')
+DOMAIN_ID = integer(0, 232)
+
+
+def _capacity(text):
+    value = number(-1e5, 1e5, unit=' MW')(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected a non-zero capacity in MW')
+    return value
+
+
+CAPACITY = _capacity
+
+
+def _add_strict(p, what='exit 1 when a requirement fails'):
+    p.add_argument('--strict', action='store_true',
+                   help=f'{what} (default: 0 whatever the verdict; 3 when incomplete or not '
+                        'evaluable in any case)')
+
+
+def check_out_dir(path, option='--out'):
+    """Refuse an output folder that is a file or lies under one (before any work is done)."""
+    path = Path(path)
+    for candidate in [path, *path.parents]:
+        if candidate.exists():
+            if not candidate.is_dir():
+                where = 'is a file' if candidate == path else f'lies under the file {candidate}'
+                raise InputError(f'{option} {path}: {where}; expected a directory')
+            break
+    return path
+
+
+def check_out_file(path, option='--json'):
+    """Refuse an output file that is a directory or lies under a file."""
+    if path is None:
+        return None
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f'{option} {path}: is a directory; expected a file name')
+    check_out_dir(path.parent, option)
+    return path
 
 
 def _unit(args):
@@ -47,11 +157,11 @@ def bag_name(unit, test, op):
 def _add_test_options(p):
     p.add_argument('test', help='fcr-n-step, fcr-d-up-ramp, fcr-d-down-ramp, fcr-n-sine:PERIOD, '
                                 'fcr-d-up-sine:PERIOD, fcr-d-down-sine:PERIOD or replay:PATH')
-    p.add_argument('--load', type=float, default=0.6, metavar='Y0',
+    p.add_argument('--load', type=LOAD, default=0.6, metavar='Y0',
                    help='load setpoint as GV opening (pu), default 0.6')
-    p.add_argument('--droop', type=float, default=0.04, metavar='EP',
+    p.add_argument('--droop', type=DROOP, default=0.04, metavar='EP',
                    help="the tested product's droop in pu (0.04 = 4 %%), default 0.04")
-    p.add_argument('--fcr-n-droop', type=float, default=None, metavar='EP',
+    p.add_argument('--fcr-n-droop', type=DROOP, default=None, metavar='EP',
                    help='enable FCR-N beside FCR-D at this droop (the combination tests)')
     p.add_argument('--endurance', action='store_true',
                    help='the endurance variant (15 min FCR-N holds, 900 s FCR-D hold)')
@@ -61,6 +171,7 @@ def _add_test_options(p):
     p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions(),
                    help=f'requirements edition (default {DEFAULT_EDITION})')
     p.add_argument('--out', default='runs', metavar='DIR', help='where bags go (default runs/)')
+    _add_strict(p)
 
 
 def _settings(args):
@@ -68,13 +179,59 @@ def _settings(args):
     return EvaluationSettings().with_(t_fme_s=getattr(args, 't_fme', None))
 
 
+def status_of(test):
+    """One verdict word for a results dict: incomplete, not evaluable, informational, pass,
+    FAIL. A result that is partial or from a run that did not complete is ``incomplete``."""
+    if test.get('status') == 'incomplete' or test.get('complete') is False \
+            or test.get('partial') is True:
+        return 'incomplete'
+    if not test.get('evaluable', False):
+        return 'not evaluable'
+    if test.get('passed') is None:
+        return 'informational'
+    return 'pass' if test['passed'] else 'FAIL'
+
+
+def with_status(test):
+    """The results dict with ``status`` (and ``complete``) added; a partial one stays
+    partial: its ``passed`` is withdrawn (null), as no verdict can be drawn from it."""
+    status = status_of(test)
+    out = dict(test, status=status, complete=status != 'incomplete')
+    if status == 'incomplete':
+        out['passed'] = None
+    return out
+
+
+def incomplete_result(test, edition, reason, partial=None):
+    """The record written for a run that did not complete (keeps any partial rows)."""
+    base = dict(partial or {'test': test, 'edition': str(edition), 'evaluable': False,
+                            'passed': None, 'results': []})
+    base.update(status='incomplete', complete=False, passed=None,
+                notes=list(base.get('notes', [])) + [f'incomplete: {reason}'])
+    if partial:
+        base['partial'] = True
+    return base
+
+
+def exit_code(tests, strict=False):
+    """The convention for a list of result dicts: 3 when any is incomplete or not evaluable,
+    else 1 with ``strict`` when any failed, else 0."""
+    statuses = [status_of(t) for t in tests]
+    if not statuses or any(s in ('incomplete', 'not evaluable') for s in statuses):
+        return EXIT_INCOMPLETE
+    if strict and 'FAIL' in statuses:
+        return EXIT_FAILED
+    return EXIT_OK
+
+
 def _print_result(test):
-    status = ('not evaluable' if not test['evaluable'] else 'informational'
-              if test['passed'] is None else 'pass' if test['passed'] else 'FAIL')
-    print(f'{test["test"]} ({test.get("source") or test["edition"]}): {status}')
+    status = status_of(test)
+    print(f'{test["test"]} ({test.get("source") or test.get("edition", "")}): {status}')
     for note in test.get('notes', []):
         print(f'  note: {note}')
-    for r in test['results']:
+    if status == 'incomplete' and test.get('results'):
+        print('  partial rows so far (no verdict can be drawn from them):')
+    for r in test.get('results', []):
         verdict = {True: 'pass', False: 'FAIL', None: '-'}[r['passed']]
         limit = r['limit'] if r['limit'] is not None else '-'
         print(f'  {r["requirement"]:>9} {r["quantity"]:<26} {r["value"]!s:>12} {r["unit"]:<10}'
@@ -82,18 +239,25 @@ def _print_result(test):
 
 
 def _write_json(path, data):
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps(data, indent=1))
+    path = check_out_file(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=1))
 
 
 def _add_csv_options(p):
     p.add_argument('--test', default=None, help='the test a CSV holds (default: from its name)')
-    p.add_argument('--capacity', type=float, default=None, metavar='MW',
+    p.add_argument('--capacity', type=CAPACITY, default=None, metavar='MW',
                    help="the unit's dP_theo for a CSV's test (MW)")
-    p.add_argument('--period', type=float, default=None, metavar='S',
+    p.add_argument('--period', type=PERIOD, default=None, metavar='S',
                    help='sine period of a CSV when its name and headers do not say')
-    p.add_argument('--fcr-n-capacity', type=float, default=None, metavar='MW',
+    p.add_argument('--fcr-n-capacity', type=CAPACITY, default=None, metavar='MW',
                    help='FCR-N dP_theo for Requirement 1b of a combination ramp CSV')
+
+
+def _check_run_args(args):
+    """Paths and names a run writes to, checked before anything runs."""
+    check_out_dir(args.out)
+    check_out_file(getattr(args, 'json', None))
 
 
 def cmd_run(args):
@@ -102,14 +266,21 @@ def cmd_run(args):
     from .bag.writer import write_run
     from .evaluation.score import score_run
     from .sim.runner import make_request, simulate
+    _check_run_args(args)
     unit = _unit(args)
     request = make_request(args.test, args.load, args.droop, args.fcr_n_droop, unit,
                            args.edition, args.endurance)
     started = time.monotonic()
-    result = simulate(request, label=request.test.name)[0]
-    score = score_run(result.t, result.signals, result.metadata, _settings(args)).to_dict()
-    path = unique_dir(args.out, bag_name(unit, request.test, request.op))
-    write_run(path, result, results=score)
+    path = None
+    try:
+        result = simulate(request, label=request.test.name)[0]
+        score = with_status(score_run(result.t, result.signals, result.metadata,
+                                      _settings(args)).to_dict())
+        path = unique_dir(args.out, bag_name(unit, request.test, request.op))
+        write_run(path, result, results=score)
+    except KeyboardInterrupt:
+        where = f'; the bag {path} may be cut short' if path is not None else ''
+        return _incomplete(args, request.test.name, args.edition, 'interrupted' + where)
     elapsed = time.monotonic() - started
     print(f'{request.test.name}: {result.t[-1] + 0.01:.0f} s simulated in {elapsed:.1f} s, '
           f'dP_theo {result.metadata["capacity_mw"]:.3f} MW')
@@ -117,12 +288,23 @@ def cmd_run(args):
     if args.json:
         _write_json(args.json, [score])
     print(f'bag: {path}')
-    return 0
+    return exit_code([score], args.strict)
+
+
+def _incomplete(args, test, edition, reason, partial=None):
+    """Say and write (``--json``) that a run did not complete; exit code 3."""
+    record = incomplete_result(test, edition, reason, partial)
+    _print_result(record)
+    if getattr(args, 'json', None):
+        _write_json(args.json, [record])
+    print(f'kaplan-fcr: {test}: incomplete ({reason})', file=sys.stderr)
+    return EXIT_INCOMPLETE
 
 
 def cmd_score(args):
     from .evaluation.recordings import expand, load_recording
     from .evaluation.score import score_run, score_sine_group
+    check_out_file(args.json)
     settings = _settings(args)
     options = {'test': args.test, 'capacity_mw': args.capacity, 'period_s': args.period,
                'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025'}
@@ -137,7 +319,7 @@ def cmd_score(args):
     for t, signals, meta, notes in singles:
         result = score_run(t, signals, meta, settings, args.edition)
         result.notes = notes + result.notes
-        out.append(result.to_dict())
+        out.append(with_status(result.to_dict()))
     for product, items in sines.items():
         if len(items) == 1:
             t, signals, meta, notes = items[0]
@@ -145,21 +327,32 @@ def cmd_score(args):
         else:
             result = score_sine_group([i[:3] for i in items], settings, args.edition)
         result.notes = [n for i in items for n in i[3]] + result.notes
-        out.append(result.to_dict())
+        out.append(with_status(result.to_dict()))
     for test in out:
         _print_result(test)
     if args.json:
         _write_json(args.json, out)
-    return 0 if all(t['evaluable'] for t in out) else 1
+    return exit_code(out, args.strict)
 
 
 def cmd_prequal(args):
     from .prequal.programme import run_programme
     from .prequal.report import write_report
+    unit = _unit(args)
     out = Path(args.out) if args.out else unique_dir('prequal', _slug(
-        f'{_unit(args).get("unit.name")}_{args.edition}'))
-    document, scored, groups = run_programme(args.programme, _unit(args), args.edition, out,
-                                             _settings(args), workers=args.workers)
+        f'{unit.get("unit.name")}_{args.edition}'))
+    check_out_dir(out)
+    try:
+        document, scored, groups = run_programme(args.programme, unit, args.edition, out,
+                                                 _settings(args), workers=args.workers)
+    except KeyboardInterrupt:
+        print(f'prequal: incomplete (interrupted); what {out} holds is kept')
+        if not (out / 'results.json').exists() and out.is_dir():
+            (out / 'results.json').write_text(json.dumps(
+                {'status': 'incomplete', 'complete': False, 'reason': 'interrupted',
+                 'edition': str(args.edition), 'tests': [], 'summary': {}}, indent=1))
+        print('kaplan-fcr: prequal: incomplete (interrupted)', file=sys.stderr)
+        return EXIT_INCOMPLETE
     report = write_report(document, scored, groups, out)
     for product, s in document['summary'].items():
         failed = [r for r, ok in s['requirements'].items() if not ok]
@@ -170,30 +363,45 @@ def cmd_prequal(args):
     print(f'{len(document["tests"])} results in {document["timing_s"]["total"]:.0f} s')
     print(f'results: {out / "results.json"}')
     print(f'report: {report}')
-    return 0
+    return prequal_exit_code(document, args.strict)
+
+
+def prequal_exit_code(document, strict=False):
+    """3 when a test is not evaluable, else 1 with ``strict`` when a product did not
+    prequalify, else 0."""
+    summary = document.get('summary') or {}
+    if not summary or any(s.get('not_evaluable') for s in summary.values()) or \
+            not all(t.get('evaluable', False) for t in document.get('tests', [])):
+        return EXIT_INCOMPLETE
+    if strict and not all(s.get('prequalified') for s in summary.values()):
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def cmd_import_csv(args):
     from .evaluation.recordings import import_csv
-    path = unique_dir(args.out, _slug(Path(args.csv).stem))
+    check_out_dir(args.out)
+    path = unique_dir(args.out, _slug(Path(args.csv).stem) or 'csv')
     import_csv(args.csv, path, test=args.test, capacity_mw=args.capacity,
                period_s=args.period, fcr_n_capacity_mw=args.fcr_n_capacity,
                edition=args.edition or '2025')
     print(f'bag: {path}')
-    return 0
+    return EXIT_OK
 
 
 def cmd_export_csv(args):
     from .bag.tso_csv import export_bag
     from .evaluation.recordings import expand
+    check_out_dir(args.out)
     for bag in expand(args.bags):
         print(export_bag(bag, args.out, args.rate, args.area))
-    return 0
+    return EXIT_OK
 
 
 def cmd_launch(args):
     from .ros.launcher import launch
     from .sim.runner import make_request
+    _check_run_args(args)
     unit = _unit(args)
     request = make_request(args.test, args.load, args.droop, args.fcr_n_droop, unit,
                            args.edition, args.endurance)
@@ -212,14 +420,32 @@ def cmd_launch(args):
         print(f'real time: {timing["late_ticks"]} of {timing["ticks"]} ticks more than '
               f'{timing["late_threshold_s"] * 1000:g} ms late, max lateness '
               f'{timing["lateness_max_s"] * 1000:.1f} ms')
-    if result.results:
-        _print_result(result.results)
-        if args.json:
-            _write_json(args.json, [result.results])
-    if result.returncode:
-        print(f'kaplan-fcr: launch failed: {result.message}', file=sys.stderr)
+    if not launch_complete(result):
+        reason = result.message or ('interrupted' if result.returncode == 130 else
+                                    'the final result never arrived')
+        reason = reason.strip().splitlines()[0] if reason.strip() else 'failed'
+        if result.returncode:
+            print(f'kaplan-fcr: launch failed: {result.message}', file=sys.stderr)
+        code = _incomplete(args, request.test.name, args.edition, reason,
+                           partial=result.results)
+        print(f'bag: {result.bag}')
+        return code
+    final = with_status(result.results)
+    _print_result(final)
+    if args.json:
+        _write_json(args.json, [final])
     print(f'bag: {result.bag}')
-    return result.returncode
+    return exit_code([final], args.strict)
+
+
+def launch_complete(result):
+    """True when the launched run ended well and its final, non-partial result arrived."""
+    if result.returncode or not result.results:
+        return False
+    complete = getattr(result, 'complete', None)
+    if complete is not None:
+        return bool(complete)
+    return result.results.get('partial') is False
 
 
 def cmd_check_governor(args):
@@ -230,10 +456,14 @@ def cmd_check_governor(args):
     if problems:
         for problem in problems:
             print(f'FAIL: {problem}')
-        return 1
+        if not stats:  # no governor to check: nothing could be judged
+            print('governor check: not evaluable (no governor answered)')
+            return EXIT_INCOMPLETE
+        print('governor does not conform')
+        return EXIT_FAILED if args.strict else EXIT_OK
     print('governor conforms: one finite setpoint in [0, 1] per frequency message, '
           'rising when frequency falls')
-    return 0
+    return EXIT_OK
 
 
 def _add_graph_options(p):
@@ -242,11 +472,12 @@ def _add_graph_options(p):
                    help='all nodes in one process, or one process per node')
     p.add_argument('--governor', default='builtin', choices=('builtin', 'external'),
                    help='external: wait for your own governor node instead')
-    p.add_argument('--namespace', default='', help='namespace isolating this run')
-    p.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID of this run')
-    p.add_argument('--watchdog', type=float, default=5.0, metavar='S',
+    p.add_argument('--namespace', default='', type=namespace,
+                   help='namespace isolating this run')
+    p.add_argument('--domain-id', type=DOMAIN_ID, default=None, help='ROS_DOMAIN_ID of this run')
+    p.add_argument('--watchdog', type=SECONDS, default=5.0, metavar='S',
                    help='fail when a peer does not answer a tick for this long (stepped)')
-    p.add_argument('--start-timeout', type=float, default=30.0, metavar='S',
+    p.add_argument('--start-timeout', type=SECONDS, default=30.0, metavar='S',
                    help='fail when the graph is not complete after this long')
 
 
@@ -265,16 +496,16 @@ def cmd_unit_capacity(args):
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog='kaplan-fcr', description='Nordic FCR prequalification test bench for a '
         'simulated Kaplan unit.')
     parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
-    sub = parser.add_subparsers(dest='command', required=True)
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Parser)
 
     p = sub.add_parser('run', help='simulate one test in-process and record it to a bag')
     _add_test_options(p)
     p.add_argument('--json', metavar='FILE', help='write the results JSON here')
-    p.add_argument('--t-fme', type=float, default=None, metavar='S',
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S',
                    help='FME time constant for sine scoring (default 1 s)')
     p.set_defaults(func=cmd_run)
 
@@ -286,15 +517,16 @@ def build_parser():
     _add_test_options(p)
     _add_graph_options(p)
     p.add_argument('--json', metavar='FILE', help='write the final results JSON here')
-    p.add_argument('--t-fme', type=float, default=None, metavar='S')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
     p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser('check-governor',
                        help='run a conformance sequence against the governor on the graph')
-    p.add_argument('--namespace', default='')
-    p.add_argument('--domain-id', type=int, default=None)
-    p.add_argument('--timeout', type=float, default=10.0, metavar='S',
+    p.add_argument('--namespace', default='', type=namespace)
+    p.add_argument('--domain-id', type=DOMAIN_ID, default=None)
+    p.add_argument('--timeout', type=SECONDS, default=10.0, metavar='S',
                    help='how long to wait for a governor to appear')
+    _add_strict(p, 'exit 1 when the governor does not conform')
     p.set_defaults(func=cmd_check_governor)
 
     p = sub.add_parser('score', help='score recorded runs (bags) or TSO CSV files')
@@ -303,9 +535,10 @@ def build_parser():
     p.add_argument('--json', metavar='FILE', help='write the results JSON here')
     p.add_argument('--edition', default=None, choices=available_editions(),
                    help="requirements edition (default: the bag's, or 2025)")
-    p.add_argument('--t-fme', type=float, default=None, metavar='S',
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S',
                    help='FME time constant multiplied into F(jw) (default 1 s; 0 = off)')
     _add_csv_options(p)
+    _add_strict(p)
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser('prequal', help='run, score and report a whole programme')
@@ -314,10 +547,12 @@ def build_parser():
     p.add_argument('--unit', default=None, metavar='FILE')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
     p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
-    p.add_argument('--t-fme', type=float, default=None, metavar='S')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
     p.add_argument('--out', default=None, metavar='DIR',
                    help='output folder (default prequal/<unit>_<edition>)')
-    p.add_argument('--workers', type=int, default=2, help='processes writing bags (default 2)')
+    p.add_argument('--workers', type=integer(1, 64), default=2,
+                   help='processes writing bags (default 2)')
+    _add_strict(p, 'exit 1 when a product does not prequalify')
     p.set_defaults(func=cmd_prequal)
 
     p = sub.add_parser('import-csv', help='convert a TSO CSV file to a bag')
@@ -330,22 +565,23 @@ def build_parser():
     p = sub.add_parser('export-csv', help='write bags as TSO CSV files (TSO file names)')
     p.add_argument('bags', nargs='+', metavar='BAG')
     p.add_argument('--out', default='csv', metavar='DIR')
-    p.add_argument('--rate', type=float, default=None, metavar='HZ',
-                   help='downsample to this rate (default: every sample)')
-    p.add_argument('--area', default='SE3', help='bidding area in the file name')
+    p.add_argument('--rate', type=number(0.0, 1000.0, low_open=True, unit=' Hz'), default=None,
+                   metavar='HZ', help='downsample to this rate (default: every sample)')
+    p.add_argument('--area', default='SE3', type=area,
+                   help='bidding area in the file name (letters and digits)')
     p.set_defaults(func=cmd_export_csv)
 
     unit = sub.add_parser('unit', help='show a unit or its theoretical capacity')
-    unit_sub = unit.add_subparsers(dest='unit_command', required=True)
+    unit_sub = unit.add_subparsers(dest='unit_command', required=True, parser_class=_Parser)
     p = unit_sub.add_parser('show', help='print the resolved unit YAML')
     p.add_argument('--unit', default=None, metavar='FILE')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
     p.set_defaults(func=cmd_unit_show)
     p = unit_sub.add_parser('capacity', help='theoretical capacity dP_theo as JSON')
     p.add_argument('--product', required=True, choices=('fcr-n', 'fcr-d-up', 'fcr-d-down'))
-    p.add_argument('--load', required=True, type=float, metavar='Y0')
-    p.add_argument('--droop', required=True, type=float, metavar='EP')
-    p.add_argument('--fcr-n-droop', type=float, default=None, metavar='EP',
+    p.add_argument('--load', required=True, type=LOAD, metavar='Y0')
+    p.add_argument('--droop', required=True, type=DROOP, metavar='EP')
+    p.add_argument('--fcr-n-droop', type=DROOP, default=None, metavar='EP',
                    help='FCR-N active beside FCR-D at this droop')
     p.add_argument('--unit', default=None, metavar='FILE')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
@@ -358,12 +594,29 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as exc:
-        print(f'kaplan-fcr: error: {exc}', file=sys.stderr)
-        return 2
+    except ValueError as exc:  # InputError and the modules' own checks
+        print(f'kaplan-fcr: error: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        where = f'{exc.filename}: ' if exc.filename else ''
+        print(f'kaplan-fcr: error: {where}{exc.strerror or exc}', file=sys.stderr)
+        return EXIT_INPUT
     except KeyboardInterrupt:
         print('kaplan-fcr: interrupted', file=sys.stderr)
-        return 130
+        return EXIT_INCOMPLETE
+    except RecursionError:
+        print('kaplan-fcr: error: input nested too deeply', file=sys.stderr)
+        return EXIT_INPUT
+    except Exception as exc:  # a bug: keep it visible
+        traceback.print_exc()
+        print(f'kaplan-fcr: internal error (a bug, please report it): '
+              f'{type(exc).__name__}: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_INCOMPLETE
+
+
+def _one_line(exc):
+    text = ' '.join(str(exc).split())
+    return text if len(text) <= 500 else text[:497] + '...'
 
 
 if __name__ == '__main__':

@@ -12,8 +12,14 @@ from pathlib import Path
 
 import yaml
 
+from . import safe_yaml
+from .errors import InputError
+
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_UNIT = PACKAGE_ROOT / 'config' / 'units' / 'study_unit.yaml'
+
+
+_BOOLS = {'true': True, 'false': False, 'yes': True, 'no': False, 'on': True, 'off': False}
 
 
 @dataclass(frozen=True)
@@ -28,30 +34,37 @@ class Field:
     minimum: float = -math.inf
     maximum: float = math.inf
     choices: tuple = ()
+    #: A file path: relative values resolve against the file that set them.
+    is_path: bool = False
 
     def coerce(self, key, value):
         """Return ``value`` checked against this field, raising ValueError naming ``key``."""
         if self.kind is bool:
             if isinstance(value, bool):
                 return value
-            if isinstance(value, str) and value.lower() in ('true', 'false'):
-                return value.lower() == 'true'
-            raise ValueError(f'{key}: expected true or false, got {value!r}')
+            if isinstance(value, str) and value.strip().lower() in _BOOLS:
+                return _BOOLS[value.strip().lower()]
+            raise InputError(f'{key}: expected true or false, got {_short(value)}')
         if self.kind is str:
             if not isinstance(value, str):
-                raise ValueError(f'{key}: expected a string, got {value!r}')
+                raise InputError(f'{key}: expected a string, got {_short(value)}')
             if self.choices and value not in self.choices:
-                raise ValueError(f'{key}: expected one of {", ".join(self.choices)}, got {value!r}')
+                raise InputError(f'{key}: expected one of {", ".join(self.choices)}, '
+                                 f'got {_short(value)}')
+            if len(value) > 4096 or '\x00' in value:
+                raise InputError(f'{key}: expected a plain string of at most 4096 characters, '
+                                 f'got {_short(value)}')
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-            raise ValueError(f'{key}: expected a number in {self.unit or "pu"}, got {value!r}')
+            raise InputError(f'{key}: expected a number in {self.unit or "pu"}, '
+                             f'got {_short(value)}')
         try:
             number = float(value)
-        except ValueError:
-            raise ValueError(
-                f'{key}: expected a number in {self.unit or "pu"}, got {value!r}') from None
+        except (ValueError, OverflowError):
+            raise InputError(
+                f'{key}: expected a number in {self.unit or "pu"}, got {_short(value)}') from None
         if not math.isfinite(number) or not self.minimum <= number <= self.maximum:
-            raise ValueError(
+            raise InputError(
                 f'{key}: {number:g} {self.unit} is outside the allowed range '
                 f'[{self.minimum:g}, {self.maximum:g}] {self.unit}')
         return number
@@ -89,7 +102,7 @@ SCHEMA = {
         'head_m': Field(float, 33.4, 'm', 'h_act', 'gross head during the test', 0.1, 2000.0),
         'characteristic': Field(str, '../characteristics/synthetic_kaplan.npz', '', '',
                                 'turbine characteristic file (NPZ or CSV), relative to the '
-                                'unit file'),
+                                'unit file that sets it', is_path=True),
     },
     'waterway': {
         'water_time_constant_s': Field(float, 1.2, 's', 'T_W', 'water starting time', 0.001,
@@ -130,14 +143,20 @@ def _defaults(schema):
     return {k: _defaults(v) if isinstance(v, dict) else v.default for k, v in schema.items()}
 
 
+def _short(value, limit=60):
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
 def _validate(schema, data, prefix=''):
     if not isinstance(data, dict):
-        raise ValueError(f'{prefix.rstrip(".") or "unit file"}: expected a mapping, got {data!r}')
+        raise InputError(f'{prefix.rstrip(".") or "unit file"}: expected a mapping, got '
+                         f'{_short(data)}')
     out = {}
     for key, value in data.items():
         dotted = prefix + str(key)
         if key not in schema:
-            raise ValueError(f'{dotted}: unknown key (expected one of {", ".join(schema)})')
+            raise InputError(f'{dotted}: unknown key (expected one of {", ".join(schema)})')
         spec = schema[key]
         out[key] = _validate(spec, value, dotted + '.') if isinstance(spec, dict) \
             else spec.coerce(dotted, value)
@@ -158,38 +177,45 @@ def field(key):
     node = SCHEMA
     for part in key.split('.'):
         if not isinstance(node, dict) or part not in node:
-            raise ValueError(f'{key}: unknown unit key')
+            raise InputError(f'{key}: unknown unit key')
         node = node[part]
     if isinstance(node, dict):
-        raise ValueError(f'{key}: is a section, expected a field (one of {", ".join(node)})')
+        raise InputError(f'{key}: is a section, expected a field (one of {", ".join(node)})')
     return node
 
 
 class UnitConfig:
-    """A validated unit configuration (nested dict) and where it was loaded from."""
+    """
+    A validated unit configuration (nested dict) and where it was loaded from.
 
-    def __init__(self, data=None, base_dir=None, source='defaults'):
-        merged = _merge(_defaults(SCHEMA), _validate(SCHEMA, data or {}))
+    Path fields (``unit.characteristic``) remember the folder of the file that set them: a
+    value the unit file gives resolves against that file, an inherited default against the
+    shipped unit's folder, a ``--set`` value against the current directory.
+    """
+
+    def __init__(self, data=None, base_dir=None, source='defaults', origins=None):
+        given = _validate(SCHEMA, data or {})
+        merged = _merge(_defaults(SCHEMA), given)
         self.data = merged
         self.base_dir = Path(base_dir) if base_dir else DEFAULT_UNIT.parent
         self.source = str(source)
+        self.origins = {key: DEFAULT_UNIT.parent for key in _path_keys()}
+        for key in _path_keys():
+            if _given(given, key):
+                self.origins[key] = self.base_dir
+        self.origins.update(origins or {})
 
     @classmethod
     def load(cls, path=None):
         """Load and validate a unit YAML file (default: the shipped study unit)."""
         path = Path(path) if path else DEFAULT_UNIT
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ValueError(f'unit file {path}: cannot be read ({exc.strerror})') from None
-        try:
-            data = yaml.safe_load(text) or {}
-        except yaml.YAMLError as exc:
-            raise ValueError(f'unit file {path}: not valid YAML ({exc})') from None
+        data = safe_yaml.load(path, 'unit file')
+        if data is None:
+            data = {}
         try:
             return cls(data, path.resolve().parent, path)
-        except ValueError as exc:
-            raise ValueError(f'unit file {path}: {exc}') from None
+        except InputError as exc:
+            raise InputError(f'unit file {path}: {exc}') from None
 
     def get(self, key):
         """Return the value of a dotted key."""
@@ -200,32 +226,72 @@ class UnitConfig:
         return node
 
     def with_overrides(self, overrides):
-        """Return a copy with dotted-key overrides applied (values may be strings)."""
+        """
+        Return a copy with dotted-key overrides applied (values may be strings, as on the
+        command line; a relative path resolves against the current directory).
+        """
         data = copy.deepcopy(self.data)
+        origins = dict(self.origins)
         for key, value in dict(overrides).items():
             spec = field(key)
-            if isinstance(value, str) and spec.kind is not str:
-                value = yaml.safe_load(value)
             node = data
             parts = key.split('.')
             for part in parts[:-1]:
                 node = node[part]
             node[parts[-1]] = spec.coerce(key, value)
-        return UnitConfig(data, self.base_dir, self.source)
+            if spec.is_path:
+                origins[key] = Path.cwd()
+        out = UnitConfig.__new__(UnitConfig)
+        out.data = _merge(_defaults(SCHEMA), _validate(SCHEMA, data))
+        out.base_dir, out.source, out.origins = self.base_dir, self.source, origins
+        return out
+
+    def resolve_path(self, key):
+        """Absolute path of the path field ``key``, against the file that set it."""
+        path = Path(self.get(key)).expanduser()
+        return path if path.is_absolute() else (self.origins[key] / path).resolve()
 
     @property
     def characteristic_path(self):
         """Absolute path of the characteristic file."""
-        path = Path(self.get('unit.characteristic'))
-        return path if path.is_absolute() else (self.base_dir / path).resolve()
+        return self.resolve_path('unit.characteristic')
 
     def to_dict(self):
         """Return a deep copy of the resolved configuration."""
         return copy.deepcopy(self.data)
 
     def to_yaml(self):
-        """Return the resolved configuration as YAML text."""
-        return yaml.safe_dump(self.data, sort_keys=False)
+        """
+        Return the resolved configuration as YAML text: a complete unit file that works from
+        any folder (path fields written as absolute paths).
+        """
+        data = self.to_dict()
+        for key in _path_keys():
+            node = data
+            parts = key.split('.')
+            for part in parts[:-1]:
+                node = node[part]
+            node[parts[-1]] = str(self.resolve_path(key))
+        return yaml.safe_dump(data, sort_keys=False)
+
+
+def _path_keys(schema=SCHEMA, prefix=''):
+    out = []
+    for key, spec in schema.items():
+        if isinstance(spec, dict):
+            out += _path_keys(spec, f'{prefix}{key}.')
+        elif spec.is_path:
+            out.append(prefix + key)
+    return out
+
+
+def _given(data, key):
+    node = data
+    for part in key.split('.'):
+        if not isinstance(node, dict) or part not in node:
+            return False
+        node = node[part]
+    return True
 
 
 def parse_set(items):
@@ -234,7 +300,7 @@ def parse_set(items):
     for item in items or ():
         key, sep, value = item.partition('=')
         if not sep or not key:
-            raise ValueError(f'--set {item!r}: expected KEY=VALUE with a dotted unit key')
+            raise InputError(f'--set {item!r}: expected KEY=VALUE with a dotted unit key')
         field(key.strip())
         out[key.strip()] = value.strip()
     return out

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
+
 SERVICES = {'fcr-n': 'Fcrn', 'fcr-d-up': 'FcrdUp', 'fcr-d-down': 'FcrdDo'}
 PRODUCTS = {v.lower(): k for k, v in SERVICES.items()}
 TIME_FORMAT = '%Y%m%dT%H%M%S.%f'
@@ -202,11 +204,42 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
         kind, f'Sine{period:g}')
     resource = str((meta.get('unit') or {}).get('unit', {}).get('name', 'unit'))
     resource = re.sub(r'[^A-Za-z0-9]', '', resource) or 'unit'
+    given, area = area, re.sub(r'[^A-Za-z0-9]', '', str(area))  # a name part, never a path
+    if not area:
+        raise InputError(f'--area {given!r}: expected letters and digits, e.g. SE3')
     rate = native / step
     tt = t[idx]
     name = file_name(resource, meta.get('product', 'fcr-n'), test_type, DEFAULT_START,
                      float(tt[-1] - tt[0]), round(rate, 3), area)
+    # The TSO name does not carry the operating point: add it after the date, so that two
+    # runs of one test at different points never share a name.
+    name = name[:-len('.csv')] + operating_point_suffix(meta) + '.csv'
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return write_tso_csv(out_dir / name, tt - tt[0], columns, DEFAULT_START,
+    path = out_dir / name
+    i = 2
+    while path.exists():  # never overwrite: a second file of the same run gets _2, _3...
+        path = out_dir / f'{name[:-len(".csv")]}_{i}.csv'
+        i += 1
+    return write_tso_csv(path, tt - tt[0], columns, DEFAULT_START,
                          period if kind == 'sine' else 0.0, decimals)
+
+
+def operating_point_suffix(meta):
+    """``_Y0.6_Ep0.04`` (and ``_EpN0.04`` for a combination test) from run metadata."""
+    op = meta.get('operating_point') or {}
+    parts = []
+    try:
+        if op.get('load_gv') is not None:
+            parts.append(f'Y{float(op["load_gv"]):g}')
+        product = meta.get('product', '')
+        fcr_n, fcr_d = float(op.get('fcr_n_droop') or 0), float(op.get('fcr_d_droop') or 0)
+        if product.startswith('fcr-d') and fcr_d:
+            parts.append(f'Ep{fcr_d:g}')
+            if fcr_n:
+                parts.append(f'EpN{fcr_n:g}')
+        elif fcr_n:
+            parts.append(f'Ep{fcr_n:g}')
+    except (TypeError, ValueError):
+        return ''
+    return ''.join('_' + re.sub(r'[^A-Za-z0-9.]', '', p) for p in parts)

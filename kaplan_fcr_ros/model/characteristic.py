@@ -15,6 +15,8 @@ File formats a user can load (``load_characteristic``):
   (rows = GV 0..1, columns = alpha 0..1); lines starting with ``#`` are comments.
 """
 
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -124,23 +126,32 @@ def load_characteristic(path, nominal_head_m):
         raise ValueError(f'characteristic {path}: no such file')
     suffix = path.suffix.lower()
     if suffix == '.npz':
-        with np.load(path) as npz:
-            keys = set(npz.files)
-            if {'M', 'P0'} <= keys:
-                return TurbineCharacteristic(npz['M'], npz['P0'], path)
-            if 'P_ss' in keys:
-                if 'head_m' not in keys:
-                    raise ValueError(f'characteristic {path}: P_ss given without head_m '
-                                     '(the head it was measured at)')
-                head = float(npz['head_m'])
-                if not head > 0:
-                    raise ValueError(f'characteristic {path}: head_m = {head}, expected > 0')
-                # P_ss at head h: M = P_ss * h_nom / h, P0 = 0, so P_ss(h) is reproduced.
-                return TurbineCharacteristic(npz['P_ss'] * nominal_head_m / head,
-                                             np.zeros((GRID, GRID)), path)
-            raise ValueError(f'characteristic {path}: holds {sorted(keys)}, expected M and P0, '
-                             'or P_ss and head_m')
+        try:
+            return _load_npz(path, nominal_head_m)
+        except (OSError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:
+            raise ValueError(f'characteristic {path}: not a readable NPZ file '
+                             f'({type(exc).__name__}: {exc}); expected numpy .npz '
+                             'arrays') from None
     if suffix == '.csv':
         table = _load_csv(path)
         return TurbineCharacteristic(table, np.zeros_like(table), path)
     raise ValueError(f'characteristic {path}: unknown format {suffix!r}, expected .npz or .csv')
+
+
+def _load_npz(path, nominal_head_m):
+    with np.load(path) as npz:
+        keys = set(npz.files)
+        if {'M', 'P0'} <= keys:
+            return TurbineCharacteristic(npz['M'], npz['P0'], path)
+        if 'P_ss' in keys:
+            if 'head_m' not in keys:
+                raise ValueError(f'characteristic {path}: P_ss given without head_m '
+                                 '(the head it was measured at)')
+            head = float(npz['head_m'])
+            if not head > 0:
+                raise ValueError(f'characteristic {path}: head_m = {head}, expected > 0')
+            # P_ss at head h: M = P_ss * h_nom / h, P0 = 0, so P_ss(h) is reproduced.
+            return TurbineCharacteristic(npz['P_ss'] * nominal_head_m / head,
+                                         np.zeros((GRID, GRID)), path)
+        raise ValueError(f'characteristic {path}: holds {sorted(keys)}, expected M and P0, '
+                         'or P_ss and head_m')

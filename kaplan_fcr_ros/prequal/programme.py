@@ -5,17 +5,20 @@ and direction with reduction factors and prequalified capacity.
 """
 
 import json
+import math
 import multiprocessing
+import re
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import yaml
-
+from .. import safe_yaml
 from ..bag.writer import write_run
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
-from ..signals.catalog import parse_test
+from ..errors import InputError
+from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..sim.runner import make_request, simulate
 from ..unit_config import PACKAGE_ROOT, UnitConfig
@@ -23,38 +26,100 @@ from ..unit_config import PACKAGE_ROOT, UnitConfig
 DEFAULT_PROGRAMME = PACKAGE_ROOT / 'config' / 'programmes' / 'study.yaml'
 ENTRY_KEYS = {'id', 'test', 'load', 'droop_level', 'initial_gv', 'droop', 'fcr_n_droop',
               'endurance', 'periods', 'note'}
+ID_PATTERN = re.compile(r'[A-Za-z0-9][A-Za-z0-9._-]{0,63}')
 #: Requirements without a reduction factor: failing one fails the product.
 HARD = ('1b', '4', '8', '10', '12', '13', 'drop-back')
+
+
+def _number(where, key, value, low, high, unit=''):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f'{where}: {key} is {_short(value)}, expected a number')
+    number = float(value)
+    if not (math.isfinite(number) and low <= number <= high):
+        raise InputError(f'{where}: {key} is {number:g}{unit}, expected {low:g} to '
+                         f'{high:g}{unit}')
+    return number
+
+
+def _short(value, limit=60):
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + '...'
+
+
+def _check_entry(where, entry):
+    """Types and ranges of one programme entry; raises InputError naming the key."""
+    if not isinstance(entry, dict):
+        raise InputError(f'{where}: expected a mapping of test keys, got {_short(entry)}')
+    unknown = {str(k) for k in entry} - ENTRY_KEYS
+    if unknown:
+        raise InputError(f'{where}: unknown key(s) {", ".join(sorted(unknown))} '
+                         f'(expected {", ".join(sorted(ENTRY_KEYS))})')
+    for key in ('test', 'initial_gv', 'droop'):
+        if key not in entry:
+            raise InputError(f'{where}: missing {key}')
+    if not isinstance(entry['test'], str):
+        raise InputError(f'{where}: test is {_short(entry["test"])}, expected a test name '
+                         'such as fcr-n-step or fcr-n-sine')
+    _number(where, 'initial_gv', entry['initial_gv'], 0.0, 1.0, ' pu')
+    _number(where, 'droop', entry['droop'], 1e-4, 1.0, ' pu')
+    if entry.get('fcr_n_droop') is not None:
+        _number(where, 'fcr_n_droop', entry['fcr_n_droop'], 0.0, 1.0, ' pu')
+    if 'endurance' in entry and not isinstance(entry['endurance'], bool):
+        raise InputError(f'{where}: endurance is {_short(entry["endurance"])}, expected true '
+                         'or false')
+    for key in ('load', 'droop_level', 'note'):
+        if key in entry and not isinstance(entry[key], (str, int, float)):
+            raise InputError(f'{where}: {key} is {_short(entry[key])}, expected a word')
+    if 'id' in entry:
+        ident = entry['id']
+        if isinstance(ident, bool) or not isinstance(ident, (str, int)) or \
+                not ID_PATTERN.fullmatch(str(ident)):
+            raise InputError(f'{where}: id is {_short(ident)}, expected letters, digits, '
+                             "'.', '_' or '-' (it names the bag), at most 64")
+    name = entry['test']
+    if name.endswith('-sine'):
+        periods = entry.get('periods')
+        if not isinstance(periods, list) or not periods:
+            raise InputError(f'{where}: {name} needs a list of periods (s), got '
+                             f'{_short(periods)}')
+        for period in periods:
+            _number(where, 'a period', period, MIN_PERIOD_S, MAX_PERIOD_S, ' s')
+            try:
+                parse_test(f'{name}:{period}')
+            except ValueError as exc:
+                raise InputError(f'{where}: {exc}') from None
+        if len(set(map(float, periods))) != len(periods):
+            raise InputError(f'{where}: periods {periods} list a period twice')
+    else:
+        if 'periods' in entry:
+            raise InputError(f'{where}: periods given for {name}, which is not a sine test')
+        try:
+            spec = parse_test(name)
+        except ValueError as exc:
+            raise InputError(f'{where}: {exc}') from None
+        if spec.kind == 'replay':
+            raise InputError(f'{where}: {name}: replay is not a prequalification test')
 
 
 def load_programme(path=None):
     """Load and check a programme file; returns ``(name, entries)``."""
     path = Path(path or DEFAULT_PROGRAMME)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'programme {path}: cannot be read ({exc})') from None
-    if not isinstance(data, dict) or not isinstance(data.get('tests'), list):
-        raise ValueError(f'programme {path}: expected a mapping with a list under "tests"')
-    entries = []
+    data = safe_yaml.load(path, 'programme')
+    if not isinstance(data, dict) or not isinstance(data.get('tests'), list) \
+            or not data['tests']:
+        raise InputError(f'programme {path}: expected a mapping with a non-empty list under '
+                         '"tests"')
+    if 'name' in data and not isinstance(data['name'], (str, int)):
+        raise InputError(f'programme {path}: name is {_short(data["name"])}, expected a word')
+    entries, seen = [], {}
     for i, entry in enumerate(data['tests']):
         where = f'programme {path}, test {i + 1}'
-        unknown = set(entry) - ENTRY_KEYS
-        if unknown:
-            raise ValueError(f'{where}: unknown key(s) {", ".join(sorted(unknown))} '
-                             f'(expected {", ".join(sorted(ENTRY_KEYS))})')
-        for key in ('test', 'initial_gv', 'droop'):
-            if key not in entry:
-                raise ValueError(f'{where}: missing {key}')
-        name = str(entry['test'])
-        if name.endswith('-sine'):
-            if not entry.get('periods'):
-                raise ValueError(f'{where}: {name} needs a list of periods (s)')
-            for period in entry['periods']:
-                parse_test(f'{name}:{period}')
-        else:
-            parse_test(name)
-        entries.append(dict(entry, id=str(entry.get('id', i + 1))))
+        _check_entry(where, entry)
+        ident = str(entry.get('id', i + 1))
+        if ident in seen:
+            raise InputError(f'{where}: id {ident} is already used by test {seen[ident]}')
+        seen[ident] = i + 1
+        entries.append(dict(entry, id=ident))
     return str(data.get('name', path.stem)), entries
 
 
@@ -80,16 +145,27 @@ def _write(i):
     return str(path)
 
 
-def _write_bags(jobs, workers):
-    """Write bags, in parallel worker processes (forked, sharing the results) when possible."""
+def _write_bags(jobs, workers, done=None):
+    """
+    Write bags, in parallel worker processes (forked, sharing the results) when possible;
+    ``done(k, total)`` is called as bags are written.
+    """
     global _TO_WRITE
     _TO_WRITE = jobs
+    done = done or (lambda k, total: None)
+    paths = []
     try:
         if workers > 1 and 'fork' in multiprocessing.get_all_start_methods():
             ctx = multiprocessing.get_context('fork')
             with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                return list(pool.map(_write, range(len(jobs))))
-        return [_write(i) for i in range(len(jobs))]
+                for path in pool.map(_write, range(len(jobs))):
+                    paths.append(path)
+                    done(len(paths), len(jobs))
+                return paths
+        for i in range(len(jobs)):
+            paths.append(_write(i))
+            done(len(paths), len(jobs))
+        return paths
     finally:
         _TO_WRITE = []
 
@@ -143,6 +219,75 @@ def summarise(tests, sine_groups, edition):
     return summary
 
 
+class Progress:
+    """
+    Progress of a programme on stderr: the expected wall time up front, then counts and an
+    ETA at most every ``every_s`` seconds (simulation steps, scored runs, bags written).
+
+    The up-front figure uses costs measured on the project's 2-core reference machine
+    (:data:`STEP_COST_S`, :data:`RUN_COST_S`); the ETA while simulating uses the measured rate.
+    """
+
+    #: Wall time of one 10 ms step of a batch: fixed part and part per lane (s).
+    STEP_COST_S = (4.0e-5, 4.0e-6)
+    #: Scoring and writing one run's bag, per simulated second (s).
+    RUN_COST_S = 4.0e-3
+
+    def __init__(self, name, stream=None, every_s=10.0, enabled=True):
+        self.name, self.every_s, self.enabled = name, every_s, enabled
+        self.stream = stream or sys.stderr
+        self.started = time.monotonic()
+        self.last = self.started
+        self.sim_started = None
+
+    def say(self, text):
+        if self.enabled:
+            print(f'{self.name}: {text}', file=self.stream, flush=True)
+
+    def estimate(self, requests):
+        lanes = len(requests)
+        steps = max(len(r.signal.f) for r in requests)
+        sim_s = sum(len(r.signal.f) for r in requests) * 0.01
+        fixed, per_lane = self.STEP_COST_S
+        expected = steps * (fixed + per_lane * lanes) + sim_s * self.RUN_COST_S
+        self.say(f'{lanes} runs ({sim_s / 3600:.1f} h simulated as one batch of {steps} '
+                 f'steps); expected wall time about {_duration(expected)}')
+        return expected
+
+    def _due(self, final=False):
+        now = time.monotonic()
+        if final or now - self.last >= self.every_s:
+            self.last = now
+            return True
+        return False
+
+    def simulation(self, k, total):
+        now = time.monotonic()
+        if self.sim_started is None:
+            self.sim_started = now
+        if not self._due(k >= total) or k <= 0:
+            return
+        rate = k / max(now - self.sim_started, 1e-9)
+        eta = (total - k) / rate if k < total else 0.0
+        self.say(f'simulated {k} of {total} steps ({100 * k / total:.0f} %), '
+                 f'{_duration(now - self.started)} elapsed'
+                 + (f', ETA {_duration(eta)} for the simulation' if k < total else ''))
+
+    def count(self, what, k, total):
+        if self._due(k >= total):
+            self.say(f'{what} {k} of {total}, {_duration(time.monotonic() - self.started)} '
+                     'elapsed')
+
+
+def _duration(seconds):
+    seconds = max(0.0, float(seconds))
+    if seconds < 90:
+        return f'{seconds:.0f} s'
+    if seconds < 5400:
+        return f'{seconds / 60:.1f} min'
+    return f'{seconds / 3600:.1f} h'
+
+
 def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequal',
                   settings=None, workers=2, progress=True):
     """
@@ -160,11 +305,15 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     if bags.exists() and any(bags.iterdir()):
         raise ValueError(f'--out {out}: already holds bags; choose a new directory')
     pairs = build_requests(entries, unit, edition)
-    results = simulate([r for _e, r in pairs], progress=progress,
-                       label=f'{name}: {len(pairs)} runs')
+    report = progress if isinstance(progress, Progress) else \
+        Progress(f'prequal {name}', enabled=bool(progress))
+    report.estimate([r for _e, r in pairs])
+    results = simulate([r for _e, r in pairs], progress=report.simulation if report.enabled
+                       else False, label=f'{name}: {len(pairs)} runs')
     simulated = time.monotonic() - started
     scored, jobs, by_group = [], [], {}
-    for (entry, request), result in zip(pairs, results):
+    for i, ((entry, request), result) in enumerate(zip(pairs, results)):
+        report.count('scored runs:', i, len(pairs))
         score = score_run(result.t, result.signals, result.metadata, settings, edition)
         score.programme_id = entry['id']
         path = bags / f'{entry["id"]}_{request.test.name.replace(":", "_")}'
@@ -178,7 +327,10 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         group = score_sine_group(items, settings, edition)
         group.programme_id = gid
         sine_groups.append(group)
-    paths = _write_bags(jobs, workers)
+    report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
+               f'elapsed; writing {len(jobs)} bags')
+    paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
+    report.say(f'done in {_duration(time.monotonic() - started)}')
     for group in sine_groups:
         group.bags = [p for (e, r, _res, _s), p in zip(scored, paths)
                       if r.test.kind == 'sine' and e['id'] == group.programme_id]

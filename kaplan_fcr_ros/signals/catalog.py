@@ -5,10 +5,17 @@ The tests a run can perform, named as on the command line.
 ``fcr-d-up-sine:PERIOD``, ``fcr-d-down-sine:PERIOD``, ``replay:PATH``.
 """
 
+import math
 from dataclasses import dataclass
+
+from ..errors import InputError
 
 PRODUCTS = ('fcr-n', 'fcr-d-up', 'fcr-d-down')
 KINDS = ('step', 'ramp', 'sine', 'replay')
+#: Sine periods accepted (s): at least 100 samples of 10 ms per period, and at most a run of
+#: a few hours (the TSOs' table goes from 10 s to 300 s).
+MIN_PERIOD_S = 1.0
+MAX_PERIOD_S = 1000.0
 
 
 @dataclass(frozen=True)
@@ -40,10 +47,12 @@ class TestSpec:
 def parse_test(text):
     """Parse a test name; raises ValueError naming what was expected."""
     text = str(text).strip()
+    if len(text) > 4096 or '\x00' in text:
+        raise InputError(f'test {text[:40]!r}...: expected a test name or replay:PATH')
     if text.startswith('replay:'):
         source = text[len('replay:'):]
         if not source:
-            raise ValueError("test 'replay:': expected replay:PATH to a bag or CSV")
+            raise InputError("test 'replay:': expected replay:PATH to a bag or CSV")
         return TestSpec('replay', 'fcr-n', source=source)
     name, _, period = text.partition(':')
     for product in PRODUCTS:
@@ -54,18 +63,19 @@ def parse_test(text):
                 try:
                     value = float(period)
                 except ValueError:
-                    raise ValueError(f'test {text!r}: expected {name}:PERIOD with the period in '
-                                     's, e.g. {name}:40') from None
-                if not value > 0:
-                    raise ValueError(f'test {text!r}: period must be > 0 s')
+                    raise InputError(f'test {text!r}: expected {name}:PERIOD with the period in '
+                                     f's, e.g. {name}:40') from None
+                if not (math.isfinite(value) and MIN_PERIOD_S <= value <= MAX_PERIOD_S):
+                    raise InputError(f'test {text!r}: period {value:g} s, expected '
+                                     f'{MIN_PERIOD_S:g} to {MAX_PERIOD_S:g} s')
                 return TestSpec('sine', product, value)
             if period:
-                raise ValueError(f'test {text!r}: {name} takes no period')
+                raise InputError(f'test {text!r}: {name} takes no period')
             if kind == 'step' and product != 'fcr-n':
                 break
             if kind == 'ramp' and product == 'fcr-n':
                 break
             return TestSpec(kind, product)
-    raise ValueError(
+    raise InputError(
         f'test {text!r}: expected one of fcr-n-step, fcr-d-up-ramp, fcr-d-down-ramp, '
         'fcr-n-sine:PERIOD, fcr-d-up-sine:PERIOD, fcr-d-down-sine:PERIOD, replay:PATH')

@@ -217,7 +217,9 @@ def simulate(requests, progress=True, label='simulating'):
     rec = {name: np.empty((steps, n)) for name in SIGNALS}
     governor.reset(freq[0])
     power_feedback = None  # tick 0 has no plant sample before it (as in the node graph)
-    bar = _Progress(steps, label, progress)
+    # ``progress`` may be a callable ``progress(done_steps, total_steps)`` (prequal's report).
+    report = progress if callable(progress) else None
+    bar = _Progress(steps, label, progress and report is None)
     r_f, r_u, r_up, r_dn = (rec['frequency'], rec['gv_setpoint'], rec['performance_up'],
                             rec['performance_down'])
     r_gv, r_ra, r_p, r_q, r_h = (rec['gv_position'], rec['runner_angle'], rec['power_mw'],
@@ -241,7 +243,11 @@ def simulate(requests, progress=True, label='simulating'):
         plant.step(u)
         if not k % 2000:
             bar.update(k)
+            if report is not None:
+                report(k, steps)
     bar.close()
+    if report is not None:
+        report(steps, steps)
     results = []
     for i, (r, m) in enumerate(zip(requests, models)):
         length = lengths[i]
