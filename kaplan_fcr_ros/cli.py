@@ -46,7 +46,8 @@ def number(low=-math.inf, high=math.inf, low_open=False, unit=''):
             raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
         above = value > low if low_open else value >= low
         if not (math.isfinite(value) and above and value <= high):
-            bound = f'{"above " if low_open else ""}{low:g} to {high:g}{unit}'
+            bound = (f'more than {low:g} and at most {high:g}{unit}' if low_open
+                     else f'{low:g} to {high:g}{unit}')
             raise argparse.ArgumentTypeError(f'{text!r}: expected a finite number, {bound}')
         return value
     return parse
@@ -104,14 +105,16 @@ def _add_strict(p, what='exit 1 when a requirement fails'):
                         'evaluable in any case)')
 
 
-def check_out_dir(path, option='--out'):
+def check_out_dir(path, option='--out', shown=None):
     """Refuse an output folder that is a file or lies under one (before any work is done)."""
     path = Path(path)
+    shown = shown or path
     for candidate in [path, *path.parents]:
         if candidate.exists():
             if not candidate.is_dir():
-                where = 'is a file' if candidate == path else f'lies under the file {candidate}'
-                raise InputError(f'{option} {path}: {where}; expected a directory')
+                where = 'is a file' if candidate == shown else f'lies under the file {candidate}'
+                what = 'a directory' if shown == path else 'a file name in a directory'
+                raise InputError(f'{option} {shown}: {where}; expected {what}')
             break
     return path
 
@@ -123,7 +126,7 @@ def check_out_file(path, option='--json'):
     path = Path(path)
     if path.is_dir():
         raise InputError(f'{option} {path}: is a directory; expected a file name')
-    check_out_dir(path.parent, option)
+    check_out_dir(path.parent, option, shown=path)
     return path
 
 
@@ -591,7 +594,10 @@ def build_parser():
 
 def main(argv=None):
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage error (2), or --help / --version (0)
+        return exc.code if isinstance(exc.code, int) else EXIT_INPUT
     try:
         return args.func(args)
     except ValueError as exc:  # InputError and the modules' own checks
