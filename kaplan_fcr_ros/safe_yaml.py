@@ -74,8 +74,9 @@ def loads(text, source='YAML'):
     """Parse YAML ``text`` within the limits; ``source`` names it in error messages."""
     if len(text) > MAX_BYTES:
         raise InputError(f'{source}: {len(text)} bytes, expected at most {MAX_BYTES}')
-    loader = LimitedSafeLoader(text, source)
+    loader = None
     try:
+        loader = LimitedSafeLoader(text, source)  # the reader checks characters here
         return loader.get_single_data()
     except InputError:
         raise
@@ -90,7 +91,8 @@ def loads(text, source='YAML'):
         raise InputError(f'{source}: nested too deeply; expected a flat configuration '
                          'file') from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def load(path, what='file'):
