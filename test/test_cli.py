@@ -326,3 +326,16 @@ def test_unit_show_output_is_a_unit_file_that_works_anywhere(tmp_path, monkeypat
     (a,), (b,) = json.loads(js_a.read_text()), json.loads(js_b.read_text())
     assert a['results'] == b['results'] and a['sine'] == b['sine']
     assert a['capacity_mw'] == b['capacity_mw']
+
+
+def test_check_governor_follows_the_convention(monkeypatch, capsys):
+    from kaplan_fcr_ros.ros import check
+    answers = {'faulty': (['setpoint falls when frequency falls: wrong sign'], {'answers': 50}),
+               'absent': (['no node publishes /governor/gv_setpoint (waited 2 s)'], {}),
+               'good': ([], {'answers': 50})}
+    for name, expected in (('faulty', (EXIT_OK, EXIT_FAILED)),
+                           ('absent', (EXIT_INCOMPLETE, EXIT_INCOMPLETE)),
+                           ('good', (EXIT_OK, EXIT_OK))):
+        monkeypatch.setattr(check, 'check_governor', lambda *a, _r=answers[name]: _r)
+        assert (main(['check-governor']), main(['check-governor', '--strict'])) == expected
+    assert 'FAIL: setpoint falls' in capsys.readouterr().out

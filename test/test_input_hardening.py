@@ -6,6 +6,7 @@ programme YAML (a result or a clear InputError, never another exception).
 
 import json
 import math
+import re
 import string
 
 import pytest
@@ -86,15 +87,17 @@ def test_study_programme_still_loads():
 
 
 def test_prequal_progress_and_strict_exit(tmp_path, capsys):
-    # One FCR-D up ramp that fails Requirement 3 (the study programme's test 29): the
-    # product does not prequalify, so 0 without --strict and 1 with it.
-    path = programme(tmp_path, f'name: one\ntests: [{{id: 29, {GOOD[1:]}]\n')
+    # The study programme's test 32 (FCR-D up combination ramp at Y0 0.70): it fails
+    # Requirements 4 and 1b, which have no reduction factor (its results.json), so the product
+    # does not prequalify: 0 without --strict and 1 with it.
+    path = programme(tmp_path, 'name: one\ntests: [{id: 32, test: fcr-d-up-ramp, '
+                               'initial_gv: 0.70, droop: 0.08, fcr_n_droop: 0.04}]\n')
     assert main(['prequal', '--programme', str(path), '--out', str(tmp_path / 'a')]) == EXIT_OK
     captured = capsys.readouterr()
     err = captured.err.splitlines()
     # The expected wall time up front, then counts (here the end of each phase).
     assert err[0].startswith('prequal one: 1 runs (') and 'expected wall time about' in err[0]
-    assert any('simulated 105000 of 105000 steps (100 %)' in line for line in err), err
+    assert any(re.search(r'simulated (\d+) of \1 steps \(100 %\)', line) for line in err), err
     assert any('writing 1 bags' in line for line in err) and 'done in' in err[-1]
     assert 'fcr-d-up    prequalified: no' in captured.out
     doc = json.loads((tmp_path / 'a' / 'results.json').read_text())
@@ -133,12 +136,13 @@ def test_export_of_two_bags_of_one_test_keeps_both(tmp_path, two_loads, capsys):
     # Before: both were studyunit_Fcrn_Sine10_SE3_UTC_..._20260101.csv, the second
     # overwrote the first.
     assert len(names) == 2
-    assert names[0].endswith('_Y0.7_Ep0.04.csv') and names[1].endswith('_Y0.75_Ep0.04.csv')
-    first = out / names[0]
+    assert {n.split('_20260101')[1] for n in names} == {'_Y0.7_Ep0.04.csv', '_Y0.75_Ep0.04.csv'}
+    first = out / next(n for n in names if n.endswith('_Y0.7_Ep0.04.csv'))
     before = first.read_bytes()
-    assert main(['export-csv', str(two_loads[0]), '--out', str(out), '--rate', '10']) == 0
+    bag = next(b for b in two_loads if b.name.endswith('_Y0.7_Ep0.04'))
+    assert main(['export-csv', str(bag), '--out', str(out), '--rate', '10']) == 0
     assert first.read_bytes() == before  # never overwritten: a second copy gets _2
-    assert (out / names[0].replace('.csv', '_2.csv')).is_file()
+    assert (out / first.name.replace('.csv', '_2.csv')).is_file()
 
 
 def test_export_area_cannot_leave_out(tmp_path, two_loads, capsys):

@@ -183,8 +183,8 @@ def check_against(governor_cmd, domain_id, *extra):
 def test_check_governor_reports_faults(fault, expected):
     d = domain(10 + ['double', 'nan', 'range', 'sign'].index(fault))
     check = check_against([sys.executable, str(ROOT / 'test' / 'governors' /
-                                               'faulty_governor.py'), fault], d)
-    assert check.returncode == 1
+                                               'faulty_governor.py'), fault], d, '--strict')
+    assert check.returncode == 1  # --strict: a governor that does not conform exits 1
     assert expected in check.stdout
 
 
@@ -193,7 +193,7 @@ def test_check_governor_passes_the_example_and_flags_silence():
                        domain(20))
     assert ok.returncode == 0, ok.stdout
     silent = check_against(None, domain(21), '--timeout', '2')
-    assert silent.returncode == 1 and 'no node publishes' in silent.stdout
+    assert silent.returncode == 3 and 'no node publishes' in silent.stdout  # not evaluable
 
 
 def test_realtime_mode_measures_tick_lateness(tmp_path):
@@ -223,7 +223,7 @@ def test_sigterm_to_the_launcher_leaves_a_readable_bag(tmp_path):
     time.sleep(2.0)
     proc.send_signal(signal.SIGTERM)
     proc.communicate(timeout=30)
-    assert proc.returncode == 1 or proc.returncode == 130
+    assert proc.returncode == 3  # incomplete (errors.py convention)
     (bag_dir,) = [p for p in out.glob('ros_*') if p.is_dir()]
     _t, power = read_bag(bag_dir).series('plant/power')
     assert len(power) > 100
