@@ -350,7 +350,8 @@ def cmd_prequal(args):
                                                  _settings(args), workers=args.workers)
     except KeyboardInterrupt:
         print(f'prequal: incomplete (interrupted); what {out} holds is kept')
-        if not (out / 'results.json').exists() and out.is_dir():
+        if not (out / 'results.json').exists():
+            out.mkdir(parents=True, exist_ok=True)
             (out / 'results.json').write_text(json.dumps(
                 {'status': 'incomplete', 'complete': False, 'reason': 'interrupted',
                  'edition': str(args.edition), 'tests': [], 'summary': {}}, indent=1))

@@ -23,14 +23,14 @@ def domain(offset):
     return BASE_DOMAIN + offset
 
 
-def test_failed_launch_is_incomplete_and_exits_3(tmp_path, capsys):
+def test_failed_launch_is_incomplete_and_exits_3(tmp_path, capfd):
     # No external governor comes: the run fails before the first tick (was exit 1).
     js = tmp_path / 'r.json'
     code = main(['launch', 'fcr-n-sine:10', '--governor', 'external', '--namespace', 'c_none',
                  '--domain-id', str(domain(60)), '--start-timeout', '2',
                  '--out', str(tmp_path / 'runs'), '--json', str(js)])
     assert code == EXIT_INCOMPLETE
-    captured = capsys.readouterr()
+    captured = capfd.readouterr()
     assert 'fcr-n-sine:10 (2025): incomplete' in captured.out
     assert 'launch failed' in captured.err
     (record,) = json.loads(js.read_text())

@@ -248,3 +248,15 @@ def test_fuzz_programme_gives_entries_or_an_input_error(tmp_path_factory, entrie
     assert isinstance(name, str) and checked
     for entry in checked:
         assert 0.0 <= float(entry['initial_gv']) <= 1.0
+
+
+def test_interrupted_prequal_says_and_writes_incomplete(tmp_path, capsys, monkeypatch):
+    import kaplan_fcr_ros.prequal.programme as prog
+
+    def interrupted(*_args, **_kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(prog, 'run_programme', interrupted)
+    assert main(['prequal', '--out', str(tmp_path / 'p')]) == 3  # was 130
+    assert 'prequal: incomplete (interrupted)' in capsys.readouterr().out
+    doc = json.loads((tmp_path / 'p' / 'results.json').read_text())
+    assert doc['status'] == 'incomplete' and doc['complete'] is False and doc['tests'] == []
