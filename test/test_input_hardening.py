@@ -114,9 +114,15 @@ def test_prequal_progress_reports_counts_and_eta_while_simulating():
     report.simulation(0, 1000)
     report.simulation(250, 1000)
     report.simulation(1000, 1000)
+    report.count('bags written:', 0, 4)
+    report.count('bags written:', 1, 4)
+    report.count('bags written:', 4, 4)
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith('prequal t: simulated 250 of 1000 steps (25 %)')
     assert 'ETA' in lines[0] and 'ETA' not in lines[1]
+    assert lines[2].startswith('prequal t: bags written: 1 of 4') and 'ETA' in lines[2]
+    assert lines[3].startswith('prequal t: bags written: 4 of 4') and 'ETA' not in lines[3]
+    assert len(lines) == 4
 
 
 # --- export-csv: names by test and operating point, never overwritten, never outside --out

@@ -224,14 +224,16 @@ class Progress:
     Progress of a programme on stderr: the expected wall time up front, then counts and an
     ETA at most every ``every_s`` seconds (simulation steps, scored runs, bags written).
 
-    The up-front figure uses costs measured on the project's 2-core reference machine
-    (:data:`STEP_COST_S`, :data:`RUN_COST_S`); the ETA while simulating uses the measured rate.
+    The up-front figure uses costs measured with the study programme on the shared 2-core
+    development machine (32 lanes, 246 000 steps: 43 s simulating, 214 s scoring and writing
+    bags, 257 s in all); a faster machine finishes sooner. The ETAs use the rates measured
+    during the run.
     """
 
     #: Wall time of one 10 ms step of a batch: fixed part and part per lane (s).
     STEP_COST_S = (4.0e-5, 4.0e-6)
     #: Scoring and writing one run's bag, per simulated second (s).
-    RUN_COST_S = 4.0e-3
+    RUN_COST_S = 8.0e-3
 
     def __init__(self, name, stream=None, every_s=10.0, enabled=True):
         self.name, self.every_s, self.enabled = name, every_s, enabled
@@ -239,6 +241,7 @@ class Progress:
         self.started = time.monotonic()
         self.last = self.started
         self.sim_started = None
+        self.phases = {}
 
     def say(self, text):
         if self.enabled:
@@ -274,9 +277,13 @@ class Progress:
                  + (f', ETA {_duration(eta)} for the simulation' if k < total else ''))
 
     def count(self, what, k, total):
-        if self._due(k >= total):
-            self.say(f'{what} {k} of {total}, {_duration(time.monotonic() - self.started)} '
-                     'elapsed')
+        now = time.monotonic()
+        phase = self.phases.setdefault(what, now)
+        if k <= 0 or not self._due(k >= total):
+            return
+        eta = (now - phase) / k * (total - k)
+        self.say(f'{what} {k} of {total}, {_duration(now - self.started)} elapsed'
+                 + (f', ETA {_duration(eta)}' if k < total else ''))
 
 
 def _duration(seconds):
@@ -329,6 +336,7 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         sine_groups.append(group)
     report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
                f'elapsed; writing {len(jobs)} bags')
+    report.count('bags written:', 0, len(jobs))  # starts the phase's clock
     paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
     report.say(f'done in {_duration(time.monotonic() - started)}')
     for group in sine_groups:
