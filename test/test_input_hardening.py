@@ -266,3 +266,28 @@ def test_interrupted_prequal_says_and_writes_incomplete(tmp_path, capsys, monkey
     assert 'prequal: incomplete (interrupted)' in capsys.readouterr().out
     doc = json.loads((tmp_path / 'p' / 'results.json').read_text())
     assert doc['status'] == 'incomplete' and doc['complete'] is False and doc['tests'] == []
+
+
+# --- unit paths resolve against the file (or the command line) that set them ------------
+
+def test_unit_paths_resolve_against_what_set_them(tmp_path, monkeypatch):
+    from kaplan_fcr_ros.unit_config import DEFAULT_UNIT
+    shipped = (DEFAULT_UNIT.parent / '../characteristics/synthetic_kaplan.npz').resolve()
+    (tmp_path / 'chars').mkdir()
+    (tmp_path / 'units').mkdir()
+    (tmp_path / 'elsewhere').mkdir()
+    own = tmp_path / 'chars' / 'own.npz'
+    own.write_bytes(shipped.read_bytes())
+    (tmp_path / 'units' / 'sets.yaml').write_text('unit:\n  characteristic: ../chars/own.npz\n')
+    (tmp_path / 'units' / 'inherits.yaml').write_text('unit:\n  head_m: 33.0\n')
+    monkeypatch.chdir(tmp_path / 'elsewhere')
+    assert UnitConfig.load(tmp_path / 'units' / 'sets.yaml').characteristic_path == own
+    inherits = UnitConfig.load(tmp_path / 'units' / 'inherits.yaml')
+    assert inherits.characteristic_path == shipped  # was units/../characteristics/...: missing
+    # A --set path is the user's: against the current directory.
+    monkeypatch.chdir(tmp_path / 'chars')
+    moved = inherits.with_overrides(parse_set(['unit.characteristic=own.npz']))
+    assert moved.characteristic_path == own
+    # unit show: absolute, so the printed file works from anywhere.
+    shown = yaml.safe_load(moved.to_yaml())
+    assert shown['unit']['characteristic'] == str(own) and shown['unit']['head_m'] == 33.0
