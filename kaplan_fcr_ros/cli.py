@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from . import __version__
+from .errors import EXIT_INCOMPLETE, EXIT_OK, InputError
 from .signals.editions import DEFAULT_EDITION, available_editions
 from .unit_config import UnitConfig, parse_set
 
@@ -121,6 +122,10 @@ def cmd_run(args):
 
 
 def cmd_score(args):
+    if args.manifest or args.unit or args.set or args.droop is not None or args.out:
+        return cmd_score_campaign(args)
+    if not args.paths:
+        raise InputError('score: name bags or CSV files, or give --manifest FILE')
     from .evaluation.recordings import expand, load_recording
     from .evaluation.score import score_run, score_sine_group
     settings = _settings(args)
@@ -153,6 +158,44 @@ def cmd_score(args):
     return 0 if all(t['evaluable'] for t in out) else 1
 
 
+def cmd_score_campaign(args):
+    """Score a field campaign (manifest and/or paths) into one results document and report."""
+    from .prequal.campaign import entries_from_paths, load_manifest, score_campaign
+    from .prequal.diagnosis import summary_lines
+    from .prequal.report import write_report
+    name, entries = load_manifest(args.manifest) if args.manifest else ('campaign', [])
+    if args.paths:
+        extra = entries_from_paths(args.paths)
+        for i, e in enumerate(extra):
+            e.id = str(len(entries) + i + 1)
+        entries += extra
+    if not entries:
+        raise InputError('score: no files to score (name paths or give --manifest FILE)')
+    unit = _unit(args) if (args.unit or args.set) else None
+    document, figures, groups = score_campaign(
+        entries, name, unit, args.edition or '2025', _settings(args), manifest=args.manifest,
+        test=args.test, period=args.period, capacity=args.capacity,
+        fcr_n_capacity=args.fcr_n_capacity, droop=args.droop, fcr_n_droop=args.fcr_n_droop)
+    for test in document['tests']:
+        _print_result(test)
+        source = test.get('capacity_source')
+        if source:
+            print(f'  dP_theo {test["capacity_mw"]} MW: {source["text"]}')
+    for line in summary_lines(document):
+        print(line)
+    if args.json:
+        _write_json(args.json, document['tests'])
+    out = Path(args.out) if args.out else (
+        unique_dir('campaign', _slug(name)) if args.manifest else None)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'results.json').write_text(json.dumps(document, indent=1))
+        report = write_report(document, figures, groups, out)
+        print(f'results: {out / "results.json"}')
+        print(f'report: {report}')
+    return EXIT_OK if all(t['evaluable'] for t in document['tests']) else EXIT_INCOMPLETE
+
+
 def cmd_prequal(args):
     from .prequal.programme import run_programme
     from .prequal.report import write_report
@@ -161,12 +204,9 @@ def cmd_prequal(args):
     document, scored, groups = run_programme(args.programme, _unit(args), args.edition, out,
                                              _settings(args), workers=args.workers)
     report = write_report(document, scored, groups, out)
-    for product, s in document['summary'].items():
-        failed = [r for r, ok in s['requirements'].items() if not ok]
-        print(f'{product:<11} prequalified: {"yes" if s["prequalified"] else "no ":<4} '
-              f'capacity {s["prequalified_capacity_mw"]:6.2f} MW  K_red,ss '
-              f'{s["k_red_ss"]}  K_red,dyn {s["k_red_dyn"]}  failing: '
-              f'{", ".join(failed) or "none"}')
+    from .prequal.diagnosis import summary_lines
+    for line in summary_lines(document):
+        print(line)
     print(f'{len(document["tests"])} results in {document["timing_s"]["total"]:.0f} s')
     print(f'results: {out / "results.json"}')
     print(f'report: {report}')
@@ -298,8 +338,22 @@ def build_parser():
     p.set_defaults(func=cmd_check_governor)
 
     p = sub.add_parser('score', help='score recorded runs (bags) or TSO CSV files')
-    p.add_argument('paths', nargs='+', metavar='PATH',
+    p.add_argument('paths', nargs='*', metavar='PATH',
                    help='bags, TSO CSV files, or folders of them (a sine set scores as one)')
+    p.add_argument('--manifest', default=None, metavar='FILE',
+                   help='a field campaign: YAML or CSV listing file, test, initial_gv, droop, '
+                        'fcr_n_droop, capacity... per test (paths relative to it)')
+    p.add_argument('--unit', default=None, metavar='FILE',
+                   help="compute each CSV's dP_theo from this unit at the log's operating point")
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                   help='override a dotted key of --unit')
+    p.add_argument('--droop', type=float, default=None, metavar='EP',
+                   help="the tested product's droop for computed capacities (pu)")
+    p.add_argument('--fcr-n-droop', type=float, default=None, metavar='EP',
+                   help='FCR-N droop beside FCR-D in combination ramps (computed 1b capacity)')
+    p.add_argument('--out', default=None, metavar='DIR',
+                   help='write results.json (with summary) and report.html here (default '
+                        'with --manifest: campaign/<name>)')
     p.add_argument('--json', metavar='FILE', help='write the results JSON here')
     p.add_argument('--edition', default=None, choices=available_editions(),
                    help="requirements edition (default: the bag's, or 2025)")

@@ -6,7 +6,7 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.ticker import NullFormatter  # noqa: E402
+from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter  # noqa: E402
 
 from ..evaluation.sine import power_system  # noqa: E402
 
@@ -92,7 +92,8 @@ def ramp_figure(t, f, p, score):
 
 
 def bode_figure(groups):
-    fig, (am, ph) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    """Gain and phase of F(jw) per product: tested periods (labelled) and the interpolation."""
+    fig, (am, ph) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     for i, g in enumerate(groups):
         color = f'C{i}'
         periods = np.array([r['period_s'] for r in g.sine])
@@ -101,20 +102,31 @@ def bode_figure(groups):
         w = 2 * np.pi / periods
         am.loglog(w, gains, 'o', color=color, label=f'{g.product} (tested periods)')
         ph.semilogx(w, phases, 'o', color=color, label=g.product)
+        for wi, gi, pi, period in zip(w, gains, phases, periods):
+            am.annotate(f'{period:g} s', (wi, gi), fontsize=6, xytext=(3, 3),
+                        textcoords='offset points', color=color)
+            ph.annotate(f'{period:g} s', (wi, pi), fontsize=6, xytext=(3, 3),
+                        textcoords='offset points', color=color)
         if 'w' in g.info:
             am.loglog(g.info['w'], np.abs(g.info['F']), lw=0.8, color=color,
                       label=f'{g.product} (interpolated)')
             ph.semilogx(g.info['w'], np.degrees(np.unwrap(np.angle(g.info['F']))), lw=0.8,
                         color=color)
-    am.set_ylabel('|F(jw)| (normalised)')
-    ph.set_ylabel('phase of F (deg)')
+    am.axhline(1.0, color='gray', lw=0.6, ls=':')
+    am.set_ylabel('magnitude |F(jw)| (pu; 1 = dP_theo\nat the full-band deviation)')
+    ph.set_ylabel('phase of F(jw) (deg)')
     ph.set_xlabel('angular frequency w (rad/s)')
-    am.set_title('Normalised FCR response F(jw)', fontsize=10)
+    am.set_title('Normalised FCR response F(jw) (Bode)', fontsize=10)
+    # Magnitudes span less than a decade: label the minor ticks too, or the axis is bare.
+    am.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    am.yaxis.set_major_formatter(FormatStrFormatter('%g'))
+    am.yaxis.set_minor_locator(LogLocator(base=10, subs=(0.3, 0.4, 0.6, 0.7, 0.8, 0.9)))
+    am.yaxis.set_minor_formatter(FormatStrFormatter('%g'))
+    am.tick_params(axis='y', which='minor', labelsize=7)
     for ax in (am, ph):
         ax.grid(alpha=0.3, which='both')
         ax.legend(fontsize=8)
         ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.yaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     return fig
 

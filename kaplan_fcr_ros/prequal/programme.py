@@ -194,6 +194,10 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         'timing_s': {'simulation': round(simulated, 1),
                      'total': round(time.monotonic() - started, 1)},
     }
+    from .diagnosis import diagnose
+    document['diagnosis'] = diagnose(document, {
+        s.programme_id: {'t': res.t, 'gv': res.signals.get('gv_position'), 'info': s.info}
+        for _e, r, res, s in scored if r.test.kind != 'sine'})
     out.mkdir(parents=True, exist_ok=True)
     (out / 'results.json').write_text(json.dumps(document, indent=1))
     return document, scored, sine_groups

@@ -63,16 +63,54 @@ def _summary_table(summary):
 
 def _points_table(summary):
     rows = []
+    sources = any(p.get('capacity_source') for s in summary.values() for p in s['points'])
     for s in summary.values():
         for p in s['points']:
             op = p['operating_point']
+            source = (f'<td class="l">{html.escape(p.get("capacity_source") or "")}</td>'
+                      if sources else '')
             rows.append(f'<tr><td class="l">{s["product"]}</td><td class="l">{p["test"]}</td>'
                         f'<td>{_fmt(op.get("load_gv"), 2)}</td>'
                         f'<td>{_fmt(p["dP_theo_mw"], 2)}</td><td>{_fmt(p["k_red"])}</td>'
-                        f'<td>{_fmt(p["capacity_mw"], 2)}</td></tr>')
+                        f'<td>{_fmt(p["capacity_mw"], 2)}</td>{source}</tr>')
+    head = '<th class="l">dP_theo from</th>' if sources else ''
     return ('<table><tr><th class="l">product</th><th class="l">test</th><th>Y0</th>'
-            '<th>dP_theo (MW)</th><th>K_red</th><th>capacity if prequalified (MW)</th></tr>' + ''.join(rows) +
-            '</table>')
+            '<th>dP_theo (MW)</th><th>K_red</th><th>capacity if prequalified (MW)</th>'
+            + head + '</tr>' + ''.join(rows) + '</table>')
+
+
+def _diagnosis(document):
+    """Per product: each failure (test, direction, value, limit, margin), capacity, hints."""
+    diagnosis = document.get('diagnosis') or {}
+    parts = []
+    for product, d in diagnosis.items():
+        summary = document['summary'].get(product, {})
+        if not d['failures'] and not d['not_evaluable'] and not d['hints']:
+            continue
+        parts.append(f'<h3>{html.escape(product)}</h3>')
+        if d['failures']:
+            rows = ''.join(
+                f'<tr><td class="l">{html.escape(f["requirement"])}</td><td class="l">'
+                f'{html.escape(str(f["id"]))} {html.escape(f["test"])}</td><td class="l">'
+                f'{html.escape(f["direction"])}</td><td class="l">{html.escape(f["quantity"])}'
+                f'</td><td>{_fmt(f["value"])}</td><td>{_fmt(f["limit"])}</td><td class="l">'
+                f'{html.escape(f["unit"])}</td><td>{_pct(f["margin"])}</td><td class="l">'
+                f'{html.escape(f["margin_basis"])}</td></tr>' for f in d['failures'])
+            parts.append('<table><tr><th class="l">req</th><th class="l">test</th>'
+                         '<th class="l">direction</th><th class="l">quantity</th><th>value</th>'
+                         '<th>limit</th><th class="l">unit</th><th>margin</th>'
+                         '<th class="l">margin of</th></tr>' + rows + '</table>')
+        items = [f'<li>{html.escape(n["text"])}</li>' for n in d['not_evaluable']]
+        if not summary.get('prequalified'):
+            items.append(f'<li><b>Capacity:</b> {html.escape(d["capacity"]["text"])}</li>')
+        items += [f'<li>{html.escape(h)}</li>' for h in d['hints']]
+        if items:
+            parts.append('<ul>' + ''.join(items) + '</ul>')
+    return parts
+
+
+def _pct(x):
+    return '&ndash;' if x is None else f'{100 * x:+.1f} %'
 
 
 def _test_table(test):
@@ -120,22 +158,40 @@ def write_report(document, scored, sine_groups, out):
             plots.save(plots.disturbance_figure(sine_groups, limits['performance']),
                        figures / 'disturbance.png'),
         ]
-    unit = document['unit']['unit']
+    unit = (document.get('unit') or {}).get('unit')
     settings = document['settings']
+    title = html.escape(unit['name'] if unit else document['programme'])
+    if document.get('kind') == 'campaign':
+        meta = (f'<p class="meta">Field campaign <b>{html.escape(document["programme"])}</b>'
+                + (f' (manifest {html.escape(document["manifest"])})'
+                   if document.get('manifest') else '') +
+                f', {len(document["tests"])} results, requirements edition '
+                f'<b>{document["edition"]}</b>; '
+                + (f'capacities not given are computed from unit file '
+                   f'{html.escape(document["unit_source"])} ({unit["rated_power_mw"]:g} MW at '
+                   f'{unit["head_m"]:g} m head). ' if unit else '') +
+                f'T_FME = {settings["t_fme_s"]:g} s; P_ss over the last '
+                f'{settings["steady_state_window_s"]:g} s of each hold. Scored in '
+                f'{document["timing_s"]["total"]:.0f} s.</p>')
+    else:
+        meta = (f'<p class="meta">Programme <b>{html.escape(document["programme"])}</b>, '
+                f'requirements edition <b>{document["edition"]}</b>, '
+                f'{unit["rated_power_mw"]:g} MW at {unit["head_m"]:g} m head (unit file '
+                f'{html.escape(document["unit_source"])}). T_FME = {settings["t_fme_s"]:g} s; '
+                f'P_ss over the last {settings["steady_state_window_s"]:g} s of each hold. '
+                f'Simulated in {document["timing_s"]["simulation"]:.0f} s, '
+                f'{document["timing_s"]["total"]:.0f} s in all.</p>')
     parts = [
         f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>FCR prequalification: '
-        f'{html.escape(unit["name"])}</title><style>{CSS}</style></head><body>',
-        f'<h1>FCR prequalification report: {html.escape(unit["name"])}</h1>',
-        f'<p class="meta">Programme <b>{html.escape(document["programme"])}</b>, requirements '
-        f'edition <b>{document["edition"]}</b>, {unit["rated_power_mw"]:g} MW at '
-        f'{unit["head_m"]:g} m head (unit file {html.escape(document["unit_source"])}). '
-        f'T_FME = {settings["t_fme_s"]:g} s; P_ss over the last '
-        f'{settings["steady_state_window_s"]:g} s of each hold. Simulated in '
-        f'{document["timing_s"]["simulation"]:.0f} s, {document["timing_s"]["total"]:.0f} s in '
-        f'all.</p>',
+        f'{title}</title><style>{CSS}</style></head><body>',
+        f'<h1>FCR prequalification report: {title}</h1>', meta,
         '<h2>Summary</h2>', _summary_table(document['summary']),
         '<h3>Capacity per tested operating point</h3>', _points_table(document['summary']),
     ]
+    diagnosis = _diagnosis(document)
+    if diagnosis:
+        parts.append('<h2>Why it fails, and what would help</h2>')
+        parts += diagnosis
     if sine_images:
         parts.append('<h2>Frequency response</h2>')
         parts += [_img(p) for p in sine_images]
@@ -149,7 +205,10 @@ def write_report(document, scored, sine_groups, out):
         parts.append(f'<p class="meta">Y0 = {_fmt(op.get("load_gv"), 2)}, FCR-N droop '
                      f'{_fmt(op.get("fcr_n_droop"), 4)}, FCR-D droop '
                      f'{_fmt(op.get("fcr_d_droop"), 4)}, dP_theo = '
-                     f'{_fmt(test["capacity_mw"], 3)} MW. '
+                     f'{_fmt(test["capacity_mw"], 3)} MW'
+                     + (f' ({html.escape(test["capacity_source"]["text"])})'
+                        if test.get('capacity_source') else '') + '. '
+                     + (f'File {html.escape(test["file"])}. ' if test.get('file') else '')
                      + html.escape(' '.join(test.get('notes', []))) + '</p>')
         if test.get('sine'):
             parts.append(_sine_table(test))
