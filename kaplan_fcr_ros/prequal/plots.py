@@ -174,7 +174,8 @@ def disturbance_figure(groups, perf_limits):
     ax.set_ylabel('magnitude (pu)')
     ax.set_title('Disturbance suppression (performance case), Requirement 9', fontsize=10)
     ax.grid(alpha=0.3, which='both')
-    ax.legend(fontsize=7)
+    if drawn:
+        ax.legend(fontsize=7)
     ax.xaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     return fig
