@@ -209,7 +209,7 @@ def test_bode_magnitude_axis_is_labelled_with_numbers():
     fig = plots.bode_figure([SimpleNamespace(product='fcr-n', sine=group.sine, info=group.info)])
     magnitude = fig.axes[0]
     fig.canvas.draw()
-    assert 'magnitude |F(jw)|' in magnitude.get_ylabel()
+    assert magnitude.get_ylabel() == 'magnitude |F(jw)| (normalised, pu)'
     low, high = magnitude.get_ylim()
     labels = [t.get_text() for t in magnitude.get_yticklabels(minor=False) +
               magnitude.get_yticklabels(minor=True)

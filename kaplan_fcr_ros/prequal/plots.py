@@ -112,21 +112,29 @@ def bode_figure(groups):
                       label=f'{g.product} (interpolated)')
             ph.semilogx(g.info['w'], np.degrees(np.unwrap(np.angle(g.info['F']))), lw=0.8,
                         color=color)
-    am.axhline(1.0, color='gray', lw=0.6, ls=':')
-    am.set_ylabel('magnitude |F(jw)| (pu; 1 = dP_theo\nat the full-band deviation)')
+    am.set_ylabel('magnitude |F(jw)| (normalised, pu)')
     ph.set_ylabel('phase of F(jw) (deg)')
     ph.set_xlabel('angular frequency w (rad/s)')
     am.set_title('Normalised FCR response F(jw) (Bode)', fontsize=10)
-    # Magnitudes span less than a decade: label the minor ticks too, or the axis is bare.
-    am.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    # Magnitudes often span less than a decade: number every 1-9 step of each decade, or the
+    # log axis is left without labels.
+    am.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 1.5, 2, 3, 4, 5, 6, 7, 8, 9)))
     am.yaxis.set_major_formatter(FormatStrFormatter('%g'))
-    am.yaxis.set_minor_locator(LogLocator(base=10, subs=(0.3, 0.4, 0.6, 0.7, 0.8, 0.9)))
-    am.yaxis.set_minor_formatter(FormatStrFormatter('%g'))
-    am.tick_params(axis='y', which='minor', labelsize=7)
+    am.yaxis.set_minor_formatter(NullFormatter())
+    am.tick_params(axis='y', labelsize=7)
+    top = am.secondary_xaxis('top', functions=(lambda w: 2 * np.pi / np.maximum(w, 1e-9),
+                                               lambda p: 2 * np.pi / np.maximum(p, 1e-9)))
+    top.set_xlabel('period (s)', fontsize=8)
+    top.tick_params(labelsize=7)
+    low, high = am.get_ylim()
+    am.set_ylim(low / 1.15, high * 1.15)
+    for axis in (ph.xaxis, top.xaxis):
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
+        axis.set_major_formatter(FormatStrFormatter('%g'))
+        axis.set_minor_formatter(NullFormatter())
     for ax in (am, ph):
         ax.grid(alpha=0.3, which='both')
         ax.legend(fontsize=8)
-        ax.xaxis.set_minor_formatter(NullFormatter())
     fig.tight_layout()
     return fig
 

@@ -209,6 +209,8 @@ def write_report(document, scored, sine_groups, out):
                      + (f' ({html.escape(test["capacity_source"]["text"])})'
                         if test.get('capacity_source') else '') + '. '
                      + (f'File {html.escape(test["file"])}. ' if test.get('file') else '')
+                     + (f'Files {html.escape(", ".join(test["files"]))}. '
+                        if test.get('files') else '')
                      + html.escape(' '.join(test.get('notes', []))) + '</p>')
         if test.get('sine'):
             parts.append(_sine_table(test))

@@ -1,0 +1,16 @@
+# A field campaign for `kaplan-fcr score --manifest` (README, "Scoring recorded data").
+# One entry per logged test; `file` is relative to this manifest's folder. Without `capacity`
+# the test's dP_theo is computed from `--unit` at the operating point (initial_gv, or read
+# from the log's GuideVane / ContSetP before the test starts) and the droop given here.
+# The files are those `kaplan-fcr export-csv` writes for the README's example runs.
+name: G1 example campaign
+tests:
+  - file: ../field/studyunit_Fcrn_Step_SE3_UTC_000000-002059_100Hz_20260101.csv
+    droop: 0.0133
+  - file: ../field/studyunit_FcrdUp_Ramp_SE3_UTC_000000-001729_100Hz_20260101.csv
+    test: fcr-d-up-ramp
+    droop: 0.04
+  - file: ../field/studyunit_Fcrn_Sine25_SE3_UTC_000000-000409_100Hz_20260101.csv
+    initial_gv: 0.75
+    droop: 0.04
+    note: one sine period only (a full set gives Requirements 8 and 9)
