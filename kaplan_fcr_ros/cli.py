@@ -80,6 +80,10 @@ def _print_result(test):
         limit = r['limit'] if r['limit'] is not None else '-'
         print(f'  {r["requirement"]:>9} {r["quantity"]:<26} {r["value"]!s:>12} {r["unit"]:<10}'
               f' limit {limit!s:<26} {verdict}')
+    if test.get('sine'):
+        from .prequal.diagnosis import sine_lines
+        for line in sine_lines(test):
+            print('  ' + line)
 
 
 def _write_json(path, data):
@@ -181,7 +185,7 @@ def cmd_score_campaign(args):
         source = test.get('capacity_source')
         if source:
             print(f'  dP_theo {test["capacity_mw"]} MW: {source["text"]}')
-    for line in summary_lines(document):
+    for line in summary_lines(document, sines=False):
         print(line)
     if args.json:
         _write_json(args.json, document['tests'])

@@ -188,3 +188,35 @@ def test_pre_test_state_is_the_mean_before_the_frequency_moves():
                                              'GuideVane', 'x.csv')
     assert (start, end) == (pytest.approx(20.0), pytest.approx(100.0))
     assert value == pytest.approx(60.0, abs=1e-3)
+
+
+def test_a_bag_in_a_manifest_keeps_its_own_capacity(tmp_path, field):
+    root, files = field
+    bag = root / 'bags' / 'fcr-d-up-ramp'
+    manifest = tmp_path / 'm.yaml'
+    manifest.write_text(f'- {{file: {bag}, id: G1-ramp}}\n')
+    code, (test,) = _score_json(tmp_path, '--manifest', str(manifest), '--out',
+                                str(tmp_path / 'o'))
+    assert code == 0
+    assert test['id'] == 'G1-ramp' and test['capacity_source']['kind'] == 'bag'
+    assert test['capacity_mw'] == pytest.approx(files['fcr-d-up-ramp'][1]['capacity_mw'],
+                                                abs=1e-6)
+
+
+def test_a_log_that_cannot_be_scored_is_named_and_exits_3(tmp_path, field, capsys):
+    _root, files = field
+    step, meta = files['fcr-n-step']
+    log = read_tso_csv(step)
+    keep = log.t < 800.0  # the logger stopped in the P_ss2 hold: holds P_ss2, P_ss3 missing
+    cut = write_tso_csv(tmp_path / step.name, log.t[keep],
+                        {k: v[keep] for k, v in log.columns.items()})
+    manifest = tmp_path / 'm.csv'
+    manifest.write_text(f'file,capacity\n{cut},{meta["capacity_mw"]!r}\n')
+    code = main(['score', '--manifest', str(manifest), '--out', str(tmp_path / 'o')])
+    out = capsys.readouterr().out
+    document = json.loads((tmp_path / 'o' / 'results.json').read_text())
+    (test,) = document['tests']
+    assert code == 3 and not test['evaluable']
+    assert f'NOT EVALUABLE test 1 fcr-n-step could not be scored: {test["notes"][0]}' in out
+    assert 'not evaluable: fcr-n-step' in document['diagnosis']['fcr-n']['capacity']['text']
+    assert document['summary']['fcr-n']['prequalified'] is False

@@ -1,0 +1,471 @@
+"""
+Score a field campaign: many recorded tests (TSO CSV files or bags) into one results document
+of the same shape as ``prequal``'s (tests, sine groups, summary per product, diagnosis) and
+the same HTML report.
+
+Where each test's ``dP_theo`` comes from, in order of precedence:
+
+1. the manifest's ``capacity`` for that file;
+2. ``--capacity`` (one value for every CSV);
+3. a bag's own ``run/metadata``;
+4. computed from a unit file (``--unit``) at the test's operating point: the initial guide-vane
+   opening ``Y0`` from the manifest (``initial_gv``) or read from the log itself (the mean of
+   ``GuideVane``, else ``ContSetP``, over the pre-test steady state: the samples before the
+   test frequency first leaves its starting value by more than 5 mHz, at most the last 30 s of
+   them; for a sine test, which starts without one, over its last whole periods), the droop from the manifest or ``--droop``; then ``UnitModel.capacity_mw`` (the
+   unit's steady-state power along its cam, the TSOs' formula), the same function ``run``
+   and ``prequal`` use.
+
+Every test records how its capacity was found (``capacity_source``).
+
+A manifest is YAML (a list of entries, or a mapping with ``name`` and ``tests``) or CSV (a
+header row of keys, one entry per line, ``#`` comment lines, blank fields not given). Keys:
+``file`` (required; relative paths resolve against the manifest's folder), ``id``, ``test``,
+``initial_gv`` (or ``load``), ``droop``, ``fcr_n_droop``, ``capacity`` (MW),
+``fcr_n_capacity`` (MW), ``period`` (s) and ``note``.
+"""
+
+import csv
+import io
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import yaml
+
+from ..bag.tso_csv import read_tso_csv
+from ..errors import InputError
+from ..evaluation.recordings import csv_metadata, csv_signals, is_bag, load_bag
+from ..evaluation.results import TestResult
+from ..evaluation.score import score_run, score_sine_group
+from ..evaluation.series import NotEvaluable
+from ..evaluation.settings import EvaluationSettings
+from ..signals.catalog import parse_test
+from ..signals.editions import DEFAULT_EDITION
+
+KEYS = ('file', 'id', 'test', 'initial_gv', 'droop', 'fcr_n_droop', 'capacity',
+        'fcr_n_capacity', 'period', 'note')
+ALIASES = {'load': 'initial_gv', 'capacity_mw': 'capacity', 'fcr_n_capacity_mw':
+           'fcr_n_capacity', 'period_s': 'period', 'path': 'file'}
+NUMBERS = {'initial_gv': (0.0, 1.0), 'droop': (0.0, 1.0), 'fcr_n_droop': (0.0, 1.0),
+           'capacity': (0.0, None), 'fcr_n_capacity': (0.0, None), 'period': (0.0, None)}
+#: Pre-test steady state: samples before the frequency leaves its first value by this much.
+PRE_TEST_DEVIATION_HZ = 0.005
+PRE_TEST_MAX_S = 30.0
+PRE_TEST_MIN_S = 2.0
+
+
+@dataclass
+class Entry:
+    """One manifest line (or one file named on the command line)."""
+
+    file: Path
+    where: str  # 'manifest M, line N' or the file itself
+    id: str = ''
+    test: str = None
+    initial_gv: float = None
+    droop: float = None
+    fcr_n_droop: float = None
+    capacity: float = None
+    fcr_n_capacity: float = None
+    period: float = None
+    note: str = ''
+    extra: dict = field(default_factory=dict)
+
+
+def _number(value, key, where):
+    if value is None or (isinstance(value, str) and not value.strip()):
+        return None
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f'{where}, key {key}: {value!r} is not a number') from None
+    low, high = NUMBERS[key]
+    if not np.isfinite(x) or x <= low or (high is not None and x >= high):
+        bound = f'between {low:g} and {high:g}' if high is not None else f'> {low:g}'
+        raise InputError(f'{where}, key {key}: {value!r}, expected a number {bound}')
+    return x
+
+
+def _entry(raw, where, folder):
+    if not isinstance(raw, dict):
+        raise InputError(f'{where}: expected a mapping of keys ({", ".join(KEYS)}), '
+                         f'found {raw!r}')
+    data = {}
+    for key, value in raw.items():
+        name = ALIASES.get(str(key).strip(), str(key).strip())
+        if name not in KEYS:
+            raise InputError(f'{where}: unknown key {key!r} (expected {", ".join(KEYS)})')
+        if name in data:
+            raise InputError(f'{where}: key {name} given twice')
+        data[name] = value
+    if not data.get('file') or not str(data['file']).strip():
+        raise InputError(f'{where}: missing key file (the CSV file or bag, relative to the '
+                         'manifest\'s folder)')
+    path = Path(str(data['file']).strip())
+    if not path.is_absolute():
+        path = Path(os.path.normpath(folder / path))
+    if not path.exists():
+        raise InputError(f'{where}, key file: {data["file"]!r}: no such file or bag '
+                         f'(looked for {path})')
+    entry = Entry(path, where)
+    for key in NUMBERS:
+        setattr(entry, key, _number(data.get(key), key, where))
+    test = data.get('test')
+    if test is not None and str(test).strip():
+        test = str(test).strip()
+        try:
+            parse_test(test if not test.endswith('-sine') else f'{test}:{entry.period or 40:g}')
+        except ValueError as exc:
+            raise InputError(f'{where}, key test: {exc}') from None
+        entry.test = test
+    entry.id = str(data.get('id') or '').strip()
+    entry.note = str(data.get('note') or '').strip()
+    return entry
+
+
+def load_manifest(path):
+    """``(name, [Entry])`` of a YAML or CSV manifest; errors name the manifest line and key."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f'manifest {path}: cannot be read ({exc.strerror})') from None
+    folder = path.resolve().parent
+    name = path.stem
+    entries = []
+    if path.suffix.lower() == '.csv':
+        lines = [(i, line) for i, line in enumerate(text.splitlines(), start=1)
+                 if line.strip() and not line.lstrip().startswith('#')]
+        if len(lines) < 2:
+            raise InputError(f'manifest {path}: expected a header row of keys and at least '
+                             'one entry')
+        delimiter = ';' if lines[0][1].count(';') > lines[0][1].count(',') else ','
+        header_line, header = lines[0]
+        keys = [k.strip() for k in next(csv.reader([header], delimiter=delimiter))]
+        for k in keys:
+            if ALIASES.get(k, k) not in KEYS:
+                raise InputError(f'manifest {path}, line {header_line}: unknown column {k!r} '
+                                 f'(expected {", ".join(KEYS)})')
+        for number, line in lines[1:]:
+            cells = next(csv.reader(io.StringIO(line), delimiter=delimiter))
+            where = f'manifest {path}, line {number}'
+            if len(cells) > len(keys):
+                raise InputError(f'{where}: {len(cells)} fields, the header has {len(keys)}')
+            raw = {k: c.strip() for k, c in zip(keys, cells) if c.strip()}
+            entries.append(_entry(raw, where, folder))
+    else:
+        try:
+            data = yaml.compose(text)
+        except yaml.YAMLError as exc:
+            raise InputError(f'manifest {path}: not valid YAML ({exc})') from None
+        node = data
+        if isinstance(data, yaml.MappingNode):
+            found = {k.value: v for k, v in data.value}
+            unknown = set(found) - {'name', 'tests', 'description'}
+            if unknown:
+                raise InputError(f'manifest {path}, line {data.start_mark.line + 1}: unknown '
+                                 f'key(s) {", ".join(sorted(unknown))} (expected name, '
+                                 'description, tests)')
+            if 'name' in found:
+                name = str(found['name'].value)
+            node = found.get('tests')
+        if not isinstance(node, yaml.SequenceNode) or not node.value:
+            raise InputError(f'manifest {path}: expected a list of tests (each with file, '
+                             'test, initial_gv, droop, capacity...)')
+        for item in node.value:
+            where = f'manifest {path}, line {item.start_mark.line + 1}'
+            raw = yaml.safe_load(yaml.serialize(item))
+            entries.append(_entry(raw, where, folder))
+    for i, entry in enumerate(entries):
+        entry.id = entry.id or str(i + 1)
+    ids = [e.id for e in entries]
+    for e in entries:
+        if ids.count(e.id) > 1:
+            raise InputError(f'{e.where}, key id: {e.id!r} is used by more than one entry')
+    return name, entries
+
+
+def pre_test_state(t, f, column, name, path):
+    """
+    Mean of ``column`` over the pre-test steady state and the window used.
+
+    The window: the samples before the frequency first leaves its starting value by more than
+    ``PRE_TEST_DEVIATION_HZ``, at most the last ``PRE_TEST_MAX_S`` of them.
+    """
+    f0 = float(np.median(f[t <= t[0] + 1.0]))
+    away = np.flatnonzero(np.abs(f - f0) > PRE_TEST_DEVIATION_HZ)
+    end = float(t[away[0]]) if len(away) else float(t[-1])
+    start = max(float(t[0]), end - PRE_TEST_MAX_S)
+    if end - start < PRE_TEST_MIN_S:
+        raise InputError(f'{path}: the frequency moves {end - t[0]:.1f} s after the first '
+                         f'record; {name} needs at least {PRE_TEST_MIN_S:g} s of pre-test '
+                         'steady state to read the operating point (give initial_gv in the '
+                         'manifest)')
+    mask = (t >= start) & (t < end)
+    values = column[mask]
+    if not np.isfinite(values).all():
+        raise InputError(f'{path}, column {name}: blank or NaN in the pre-test steady state '
+                         f'{start:.1f}-{end:.1f} s (give initial_gv in the manifest)')
+    return float(values.mean()), (start, end)
+
+
+def whole_periods_mean(t, column, period_s, name, path):
+    """Mean of ``column`` over the last whole sine periods of a record (a sine test starts
+    without a pre-test steady state; its centre is the operating point)."""
+    dt = float(np.median(np.diff(t)))
+    n = int((t[-1] - t[0] + dt) // period_s)
+    if n < 1:
+        raise InputError(f'{path}: shorter than one {period_s:g} s period; cannot read the '
+                         f'operating point from {name} (give initial_gv in the manifest)')
+    start = t[-1] + dt - n * period_s
+    mask = t >= start - 1e-9
+    values = column[mask]
+    if not np.isfinite(values).all():
+        raise InputError(f'{path}, column {name}: blank or NaN in {start:.1f}-{t[-1]:.1f} s '
+                         '(give initial_gv in the manifest)')
+    return float(values.mean()), (float(start), float(t[-1] + dt))
+
+
+def operating_point(entry, log, spec, droop, fcr_n_droop):
+    """The operating point dict of a CSV test and where its ``Y0`` came from."""
+    droop = entry.droop if entry.droop is not None else droop
+    fcr_n_droop = entry.fcr_n_droop if entry.fcr_n_droop is not None else fcr_n_droop
+    if entry.initial_gv is not None:
+        y0, how = entry.initial_gv, f'initial_gv {entry.initial_gv:g} ({entry.where})'
+    else:
+        for name in ('GuideVane', 'ContSetP'):
+            column = log.columns.get(name)
+            if column is not None and np.isfinite(column).any():
+                if spec.kind == 'sine':
+                    value, (a, b) = whole_periods_mean(log.t, column, spec.period_s, name,
+                                                       log.path)
+                    what = 'whole sine periods'
+                else:
+                    f = csv_signals(log)['frequency']
+                    value, (a, b) = pre_test_state(log.t, f, column, name, log.path)
+                    what = 'pre-test steady state'
+                y0 = value / 100.0
+                how = f'Y0 = {y0:.4f} from the mean {name} over {a:.1f}-{b:.1f} s ({what})'
+                break
+        else:
+            y0, how = None, None
+    op = {'load_gv': y0}
+    if spec.product == 'fcr-n':
+        op.update(fcr_n_droop=droop, fcr_d_droop=0.0)
+    else:
+        op.update(fcr_d_droop=droop,
+                  fcr_n_droop=fcr_n_droop if spec.kind == 'ramp' and fcr_n_droop else 0.0)
+    return op, how
+
+
+def _droop_text(entry, key, value):
+    if getattr(entry, key) is not None:
+        return f'{key.replace("_", " ")} {value:g} (manifest)'
+    return f'{key.replace("_", " ")} {value:g} (--{key.replace("_", "-")})'
+
+
+def resolve_capacity(entry, log, spec, unit=None, capacity=None, droop=None,
+                     fcr_n_droop=None, fcr_n_capacity=None):
+    """
+    ``(capacity_mw, fcr_n_capacity_mw, operating_point, source)`` of a CSV test.
+
+    ``source``: ``{'kind': manifest | option | unit, 'text': ...}``.
+    """
+    op, how = operating_point(entry, log, spec, droop, fcr_n_droop)
+    tested_droop = op['fcr_n_droop'] if spec.product == 'fcr-n' else op['fcr_d_droop']
+    if entry.capacity is not None:
+        cap, source = entry.capacity, {'kind': 'manifest',
+                                       'text': f'manifest value ({entry.where})'}
+    elif capacity is not None:
+        cap, source = float(capacity), {'kind': 'option', 'text': '--capacity'}
+    elif unit is not None:
+        if op['load_gv'] is None:
+            raise InputError(f'{entry.where}: cannot read the operating point: no initial_gv '
+                             'and the log has no GuideVane or ContSetP column')
+        if not tested_droop:
+            raise InputError(f'{entry.where}: no droop for {spec.name}; give droop in the '
+                             'manifest or --droop')
+        from ..model.unit import UnitModel
+        model = UnitModel(unit)
+        try:
+            cap = model.capacity_mw(spec.product, op['load_gv'], tested_droop,
+                                    op.get('fcr_n_droop') or 0.0
+                                    if spec.product != 'fcr-n' else 0.0)
+        except ValueError as exc:
+            raise InputError(f'{entry.where}: {exc}') from None
+        parts = [how, _droop_text(entry, 'droop', tested_droop)]
+        if spec.product != 'fcr-n' and op.get('fcr_n_droop'):
+            parts.append(_droop_text(entry, 'fcr_n_droop', op['fcr_n_droop']))
+        source = {'kind': 'unit', 'unit_file': str(unit.source),
+                  'text': f'computed from unit file {unit.source} at ' + ', '.join(parts)}
+    else:
+        raise InputError(f'{entry.where}: no capacity for {entry.file.name}: give capacity in '
+                         'the manifest, --capacity, or --unit (with the droop) to compute it')
+    if not cap > 0:
+        raise InputError(f'{entry.where}: capacity {cap!r} MW, expected dP_theo > 0')
+    n_cap = entry.fcr_n_capacity if entry.fcr_n_capacity is not None else fcr_n_capacity
+    if n_cap is None and spec.kind == 'ramp' and op.get('fcr_n_droop') and unit is not None \
+            and op['load_gv'] is not None:
+        from ..model.unit import UnitModel
+        n_cap = UnitModel(unit).capacity_mw('fcr-n', op['load_gv'], op['fcr_n_droop'])
+        source['fcr_n_text'] = (f'FCR-N part computed from unit file {unit.source} at '
+                                f'Y0 = {op["load_gv"]:.4f}, fcr_n_droop {op["fcr_n_droop"]:g}')
+    elif n_cap is not None:
+        source['fcr_n_text'] = ('FCR-N part: manifest value' if entry.fcr_n_capacity
+                                is not None else 'FCR-N part: --fcr-n-capacity')
+    if how and source['kind'] != 'unit':
+        source['operating_point'] = how
+    return float(cap), n_cap, op, source
+
+
+def _load_entry(entry, edition, unit, options):
+    """``(t, signals, meta, notes, source)`` of one entry."""
+    if is_bag(entry.file):
+        t, signals, meta, notes = load_bag(entry.file)
+        source = {'kind': 'bag', 'text': f'run/metadata of bag {entry.file.name}'}
+        if entry.capacity is not None or options.get('capacity') is not None:
+            cap = entry.capacity if entry.capacity is not None else options['capacity']
+            kind = 'manifest' if entry.capacity is not None else 'option'
+            meta = dict(meta, capacity_mw=float(cap))
+            source = {'kind': kind, 'text': f'manifest value ({entry.where})' if kind ==
+                      'manifest' else '--capacity'}
+        return t, signals, meta, notes, source
+    if entry.file.suffix.lower() != '.csv':
+        raise InputError(f'{entry.where}: {entry.file}: expected a TSO .csv file or a bag')
+    log = read_tso_csv(entry.file)
+    signals = csv_signals(log)
+    test = entry.test or options.get('test')
+    period = entry.period or options.get('period')
+    # The test and its events first (capacity filled in below).
+    try:
+        probe = csv_metadata(log, log.t, signals, test, 1.0, period, None, edition)
+    except NotEvaluable as exc:
+        # The sequence cannot be found in the data: the test is recorded as not evaluable,
+        # the rest of the campaign is still scored.
+        from ..evaluation.recordings import _test_from_name
+        name = test or _test_from_name(log)
+        if period and name and name.endswith('-sine'):
+            name = f'{name}:{period:g}'
+        spec = parse_test(name)
+        probe = {'test': spec.name, 'kind': spec.kind, 'product': spec.product,
+                 'direction': spec.direction, 'period_s': spec.period_s or None,
+                 'edition': edition, 'events': {}, 'source': str(log.path),
+                 'mode': 'field data', 'not_evaluable': f'{log.path}: {exc}'}
+    spec = parse_test(probe['test'])
+    cap, n_cap, op, source = resolve_capacity(
+        entry, log, spec, unit, options.get('capacity'), options.get('droop'),
+        options.get('fcr_n_droop'), options.get('fcr_n_capacity'))
+    meta = dict(probe, capacity_mw=cap, fcr_n_capacity_mw=n_cap,
+                operating_point={k: v for k, v in op.items() if v is not None})
+    return log.t, signals, meta, [], source
+
+
+def entries_from_paths(paths):
+    """One entry per bag or CSV named (folders expanded), as if from a manifest."""
+    from ..evaluation.recordings import expand
+    return [Entry(Path(p), str(p), id=str(i + 1)) for i, p in enumerate(expand(paths))]
+
+
+def score_campaign(entries, name='campaign', unit=None, edition=None, settings=None,
+                   manifest=None, **options):
+    """
+    Score entries into one results document.
+
+    Returns ``(document, figures, sine_groups)``: ``figures`` are
+    ``(entry, request-like, (t, f, p), TestResult)`` for the report's time-series figures.
+    ``options``: ``test``, ``period``, ``capacity``, ``fcr_n_capacity``, ``droop``,
+    ``fcr_n_droop`` (the command-line defaults for every CSV).
+    """
+    from .programme import summarise
+    started = time.monotonic()
+    settings = settings or EvaluationSettings()
+    edition = str(edition or DEFAULT_EDITION)
+    singles, sines = [], {}
+    for entry in entries:
+        try:
+            t, signals, meta, notes, source = _load_entry(entry, edition, unit, options)
+        except NotEvaluable as exc:
+            raise InputError(f'{entry.where}: {exc}') from None
+        except InputError:
+            raise
+        except ValueError as exc:
+            text = str(exc)
+            raise InputError(text if str(entry.file) in text or entry.where in text
+                             else f'{entry.where}: {text}') from None
+        item = (entry, t, signals, meta, notes, source)
+        if meta.get('kind') == 'sine' and not meta.get('not_evaluable'):
+            sines.setdefault(meta['product'], []).append(item)
+        else:
+            singles.append(item)
+    tests, figures, scored_tests, series = [], [], [], {}
+    for entry, t, signals, meta, notes, source in singles:
+        if meta.get('not_evaluable'):
+            result = TestResult(meta['test'], meta['product'], meta['direction'], edition,
+                                meta.get('operating_point') or {}, meta.get('capacity_mw'),
+                                evaluable=False, notes=[meta['not_evaluable']],
+                                source=str(entry.file))
+        else:
+            result = score_run(t, signals, meta, settings, edition)
+        result.notes = notes + result.notes
+        result.capacity_source = source
+        scored_tests.append(result)
+        data = dict(result.to_dict(), id=entry.id, file=str(entry.file),
+                    capacity_source=source)
+        if entry.note:
+            data['note'] = entry.note
+        tests.append(data)
+        request = SimpleNamespace(test=SimpleNamespace(kind=meta['kind'], name=meta['test']))
+        figures.append(({'id': entry.id}, request,
+                        (t, signals['frequency'], signals['power_mw']), result))
+        series[entry.id] = {'t': t, 'gv': signals.get('gv_position'), 'info': result.info}
+    groups = []
+    for product, items in sines.items():
+        items.sort(key=lambda i: i[3].get('period_s') or 0)
+        if len(items) == 1:
+            entry, t, signals, meta, notes, source = items[0]
+            group = score_run(t, signals, meta, settings, edition)
+        else:
+            group = score_sine_group([i[1:4] for i in items], settings, edition)
+        group.notes = [n for i in items for n in i[4]] + group.notes
+        gid = '+'.join(i[0].id for i in items)
+        group.programme_id = gid
+        groups.append(group)
+        sources = [dict(i[5], period_s=i[3].get('period_s'), file=str(i[0].file))
+                   for i in items]
+        kinds = {s['kind'] for s in sources}
+        texts = sorted({s['text'] for s in sources})
+        tests.append(dict(group.to_dict(), id=gid, files=[str(i[0].file) for i in items],
+                          capacity_source={'kind': kinds.pop() if len(kinds) == 1 else
+                                           'mixed', 'text': '; '.join(texts),
+                                           'periods': sources}))
+        group.capacity_source = tests[-1]['capacity_source']
+    summary = summarise(scored_tests, groups, edition)
+    _attach_sources(summary, scored_tests)
+    document = {
+        'programme': name, 'kind': 'campaign', 'edition': edition,
+        'manifest': str(manifest) if manifest else None,
+        'unit': unit.to_dict() if unit is not None else None,
+        'unit_source': str(unit.source) if unit is not None else None,
+        'settings': settings.to_dict(), 'tests': tests, 'summary': summary,
+        'timing_s': {'simulation': 0.0, 'total': round(time.monotonic() - started, 1)},
+    }
+    from .diagnosis import diagnose
+    document['diagnosis'] = diagnose(document, series)
+    return document, figures, groups
+
+
+def _attach_sources(summary, tests):
+    """Say in each summary point where its ``dP_theo`` came from."""
+    unused = list(tests)
+    for s in summary.values():
+        for point in s['points']:
+            for t in unused:
+                if t.test == point['test'] and t.capacity_mw == point['dP_theo_mw'] and \
+                        t.operating_point == point['operating_point']:
+                    point['capacity_source'] = t.capacity_source['text']
+                    unused.remove(t)
+                    break
