@@ -12,9 +12,9 @@ Where each test's ``dP_theo`` comes from, in order of precedence:
    opening ``Y0`` from the manifest (``initial_gv``) or read from the log itself (the mean of
    ``GuideVane``, else ``ContSetP``, over the pre-test steady state: the samples before the
    test frequency first leaves its starting value by more than 5 mHz, at most the last 30 s of
-   them; for a sine test, which starts without one, over its last whole periods), the droop from the manifest or ``--droop``; then ``UnitModel.capacity_mw`` (the
-   unit's steady-state power along its cam, the TSOs' formula), the same function ``run``
-   and ``prequal`` use.
+   them; for a sine test, which starts without one, over its last whole periods), the droop
+   from the manifest or ``--droop``; then ``UnitModel.capacity_mw`` (the unit's steady-state
+   power along its cam, the TSOs' formula), the same function ``run`` and ``prequal`` use.
 
 Every test records how its capacity was found (``capacity_source``).
 

@@ -386,7 +386,9 @@ def _sine_hints(document, sines):
     return hints
 
 
-def _other_hints(own):
+def _other_hints(document, own):
+    tolerance = (document.get('settings') or {}).get('drop_back_tolerance', 0.01)
+    at_s = load_edition(document['edition'])['limits']['fcr_d_activation']['at_s']
     hints = []
     for test in own:
         d = abs(test.get('capacity_mw') or 0) or None
@@ -404,8 +406,9 @@ def _other_hints(own):
                 hints.append(f'combination ({r["quantity"]}) in {name}: |dP| = '
                              f'{abs(r["value"]):.3f} MW, allowed {small:.3f} .. {big:.3f} MW')
             elif req == 'drop-back' and d:
-                hints.append(f'{name}: power drops back {(r["limit"] - r["value"]) / d * 100 + 1:.1f}'
-                             ' % of |dP_theo| after 7.5 s (1 % tolerated): overshoot of the '
+                drop = (r['limit'] - r['value']) / d + tolerance
+                hints.append(f'{name}: power drops back {_pct(drop)} of |dP_theo| after '
+                             f'{at_s:g} s ({_pct(tolerance)} tolerated): overshoot of the '
                              'activation, or a mode shift that releases too early')
             elif req == '12':
                 hints.append(f'{name}: only {_pct(r["value"])} of the peak activation is '
@@ -421,7 +424,7 @@ def diagnose(document, series=None):
         own, sines = _tests_of(document, product)
         fails, not_eval = failures(document, product)
         hints = (_steady_state_hints(document, own) + _activation_hints(document, own, series)
-                 + _other_hints(own) + _sine_hints(document, sines))
+                 + _other_hints(document, own) + _sine_hints(document, sines))
         out[product] = {'failures': fails, 'not_evaluable': not_eval,
                         'capacity': capacity(summary, document, fails), 'hints': hints}
     return out
