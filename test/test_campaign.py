@@ -194,11 +194,13 @@ def test_a_bag_in_a_manifest_keeps_its_own_capacity(tmp_path, field):
     root, files = field
     bag = root / 'bags' / 'fcr-d-up-ramp'
     manifest = tmp_path / 'm.yaml'
-    manifest.write_text(f'- {{file: {bag}, id: G1-ramp}}\n')
+    manifest.write_text(f'- {{file: {bag}, id: G1 ramp/1}}\n')
     code, (test,) = _score_json(tmp_path, '--manifest', str(manifest), '--out',
                                 str(tmp_path / 'o'))
     assert code == 0
-    assert test['id'] == 'G1-ramp' and test['capacity_source']['kind'] == 'bag'
+    assert test['id'] == 'G1 ramp/1' and test['capacity_source']['kind'] == 'bag'
+    # An id that is no file name still names its figure.
+    assert (tmp_path / 'o' / 'report' / 'test_G1_ramp_1_fcr-d-up-ramp.png').exists()
     assert test['capacity_mw'] == pytest.approx(files['fcr-d-up-ramp'][1]['capacity_mw'],
                                                 abs=1e-6)
 

@@ -6,6 +6,7 @@ also written beside it for pasting into other reports.
 
 import base64
 import html
+import re
 from pathlib import Path
 
 from ..signals.editions import load_edition
@@ -147,7 +148,7 @@ def write_report(document, scored, sine_groups, out):
         t, f, p = result
         fig = (plots.step_figure if request.test.kind == 'step' else plots.ramp_figure)(
             t, f, p, score)
-        name = f'test_{entry["id"]}_{request.test.name}.png'
+        name = re.sub(r'[^A-Za-z0-9.:-]+', '_', f'test_{entry["id"]}_{request.test.name}') + '.png'
         images[entry['id']] = plots.save(fig, figures / name)
     sine_images = []
     if sine_groups:
