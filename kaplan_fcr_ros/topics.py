@@ -40,12 +40,32 @@ RUN_METADATA = Topic('run/metadata', STRING, 'JSON', 'unit, test, edition, mode,
 RESULTS = Topic('evaluator/results', STRING, 'JSON', 'requirement results', latched=True)
 RUN_STATUS = Topic('run/status', STRING, 'JSON', "the injector's running / done / failed notice",
                    latched=True)
+OPERATING_POINT = Topic('run/operating_point', STRING, 'JSON',
+                        'what a governor needs to configure itself: test, product, initial GV, '
+                        'droops per product, edition, mode shifting', latched=True)
+RUN_CLAIM = Topic('run/claim', STRING, 'JSON', "the launcher's claim on the namespace: run id, "
+                  'pid, host, bag', latched=True)
 
 #: The per-tick signal topics, in the order one tick publishes them.
 SIGNAL_TOPICS = (FREQUENCY, GV_SETPOINT, PERF_UP, PERF_DOWN, GV_POSITION, RUNNER_ANGLE,
                  POWER, FLOW, HEAD)
 #: Every topic a run records.
 ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS, RUN_STATUS)
+#: Topics of the run that are not recorded (the operating point is in ``run/metadata`` too).
+CONTROL_TOPICS = (OPERATING_POINT, RUN_CLAIM)
+
+#: Node names of the graph (the governor is replaceable: an external one has its own name).
+INJECTOR, GOVERNOR, PLANT, EVALUATOR, RECORDER = (
+    'fcr_injector', 'fcr_governor', 'kaplan_plant', 'fcr_evaluator', 'mcap_recorder')
+#: Prefix of the launcher's own node (``fcr_launcher_<pid>``), which publishes ``run/claim``.
+LAUNCHER_PREFIX = 'fcr_launcher'
+#: The one node that may publish each topic of a run (``GOVERNOR`` stands for whatever node
+#: is the governor). Any other publisher is foreign: the run fails, naming it.
+PUBLISHER_OF = {CLOCK_TOPIC: INJECTOR, FREQUENCY: INJECTOR, RUN_METADATA: INJECTOR,
+                RUN_STATUS: INJECTOR, OPERATING_POINT: INJECTOR, GV_SETPOINT: GOVERNOR,
+                PERF_UP: GOVERNOR, PERF_DOWN: GOVERNOR, GV_POSITION: PLANT,
+                RUNNER_ANGLE: PLANT, POWER: PLANT, FLOW: PLANT, HEAD: PLANT,
+                RESULTS: EVALUATOR, RUN_CLAIM: LAUNCHER_PREFIX}
 
 #: Reliable, keep-last depth for the 100 Hz signals: deep enough that lockstep drops nothing.
 SIGNAL_QOS_DEPTH = 1000

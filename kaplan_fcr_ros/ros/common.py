@@ -84,6 +84,38 @@ def run_parameters(request, mode='stepped', unit_file='', overrides=()):
             'mode': mode}
 
 
+def operating_point(request, mode='stepped', run_id=''):
+    """
+    What a governor needs to configure itself for a run (``run/operating_point``, JSON):
+    the test, the initial GV opening, each product's droop and whether it is on, mode
+    shifting, the edition. Droops are in pu (0.04 = 4 %); ``null`` = the product is off.
+    """
+    from ..model.unit import F_NOMINAL, UnitModel
+    op, test, unit = request.op, request.test, request.unit
+    model = UnitModel(unit)
+    lfsm = model.lfsm_droop(op) if op.lfsm else None
+    fcr_d = op.fcr_d_droop or None
+    return {
+        'schema': 1,
+        'run_id': run_id,
+        'test': test.name, 'kind': test.kind, 'product': test.product,
+        'direction': test.direction, 'period_s': test.period_s or None,
+        'edition': str(request.edition), 'endurance': bool(request.endurance), 'mode': mode,
+        'load_gv': float(op.load_gv), 'initial_gv': float(op.load_gv),
+        'droop': run_parameters(request)['droop'],
+        'droops': {'fcr-n': op.fcr_n_droop or None, 'fcr-d-up': fcr_d, 'fcr-d-down': fcr_d,
+                   'lfsm-o': lfsm, 'lfsm-u': lfsm},
+        'fcr_n': op.fcr_n_droop > 0, 'fcr_d': op.fcr_d_droop > 0, 'lfsm': bool(op.lfsm),
+        'mode_shifting': bool(op.mode_shift and op.fcr_d_droop > 0),
+        'mode_shift': {'threshold_hz': unit.get('governor.mode_shift.threshold_hz'),
+                       'max_on_s': unit.get('governor.mode_shift.max_on_s'),
+                       'block_s': unit.get('governor.mode_shift.block_s')},
+        'f_nominal_hz': float(F_NOMINAL), 'dt_s': 0.01,
+        'unit': unit.get('unit.name'), 'rated_power_mw': float(model.rated_power_mw),
+        'capacity_mw': float(request.capacity_mw(model)),
+    }
+
+
 def status(state, **extra):
     return json.dumps(dict(state=state, **extra))
 
@@ -107,6 +139,35 @@ class Stop:
         for future in self.futures:
             if not future.done():
                 future.set_result('stopped')
+
+
+#: Environment variable carrying the launcher's pid to the node processes it starts.
+PARENT_ENV = 'KFR_LAUNCHER_PID'
+PR_SET_PDEATHSIG = 1
+
+
+class ParentWatch:
+    """
+    A node process started by the launcher ends with it, also when the launcher is killed
+    with SIGKILL: the kernel sends SIGTERM at its death (``prctl(PR_SET_PDEATHSIG)``), and, as
+    a fallback (another OS, a launcher thread that exited), ``gone()`` notices the new parent.
+    Without ``KFR_LAUNCHER_PID`` (a node started by hand or by ``ros2 launch``) it does nothing.
+    """
+
+    def __init__(self, environ=None):
+        value = (os.environ if environ is None else environ).get(PARENT_ENV, '')
+        self.parent = int(value) if value.isdigit() else None
+        if self.parent is None:
+            return
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # not Linux: the parent watch below still ends the node
+
+    def gone(self):
+        return self.parent is not None and os.getppid() != self.parent
 
 
 def localhost_only():
@@ -157,14 +218,17 @@ def mark_done(node):
         node.finished.set_result(True)
 
 
-def spin_until(executor, context, future, stop):
+def spin_until(executor, context, future, stop, parent=None):
     """
-    Spin until ``future`` completes, the context ends or a signal asks to stop. Spins in C++
+    Spin until ``future`` completes, the context ends or a signal asks to stop (or, with a
+    :class:`ParentWatch`, the launcher is gone: then ``stop.requested`` is set). Spins in C++
     for up to 0.2 s at a time (cheap per callback; signals are seen within 0.2 s).
     """
     stop.futures.append(future)
     while context.ok() and not stop.requested and not future.done():
         executor.spin_until_future_complete(future, timeout_sec=0.2)
+        if parent is not None and parent.gone():
+            stop.requested = True
 
 
 def make_executor(context):
@@ -177,11 +241,14 @@ def spin_node(node_factory, args=None):
     Standalone node process: init a context, build the node, spin with timeouts until the
     node says it is done or a signal arrives; exit code 0, or 1 when the node failed.
     """
+    parent = ParentWatch()
+    stop = Stop().install()
+    if parent.gone():
+        return 3  # the launcher died before this node started
     localhost_only()
     context = rclpy.Context()
     rclpy.init(args=args, context=context,
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    stop = Stop().install()
     code = 0
     node = None
     try:
@@ -190,7 +257,7 @@ def spin_node(node_factory, args=None):
             finished_future(node)  # a node that runs until it is stopped
         executor = make_executor(context)
         executor.add_node(node)
-        spin_until(executor, context, node.finished, stop)
+        spin_until(executor, context, node.finished, stop, parent)
         if stop.requested and hasattr(node, 'on_stop'):
             node.on_stop()
         code = 1 if getattr(node, 'failed', False) else 0

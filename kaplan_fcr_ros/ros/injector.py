@@ -5,6 +5,11 @@ Stepped mode: for tick k it publishes ``clock`` then ``fcr/frequency`` and sends
 only after ``plant/power`` for tick k arrived; it starts when every expected peer is matched
 and fails, naming the node and topic it waited for, when a peer stalls. Real-time mode: a
 100 Hz wall-clock timer; tick lateness is measured and written into ``run/metadata``.
+
+It offers the run's operating point to the governor on ``run/operating_point`` (latched, from
+construction on), checks before the first tick and twice a second during the run that no
+other graph or foreign publisher shares the namespace (``isolation``), and reports progress
+on ``run/status`` (``running`` with ``sent`` of ``ticks``) every 10 % or 30 s.
 """
 
 import json
@@ -16,12 +21,17 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
 from .. import DT
-from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, POWER, RUN_METADATA, RUN_STATUS,
-                      absolute)
+from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, OPERATING_POINT, POWER,
+                      RUN_METADATA, RUN_STATUS, absolute)
 from .common import (LATCHED, PacedTicker, declare, declare_run, finished_future,
-                     mark_done, qos, run_request, spin_node, status)
+                     mark_done, operating_point, qos, run_request, spin_node, status)
+from .isolation import ClaimListener, duplicate_nodes, foreign_publishers
 
 LATE_S = 0.005
+#: Graph checks (isolation) every this many supervision ticks of 0.1 s.
+GUARD_EVERY = 5
+#: A progress notice on run/status every 10 % of the ticks, or this often (wall clock).
+PROGRESS_EVERY_S = 30.0
 
 
 class FcrInjector(Node):
@@ -37,6 +47,10 @@ class FcrInjector(Node):
                                 'subscribers of fcr/frequency to wait for (governor, '
                                 'evaluator, recorder)')
         self.settle_s = declare(self, 'settle_s', 0.5, 's', 'wait after the graph is complete')
+        self.run_id = declare(self, 'run_id', '', '', "the launcher's run id (run/claim)")
+        self.governor_kind = declare(self, 'governor', '', '',
+                                     'builtin, external or "" (unknown): who may publish the '
+                                     'governor topics')
         self.request = run_request(self.params)
         self.frequency = np.asarray(self.request.signal.f, dtype=float)
         self.realtime = self.params['mode'] == 'realtime'
@@ -47,6 +61,14 @@ class FcrInjector(Node):
         self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
         self.metadata = self.request.metadata(mode=self.params['mode'])
+        # The operating point, offered to the governor before the first tick (latched).
+        self.op_pub = self.create_publisher(String, OPERATING_POINT.name, qos(OPERATING_POINT))
+        self.op_pub.publish(String(data=json.dumps(operating_point(
+            self.request, self.params['mode'], self.run_id))))
+        self.claims = ClaimListener(self, self.run_id)
+        self.supervised = 0
+        self.progress_decile = 0
+        self.progress_at = None
         self.sent = 0
         self.powers = 0
         self.setpoints = 0
@@ -86,14 +108,50 @@ class FcrInjector(Node):
         self.state = 'running'
         self.started = time.monotonic()
         self.last_progress = self.started
+        self.progress_at = self.started
         if self.realtime:
             self.start_delay_s = 0.0
             self.ticker = PacedTicker(self, DT, self._realtime_tick)
         else:
             self._send()
 
+    def _isolation_problems(self):
+        ns = self.get_namespace()
+        problems = self.claims.problems()
+        duplicates = duplicate_nodes(self, ns)
+        if duplicates:
+            problems.append('a second graph in the namespace: ' + ', '.join(
+                f'{n} (twice)' for n in duplicates))
+        problems += foreign_publishers(self, ns, self.governor_kind)
+        return problems
+
+    def governor_name(self):
+        """The node publishing the setpoints (the built-in fcr_governor or the user's)."""
+        names = sorted({i.node_name for i in
+                        self.get_publishers_info_by_topic(
+                            absolute(GV_SETPOINT.name, self.get_namespace()))})
+        return ', '.join(names) or 'fcr_governor'
+
+    def _progress(self, now):
+        total = len(self.frequency)
+        decile = min(10, self.sent * 10 // max(1, total))
+        if decile > self.progress_decile or now - self.progress_at >= PROGRESS_EVERY_S:
+            self.progress_decile = decile
+            self.progress_at = now
+            self.status_pub.publish(String(data=status(
+                'running', ticks=total, sent=self.sent, elapsed_s=now - self.started)))
+
     def _supervise(self):
         now = time.monotonic()
+        self.supervised += 1
+        if self.state in ('waiting', 'running') and self.supervised % GUARD_EVERY == 0:
+            problems = self._isolation_problems()
+            if problems:
+                self._fail('isolation: ' + '; '.join(problems) + ' (another run or a foreign '
+                           'node in this namespace and domain; nothing of it is scored)')
+                return
+        if self.state == 'running':
+            self._progress(now)
         if self.state == 'waiting':
             missing = self._missing_peers()
             if missing:
@@ -104,13 +162,18 @@ class FcrInjector(Node):
                 return
             self.ready_since = self.ready_since or now
             if now - self.ready_since >= self.settle_s:
+                problems = self._isolation_problems()  # before the first tick, always
+                if problems:
+                    self._fail('isolation: ' + '; '.join(problems) + ' (another run or a '
+                               'foreign node in this namespace and domain)')
+                    return
                 self._start()
         elif self.state == 'running' and not self.realtime:
             if now - self.last_progress > self.watchdog_s:
                 k = self.sent - 1
                 ns = self.get_namespace()
                 if self.setpoints < self.sent:
-                    self._fail(f'watchdog: fcr_governor did not answer tick {k} '
+                    self._fail(f'watchdog: {self.governor_name()} did not answer tick {k} '
                                f'({absolute(FREQUENCY.name, ns)}) on '
                                f'{absolute(GV_SETPOINT.name, ns)} within {self.watchdog_s:g} s')
                 else:

@@ -13,7 +13,14 @@ Python API::
     from kaplan_fcr_ros.ros.launcher import launch
     from kaplan_fcr_ros.sim import make_request
     result = launch(make_request('fcr-n-sine:40', 0.75, 0.04), layout='multi', domain_id=42)
-    result.bag, result.results, result.returncode
+    result.bag, result.results, result.returncode, result.complete
+
+Trust: the launcher claims the namespace on its domain before any node starts and refuses
+the run when another graph or a foreign publisher is there (:mod:`.isolation`); every node
+process ends with the launcher, also on SIGKILL (:class:`.common.ParentWatch`); the DDS
+sockets of every node and of the launcher stay on loopback unless ``network_interface`` opens
+one (:mod:`.dds`); the first failure is blamed (a stopped plant is reported as the plant, not
+as the recorder that closed the bag after it); progress with an ETA goes to stderr.
 """
 
 import json
@@ -22,16 +29,26 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
-from ..topics import RUN_STATUS
-from .common import Stop, localhost_only, run_parameters
+from .. import DT
+from ..topics import (EVALUATOR, GOVERNOR, INJECTOR, LAUNCHER_PREFIX, PLANT, RECORDER,
+                      RUN_STATUS)
+from . import dds
+from .common import PARENT_ENV, Stop, localhost_only, run_parameters
 
-NODES = (('fcr_injector', 'injector'), ('fcr_governor', 'governor'), ('kaplan_plant', 'plant'),
-         ('fcr_evaluator', 'evaluator'), ('mcap_recorder', 'recorder'))
+NODES = ((INJECTOR, 'injector'), (GOVERNOR, 'governor'), (PLANT, 'plant'),
+         (EVALUATOR, 'evaluator'), (RECORDER, 'recorder'))
+
+#: Stepped-mode speed assumed for the up-front wall-time estimate (ticks per second, measured
+#: on a 2-core machine with other load; the progress lines then give the measured rate).
+STEPPED_TICKS_PER_S = {'single': 800.0, 'multi': 400.0}
+#: How long the launcher listens for another graph in the namespace before it claims it.
+CLAIM_WAIT_S = 2.0
 
 
 @dataclass
@@ -45,6 +62,9 @@ class LaunchResult:
     status: dict = None
     wall_s: float = 0.0
     metadata: dict = field(default_factory=dict)
+    #: True only when the run finished and the evaluator's final (non-partial) result arrived.
+    complete: bool = False
+    run_id: str = ''
 
 
 def _parameters(request, mode, unit_file, overrides, bag, watchdog_s, start_timeout_s,
@@ -57,9 +77,11 @@ def _parameters(request, mode, unit_file, overrides, bag, watchdog_s, start_time
     return params
 
 
-def _finish(bag, code, message, wall):
+def _finish(bag, code, message, wall, run_id=''):
     from ..bag.reader import read_bag
-    result = LaunchResult(Path(bag), code, message, wall_s=wall)
+    result = LaunchResult(Path(bag), code, message, wall_s=wall, run_id=run_id)
+    if not Path(bag).exists():
+        return result  # refused before any node started: nothing recorded
     try:
         data = read_bag(bag)
     except ValueError as exc:
@@ -72,13 +94,130 @@ def _finish(bag, code, message, wall):
         result.status = json.loads(values[-1]) if len(values) else None
     except ValueError:
         pass
+    result.complete = bool(
+        code == 0 and isinstance(result.results, dict)
+        and result.results.get('partial') is False
+        and isinstance(result.status, dict) and result.status.get('state') == 'done')
     return result
+
+
+class Progress:
+    """Expected wall time up front, then progress with counts and an ETA (stderr, sparse)."""
+
+    MIN_GAP_S = 5.0   # at most one line this often for the 10 % steps
+    MAX_GAP_S = 30.0  # and at least this often (the injector reports every 30 s too)
+
+    def __init__(self, request, mode, layout, enabled=True, stream=None):
+        self.enabled = enabled
+        self.stream = stream or sys.stderr
+        self.test = request.test.name
+        self.ticks = len(request.signal.f)
+        self.mode = mode
+        self.layout = layout
+        self.printed_at = None
+        self.lines = 0
+
+    def expected_wall_s(self):
+        if self.mode == 'realtime':
+            return self.ticks * DT
+        return self.ticks / STEPPED_TICKS_PER_S[self.layout]
+
+    def say(self, text):
+        if self.enabled:
+            print(text, file=self.stream, flush=True)
+            self.lines += 1
+
+    def announce(self):
+        sim_s = self.ticks * DT
+        how = ('real time' if self.mode == 'realtime' else
+               f'stepped {self.layout}, estimated at {STEPPED_TICKS_PER_S[self.layout]:g} '
+               'ticks/s')
+        self.say(f'{self.test}: {self.ticks} ticks ({_duration(sim_s)} of signal); expected '
+                 f'wall time about {_duration(self.expected_wall_s())} ({how})')
+        self.printed_at = time.monotonic()
+
+    def update(self, status):
+        sent, elapsed = status.get('sent'), status.get('elapsed_s')
+        if not isinstance(sent, int) or not isinstance(elapsed, (int, float)) or sent <= 0:
+            return
+        now = time.monotonic()
+        gap = now - (self.printed_at or 0.0)
+        step = status.get('sent', 0) * 10 // max(1, self.ticks)
+        if gap < self.MIN_GAP_S or (gap < self.MAX_GAP_S and step == getattr(self, 'step', -1)):
+            return
+        self.step = step
+        rate = sent / elapsed if elapsed > 0 else 0.0
+        eta = (self.ticks - sent) / rate if rate > 0 else float('nan')
+        self.say(f'{self.test}: {sent}/{self.ticks} ticks ({100.0 * sent / self.ticks:.0f} %), '
+                 f'{_duration(elapsed)} elapsed, {rate:.0f} ticks/s, ETA {_duration(eta)}')
+        self.printed_at = now
+
+
+def _duration(seconds):
+    if seconds != seconds:
+        return '?'
+    seconds = max(0.0, float(seconds))
+    if seconds < 120:
+        return f'{seconds:.0f} s'
+    if seconds < 7200:
+        return f'{seconds / 60:.1f} min'
+    return f'{seconds / 3600:.1f} h'
+
+
+class _Watch:
+    """The launcher's node: it claims the namespace and follows ``run/status``."""
+
+    def __init__(self, context, namespace, domain_id, run_id, info, governor, progress):
+        from rclpy.node import Node
+        from std_msgs.msg import String
+
+        from .common import LATCHED, make_executor
+        from .isolation import NamespaceClaim
+        self.node = Node(f'{LAUNCHER_PREFIX}_{os.getpid()}', namespace=namespace,
+                         context=context)
+        self.executor = make_executor(context)
+        self.executor.add_node(self.node)
+        self.claim = NamespaceClaim(self.node, self.executor, namespace, domain_id, run_id,
+                                    info, governor)
+        self.progress = progress
+        self.status = None
+        self.node.create_subscription(String, RUN_STATUS.name, self._on_status, LATCHED)
+
+    def _on_status(self, msg):
+        try:
+            status = json.loads(msg.data)
+        except ValueError:
+            return
+        if not isinstance(status, dict):
+            return
+        self.status = status
+        if status.get('state') == 'running':
+            self.progress.update(status)
+
+    def failed_reason(self):
+        if isinstance(self.status, dict) and self.status.get('state') == 'failed':
+            return str(self.status.get('reason') or 'fcr_injector reported the run failed')
+        return None
+
+    def spin(self, timeout_s):
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def destroy(self):
+        self.node.destroy_node()
 
 
 def launch(request, mode='stepped', layout='single', governor='builtin', namespace='',
            domain_id=None, out='runs', bag_name=None, unit_file='', overrides=(),
-           watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0):
-    """Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`) on the node graph."""
+           watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0, network_interface='loopback',
+           progress=True, claim_wait_s=CLAIM_WAIT_S):
+    """
+    Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`) on the node graph.
+
+    ``network_interface``: ``'loopback'`` (default: every DDS socket on 127.0.0.1), an IPv4
+    address of this machine (that interface too, for a governor on another machine) or
+    ``'all'`` (DDS as the environment configures it). ``progress``: expected wall time, then
+    progress lines, on stderr.
+    """
     if mode not in ('stepped', 'realtime'):
         raise ValueError(f'--mode {mode!r}: expected stepped or realtime')
     if layout not in ('single', 'multi'):
@@ -87,23 +226,31 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
         raise ValueError(f'--governor {governor!r}: expected builtin or external')
     if domain_id is not None and not 0 <= int(domain_id) <= 232:
         raise ValueError(f'--domain-id {domain_id}: expected 0 to 232')
+    interface = dds.check_interface(network_interface)
     from ..cli import unique_dir
     bag = unique_dir(out, bag_name or f'ros_{request.test.name.replace(":", "_")}')
     Path(out).mkdir(parents=True, exist_ok=True)
+    run_id = uuid.uuid4().hex[:12]
     params = _parameters(request, mode, unit_file, overrides, bag, watchdog_s,
                          start_timeout_s, t_fme_s)
+    params.update({'run_id': run_id, 'governor': governor})
     # Partial scoring would stall the shared executor, and with it the real-time ticks.
     params['partial_results'] = not (mode == 'realtime' and layout == 'single')
-    localhost_only()
+    info = {'test': request.test.name, 'bag': str(bag), 'layout': layout, 'mode': mode}
+    shown = Progress(request, mode, layout, progress)
     started = time.monotonic()
-    if layout == 'single':
-        code, message = _run_single(params, governor, namespace, domain_id)
-    else:
-        code, message = _run_multi(params, governor, namespace, domain_id, bag)
-    return _finish(bag, code, message, time.monotonic() - started)
+    with dds.environment(interface):
+        localhost_only()
+        if layout == 'single':
+            code, message = _run_single(params, governor, namespace, domain_id, run_id, info,
+                                        shown, claim_wait_s)
+        else:
+            code, message = _run_multi(params, governor, namespace, domain_id, bag, run_id,
+                                       info, shown, claim_wait_s)
+    return _finish(bag, code, message, time.monotonic() - started, run_id)
 
 
-def _run_single(params, governor, namespace, domain_id):
+def _run_single(params, governor, namespace, domain_id, run_id, info, shown, claim_wait_s):
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -120,13 +267,20 @@ def _run_single(params, governor, namespace, domain_id):
     stop = Stop()
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     nodes = []
+    watch = None
     try:
         stop.install()
+        watch = _Watch(context, namespace, domain_id, run_id, info, governor, shown)
+        problems = watch.claim.check(claim_wait_s)
+        if problems:
+            return 1, watch.claim.refusal(problems)
+        watch.claim.publish()
+        shown.announce()
         classes = [McapRecorderNode, FcrEvaluatorNode, KaplanPlantNode]
         if governor == 'builtin':
             classes.append(FcrGovernorNode)
         classes.append(FcrInjector)
-        executor = make_executor(context)
+        executor = watch.executor
         for cls in classes:
             nodes.append(cls(context, namespace=namespace, parameter_overrides=overrides))
             executor.add_node(nodes[-1])
@@ -143,29 +297,44 @@ def _run_single(params, governor, namespace, domain_id):
             if hasattr(node, 'close'):
                 node.close()
             node.destroy_node()
+        if watch is not None:
+            watch.destroy()
         if context.ok():
             rclpy.shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
-def _run_multi(params, governor, namespace, domain_id, bag):
+def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
+               claim_wait_s):
+    import rclpy
     logs = Path(str(bag) + '_logs')
-    logs.mkdir(parents=True, exist_ok=True)
-    params_file = logs / 'params.yaml'
-    params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}))
     env = dict(os.environ)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(int(domain_id))
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
+    env[PARENT_ENV] = str(os.getpid())  # the nodes die with this process (ParentWatch)
     children = {}
     stop = Stop()
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    watch = None
     try:
         stop.install()
+        watch = _Watch(context, namespace, domain_id, run_id, info, governor, shown)
+        problems = watch.claim.check(claim_wait_s)
+        if problems:
+            return 1, watch.claim.refusal(problems)
+        watch.claim.publish()
+        logs.mkdir(parents=True, exist_ok=True)
+        params_file = logs / 'params.yaml'
+        params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}))
+        shown.announce()
         for name, module in NODES:
-            if name == 'fcr_governor' and governor == 'external':
+            if name == GOVERNOR and governor == 'external':
                 continue
             cmd = [sys.executable, '-m', f'kaplan_fcr_ros.ros.{module}', '--ros-args',
                    '--params-file', str(params_file)]
@@ -174,9 +343,13 @@ def _run_multi(params, governor, namespace, domain_id, bag):
             out = open(logs / f'{name}.log', 'w')
             children[name] = (subprocess.Popen(cmd, env=env, stdout=out,
                                                stderr=subprocess.STDOUT), out)
-        return _supervise(children, stop, logs)
+        return _supervise(children, stop, logs, watch)
     finally:
         _stop_all(children)
+        if watch is not None:
+            watch.destroy()
+        if context.ok():
+            rclpy.shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
@@ -189,45 +362,89 @@ def _tail(path, lines=5):
     return '\n'.join(text[-lines:])
 
 
-def _supervise(children, stop, logs):
-    recorder = children['mcap_recorder'][0]
-    injector = children['fcr_injector'][0]
+def _exit_text(code):
+    if code is not None and code < 0:
+        try:
+            return f'was killed by {signal.Signals(-code).name}'
+        except ValueError:
+            return f'was killed by signal {-code}'
+    return f'exited with code {code}'
+
+
+def _process_state(pid):
+    """'stopped' / 'zombie' / ... for a process, from /proc (None when unknown)."""
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return None
+    state = stat[stat.rindex(')') + 2:].split()[0]
+    return {'T': 'stopped (SIGSTOP?)', 't': 'stopped by a debugger', 'Z': 'a zombie (it died)',
+            'D': 'blocked in I/O'}.get(state)
+
+
+def _blame(reason, children):
+    """Add the process state of the nodes a failure names (a stopped plant says so)."""
+    notes = []
+    for name, (proc, _out) in children.items():
+        if name in reason:
+            state = _process_state(proc.pid) if proc.poll() is None else None
+            if state:
+                notes.append(f'{name} (pid {proc.pid}) is {state}')
+    return reason + (' [' + '; '.join(notes) + ']' if notes else '')
+
+
+def _supervise(children, stop, logs, watch):
+    """
+    Wait for the run; the first failure is blamed: a node process that exits during the
+    run, or the injector's watchdog / isolation verdict on ``run/status`` (naming the node it
+    waited for), before the recorder that closes the bag after either.
+    """
+    recorder = children[RECORDER][0]
+    injector = children[INJECTOR][0]
     failure = None
-    while True:
-        time.sleep(0.05)
+    while failure is None:
+        watch.spin(0.05)
         if stop.requested:
             _close_recorder(recorder)
             return 130, 'interrupted'
+        reason = watch.failed_reason()
+        if reason:
+            failure = _blame(reason, children)
+            break
         if recorder.poll() is not None:
             break
-        if failure is None:
-            for name, (proc, _out) in children.items():
-                code = proc.poll()
-                if code is None or name == 'mcap_recorder':
-                    continue
-                if name == 'fcr_injector' and code == 0:
-                    continue
-                if name == 'fcr_injector':
-                    failure = f'fcr_injector failed: {_tail(logs / "fcr_injector.log", 3)}'
-                else:
-                    failure = (f'{name} (pid {proc.pid}) exited with code {code} during the run;'
-                               f' its log ({logs / (name + ".log")}):\n'
-                               f'{_tail(logs / (name + ".log"))}')
-                _close_recorder(recorder)
-                break
-            if failure:
-                break
-    if failure is None and recorder.returncode not in (0, None):
-        failure = f'mcap_recorder exited with code {recorder.returncode}: ' + \
-            _tail(logs / 'mcap_recorder.log')
-    if failure is None:
-        try:
-            injector.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            pass
-        if injector.returncode not in (0, None):
-            failure = f'fcr_injector failed: {_tail(logs / "fcr_injector.log", 3)}'
-    return (1, failure) if failure else (0, '')
+        for name, (proc, _out) in children.items():
+            code = proc.poll()
+            if code is None or name == RECORDER or (name == INJECTOR and code == 0):
+                continue
+            if name == INJECTOR:
+                failure = (watch.failed_reason() or
+                           f'fcr_injector failed: {_tail(logs / "fcr_injector.log", 3)}')
+            else:
+                failure = (f'{name} (pid {proc.pid}) {_exit_text(code)} during the run; its '
+                           f'log ({logs / (name + ".log")}):\n{_tail(logs / (name + ".log"))}')
+            break
+    if failure is not None:
+        _close_recorder(recorder)
+        return 1, failure
+    # The recorder closed the bag: a finished run, or one the injector failed (its status
+    # may still be on its way) or a recorder that failed on its own.
+    deadline = time.monotonic() + 5
+    while injector.poll() is None and time.monotonic() < deadline:
+        watch.spin(0.05)
+    for _ in range(10):
+        if watch.status and watch.status.get('state') in ('done', 'failed'):
+            break
+        watch.spin(0.05)
+    reason = watch.failed_reason()
+    if reason:
+        return 1, _blame(reason, children)
+    if injector.returncode not in (0, None):
+        return 1, f'fcr_injector failed: {_tail(logs / "fcr_injector.log", 3)}'
+    if recorder.returncode not in (0, None):
+        return 1, (f'mcap_recorder {_exit_text(recorder.returncode)}: '
+                   + _tail(logs / 'mcap_recorder.log'))
+    return 0, ''
 
 
 def _close_recorder(recorder):
@@ -243,6 +460,7 @@ def _stop_all(children):
     for name, (proc, _out) in children.items():
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
+            proc.send_signal(signal.SIGCONT)  # a stopped node gets the SIGTERM too
     deadline = time.monotonic() + 5
     for name, (proc, out) in children.items():
         try:
