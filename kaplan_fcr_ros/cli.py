@@ -202,7 +202,8 @@ def cmd_launch(args):
                     bag_name='ros_' + bag_name(unit, request.test, request.op),
                     unit_file=args.unit or '', overrides=args.set, watchdog_s=args.watchdog,
                     start_timeout_s=args.start_timeout,
-                    t_fme_s=args.t_fme if args.t_fme is not None else 1.0)
+                    t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
+                    network_interface=args.network_interface)
     status = result.status or {}
     if status.get('real_time_factor'):
         print(f'{request.test.name}: {status["ticks"]} ticks, {args.mode} {args.layout}, '
@@ -248,6 +249,9 @@ def _add_graph_options(p):
                    help='fail when a peer does not answer a tick for this long (stepped)')
     p.add_argument('--start-timeout', type=float, default=30.0, metavar='S',
                    help='fail when the graph is not complete after this long')
+    p.add_argument('--network-interface', default='loopback', metavar='ADDR|all',
+                   help='DDS sockets on loopback only (default), also on the interface with '
+                   'this IPv4 address (a governor on another machine), or "all"')
 
 
 def cmd_unit_show(args):

@@ -5,6 +5,7 @@ Every test uses its own ROS domain id and namespace, and discovery stays on loca
 tests and parallel runs cannot see each other.
 """
 
+import json
 import os
 import signal
 import subprocess
@@ -80,6 +81,7 @@ def test_stepped_graph_equals_in_process_runner(tmp_path, sine_request, in_proce
     expected = score_run(in_process.t, in_process.signals, in_process.metadata).to_dict()
     assert result.results['partial'] is False
     assert result.results['results'] == expected['results']
+    assert result.complete is True
 
 
 _STARTED = []
@@ -139,9 +141,11 @@ def test_killing_the_governor_fails_the_run_naming_it_and_keeps_the_bag(tmp_path
 
 def test_external_example_governor_runs_a_full_sine_test(tmp_path, sine_request):
     d = domain(3)
+    # Parameters far from the run's (0.75 pu, 4 %): the governor must configure itself from
+    # run/operating_point, so its setpoints sit around the run's 0.75 pu, not 0.5 pu.
     governor = subprocess.Popen(
         [sys.executable, str(ROOT / 'examples' / 'simple_governor.py'), '--ros-args',
-         '-p', 'load:=0.75', '-p', 'droop:=0.04', '-r', '__ns:=/ext'], env=env_for(d))
+         '-p', 'load:=0.5', '-p', 'droop:=0.1', '-r', '__ns:=/ext'], env=env_for(d))
     try:
         result = launch(sine_request, governor='external', namespace='ext', domain_id=d,
                         out=tmp_path)
@@ -152,6 +156,9 @@ def test_external_example_governor_runs_a_full_sine_test(tmp_path, sine_request)
     _bag, recorded = signals_of(result.bag, 'ext')
     assert len(recorded['gv_setpoint'][1]) == 20000
     u = recorded['gv_setpoint'][1]
+    # FCR-N sine of +-0.1 Hz at 4 %: the static GV swing is 0.1 / 50 / 0.04 = 0.05 pu each way,
+    # less after the 2 s lag at a 10 s period: within (0.70, 0.80) around 0.75 pu; at the
+    # parameters' 0.5 pu and 10 % it would stay within 0.48-0.52.
     assert 0.7 < u.min() < 0.75 < u.max() < 0.8  # it answered, and moved
     assert result.results['evaluable']
 
@@ -161,6 +168,7 @@ def test_missing_external_governor_times_out_with_a_clear_message(tmp_path, sine
                     out=tmp_path, start_timeout_s=3.0)
     assert result.returncode == 1
     assert 'a governor publishing /none/governor/gv_setpoint' in result.message
+    assert result.complete is False
     assert read_bag(result.bag).metadata is None  # nothing ran, the bag is still readable
 
 
@@ -254,3 +262,224 @@ def test_a_bag_cut_short_still_opens_and_scores_with_a_warning(tmp_path, in_proc
         t, signals, meta, notes = load_bag(crashed)
     assert 'ends early' in notes[-1]
 
+
+
+# -- issue 7: isolation, no orphans, the right node blamed, loopback, operating point --------
+
+def _wait_for_bag(out, timeout=90):
+    """The first bag directory under ``out`` once its recorder has written metadata.yaml."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        bags = [p for p in Path(out).glob('ros_*') if p.is_dir() and not p.name.endswith('_logs')
+                and (p / 'metadata.yaml').exists()]
+        if bags:
+            return bags[0]
+        time.sleep(0.3)
+    return None
+
+
+def test_a_second_graph_in_the_same_namespace_is_refused_and_bags_never_mix(tmp_path):
+    # The issue's case: two `launch fcr-n-sine:10 --namespace same` on one domain, the second
+    # with --load 0.5. Before: both exited 0 and bag A held 13 144 frequency samples and
+    # both runs' metadata.
+    d = domain(30)
+    common = ['fcr-n-sine:10', '--domain-id', str(d), '--namespace', 'g_same']
+    first = _launch_cli(common + ['--out', str(tmp_path / 'A')], d)
+    bag_a = _wait_for_bag(tmp_path / 'A')
+    assert bag_a is not None, 'the first run did not start'
+    time.sleep(1.0)
+    second = _launch_cli(common + ['--load', '0.5', '--out', str(tmp_path / 'B')], d)
+    _out2, err2 = second.communicate(timeout=120)
+    _out1, err1 = first.communicate(timeout=300)
+    assert second.returncode != 0
+    assert 'namespace /g_same on ROS domain' in err2 and 'is in use' in err2
+    assert '/g_same/fcr_injector' in err2  # it names what holds the namespace
+    assert first.returncode == 0, err1
+    bag = read_bag(bag_a)
+    # fcr-n-sine:10 is 20 periods of 10 s: exactly 20 000 ticks, one sample each, one run.
+    for topic in ('fcr/frequency', 'plant/power', 'governor/gv_setpoint'):
+        assert len(bag.series(topic)[1]) == 20000, topic
+    _t, metas = bag.topics[bag.find_topic('run/metadata')]
+    loads = {json.loads(m)['operating_point']['load_gv'] for m in metas}
+    assert loads == {0.6}  # only the first run's metadata (default load 0.6)
+    # The refused run recorded nothing.
+    assert not [p for p in (tmp_path / 'B').glob('ros_*') if (p / 'metadata.yaml').exists()]
+    # Progress of the first, long enough run: wall time up front, then counts and an ETA.
+    assert 'expected wall time about' in err1
+    assert '/20000 ticks (' in err1 and 'ETA' in err1
+
+
+def test_a_foreign_publisher_during_the_run_fails_it_naming_the_publisher(tmp_path):
+    d = domain(31)
+    rogue = subprocess.Popen([sys.executable, '-c', (
+        'import time, rclpy\n'
+        'from std_msgs.msg import Float64\n'
+        'time.sleep(7.0)\n'  # after the launcher's claim and the first ticks
+        'rclpy.init()\n'
+        'node = rclpy.create_node("g_rogue", namespace="g_iso")\n'
+        'pub = node.create_publisher(Float64, "fcr/frequency", 10)\n'
+        'while True:\n'
+        '    pub.publish(Float64(data=49.0)); time.sleep(0.05)\n')], env=env_for(d))
+    _STARTED.append(rogue)
+    result = launch(make_request('fcr-d-up-ramp', 0.45, 0.04), namespace='g_iso', domain_id=d,
+                    out=tmp_path, progress=False)
+    rogue.kill()
+    assert result.returncode == 1
+    assert 'isolation' in result.message and '/g_iso/g_rogue' in result.message
+    assert '/g_iso/fcr/frequency' in result.message
+    assert result.complete is False
+    assert result.status['state'] == 'failed'  # the bag says the run failed: no verdict
+
+
+def test_sigkill_of_the_launcher_leaves_no_node_process(tmp_path):
+    # Before: governor, plant and evaluator ran on for good after SIGKILL of the launcher.
+    out = tmp_path / 'orphans'
+    d = domain(32)
+    proc = _launch_cli(['fcr-d-up-ramp', '--load', '0.45', '--layout', 'multi', '--domain-id',
+                        str(d), '--namespace', 'g_orphans', '--out', str(out)], d)
+    assert _wait_for_bag(out) is not None, 'the run did not start'
+    time.sleep(1.0)
+    nodes = [p for p in _pids_matching(str(out)) if p != proc.pid]
+    assert len(nodes) == 5, nodes  # injector, governor, plant, evaluator, recorder
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 10
+    left = nodes
+    while left and time.monotonic() < deadline:
+        time.sleep(0.2)
+        left = [p for p in nodes if _alive(p)]
+    assert not left, f'node processes left after SIGKILL of the launcher: {left}'
+
+
+def _alive(pid):
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
+
+
+def test_a_stopped_plant_is_blamed_not_the_recorder(tmp_path):
+    # Before: "launch failed: mcap_recorder exited with code 1".
+    out = tmp_path / 'stop'
+    d = domain(33)
+    proc = _launch_cli(['fcr-d-up-ramp', '--load', '0.45', '--layout', 'multi', '--domain-id',
+                        str(d), '--namespace', 'g_stop', '--out', str(out), '--watchdog', '2'],
+                       d)
+    assert _wait_for_bag(out) is not None, 'the run did not start'
+    time.sleep(2.0)
+    plant = [p for p in _pids_matching(str(out))
+             if p in _pids_matching('kaplan_fcr_ros.ros.plant')]
+    assert plant, 'no plant process found'
+    os.kill(plant[0], signal.SIGSTOP)
+    try:
+        _stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if _alive(plant[0]):
+            os.kill(plant[0], signal.SIGKILL)
+    assert proc.returncode != 0
+    failure = stderr[stderr.index('launch failed:'):]
+    assert failure.startswith('launch failed: watchdog: kaplan_plant did not answer tick')
+    assert f'kaplan_plant (pid {plant[0]}) is stopped' in failure
+    assert 'mcap_recorder' not in failure.splitlines()[0]
+
+
+def _udp_addresses(pid):
+    """Local addresses of the UDP sockets of ``pid`` (from /proc/<pid>/fd and net/udp*)."""
+    inodes = set()
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            target = os.readlink(f'/proc/{pid}/fd/{fd}')
+        except OSError:
+            continue
+        if target.startswith('socket:['):
+            inodes.add(target[8:-1])
+    found = []
+    for table in ('udp', 'udp6'):
+        for line in Path(f'/proc/{pid}/net/{table}').read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[9] in inodes:
+                ip_hex = fields[1].split(':')[0]
+                if table == 'udp':
+                    found.append('.'.join(str(b) for b in bytes.fromhex(ip_hex)[::-1]))
+                else:
+                    found.append('ipv6:' + ip_hex)
+    return found
+
+
+def test_dds_sockets_stay_on_loopback_and_an_external_governor_connects(tmp_path):
+    # Before: every node bound UDP on 0.0.0.0 and on the external address. The governor is
+    # started the way the README says (the shipped profile and SUBNET range).
+    d = domain(34)
+    csv = tmp_path / 'freq.csv'
+    t = np.arange(0, 60, 0.1)
+    np.savetxt(csv, np.column_stack([t, 50 + 0.05 * np.sin(t)]), delimiter=',')
+    gov_env = env_for(d)
+    gov_env.update(FASTDDS_DEFAULT_PROFILES_FILE=str(ROOT / 'launch' / 'fastdds_loopback.xml'),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
+    gov_env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    governor = subprocess.Popen(
+        [sys.executable, str(ROOT / 'examples' / 'simple_governor.py'), '--ros-args',
+         '-r', '__ns:=/g_lo'], env=gov_env)
+    _STARTED.append(governor)
+    out = tmp_path / 'lo'
+    proc = _launch_cli([f'replay:{csv}', '--load', '0.6', '--layout', 'multi', '--governor',
+                        'external', '--domain-id', str(d), '--namespace', 'g_lo', '--out',
+                        str(out)], d)
+    assert _wait_for_bag(out) is not None, 'the run did not start'
+    pids = [proc.pid, governor.pid] + [p for p in _pids_matching(str(out)) if p != proc.pid]
+    sockets = {pid: _udp_addresses(pid) for pid in pids if _alive(pid)}
+    _stdout, stderr = proc.communicate(timeout=120)
+    governor.send_signal(signal.SIGTERM)
+    governor.wait(timeout=10)
+    assert len(sockets) == 6  # launcher, governor and the four other nodes
+    for pid, addresses in sockets.items():
+        assert addresses, f'pid {pid} has no UDP socket'
+        assert set(addresses) == {'127.0.0.1'}, (pid, addresses)
+    assert proc.returncode == 0, stderr
+    bag = read_bag(_wait_for_bag(out))
+    _t, u = bag.series('governor/gv_setpoint')
+    # Every tick answered and recorded: 59.9 s of samples resampled to 10 ms from the first.
+    assert len(u) == len(bag.series('fcr/frequency')[1]) == 5991
+
+
+def test_the_shipped_loopback_profile_is_the_generated_one():
+    from kaplan_fcr_ros.ros.dds import check_interface, profile_xml
+    assert (ROOT / 'launch' / 'fastdds_loopback.xml').read_text() == profile_xml('loopback')
+    assert '<address>0.0.0.0</address>' not in profile_xml()
+    for bad in ('eth0', '0.0.0.0', '239.255.0.1', '10.255.255.254'):
+        with pytest.raises(ValueError, match='--network-interface'):
+            check_interface(bad)
+    assert check_interface('all') == 'all' and check_interface(None) == 'loopback'
+
+
+def test_the_operating_point_offered_to_the_governor():
+    from kaplan_fcr_ros.ros.common import operating_point
+    op = operating_point(make_request('fcr-d-up-ramp', 0.45, 0.05, 0.02, edition='2023'))
+    # The request's own values (sim/runner.operating_point_for: ramps run FCR-D with LFSM and
+    # mode shifting; FCR-N beside it when --fcr-n-droop is given).
+    assert op['test'] == 'fcr-d-up-ramp' and op['edition'] == '2023'
+    assert op['initial_gv'] == pytest.approx(0.45, abs=1e-12)
+    assert op['droops']['fcr-n'] == pytest.approx(0.02, abs=1e-12)
+    assert op['droops']['fcr-d-up'] == pytest.approx(0.05, abs=1e-12)
+    assert op['lfsm'] is True and op['mode_shifting'] is True and op['fcr_n'] is True
+    sine = operating_point(make_request('fcr-n-sine:40', 0.75, 0.04))
+    assert sine['droop'] == pytest.approx(0.04, abs=1e-12) and sine['droops']['fcr-d-up'] is None
+    assert sine['mode_shifting'] is False and sine['lfsm'] is False
+    json.dumps(op)  # plain JSON
+
+
+def test_progress_says_the_wall_time_then_counts_and_eta():
+    import io
+    from kaplan_fcr_ros.ros.launcher import Progress
+    request = make_request('fcr-n-sine:10', 0.75, 0.04)
+    stream = io.StringIO()
+    shown = Progress(request, 'realtime', 'single', stream=stream)
+    shown.announce()
+    # 20 000 ticks in real time: 200 s of wall clock expected.
+    assert 'expected wall time about 3.3 min (real time)' in stream.getvalue()
+    shown.printed_at -= 10  # 10 s later, 1000 ticks in 10 s: ETA (20000 - 1000) / 100 = 190 s
+    shown.update({'state': 'running', 'sent': 1000, 'elapsed_s': 10.0})
+    assert '1000/20000 ticks (5 %), 10 s elapsed, 100 ticks/s, ETA 3.2 min' in stream.getvalue()
+    shown.update({'state': 'running', 'sent': 1100, 'elapsed_s': 11.0})  # within 5 s: quiet
+    assert stream.getvalue().count('\n') == 2

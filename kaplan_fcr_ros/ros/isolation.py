@@ -22,6 +22,7 @@ from ..topics import (ALL_TOPICS, CONTROL_TOPICS, EVALUATOR, GOVERNOR, INJECTOR,
 from .common import LATCHED
 
 OUR_NODES = (INJECTOR, GOVERNOR, PLANT, EVALUATOR, RECORDER)
+UNKNOWN = '_NODE_NAME_UNKNOWN_'  # rmw's name for a node it has not been told about yet
 RUN_TOPICS = ALL_TOPICS + CONTROL_TOPICS
 
 
@@ -58,9 +59,11 @@ def foreign_publishers(node, namespace, governor='builtin'):
     for topic in RUN_TOPICS:
         owner = PUBLISHER_OF[topic]
         pubs = publishers_of(node, topic, namespace)
-        names = [n.rsplit('/', 1)[-1] for n, _ in pubs]
+        # A writer discovered before its node's name (ros_discovery_info) is not known yet:
+        # one such publisher is not a second one.
+        names = [n.rsplit('/', 1)[-1] for n, _ in pubs if UNKNOWN not in n]
         if owner == GOVERNOR and governor != 'builtin':
-            ok = len({n for n, _ in pubs}) <= 1 and len(pubs) <= 1
+            ok = len(pubs) <= 1
         elif owner == LAUNCHER_PREFIX:
             ok = len(pubs) <= 1 and all(n.startswith(LAUNCHER_PREFIX) for n in names)
         else:

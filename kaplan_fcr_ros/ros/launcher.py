@@ -49,6 +49,8 @@ NODES = ((INJECTOR, 'injector'), (GOVERNOR, 'governor'), (PLANT, 'plant'),
 STEPPED_TICKS_PER_S = {'single': 800.0, 'multi': 400.0}
 #: How long the launcher listens for another graph in the namespace before it claims it.
 CLAIM_WAIT_S = 2.0
+#: Wait after the graph is complete before the first tick (s): one process, several processes.
+SETTLE_S = {'single': 0.5, 'multi': 2.0}
 
 
 @dataclass
@@ -234,6 +236,11 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     params = _parameters(request, mode, unit_file, overrides, bag, watchdog_s,
                          start_timeout_s, t_fme_s)
     params.update({'run_id': run_id, 'governor': governor})
+    # Discovery is per pair of processes: the injector seeing every peer does not mean that
+    # the governor and the plant (or recorder) see each other yet, and a setpoint sent
+    # before they do is lost. One process: no such pairs; else give discovery time.
+    params['settle_s'] = SETTLE_S['single'] if layout == 'single' and governor == 'builtin' \
+        else SETTLE_S['multi']
     # Partial scoring would stall the shared executor, and with it the real-time ticks.
     params['partial_results'] = not (mode == 'realtime' and layout == 'single')
     info = {'test': request.test.name, 'bag': str(bag), 'layout': layout, 'mode': mode}

@@ -78,13 +78,22 @@ class McapRecorderNode(Node):
                 if state in ('done', 'failed'):
                     self.ended_at = time.monotonic()
                     self.failed = state == 'failed'
+                    self.expected_ticks = json.loads(cdr.decode_string(raw)).get('ticks')
             elif full.endswith(RESULTS.name):
                 if json.loads(cdr.decode_string(raw)).get('partial') is False:
                     self.have_final = True
             if self.ended_at is not None and (self.have_final or not self.expect_results
-                                              or self.failed):
+                                              or self.failed) and self._caught_up():
                 self.close()
         return write
+
+    def _caught_up(self):
+        """Stepped: every signal topic heard from has all ticks (a peer's queue may lag)."""
+        ticks = getattr(self, 'expected_ticks', None)
+        if self.realtime or self.failed or not isinstance(ticks, int):
+            return True
+        return all(n >= ticks for full, n in self.counts.items()
+                   if n and full.rsplit('/', 1)[-1] not in ('metadata', 'results', 'status'))
 
     def _flush(self):
         if self.closed:
