@@ -16,7 +16,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/launch', files('launch/*.py')),
+        ('share/' + package_name + '/launch', files('launch/*.py') + files('launch/*.xml')),
         ('share/' + package_name + '/config/units', files('config/units/*.yaml')),
         ('share/' + package_name + '/config/characteristics', files('config/characteristics/*')),
         ('share/' + package_name + '/config/requirements', files('config/requirements/*.yaml')),

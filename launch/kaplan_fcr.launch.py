@@ -3,14 +3,15 @@ ROS 2 launch file for users with a full ROS 2 install (ros2 launch kaplan_fcr_ro
 kaplan_fcr.launch.py). Without one, `kaplan-fcr launch` does the same in Python.
 
 Arguments: params_file (default: the package's config/ros/study_params.yaml), namespace,
-governor (builtin | external).
+governor (builtin | external), loopback (true: every node's DDS sockets on 127.0.0.1 only,
+through the shipped Fast DDS profile fastdds_loopback.xml, as `kaplan-fcr launch` does).
 """
 
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
@@ -21,6 +22,8 @@ def generate_launch_description():
     params = LaunchConfiguration('params_file')
     namespace = LaunchConfiguration('namespace')
     builtin = PythonExpression(["'", LaunchConfiguration('governor'), "' == 'builtin'"])
+    loopback = IfCondition(LaunchConfiguration('loopback'))
+    profile = os.path.join(share, 'launch', 'fastdds_loopback.xml')
     nodes = [
         Node(package='kaplan_fcr_ros', executable=name, name=name, namespace=namespace,
              parameters=[params], output='screen',
@@ -33,5 +36,8 @@ def generate_launch_description():
             share, 'config', 'ros', 'study_params.yaml')),
         DeclareLaunchArgument('namespace', default_value=''),
         DeclareLaunchArgument('governor', default_value='builtin'),
+        DeclareLaunchArgument('loopback', default_value='true'),
+        SetEnvironmentVariable('FASTDDS_DEFAULT_PROFILES_FILE', profile, condition=loopback),
+        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET', condition=loopback),
         *nodes,
     ])

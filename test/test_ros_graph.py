@@ -293,7 +293,8 @@ def test_a_second_graph_in_the_same_namespace_is_refused_and_bags_never_mix(tmp_
     _out1, err1 = first.communicate(timeout=300)
     assert second.returncode != 0
     assert 'namespace /g_same on ROS domain' in err2 and 'is in use' in err2
-    assert '/g_same/fcr_injector' in err2  # it names what holds the namespace
+    assert '/g_same/fcr_injector' in err2, err2  # it names what holds the namespace
+    assert 'another run claims it: run ' in err2 and str(bag_a) in err2  # and its bag
     assert first.returncode == 0, err1
     bag = read_bag(bag_a)
     # fcr-n-sine:10 is 20 periods of 10 s: exactly 20 000 ticks, one sample each, one run.

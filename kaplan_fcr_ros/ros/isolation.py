@@ -23,6 +23,7 @@ from .common import LATCHED
 
 OUR_NODES = (INJECTOR, GOVERNOR, PLANT, EVALUATOR, RECORDER)
 UNKNOWN = '_NODE_NAME_UNKNOWN_'  # rmw's name for a node it has not been told about yet
+NOT_NAMED = 'a node not named yet'
 RUN_TOPICS = ALL_TOPICS + CONTROL_TOPICS
 
 
@@ -145,16 +146,24 @@ class NamespaceClaim:
                     len(pubs) <= 1 and not any(_ours(n.rsplit('/', 1)[-1]) for n in names):
                 continue
             if pubs:
-                problems.append(f'{pubs[0][1]} already published by ' + ', '.join(names))
+                known = [n for n in names if UNKNOWN not in n] or [NOT_NAMED]
+                problems.append(f'{pubs[0][1]} already published by ' + ', '.join(known))
         return problems
 
-    def check(self, wait_s):
+    def check(self, wait_s, naming_s=1.5):
+        """Listen up to ``wait_s``; on a conflict, up to ``naming_s`` more to learn names."""
         deadline = time.monotonic() + wait_s
         while True:
             self.executor.spin_once(timeout_sec=0.05)
             problems = self.conflicts()
             if problems or time.monotonic() >= deadline:
-                return problems
+                break
+        named = time.monotonic() + naming_s
+        while problems and time.monotonic() < named and (
+                not self.listener.others or any(NOT_NAMED in p for p in problems)):
+            self.executor.spin_once(timeout_sec=0.05)
+            problems = self.conflicts() or problems
+        return problems
 
     def refusal(self, problems):
         domain = self.domain_id if self.domain_id is not None else \
