@@ -124,7 +124,7 @@ def test_killing_the_governor_fails_the_run_naming_it_and_keeps_the_bag(tmp_path
         if bags and (bags[0] / 'metadata.yaml').exists():
             bag_dir = bags[0]
     assert bag_dir is not None, 'the run did not start'
-    time.sleep(3.0)  # let it run and flush
+    _wait_for_samples(bag_dir, 'plant/power', 1500)  # let it run and flush
     pids = _pids_matching(f'{out}')
     governor = [p for p in pids if p in _pids_matching('kaplan_fcr_ros.ros.governor')]
     assert governor, 'no governor process found'
@@ -265,6 +265,22 @@ def test_a_bag_cut_short_still_opens_and_scores_with_a_warning(tmp_path, in_proc
 
 
 # -- issue 7: isolation, no orphans, the right node blamed, loopback, operating point --------
+
+def _wait_for_samples(bag_dir, topic, n, timeout=60):
+    """Wait until the bag being written (chunks flushed every second) holds ``n`` samples."""
+    import warnings
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('ignore')
+                if len(read_bag(bag_dir).series(topic)[1]) >= n:
+                    return
+        except (ValueError, KeyError, OSError):
+            pass
+        time.sleep(0.5)
+    raise AssertionError(f'{bag_dir}: fewer than {n} samples of {topic} after {timeout} s')
+
 
 def _wait_for_bag(out, timeout=90):
     """The first bag directory under ``out`` once its recorder has written metadata.yaml."""

@@ -168,6 +168,18 @@ class FcrInjector(Node):
                                'foreign node in this namespace and domain)')
                     return
                 self._start()
+        elif self.state == 'running' and self.realtime:
+            # Real time: each peer keeps its own schedule; one that goes quiet is named.
+            ns = self.get_namespace()
+            quiet_governor = now - (getattr(self, 'last_setpoint', None) or self.started)
+            if quiet_governor > self.watchdog_s:
+                self._fail(f'watchdog: {self.governor_name()} published nothing on '
+                           f'{absolute(GV_SETPOINT.name, ns)} for {quiet_governor:.1f} s '
+                           f'(real time, tick {self.sent})')
+            elif now - self.last_progress > self.watchdog_s:
+                self._fail(f'watchdog: kaplan_plant published nothing on '
+                           f'{absolute(POWER.name, ns)} for {now - self.last_progress:.1f} s '
+                           f'(real time, tick {self.sent})')
         elif self.state == 'running' and not self.realtime:
             if now - self.last_progress > self.watchdog_s:
                 k = self.sent - 1
@@ -196,6 +208,7 @@ class FcrInjector(Node):
 
     def _on_setpoint(self, _msg):
         self.setpoints += 1
+        self.last_setpoint = time.monotonic()
 
     def _on_power(self, _msg):
         self.powers += 1
