@@ -500,3 +500,33 @@ def test_progress_says_the_wall_time_then_counts_and_eta():
     assert '1000/20000 ticks (5 %), 10 s elapsed, 100 ticks/s, ETA 3.2 min' in stream.getvalue()
     shown.update({'state': 'running', 'sent': 1100, 'elapsed_s': 11.0})  # within 5 s: quiet
     assert stream.getvalue().count('\n') == 2
+
+
+def test_a_stopped_plant_in_real_time_is_named(tmp_path):
+    d = domain(35)
+    csv = tmp_path / 'freq.csv'
+    t = np.arange(0, 120, 0.1)
+    np.savetxt(csv, np.column_stack([t, 50 + 0.05 * np.sin(t)]), delimiter=',')
+    out = tmp_path / 'rtstop'
+    proc = _launch_cli([f'replay:{csv}', '--mode', 'realtime', '--layout', 'multi',
+                        '--watchdog', '2', '--domain-id', str(d), '--namespace', 'g_rtstop',
+                        '--out', str(out)], d)
+    bag_dir = _wait_for_bag(out)
+    assert bag_dir is not None, 'the run did not start'
+    _wait_for_samples(bag_dir, 'plant/power', 300)
+    plant = [p for p in _pids_matching(str(out))
+             if p in _pids_matching('kaplan_fcr_ros.ros.plant')]
+    assert plant, 'no plant process found'
+    stopped_at = time.monotonic()
+    os.kill(plant[0], signal.SIGSTOP)
+    try:
+        _stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if _alive(plant[0]):
+            os.kill(plant[0], signal.SIGKILL)
+    assert proc.returncode != 0
+    assert time.monotonic() - stopped_at < 30  # the 2 s watchdog, not the 120 s signal
+    failure = stderr[stderr.index('launch failed:'):]
+    assert failure.startswith('launch failed: watchdog: kaplan_plant published nothing on '
+                              '/g_rtstop/plant/power for')
+    assert f'kaplan_plant (pid {plant[0]}) is stopped' in failure
