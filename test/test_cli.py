@@ -117,8 +117,11 @@ def _fake_launch(monkeypatch, returncode, results, message=''):
     from kaplan_fcr_ros.ros import launcher
 
     def fake(request, out='runs', **_kwargs):
-        return launcher.LaunchResult(Path(out) / 'bag', returncode, message,
-                                     results=results, status={}, metadata={})
+        result = launcher.LaunchResult(Path(out) / 'bag', returncode, message,
+                                       results=results, status={}, metadata={})
+        # As the launcher judges it: a clean end with the final, non-partial result.
+        result.complete = returncode == 0 and results.get('partial') is False
+        return result
     monkeypatch.setattr(launcher, 'launch', fake)
 
 
@@ -164,9 +167,15 @@ def test_launcher_complete_flag_is_honoured(tmp_path, monkeypatch):
     from kaplan_fcr_ros.cli import launch_complete
     from kaplan_fcr_ros.ros.launcher import LaunchResult
     result = LaunchResult(tmp_path, 0, results=dict(PARTIAL_PASS, partial=False))
+    result.complete = True
     assert launch_complete(result)
-    result.complete = False  # the graph's own judgement wins when it gives one
+    result.complete = False  # the graph's own judgement wins (e.g. the run was not 'done')
     assert not launch_complete(result)
+    from types import SimpleNamespace  # an older result without the flag: judged from it
+    older = SimpleNamespace(returncode=0, results=dict(PARTIAL_PASS, partial=False))
+    assert launch_complete(older)
+    older.results = dict(PARTIAL_PASS)
+    assert not launch_complete(older)
 
 
 def test_interrupt_and_internal_error_exit_codes(capsys, monkeypatch):
