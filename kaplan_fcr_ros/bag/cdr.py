@@ -95,12 +95,17 @@ def decode_bool_batch(blobs):
 
 
 def decode_string(blob):
+    """Decode a String CDR message; ValueError for a message that is not one."""
+    if len(blob) < 9:
+        raise ValueError(f'String message of {len(blob)} bytes: expected at least 9')
     (length,) = struct.unpack_from('<I', blob, 4)
+    if not 1 <= length <= len(blob) - 8:
+        raise ValueError(f'String message declares {length} bytes, holds {len(blob) - 8}')
     return bytes(blob[8:8 + length - 1]).decode('utf-8')
 
 
 def decode_clock_batch(blobs):
-    raw = b''.join(blobs)
-    body = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 12)[:, 4:].copy()
+    """Decode Clock CDR messages (12 bytes each, or more with padding) to int64 ns."""
+    body = _fixed(blobs, 12, 'Clock')[:, 4:].copy()
     parts = body.view([('sec', '<i4'), ('nsec', '<u4')])[:, 0]
     return parts['sec'].astype(np.int64) * 1_000_000_000 + parts['nsec']

@@ -1,22 +1,40 @@
 """
 Read the project's rosbag2/MCAP bags back into arrays.
 
-Reads the ``.mcap`` file(s) sequentially (so a bag cut short by a crash still yields what it
-holds; ``Bag.truncated`` says so and a warning is issued), decodes Float64, Bool, String and
-Clock topics in bulk.
+Our own record parser reads the ``.mcap`` file(s) front to back, so a bag cut short by a
+crash still yields what it holds (``Bag.truncated`` says so and a warning is issued; ``kaplan-fcr
+bag recover`` repairs the file for other tools). Limits guard against hostile files: a chunk
+may not declare more than :data:`MAX_CHUNK_BYTES` decompressed, nor more than
+:data:`MAX_COMPRESSION_RATIO` times its compressed size, and its decompressed size and CRC must
+match what it declares; otherwise an :class:`~kaplan_fcr_ros.errors.InputError` names the
+file and the offset. ``run/metadata`` is validated (:func:`check_run_metadata`) where it is
+read. Float64, Bool, String and Clock topics are decoded in bulk.
 """
 
 import json
+import math
+import struct
 import warnings
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+import zstandard
 
+from ..errors import InputError
 from ..topics import BOOL, CLOCK, FLOAT64, RESULTS, RUN_METADATA, STRING
 from . import cdr
+
+MAGIC = b'\x89MCAP0\r\n'
+#: A chunk may not declare more than this many decompressed bytes (ours hold about 1 MiB).
+MAX_CHUNK_BYTES = 256 << 20
+#: ... nor more than this many times its compressed size (ours compress about 6:1).
+MAX_COMPRESSION_RATIO = 1000
+#: Record opcodes (MCAP specification).
+HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_RECORD = struct.Struct('<BQ')
+_MESSAGE = struct.Struct('<HIQQ')
 
 
 @dataclass
@@ -51,17 +69,266 @@ class Bag:
         except ValueError:
             return None
         values = self.topics[name][1]
-        return json.loads(values[-1]) if len(values) else None
+        if not len(values):
+            return None
+        try:
+            return json.loads(values[-1])
+        except ValueError as exc:
+            raise InputError(f'bag {self.path}: {name} is not valid JSON ({exc}); expected '
+                             'the JSON object the graph writes') from None
 
     @property
     def metadata(self):
-        """The ``run/metadata`` record, or None."""
-        return self._json(RUN_METADATA.name)
+        """The ``run/metadata`` record (validated), or None."""
+        meta = self._json(RUN_METADATA.name)
+        if meta is not None:
+            check_run_metadata(meta, f'bag {self.path}: run/metadata')
+        return meta
 
     @property
     def results(self):
         """The last ``evaluator/results`` record, or None."""
         return self._json(RESULTS.name)
+
+
+# -- run/metadata -------------------------------------------------------------------------
+_STRINGS = ('test', 'kind', 'product', 'direction', 'mode', 'source', 'unit_source',
+            'characteristic')
+_NUMBERS = ('capacity_mw', 'fcr_n_capacity_mw', 'period_s', 'baseline_mw', 'dt_s')
+_DICTS = ('operating_point', 'events', 'timing', 'unit', 'software')
+_TIMING_NUMBERS = ('late_threshold_s', 'start_delay_s', 'late_share', 'lateness_max_s',
+                   'lateness_p99_s', 'jitter_std_s')
+
+
+def _is_number(value):
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and \
+        math.isfinite(value)
+
+
+def _need(ok, where, key, value, expected):
+    if not ok:
+        text = repr(value)
+        text = text if len(text) <= 60 else text[:57] + '...'
+        raise InputError(f'{where}: key {key!r} is {text}; expected {expected}')
+
+
+def check_run_metadata(meta, where='run/metadata'):
+    """
+    Validate a ``run/metadata`` record's shape where the scorers rely on it (keys that are
+    absent are left to the scorers, which call the run not evaluable). Raises InputError
+    naming ``where`` and the key; returns ``meta``.
+    """
+    _need(isinstance(meta, dict), where, '(record)', meta, 'a JSON object')
+    for key in _STRINGS:
+        if meta.get(key) is not None:
+            _need(isinstance(meta[key], str), where, key, meta[key], 'a string')
+    if meta.get('edition') is not None:
+        _need(isinstance(meta['edition'], (str, int)) and not isinstance(meta['edition'], bool),
+              where, 'edition', meta['edition'], 'an edition year such as "2025"')
+    for key in _NUMBERS:
+        if meta.get(key) is not None:
+            _need(_is_number(meta[key]), where, key, meta[key], 'a finite number or null')
+    for key in _DICTS:
+        if meta.get(key) is not None:
+            _need(isinstance(meta[key], dict), where, key, meta[key], 'a JSON object')
+    events = meta.get('events') or {}
+    windows = events.get('windows')
+    if windows is not None:
+        _need(isinstance(windows, dict), where, 'events.windows', windows,
+              'an object of name: [start_s, end_s]')
+        for name, span in windows.items():
+            _need(isinstance(span, list) and len(span) == 2 and all(map(_is_number, span))
+                  and span[0] < span[1], where, f'events.windows.{name}', span,
+                  '[start_s, end_s] with start < end')
+    ramps = events.get('ramps')
+    if ramps is not None:
+        _need(isinstance(ramps, list), where, 'events.ramps', ramps, 'a list of ramps')
+        for i, ramp in enumerate(ramps):
+            _need(isinstance(ramp, dict), where, f'events.ramps[{i}]', ramp, 'a JSON object')
+            _need(_is_number(ramp.get('ramp')) and float(ramp['ramp']).is_integer(), where,
+                  f'events.ramps[{i}].ramp', ramp.get('ramp'), 'the ramp number')
+            for key in ('start_s', 'hold_until_s'):
+                _need(_is_number(ramp.get(key)), where, f'events.ramps[{i}].{key}',
+                      ramp.get(key), 'a finite number (s)')
+            if 'target_hz' in ramp:
+                _need(_is_number(ramp['target_hz']), where, f'events.ramps[{i}].target_hz',
+                      ramp['target_hz'], 'a finite number (Hz)')
+    for key in ('stationary_start_s',):
+        if events.get(key) is not None:
+            _need(_is_number(events[key]), where, f'events.{key}', events[key],
+                  'a finite number (s)')
+    if events.get('stationary_periods') is not None:
+        value = events['stationary_periods']
+        _need(_is_number(value) and value >= 1, where, 'events.stationary_periods', value,
+              'a number of periods >= 1')
+    timing = meta.get('timing')
+    if timing is not None:
+        for key in ('ticks', 'late_ticks'):
+            _need(_is_number(timing.get(key)) and timing[key] >= 0, where, f'timing.{key}',
+                  timing.get(key), 'a count >= 0')
+        for key in _TIMING_NUMBERS:
+            if key in timing:
+                _need(_is_number(timing[key]), where, f'timing.{key}', timing[key],
+                      'a finite number')
+        if 'late_share' in timing:
+            _need(0.0 <= timing['late_share'] <= 1.0, where, 'timing.late_share',
+                  timing['late_share'], 'a share in [0, 1]')
+    return meta
+
+
+# -- MCAP records -------------------------------------------------------------------------
+class _Truncated(Exception):
+    """The file ends inside a record."""
+
+
+def _string(buf, pos, end):
+    (n,) = struct.unpack_from('<I', buf, pos)
+    if pos + 4 + n > end:
+        raise struct.error('string runs past its record')
+    return bytes(buf[pos + 4:pos + 4 + n]).decode('utf-8'), pos + 4 + n
+
+
+def _records(buf, pos, end):
+    """``(opcode, body_start, body_end)`` of each record in ``buf[pos:end]``."""
+    size = _RECORD.size
+    while pos < end:
+        if pos + size > end:
+            raise _Truncated(pos)
+        opcode, length = _RECORD.unpack_from(buf, pos)
+        body = pos + size
+        if length > end - body:
+            raise _Truncated(pos)
+        yield opcode, body, body + length
+        pos = body + length
+
+
+def decompress_chunk(file, offset, buf, body, end):
+    """
+    The decompressed records of the chunk whose body is ``buf[body:end]``, within the limits
+    (InputError naming ``file`` and ``offset`` otherwise).
+    """
+    try:
+        _start, _end, size, crc = struct.unpack_from('<QQQI', buf, body)
+        compression, pos = _string(buf, body + 28, end)
+        (length,) = struct.unpack_from('<Q', buf, pos)
+    except (struct.error, UnicodeDecodeError):
+        raise InputError(f'{file}: malformed chunk record at byte {offset}') from None
+    data = buf[pos + 8:pos + 8 + length]
+    if len(data) != length:
+        raise InputError(f'{file}: chunk at byte {offset} declares {length} compressed bytes, '
+                         f'its record holds {len(data)}')
+    if size > MAX_CHUNK_BYTES or size > MAX_COMPRESSION_RATIO * max(length, 1):
+        raise InputError(f'{file}: chunk at byte {offset} declares {size} decompressed bytes '
+                         f'from {length} compressed; expected at most {MAX_CHUNK_BYTES} and '
+                         f'{MAX_COMPRESSION_RATIO}:1 (a corrupt or hostile file)')
+    if compression == '':
+        raw = bytes(data)
+    elif compression == 'zstd':
+        try:
+            reader = zstandard.ZstdDecompressor().stream_reader(bytes(data))
+            raw = reader.read(size + 1)
+        except zstandard.ZstdError as exc:
+            raise InputError(f'{file}: chunk at byte {offset}: zstd data corrupt ({exc})') \
+                from None
+    elif compression == 'lz4':
+        try:
+            import lz4.frame
+        except ImportError:
+            raise InputError(f'{file}: chunk at byte {offset} is lz4-compressed; install the '
+                             'lz4 package to read it') from None
+        raw = lz4.frame.decompress(bytes(data))[:size + 1]
+    else:
+        raise InputError(f'{file}: chunk at byte {offset}: compression {compression!r}; '
+                         'expected zstd, lz4 or none')
+    if len(raw) != size:
+        raise InputError(f'{file}: chunk at byte {offset} decompresses to {len(raw)} bytes, '
+                         f'declares {size}')
+    if crc and zlib.crc32(raw) != crc:
+        raise InputError(f'{file}: chunk at byte {offset}: CRC mismatch (corrupt data)')
+    return raw
+
+
+class _Collector:
+    """Schemas, channels and messages of one or more files."""
+
+    def __init__(self):
+        self.schemas = {}  # id -> (name, encoding, data)
+        self.channels = {}  # id -> (topic, schema id, message encoding, metadata)
+        self.messages = {}  # channel id -> ([log_time], [data], [sequence], [publish_time])
+
+    def record(self, file, opcode, buf, body, end, offset):
+        try:
+            if opcode == MESSAGE:
+                cid, seq, log_time, publish = _MESSAGE.unpack_from(buf, body)
+                store = self.messages.get(cid)
+                if store is None:
+                    store = self.messages[cid] = ([], [], [], [])
+                store[0].append(log_time)
+                store[1].append(bytes(buf[body + 22:end]))
+                store[2].append(seq)
+                store[3].append(publish)
+            elif opcode == CHANNEL:
+                cid, schema_id = struct.unpack_from('<HH', buf, body)
+                topic, pos = _string(buf, body + 4, end)
+                encoding, pos = _string(buf, pos, end)
+                (meta_len,) = struct.unpack_from('<I', buf, pos)
+                meta, pos, stop = {}, pos + 4, pos + 4 + meta_len
+                if stop > end:
+                    raise struct.error('channel metadata runs past its record')
+                while pos < stop:
+                    key, pos = _string(buf, pos, stop)
+                    meta[key], pos = _string(buf, pos, stop)
+                self.channels.setdefault(cid, (topic, schema_id, encoding, meta))
+                self.messages.setdefault(cid, ([], [], [], []))
+            elif opcode == SCHEMA:
+                (sid,) = struct.unpack_from('<H', buf, body)
+                name, pos = _string(buf, body + 2, end)
+                encoding, pos = _string(buf, pos, end)
+                (n,) = struct.unpack_from('<I', buf, pos)
+                if pos + 4 + n > end:
+                    raise struct.error('schema data runs past its record')
+                self.schemas.setdefault(sid, (name, encoding, bytes(buf[pos + 4:pos + 4 + n])))
+        except (struct.error, UnicodeDecodeError) as exc:
+            raise InputError(f'{file}: malformed record (opcode {opcode:#04x}) at byte '
+                             f'{offset}: {exc}') from None
+
+
+def scan_mcap(file, collector, on_chunk=None):
+    """
+    Read every record of one ``.mcap`` file into ``collector``. Returns ``(complete, end)``:
+    whether the file ends with a footer and magic, and the offset after the last complete
+    record of the data section (where a torn file stops). ``on_chunk(offset, end)`` is told
+    of each chunk read.
+    """
+    buf = memoryview(Path(file).read_bytes())
+    if len(buf) < len(MAGIC):
+        return False, 0
+    if bytes(buf[:8]) != MAGIC:
+        raise InputError(f'{file}: not an MCAP file (no MCAP magic at the start)')
+    pos = 8
+    try:
+        for opcode, body, end in _records(buf, 8, len(buf)):
+            offset = body - _RECORD.size
+            if opcode == CHUNK:
+                raw = memoryview(decompress_chunk(file, offset, buf, body, end))
+                try:
+                    for inner, ibody, iend in _records(raw, 0, len(raw)):
+                        collector.record(file, inner, raw, ibody, iend, offset)
+                except _Truncated:
+                    raise InputError(f'{file}: chunk at byte {offset}: records run past its '
+                                     'end (corrupt data)') from None
+                if on_chunk is not None:
+                    on_chunk(offset, end)
+            elif opcode == FOOTER:
+                return bytes(buf[-8:]) == MAGIC and end <= len(buf) - 8, end
+            elif opcode == 0:
+                raise InputError(f'{file}: invalid record opcode 0 at byte {offset}')
+            else:
+                collector.record(file, opcode, buf, body, end, offset)
+            pos = end
+    except _Truncated:
+        return False, pos
+    return False, pos
 
 
 def _mcap_files(path):
@@ -80,38 +347,31 @@ def read_bag(path):
     """Read and decode a bag directory (or a single ``.mcap`` file)."""
     path = Path(path)
     bag = Bag(path)
-    channels, schemas = {}, {}
-    raw = {}
+    collector = _Collector()
     for file in _mcap_files(path):
-        with open(file, 'rb') as stream:
-            try:
-                for record in StreamReader(stream).records:
-                    if isinstance(record, Message):
-                        raw[record.channel_id][0].append(record.log_time)
-                        raw[record.channel_id][1].append(record.data)
-                    elif isinstance(record, Channel):
-                        channels[record.id] = (record.topic, record.schema_id)
-                        raw.setdefault(record.id, ([], []))
-                    elif isinstance(record, Schema):
-                        schemas[record.id] = record.name
-            except Exception as exc:  # noqa: BLE001 - any decoding failure means a cut file
-                bag.truncated = True
-                warnings.warn(f'bag {file}: ends early ({type(exc).__name__}: {exc}); '
-                              'reading what it holds', stacklevel=2)
-    for cid, (topic, schema_id) in channels.items():
-        msgtype = schemas.get(schema_id, '')
-        stamps, blobs = raw[cid]
+        complete, _end = scan_mcap(file, collector)
+        if not complete:
+            bag.truncated = True
+            warnings.warn(f'bag {file}: ends early (no MCAP footer: cut short by a crash?); '
+                          'reading what it holds (`kaplan-fcr bag recover` repairs the file)',
+                          stacklevel=2)
+    for cid, (topic, schema_id, _enc, _meta) in collector.channels.items():
+        msgtype = collector.schemas.get(schema_id, ('',))[0]
+        stamps, blobs = collector.messages[cid][:2]
         stamps = np.asarray(stamps, dtype=np.int64)
-        if msgtype == FLOAT64:
-            values = cdr.decode_float64_batch(blobs) if blobs else np.empty(0)
-        elif msgtype == BOOL:
-            values = cdr.decode_bool_batch(blobs) if blobs else np.empty(0, dtype=bool)
-        elif msgtype == CLOCK:
-            values = cdr.decode_clock_batch(blobs) if blobs else np.empty(0, dtype=np.int64)
-        elif msgtype == STRING:
-            values = [cdr.decode_string(b) for b in blobs]
-        else:
-            continue
+        try:
+            if msgtype == FLOAT64:
+                values = cdr.decode_float64_batch(blobs) if blobs else np.empty(0)
+            elif msgtype == BOOL:
+                values = cdr.decode_bool_batch(blobs) if blobs else np.empty(0, dtype=bool)
+            elif msgtype == CLOCK:
+                values = cdr.decode_clock_batch(blobs) if blobs else np.empty(0, dtype=np.int64)
+            elif msgtype == STRING:
+                values = [cdr.decode_string(b) for b in blobs]
+            else:
+                continue
+        except ValueError as exc:
+            raise InputError(f'bag {path}: topic {topic} ({msgtype}): {exc}') from None
         order = np.argsort(stamps, kind='stable')
         if isinstance(values, list):
             values = [values[i] for i in order]

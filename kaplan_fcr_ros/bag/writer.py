@@ -3,19 +3,32 @@ Write rosbag2 bags with MCAP storage: a directory with ``metadata.yaml`` (rosbag
 version 9) and one ``.mcap`` file with zstd-compressed chunks, ros2msg schemas and CDR data.
 
 The same writer serves the in-process runner (``write_run``, vectorised) and the ROS
-recorder (``BagWriter.write`` with CDR bytes as received). ``metadata.yaml`` is rewritten on
-a ``flush`` (at most every 10 s; the data at every flush) so a bag cut short by a crash still
-names its topics.
+recorder (``BagWriter.write`` with CDR bytes as received).
+
+Crash safety: the ``.mcap`` file is written by our own chunk writer (:class:`McapFile`, the
+record layout of the MCAP specification, records built with the mcap library's public record
+classes). Every ``flush`` closes the open chunk and writes it, its message indexes and a
+complete summary and footer in one write at the end of the data section, then rewrites
+``metadata.yaml``; the next chunk overwrites that summary. So after a crash at any moment
+but the write itself the bag is a complete, valid MCAP file holding everything flushed, that
+rosbags and the mcap library open, with ``metadata.yaml`` agreeing with it;
+:func:`kaplan_fcr_ros.bag.recover.recover_bag` repairs a file cut inside that write.
 """
 
 import json
 import math
+import struct
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
 import yaml
-from mcap.writer import CompressionType, Writer
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics,
+                          SummaryOffset)
 
 from .. import __version__
 from ..topics import ALL_TOPICS, BOOL, CLOCK, FLOAT64, SIGNAL_TOPICS, absolute, qos_profile
@@ -23,8 +36,195 @@ from . import cdr
 
 NS_PER_TICK = 10_000_000
 _DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)  # libyaml when present: 10x faster
-#: metadata.yaml is rewritten on a flush at most this often (the data itself every flush).
-METADATA_EVERY_S = 10.0
+#: metadata.yaml is rewritten on a flush at most this often (0: at every flush, so that it
+#: always agrees with the flushed ``.mcap`` file).
+METADATA_EVERY_S = 0.0
+MAGIC = b'\x89MCAP0\r\n'
+_MESSAGE = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, log, publish
+_MESSAGE_HEAD = _MESSAGE.size - 9  # message fields before the data
+
+
+def _record(record):
+    builder = RecordBuilder()
+    record.write(builder)
+    return builder.end()
+
+
+class McapFile:
+    """
+    An MCAP file being written: chunked (zstd), indexed, with a summary after every flush.
+
+    Schemas and channels take the ids given (``recover_bag`` keeps a torn file's ids).
+    Messages are written byte for byte as given.
+    """
+
+    def __init__(self, stream, chunk_size=1 << 20, profile='ros2',
+                 library=f'kaplan_fcr_ros {__version__}', compression='zstd'):
+        self._stream = stream
+        self._chunk_size = chunk_size
+        self._compression = compression
+        self._compressor = zstandard.ZstdCompressor() if compression == 'zstd' else None
+        head = MAGIC + _record(Header(profile=profile, library=library))
+        stream.write(head)
+        self._data_end = len(head)  # where the summary of the flushed data starts
+        self._schemas = {}  # id -> record bytes
+        self._channels = {}
+        self._chunk_indexes = bytearray()
+        self._chunk_count = 0
+        self._counts = {}  # channel id -> messages
+        self._message_count = 0
+        self._start = None
+        self._end = None
+        self._pending = bytearray()  # closed chunks not yet on disk
+        self._reset_chunk()
+        self.finished = False
+
+    def _reset_chunk(self):
+        self._buf = bytearray()
+        self._index = {}  # channel id -> [log_time, offset, ...]
+        self._chunk_start = None
+        self._chunk_end = None
+
+    def add_schema(self, schema_id, name, encoding, data):
+        record = _record(Schema(id=schema_id, name=name, encoding=encoding, data=data))
+        self._schemas[schema_id] = record
+        self._buf += record
+        return schema_id
+
+    def add_channel(self, channel_id, schema_id, topic, message_encoding, metadata):
+        record = _record(Channel(id=channel_id, schema_id=schema_id, topic=topic,
+                                 message_encoding=message_encoding, metadata=dict(metadata)))
+        self._channels[channel_id] = record
+        self._counts.setdefault(channel_id, 0)
+        self._buf += record
+        return channel_id
+
+    def add_message(self, channel_id, log_time, data, publish_time, sequence=0):
+        """Append one message record (the data bytes as given) to the open chunk."""
+        buf = self._buf
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._index[channel_id] = []
+        index += (log_time, len(buf))
+        buf += _MESSAGE.pack(5, _MESSAGE_HEAD + len(data), channel_id, sequence, log_time,
+                             publish_time)
+        buf += data
+        self._counts[channel_id] += 1
+        if self._chunk_start is None:
+            self._chunk_start = self._chunk_end = log_time
+        elif log_time < self._chunk_start:
+            self._chunk_start = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
+        if len(buf) >= self._chunk_size:
+            self._close_chunk()
+
+    def add_messages(self, channel_id, log_times, blob, width, sequences, publish_times=None):
+        """Append many messages of ``width`` data bytes each (``blob`` holds them in order)."""
+        for i, (stamp, seq) in enumerate(zip(log_times, sequences)):
+            self.add_message(channel_id, stamp, blob[i * width:(i + 1) * width],
+                             stamp if publish_times is None else publish_times[i], seq)
+
+    def _close_chunk(self):
+        if not self._index:
+            return  # schemas and channels alone stay for the next chunk (and the summary)
+        raw = bytes(self._buf)
+        if self._compressor is not None:
+            data = self._compressor.compress(raw)
+        else:
+            data = raw
+        compression = self._compression if self._compressor is not None else ''
+        comp = compression.encode()
+        offset = self._data_end + len(self._pending)
+        chunk = (struct.pack('<BQQQQI', Opcode.CHUNK, 8 * 3 + 4 + 4 + len(comp) + 8 + len(data),
+                             self._chunk_start, self._chunk_end, len(raw), zlib.crc32(raw))
+                 + struct.pack('<I', len(comp)) + comp + struct.pack('<Q', len(data)))
+        chunk_length = len(chunk) + len(data)
+        indexes = bytearray()
+        offsets = {}
+        index_start = offset + chunk_length
+        for cid, entries in self._index.items():
+            offsets[cid] = index_start + len(indexes)
+            pairs = struct.pack(f'<{len(entries)}Q', *entries)
+            indexes += struct.pack('<BQHI', Opcode.MESSAGE_INDEX, 2 + 4 + len(pairs), cid,
+                                   len(pairs)) + pairs
+        self._pending += chunk
+        self._pending += data
+        self._pending += indexes
+        self._chunk_indexes += _record(ChunkIndex(
+            message_start_time=self._chunk_start, message_end_time=self._chunk_end,
+            chunk_start_offset=offset, chunk_length=chunk_length,
+            message_index_offsets=offsets, message_index_length=len(indexes),
+            compression=compression, compressed_size=len(data), uncompressed_size=len(raw)))
+        self._chunk_count += 1
+        self._message_count += sum(len(e) // 2 for e in self._index.values())
+        if self._start is None or self._chunk_start < self._start:
+            self._start = self._chunk_start
+        if self._end is None or self._chunk_end > self._end:
+            self._end = self._chunk_end
+        self._reset_chunk()
+
+    def _summary(self, start):
+        groups = [(Opcode.SCHEMA, b''.join(self._schemas.values())),
+                  (Opcode.CHANNEL, b''.join(self._channels.values())),
+                  (Opcode.STATISTICS, _record(Statistics(
+                      message_count=self._message_count, schema_count=len(self._schemas),
+                      channel_count=len(self._channels), attachment_count=0,
+                      metadata_count=0, chunk_count=self._chunk_count,
+                      message_start_time=self._start or 0, message_end_time=self._end or 0,
+                      channel_message_counts={c: n for c, n in self._flushed_counts.items()}))),
+                  (Opcode.CHUNK_INDEX, bytes(self._chunk_indexes))]
+        body = bytearray()
+        offsets = bytearray()
+        for opcode, data in groups:
+            if data:
+                offsets += _record(SummaryOffset(group_opcode=opcode,
+                                                 group_start=start + len(body),
+                                                 group_length=len(data)))
+                body += data
+        offset_start = start + len(body)
+        body += offsets
+        footer_head = struct.pack('<BQQQ', Opcode.FOOTER, 20, start, offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(body))
+        return bytes(body) + footer_head + struct.pack('<I', crc) + MAGIC
+
+    @property
+    def start_time(self):
+        """First log time (ns) of the messages on disk, None before the first flush."""
+        return self._start
+
+    @property
+    def end_time(self):
+        return self._end
+
+    @property
+    def flushed_counts(self):
+        return self._flushed_counts
+
+    @property
+    def _flushed_counts(self):
+        counts = dict(self._counts)
+        for cid, entries in self._index.items():  # still in the open chunk: not flushed
+            counts[cid] -= len(entries) // 2
+        return counts
+
+    def flush(self):
+        """Close the open chunk; write it, the summary and the footer; push to disk."""
+        self._close_chunk()
+        summary_start = self._data_end + len(self._pending)
+        tail = _record(DataEnd(data_section_crc=0))
+        blob = bytes(self._pending) + tail + self._summary(summary_start + len(tail))
+        self._stream.seek(self._data_end)
+        self._stream.write(blob)
+        self._stream.truncate()
+        self._stream.flush()
+        self._data_end = summary_start
+        self._pending = bytearray()
+
+    def finish(self):
+        if not self.finished:
+            self.flush()
+            self.finished = True
 
 
 class BagWriter:
@@ -46,9 +246,7 @@ class BagWriter:
         self.path.mkdir(parents=True, exist_ok=True)
         self.mcap_path = self.path / f'{self.path.name}_0.mcap'
         self._stream = open(self.mcap_path, 'wb')
-        self._writer = Writer(self._stream, chunk_size=chunk_size,
-                              compression=CompressionType.ZSTD)
-        self._writer.start(profile='ros2', library=f'kaplan_fcr_ros {__version__}')
+        self._writer = McapFile(self._stream, chunk_size=chunk_size)
         self._schemas = {}
         self._channels = {}  # topic -> (channel id, msgtype, qos)
         self._counts = {}
@@ -65,13 +263,13 @@ class BagWriter:
             raise ValueError(f'topic {name}: message type {msgtype!r} is not one the bag knows '
                              f'({", ".join(cdr.SCHEMAS)})')
         if msgtype not in self._schemas:
-            self._schemas[msgtype] = self._writer.register_schema(
-                msgtype, 'ros2msg', cdr.SCHEMAS[msgtype].encode())
+            self._schemas[msgtype] = self._writer.add_schema(
+                len(self._schemas) + 1, msgtype, 'ros2msg', cdr.SCHEMAS[msgtype].encode())
         qos = qos or qos_profile(next((t for t in ALL_TOPICS if t.msgtype == msgtype),
                                       SIGNAL_TOPICS[0]))
         qos_text = yaml.safe_dump([qos], sort_keys=False)
-        cid = self._writer.register_channel(name, 'cdr', self._schemas[msgtype],
-                                            {'offered_qos_profiles': qos_text})
+        cid = self._writer.add_channel(len(self._channels) + 1, self._schemas[msgtype], name,
+                                       'cdr', {'offered_qos_profiles': qos_text})
         self._channels[name] = (cid, msgtype, qos)
         self._counts[name] = 0
         return cid
@@ -88,50 +286,25 @@ class BagWriter:
 
     def flush(self):
         """
-        Close the open chunk, push it to disk and rewrite metadata.yaml (crash safety: a bag
-        cut short afterwards still holds everything written up to here).
+        Close the open chunk, write it with a complete summary and footer, push it to disk and
+        rewrite metadata.yaml (crash safety: a bag cut short afterwards is a valid bag holding
+        everything written up to here, and metadata.yaml agrees with it).
         """
         if self._closed:
             return
-        finalize = getattr(self._writer, '_Writer__finalize_chunk', None)  # mcap 1.x
-        if finalize is not None:
-            finalize()
-        self._stream.flush()
-        now = time.monotonic()
-        if now - self._metadata_written >= METADATA_EVERY_S:
+        self._writer.flush()
+        if time.monotonic() - self._metadata_written >= METADATA_EVERY_S:
             self._write_metadata()
 
     def _write_metadata(self):
         self._metadata_written = time.monotonic()
-        first = self._first or 0
-        duration = (self._last - first) if self._last is not None else 0
-        count = sum(self._counts.values())
-        topics = [{
-            'topic_metadata': {
-                'name': name, 'type': msgtype, 'serialization_format': 'cdr',
-                'offered_qos_profiles': [qos], 'type_description_hash': '',
-            },
-            'message_count': self._counts[name],
-        } for name, (_cid, msgtype, qos) in self._channels.items()]
-        info = {'rosbag2_bagfile_information': {
-            'version': 9,
-            'storage_identifier': 'mcap',
-            'relative_file_paths': [self.mcap_path.name],
-            'duration': {'nanoseconds': duration},
-            'starting_time': {'nanoseconds_since_epoch': first},
-            'message_count': count,
-            'topics_with_message_count': topics,
-            'compression_format': '',
-            'compression_mode': '',
-            'files': [{'path': self.mcap_path.name,
-                       'starting_time': {'nanoseconds_since_epoch': first},
-                       'duration': {'nanoseconds': duration}, 'message_count': count}],
-            'custom_data': None,
-            'ros_distro': 'kilted',
-        }}
-        tmp = self.path / 'metadata.yaml.tmp'
-        tmp.write_text(yaml.dump(info, Dumper=_DUMPER, sort_keys=False))
-        tmp.replace(self.path / 'metadata.yaml')
+        topics = [(name, msgtype, qos, self._flushed(cid, name))
+                  for name, (cid, msgtype, qos) in self._channels.items()]
+        write_metadata(self.path, self.mcap_path.name, topics, self._writer.start_time,
+                       self._writer.end_time)
+
+    def _flushed(self, cid, name):
+        return self._writer.flushed_counts.get(cid, 0)
 
     def close(self):
         """Finish the MCAP file (summary, index) and write metadata.yaml."""
@@ -147,6 +320,48 @@ class BagWriter:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def bag_info(mcap_name, topics, first, last):
+    """
+    The rosbag2 ``metadata.yaml`` content of a one-file bag: ``topics`` as
+    ``(name, msgtype, qos dict, message count)``, ``first`` / ``last`` stamps (ns) or None.
+    """
+    first = first or 0
+    duration = (last - first) if last is not None else 0
+    count = sum(n for *_x, n in topics)
+    return {'rosbag2_bagfile_information': {
+        'version': 9,
+        'storage_identifier': 'mcap',
+        'relative_file_paths': [mcap_name],
+        'duration': {'nanoseconds': duration},
+        'starting_time': {'nanoseconds_since_epoch': first},
+        'message_count': count,
+        'topics_with_message_count': [{
+            'topic_metadata': {
+                'name': name, 'type': msgtype, 'serialization_format': 'cdr',
+                'offered_qos_profiles': [qos] if qos is not None else [],
+                'type_description_hash': '',
+            },
+            'message_count': n,
+        } for name, msgtype, qos, n in topics],
+        'compression_format': '',
+        'compression_mode': '',
+        'files': [{'path': mcap_name,
+                   'starting_time': {'nanoseconds_since_epoch': first},
+                   'duration': {'nanoseconds': duration}, 'message_count': count}],
+        'custom_data': None,
+        'ros_distro': 'kilted',
+    }}
+
+
+def write_metadata(bag_dir, mcap_name, topics, first, last):
+    """Write ``metadata.yaml`` atomically (a temporary file renamed over it)."""
+    bag_dir = Path(bag_dir)
+    tmp = bag_dir / 'metadata.yaml.tmp'
+    tmp.write_text(yaml.dump(bag_info(mcap_name, topics, first, last), Dumper=_DUMPER,
+                             sort_keys=False))
+    tmp.replace(bag_dir / 'metadata.yaml')
 
 
 def write_run(path, result, namespace='', results=None):
@@ -193,4 +408,4 @@ def write_run(path, result, namespace='', results=None):
     return Path(path)
 
 
-__all__ = ['BagWriter', 'write_run', 'FLOAT64', 'BOOL', 'CLOCK']
+__all__ = ['BagWriter', 'McapFile', 'write_run', 'bag_info', 'write_metadata', 'FLOAT64', 'BOOL', 'CLOCK']
