@@ -191,6 +191,13 @@ def cmd_export_csv(args):
     return 0
 
 
+def cmd_bag_recover(args):
+    from .bag.recover import recover_bag
+    for path in args.bags:
+        print(recover_bag(path).describe())
+    return 0
+
+
 def cmd_launch(args):
     from .ros.launcher import launch
     from .sim.runner import make_request
@@ -334,6 +341,13 @@ def build_parser():
                    help='downsample to this rate (default: every sample)')
     p.add_argument('--area', default='SE3', help='bidding area in the file name')
     p.set_defaults(func=cmd_export_csv)
+
+    bag = sub.add_parser('bag', help='bag maintenance')
+    bag_sub = bag.add_subparsers(dest='bag_command', required=True)
+    p = bag_sub.add_parser('recover', help='repair bags cut short by a crash (summary, footer, '
+                           'metadata.yaml) so that every MCAP tool opens them')
+    p.add_argument('bags', nargs='+', metavar='PATH', help='bag directories or .mcap files')
+    p.set_defaults(func=cmd_bag_recover)
 
     unit = sub.add_parser('unit', help='show a unit or its theoretical capacity')
     unit_sub = unit.add_subparsers(dest='unit_command', required=True)

@@ -84,3 +84,279 @@ def test_existing_bag_is_never_overwritten(tmp_path, sine_bag):
     from kaplan_fcr_ros.bag.writer import BagWriter
     with pytest.raises(ValueError, match='already exists'):
         BagWriter(sine_bag)
+
+
+# -- crash safety, recovery and limits (issue 7) -------------------------------------------
+import shutil
+import struct
+import time
+import warnings
+import zlib
+
+import yaml
+
+from kaplan_fcr_ros.bag import cdr
+from kaplan_fcr_ros.bag.writer import BagWriter
+from kaplan_fcr_ros.errors import InputError
+
+TYPESTORE = get_typestore(Stores.ROS2_KILTED)
+
+
+def _standard_counts(bag_dir):
+    """Per-topic message counts as rosbags and as the mcap library (with the ROS 2 decoder)
+    read them; both raise on a bag they cannot open."""
+    with AnyReader([Path(bag_dir)], default_typestore=TYPESTORE) as reader:
+        by_rosbags = {}
+        for conn, _stamp, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            by_rosbags[conn.topic] = by_rosbags.get(conn.topic, 0) + 1
+    (mcap_file,) = Path(bag_dir).glob('*.mcap')
+    by_mcap = {}
+    with open(mcap_file, 'rb') as fh:
+        for _s, channel, _m, _d in make_reader(
+                fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            by_mcap[channel.topic] = by_mcap.get(channel.topic, 0) + 1
+    return by_rosbags, by_mcap
+
+
+def _metadata_counts(bag_dir):
+    info = yaml.safe_load((Path(bag_dir) / 'metadata.yaml').read_text())
+    info = info['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count'] if t['message_count']}
+    return counts, info['duration']['nanoseconds'], info['message_count']
+
+
+def _write_ticks(writer, start, stop):
+    for k in range(start, stop):
+        writer.write('/fcr/frequency', k * 10_000_000, cdr.encode_float64(50.0 + 1e-5 * k))
+        writer.write('/plant/power', k * 10_000_000, cdr.encode_float64(float(k)))
+
+
+def _open_writer(path):
+    writer = BagWriter(path)
+    writer.add_topic('/run/metadata', 'std_msgs/msg/String')
+    writer.write('/run/metadata', 0, cdr.encode_string(json.dumps({'test': 'fcr-n-step'})))
+    writer.add_topic('/fcr/frequency', 'std_msgs/msg/Float64')
+    writer.add_topic('/plant/power', 'std_msgs/msg/Float64')
+    return writer
+
+
+def test_bag_left_by_a_crash_after_a_flush_opens_with_standard_tools(tmp_path):
+    # Issue 7 "Why": after SIGKILL of the recorder rosbags said "File end magic is invalid",
+    # mcap "RecordLengthLimitExceeded", and metadata.yaml counts were stale. A copy of the
+    # bag taken while the writer is still open (what SIGKILL leaves) is now a valid bag.
+    writer = _open_writer(tmp_path / 'live')
+    _write_ticks(writer, 0, 1500)  # 15 s of two 100 Hz topics
+    writer.flush()
+    _write_ticks(writer, 1500, 1700)  # written after the last flush: lost in a crash
+    shutil.copytree(tmp_path / 'live', tmp_path / 'crashed')
+    writer.close()
+    expected = {'/run/metadata': 1, '/fcr/frequency': 1500, '/plant/power': 1500}
+    by_rosbags, by_mcap = _standard_counts(tmp_path / 'crashed')
+    assert by_rosbags == expected and by_mcap == expected
+    counts, duration, total = _metadata_counts(tmp_path / 'crashed')
+    assert counts == expected and total == 3001
+    assert duration == 1499 * 10_000_000  # first stamp 0, last 14.99 s
+    bag = read_bag(tmp_path / 'crashed')
+    assert not bag.truncated and len(bag.series('plant/power')[1]) == 1500
+
+
+def test_writer_messages_are_byte_identical_to_the_mcap_library_writer(tmp_path):
+    # The bag format stays: the same schemas, channels and message records (sequence, log
+    # and publish time, CDR bytes) as the mcap library's Writer produced before.
+    from mcap.writer import CompressionType, Writer
+    topics = [('/fcr/frequency', 'std_msgs/msg/Float64'), ('/governor/performance_mode_up',
+                                                           'std_msgs/msg/Bool')]
+    ours = BagWriter(tmp_path / 'ours')
+    reference = tmp_path / 'reference.mcap'
+    with open(reference, 'wb') as fh:
+        lib = Writer(fh, compression=CompressionType.ZSTD)
+        lib.start(profile='ros2')
+        ids = {}
+        for name, msgtype in topics:
+            schema = lib.register_schema(msgtype, 'ros2msg', cdr.SCHEMAS[msgtype].encode())
+            ids[name] = lib.register_channel(name, 'cdr', schema)
+            ours.add_topic(name, msgtype)
+        for k in range(3000):
+            for seq_name, (name, msgtype) in enumerate(topics):
+                data = cdr.encode_float64(50 + 0.1 * np.sin(k / 50)) if seq_name == 0 else \
+                    cdr.encode_bool(k % 7 == 0)
+                lib.add_message(ids[name], k * 10_000_000, data, k * 10_000_000, k)
+                ours.write(name, k * 10_000_000, data)
+            if k % 1000 == 999:
+                ours.flush()
+        lib.finish()
+    ours.close()
+
+    def messages(path):
+        with open(path, 'rb') as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            assert all(c.compression == 'zstd' for c in summary.chunk_indexes)
+            return [(c.topic, s.name, s.data, m.sequence, m.log_time, m.publish_time,
+                     bytes(m.data)) for s, c, m in reader.iter_messages()]
+    mine = messages(next((tmp_path / 'ours').glob('*.mcap')))
+    assert len(mine) == 6000 and mine == messages(reference)
+
+
+def _torn_copies(tmp_path):
+    """A bag written in three flushes and copies cut at points inside the third flush's write
+    (chunk, message index, summary, footer magic): what a kill during that write leaves."""
+    writer = _open_writer(tmp_path / 'full')
+    _write_ticks(writer, 0, 1000)
+    writer.flush()
+    _write_ticks(writer, 1000, 2000)
+    writer.flush()
+    second = writer._writer._data_end  # the data of two flushes end here
+    _write_ticks(writer, 2000, 3000)
+    writer.flush()
+    writer.close()
+    data = (tmp_path / 'full' / 'full_0.mcap').read_bytes()
+    cuts = {'chunk': second + 600, 'index': None, 'summary': len(data) - 900,
+            'magic': len(data) - 3}
+    # the third chunk's message indexes: after its compressed data, before the summary
+    with open(tmp_path / 'full' / 'full_0.mcap', 'rb') as fh:
+        summary = make_reader(fh).get_summary()
+    last = max(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    cuts['index'] = last.chunk_start_offset + last.chunk_length + 40
+    out = {}
+    for name, cut in cuts.items():
+        bag = tmp_path / f'cut_{name}'
+        bag.mkdir()
+        (bag / 'cut_0.mcap').write_bytes(data[:cut])
+        (bag / 'metadata.yaml').write_text(
+            (tmp_path / 'full' / 'metadata.yaml').read_text().replace('full_0', 'cut_0'))
+        out[name] = bag
+    return out
+
+
+@pytest.mark.parametrize('where,ticks', [('chunk', 2000), ('index', 3000),
+                                         ('summary', 3000), ('magic', 3000)])
+def test_recover_bag_makes_a_torn_bag_valid_and_consistent(tmp_path, where, ticks):
+    bag = _torn_copies(tmp_path)[where]
+    with pytest.raises(Exception):  # what standard tools said before (issue 7)
+        _standard_counts(bag)
+    from kaplan_fcr_ros.bag.recover import recover_bag
+    report = recover_bag(bag)
+    assert report.repaired == ['cut_0.mcap'] and (bag / 'cut_0.mcap.torn').exists()
+    # At most the data of the write in progress (one flush: 10 s here, 1 s in the recorder)
+    # are lost; every complete chunk is kept.
+    expected = {'/run/metadata': 1, '/fcr/frequency': ticks, '/plant/power': ticks}
+    by_rosbags, by_mcap = _standard_counts(bag)
+    assert by_rosbags == expected and by_mcap == expected
+    counts, duration, total = _metadata_counts(bag)
+    assert counts == expected and total == 2 * ticks + 1
+    assert duration == (ticks - 1) * 10_000_000
+    recovered = read_bag(bag)
+    assert not recovered.truncated
+    t, power = recovered.series('plant/power')
+    np.testing.assert_array_equal(power, np.arange(ticks, dtype=float))  # bytes kept
+    assert recover_bag(bag).describe().endswith('intact, nothing to do')  # idempotent
+
+
+def test_recover_bag_repairs_a_bag_cut_inside_a_chunk_by_an_mcap_library_writer(tmp_path):
+    # Bags recorded by earlier versions (the mcap library's writer) cut by a crash.
+    from mcap.writer import CompressionType, Writer
+    bag = tmp_path / 'old'
+    bag.mkdir()
+    with open(bag / 'old_0.mcap', 'wb') as fh:
+        lib = Writer(fh, compression=CompressionType.ZSTD, chunk_size=20_000)
+        lib.start(profile='ros2')
+        schema = lib.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data\n')
+        channel = lib.register_channel('/plant/power', 'cdr', schema)
+        for k in range(5000):
+            lib.add_message(channel, k * 10_000_000, cdr.encode_float64(k), k * 10_000_000, k)
+        fh.flush()
+        cut = fh.tell() - 100  # inside the last complete chunk written
+    data = (bag / 'old_0.mcap').read_bytes()[:cut]
+    (bag / 'old_0.mcap').write_bytes(data)
+    from kaplan_fcr_ros.bag.recover import recover_bag
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        kept = read_bag(bag).series('plant/power')[1]
+    recover_bag(bag)
+    by_rosbags, by_mcap = _standard_counts(bag)
+    assert by_rosbags == by_mcap == {'/plant/power': len(kept)}
+    assert 4000 < len(kept) < 5000  # the complete chunks; the one cut is lost
+    assert _metadata_counts(bag)[0] == {'/plant/power': len(kept)}
+
+
+def test_bag_recover_command(tmp_path, capsys):
+    bag = _torn_copies(tmp_path)['summary']
+    assert main(['bag', 'recover', str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert 'cut_0.mcap repaired (6001 messages kept' in out
+    assert main(['bag', 'recover', str(tmp_path / 'nothing')]) == 2
+
+
+def _hostile_mcap(path, declared=100_000_000):
+    """A 3 KB .mcap whose one chunk declares 100 MB (zeros, as zstd packs them 32 000:1)."""
+    import zstandard
+    data = zstandard.compress(b'\0' * declared)
+    comp = b'zstd'
+    body = (struct.pack('<QQQI', 0, 0, declared, 0) + struct.pack('<I', len(comp)) + comp
+            + struct.pack('<Q', len(data)) + data)
+    header = struct.pack('<BQ', 1, 12) + struct.pack('<I', 4) + b'ros2' + struct.pack('<I', 0)
+    path.write_bytes(b'\x89MCAP0\r\n' + header + struct.pack('<BQ', 6, len(body)) + body)
+    return path
+
+
+def test_a_chunk_declaring_100_mb_in_3_kb_is_refused_at_once(tmp_path, capsys):
+    # Issue 7: such a file cost 10 s of CPU per chunk. The limits (256 MiB, 1000:1) refuse it
+    # before decompressing: well under a second, an error naming the file.
+    hostile = _hostile_mcap(tmp_path / 'bomb.mcap')
+    assert hostile.stat().st_size < 3300
+    started = time.process_time()
+    with pytest.raises(InputError, match=r'bomb\.mcap: chunk at byte 8? ?.*100000000 '
+                                         r'decompressed bytes'):
+        read_bag(hostile)
+    assert time.process_time() - started < 0.5
+    assert main(['score', str(hostile)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'bomb.mcap' in err[0]
+
+
+def test_a_chunk_whose_data_do_not_match_its_crc_is_an_error(tmp_path):
+    bag = tmp_path / 'b'
+    writer = _open_writer(bag)
+    _write_ticks(writer, 0, 100)
+    writer.close()
+    (mcap_file,) = bag.glob('*.mcap')
+    with open(mcap_file, 'rb') as fh:
+        (chunk,) = make_reader(fh).get_summary().chunk_indexes
+    data = bytearray(mcap_file.read_bytes())
+    # flip the stored CRC of the chunk (after opcode, length, start, end, size)
+    at = chunk.chunk_start_offset + 9 + 24
+    data[at:at + 4] = struct.pack('<I', zlib.crc32(b'other') & 0xFFFFFFFF)
+    mcap_file.write_bytes(bytes(data))
+    with pytest.raises(InputError, match='CRC mismatch'):
+        from kaplan_fcr_ros.bag.reader import _Collector, scan_mcap
+        scan_mcap(mcap_file, _Collector())
+
+
+@pytest.mark.parametrize('record,key', [
+    ('{"test": "fcr-n-step", "capacity_mw": ', '/run/metadata is not valid JSON'),
+    ('[1, 2, 3]', "'(record)' is [1, 2, 3]; expected a JSON object"),
+    ('{"kind": "step", "capacity_mw": "big"}', "'capacity_mw' is 'big'"),
+    ('{"kind": "step", "events": {"windows": {"a": [10, 5]}}}', "'events.windows.a'"),
+    ('{"kind": "ramp", "events": {"ramps": [{"ramp": 1, "start_s": null}]}}',
+     "'events.ramps[0].start_s'"),
+    ('{"kind": "sine", "timing": {"ticks": 10, "late_ticks": -1}}', "'timing.late_ticks'"),
+    ('{"kind": "step", "operating_point": 3}', "'operating_point' is 3"),
+])
+def test_odd_run_metadata_is_a_clear_error_naming_bag_and_key(tmp_path, capsys, record, key):
+    # Issue 7 "Why": odd run/metadata gave tracebacks. Now one line: the bag and the key.
+    bag = tmp_path / 'odd'
+    with BagWriter(bag) as writer:
+        writer.add_topic('/run/metadata', 'std_msgs/msg/String')
+        writer.write('/run/metadata', 0, cdr.encode_string(record))
+        writer.add_topic('/fcr/frequency', 'std_msgs/msg/Float64')
+        writer.add_topic('/plant/power', 'std_msgs/msg/Float64')
+        _write_ticks(writer, 0, 100)
+    with pytest.raises(InputError, match='bag .*odd') as info:
+        read_bag(bag).metadata
+    assert key in str(info.value)
+    assert main(['score', str(bag)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and key in err[0] and str(bag) in err[0]

@@ -177,6 +177,10 @@ def check_run_metadata(meta, where='run/metadata'):
 
 
 # -- MCAP records -------------------------------------------------------------------------
+class ChunkLimitError(InputError):
+    """A chunk declares more decompressed data than the limits allow."""
+
+
 class _Truncated(Exception):
     """The file ends inside a record."""
 
@@ -218,7 +222,7 @@ def decompress_chunk(file, offset, buf, body, end):
         raise InputError(f'{file}: chunk at byte {offset} declares {length} compressed bytes, '
                          f'its record holds {len(data)}')
     if size > MAX_CHUNK_BYTES or size > MAX_COMPRESSION_RATIO * max(length, 1):
-        raise InputError(f'{file}: chunk at byte {offset} declares {size} decompressed bytes '
+        raise ChunkLimitError(f'{file}: chunk at byte {offset} declares {size} decompressed bytes '
                          f'from {length} compressed; expected at most {MAX_CHUNK_BYTES} and '
                          f'{MAX_COMPRESSION_RATIO}:1 (a corrupt or hostile file)')
     if compression == '':
@@ -255,6 +259,9 @@ class _Collector:
         self.schemas = {}  # id -> (name, encoding, data)
         self.channels = {}  # id -> (topic, schema id, message encoding, metadata)
         self.messages = {}  # channel id -> ([log_time], [data], [sequence], [publish_time])
+        self.order = {}  # channel id -> [position in the file], when ``keep_order``
+        self.keep_order = False
+        self.count = 0
 
     def record(self, file, opcode, buf, body, end, offset):
         try:
@@ -267,6 +274,9 @@ class _Collector:
                 store[1].append(bytes(buf[body + 22:end]))
                 store[2].append(seq)
                 store[3].append(publish)
+                if self.keep_order:
+                    self.order.setdefault(cid, []).append(self.count)
+                self.count += 1
             elif opcode == CHANNEL:
                 cid, schema_id = struct.unpack_from('<HH', buf, body)
                 topic, pos = _string(buf, body + 4, end)
@@ -293,16 +303,19 @@ class _Collector:
                              f'{offset}: {exc}') from None
 
 
-def scan_mcap(file, collector, on_chunk=None):
+def scan_mcap(file, collector, lenient=False):
     """
-    Read every record of one ``.mcap`` file into ``collector``. Returns ``(complete, end)``:
-    whether the file ends with a footer and magic, and the offset after the last complete
-    record of the data section (where a torn file stops). ``on_chunk(offset, end)`` is told
-    of each chunk read.
+    Read every record of one ``.mcap`` file into ``collector``.
+
+    Returns ``(complete, end, reason)``: whether the file ends with a footer and magic, the
+    offset after the last complete record read (where a torn file stops) and, for a torn
+    file, why it stops. A chunk that breaks the size limits is always an InputError; with
+    ``lenient``, a chunk that is corrupt in any other way (a torn write leaves one at the end)
+    ends the scan like a cut-off record instead.
     """
     buf = memoryview(Path(file).read_bytes())
     if len(buf) < len(MAGIC):
-        return False, 0
+        return False, 0, f'{len(buf)} bytes, shorter than the MCAP magic'
     if bytes(buf[:8]) != MAGIC:
         raise InputError(f'{file}: not an MCAP file (no MCAP magic at the start)')
     pos = 8
@@ -310,25 +323,34 @@ def scan_mcap(file, collector, on_chunk=None):
         for opcode, body, end in _records(buf, 8, len(buf)):
             offset = body - _RECORD.size
             if opcode == CHUNK:
-                raw = memoryview(decompress_chunk(file, offset, buf, body, end))
+                try:
+                    raw = memoryview(decompress_chunk(file, offset, buf, body, end))
+                except ChunkLimitError:
+                    raise
+                except InputError as exc:
+                    if not lenient:
+                        raise
+                    return False, pos, str(exc).removeprefix(f'{file}: ')
                 try:
                     for inner, ibody, iend in _records(raw, 0, len(raw)):
                         collector.record(file, inner, raw, ibody, iend, offset)
                 except _Truncated:
                     raise InputError(f'{file}: chunk at byte {offset}: records run past its '
                                      'end (corrupt data)') from None
-                if on_chunk is not None:
-                    on_chunk(offset, end)
             elif opcode == FOOTER:
-                return bytes(buf[-8:]) == MAGIC and end <= len(buf) - 8, end
+                if end <= len(buf) - 8 and bytes(buf[-8:]) == MAGIC:
+                    return True, end, ''
+                return False, end, 'the magic after the footer is cut off'
             elif opcode == 0:
+                if lenient:
+                    return False, pos, f'invalid record opcode 0 at byte {offset}'
                 raise InputError(f'{file}: invalid record opcode 0 at byte {offset}')
             else:
                 collector.record(file, opcode, buf, body, end, offset)
             pos = end
-    except _Truncated:
-        return False, pos
-    return False, pos
+    except _Truncated as exc:
+        return False, pos, f'cut off inside the record at byte {exc.args[0]}'
+    return False, pos, 'no footer'
 
 
 def _mcap_files(path):
@@ -349,11 +371,11 @@ def read_bag(path):
     bag = Bag(path)
     collector = _Collector()
     for file in _mcap_files(path):
-        complete, _end = scan_mcap(file, collector)
+        complete, _end, reason = scan_mcap(file, collector, lenient=True)
         if not complete:
             bag.truncated = True
-            warnings.warn(f'bag {file}: ends early (no MCAP footer: cut short by a crash?); '
-                          'reading what it holds (`kaplan-fcr bag recover` repairs the file)',
+            warnings.warn(f'bag {file}: ends early ({reason}: cut short by a crash?); reading '
+                          'what it holds (`kaplan-fcr bag recover` repairs the file)',
                           stacklevel=2)
     for cid, (topic, schema_id, _enc, _meta) in collector.channels.items():
         msgtype = collector.schemas.get(schema_id, ('',))[0]
