@@ -71,6 +71,14 @@ def load_bag(path):
     if bag.truncated:
         notes.append('bag ends early (cut short by a crash?): scored what it holds')
     meta = dict(meta, source=str(path))
+    if meta.get('mode') == 'realtime':
+        # Sample i of every per-tick topic belongs to tick i (due at i * dt, its lateness is
+        # in the timing record): time is the tick's, as the live evaluator counts it, not the
+        # arrival stamp. A run cut short has no timing record: estimate it from the stamps.
+        from .score import timing_from_stamps
+        if not meta.get('timing'):
+            meta['timing'] = timing_from_stamps(t_ns, meta.get('dt_s') or 0.01)
+        return np.arange(len(t_ns)) * (meta.get('dt_s') or 0.01), signals, meta, notes
     return t_ns * 1e-9, signals, meta, notes
 
 

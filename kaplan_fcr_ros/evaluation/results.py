@@ -67,6 +67,7 @@ class TestResult:
     notes: list = field(default_factory=list)
     source: str = ''
     info: dict = field(default_factory=dict, repr=False)  # plot data, not in the JSON
+    timing: dict = field(default_factory=dict)  # real-time runs: the timing gate's figures
 
     @property
     def passed(self):
@@ -88,6 +89,9 @@ class TestResult:
             out['reduction'] = {k: _num(v) for k, v in self.reduction.items()}
         if self.source:
             out['source'] = self.source
+        if self.timing:
+            out['timing'] = {k: _num(v) if not isinstance(v, (bool, dict)) else v
+                             for k, v in self.timing.items()}
         return out
 
 

@@ -60,6 +60,7 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     data = load_edition(edition)
     result = _base(meta, edition)
     try:
+        check_timing(result, meta, settings, partial)
         t, f, p = check_series(t, signals.get('frequency'), signals.get('power_mw'),
                                names=('frequency', 'power'))
         _score_into(result, t, f, p, signals, meta, settings, data, partial)
@@ -67,6 +68,64 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
         result.evaluable = False
         result.notes.append(str(exc))
     return result
+
+
+def check_timing(result, meta, settings, partial=False):
+    """
+    The real-time quality gate: a run recorded in real time (``meta['mode'] == 'realtime'``)
+    is scored only when its ticks kept time (``settings.realtime_max_late_share`` and
+    ``realtime_max_lateness_s`` against ``meta['timing']``). The figures go to
+    ``result.timing``; NotEvaluable, naming them, when the limits are broken or the timing is
+    missing (a partial result of a run still going is not gated: its timing comes at the end).
+    """
+    if meta.get('mode') != 'realtime':
+        return
+    timing = meta.get('timing')
+    if not timing:
+        if partial:
+            return
+        raise NotEvaluable('real-time run without a timing record (run/metadata "timing"): '
+                           'cannot tell whether its ticks kept time')
+    ticks = int(timing.get('ticks') or 0)
+    late = int(timing.get('late_ticks') or 0)
+    share = float(timing['late_share']) if timing.get('late_share') is not None else \
+        (late / ticks if ticks else 1.0)
+    worst = float(timing.get('lateness_max_s') or 0.0)
+    threshold = float(timing.get('late_threshold_s') or 0.005)
+    ok = ticks > 0 and share <= settings.realtime_max_late_share and \
+        worst <= settings.realtime_max_lateness_s
+    result.timing = {'ticks': ticks, 'late_ticks': late, 'late_threshold_s': threshold,
+                     'late_share': share, 'lateness_max_s': worst,
+                     'max_late_share': settings.realtime_max_late_share,
+                     'max_lateness_s': settings.realtime_max_lateness_s,
+                     'within_limits': bool(ok)}
+    if timing.get('source'):
+        result.timing['source'] = timing['source']
+    if not ok:
+        raise NotEvaluable(
+            f'real time not kept: {late} of {ticks} ticks more than {threshold * 1000:g} ms '
+            f'late ({share:.2%}; at most {settings.realtime_max_late_share:.2%} allowed), the '
+            f'worst {worst * 1000:.1f} ms late (at most '
+            f'{settings.realtime_max_lateness_s * 1000:g} ms allowed)')
+
+
+def timing_from_stamps(stamps_ns, dt=0.01, threshold_s=0.005):
+    """
+    Tick lateness estimated from arrival stamps (ns) of a per-tick topic, for a real-time bag
+    whose ``run/metadata`` has no ``timing`` (a run cut short): each sample's delay behind
+    the earliest schedule ``offset + k * dt`` the stamps allow (a lower bound of the true
+    lateness, which the transport delay adds to).
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    if len(stamps) == 0:
+        return None
+    due = np.arange(len(stamps), dtype=np.int64) * int(round(dt * 1e9))
+    behind = (stamps - due) * 1e-9
+    late = behind - behind.min()
+    return {'ticks': int(len(late)), 'late_threshold_s': threshold_s,
+            'late_ticks': int(np.count_nonzero(late > threshold_s)),
+            'late_share': float(np.mean(late > threshold_s)),
+            'lateness_max_s': float(late.max()), 'source': 'bag stamps'}
 
 
 def _capacity(meta):

@@ -2,9 +2,13 @@
 fcr_evaluator: scores the run live and publishes ``evaluator/results`` (JSON, latched).
 
 Partial results go out as requirements become determinable (at the end of each hold or
-ramp window in the run's events, and every ``partial_every_s`` of sim time); the final
-result, when the injector reports the run done, is ``score_run`` on everything received:
-the same function and data as ``kaplan-fcr score`` on the bag.
+ramp window in the run's events, and every ``partial_every_s`` of sim time); they carry
+``"partial": true`` and ``"passed": null``: a verdict on rows, never on the run. The final
+result (``"partial": false``), when the injector reports the run done, is ``score_run`` on
+everything received: the same function and data as ``kaplan-fcr score`` on the bag. A
+real-time run is judged by the timing the injector reports with "done" (the real-time
+quality gate of ``EvaluationSettings``: ``realtime_max_late_share``,
+``realtime_max_lateness_s``, also parameters of this node).
 """
 
 import json
@@ -15,6 +19,8 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, String
 
 from .. import DT
+from ..bag.reader import check_run_metadata
+from ..errors import InputError
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
@@ -35,7 +41,14 @@ class FcrEvaluatorNode(Node):
                                        'wait this long for the last ticks after the run ends')
         self.mode_realtime = declare(self, 'mode', 'stepped', '', 'stepped or realtime') == \
             'realtime'
-        self.settings = EvaluationSettings(t_fme_s=self.t_fme)
+        defaults = EvaluationSettings()
+        max_share = declare(self, 'realtime_max_late_share', defaults.realtime_max_late_share,
+                            '', 'real-time gate: largest share of ticks more than 5 ms late')
+        max_late = declare(self, 'realtime_max_lateness_s', defaults.realtime_max_lateness_s,
+                           's', 'real-time gate: largest lateness of any tick')
+        self.settings = EvaluationSettings(t_fme_s=self.t_fme,
+                                           realtime_max_late_share=max_share,
+                                           realtime_max_lateness_s=max_late)
         self.data = {k: [] for k in ('frequency', 'power_mw', 'performance_up',
                                      'performance_down', 'flow', 'gv_position')}
         for topic, key, kind in ((FREQUENCY, 'frequency', Float64), (POWER, 'power_mw', Float64),
@@ -47,6 +60,8 @@ class FcrEvaluatorNode(Node):
         self.create_subscription(String, RUN_STATUS.name, self._on_status, LATCHED)
         self.results_pub = self.create_publisher(String, RESULTS.name, LATCHED)
         self.metadata = None
+        self.metadata_error = None
+        self.timing = None  # the injector's tick timing, with its "done"
         self.checkpoints = []
         self.final = None
         self.expected_ticks = None
@@ -70,7 +85,17 @@ class FcrEvaluatorNode(Node):
         return append_other
 
     def _on_metadata(self, msg):
-        self.metadata = json.loads(msg.data)
+        try:
+            try:
+                meta = json.loads(msg.data)
+            except ValueError as exc:
+                raise InputError(f'run/metadata: not valid JSON ({exc})') from None
+            check_run_metadata(meta, 'run/metadata')
+        except InputError as exc:
+            self.metadata_error = str(exc)
+            self.get_logger().error(f'{exc}; the run cannot be scored')
+            return
+        self.metadata = meta
         events = self.metadata.get('events', {})
         times = []
         for window in (events.get('windows') or {}).values():
@@ -101,13 +126,17 @@ class FcrEvaluatorNode(Node):
 
     def score(self, partial=False):
         t, signals = self._arrays()
-        return score_run(t, signals, self.metadata, self.settings, partial=partial).to_dict()
+        meta = self.metadata
+        if self.timing and not meta.get('timing'):  # "done" can overtake the metadata
+            meta = dict(meta, timing=self.timing)
+        return score_run(t, signals, meta, self.settings, partial=partial).to_dict()
 
     def publish(self, partial):
         result = self.score(partial)
         if partial:
-            # Rows that cannot be answered yet are simply absent: only determinable ones.
-            result = dict(result, partial=True)
+            # Rows that cannot be answered yet are simply absent: only determinable ones;
+            # no verdict for the run before its final result.
+            result = dict(result, partial=True, passed=None)
         else:
             result = dict(result, partial=False)
             self.final = result
@@ -115,6 +144,8 @@ class FcrEvaluatorNode(Node):
 
     def _on_status(self, msg):
         status = json.loads(msg.data)
+        if isinstance(status.get('timing'), dict):
+            self.timing = status['timing']
         if status.get('state') == 'done' and self.final is None:
             # Topics from other publishers may still be in flight: wait for every tick.
             self.expected_ticks = int(status.get('ticks', 0))
