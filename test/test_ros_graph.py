@@ -242,10 +242,14 @@ def test_a_bag_cut_short_still_opens_and_scores_with_a_warning(tmp_path, in_proc
     for k in range(5000):
         for name, key in (('/fcr/frequency', 'frequency'), ('/plant/power', 'power_mw')):
             writer.write(name, k * 10_000_000, cdr.encode_float64(in_process[key][k]))
-    writer.flush()  # what a crash after this flush leaves on disk
+    writer.flush()
     crashed = tmp_path / 'crashed'
     shutil.copytree(tmp_path / 'cut', crashed)
     writer.close()
+    # A flush leaves a valid bag (test_bag.py); a kill inside the flush's write leaves its
+    # summary cut short, as here.
+    (mcap_file,) = crashed.glob('*.mcap')
+    mcap_file.write_bytes(mcap_file.read_bytes()[:-50])
     with pytest.warns(UserWarning, match='ends early'):
         bag = read_bag(crashed)
     assert bag.truncated and len(bag.series('plant/power')[1]) == 5000

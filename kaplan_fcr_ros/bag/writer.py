@@ -208,22 +208,33 @@ class McapFile:
             counts[cid] -= len(entries) // 2
         return counts
 
-    def flush(self):
-        """Close the open chunk; write it, the summary and the footer; push to disk."""
+    def flush(self, io=None):
+        """
+        Close the open chunk; write it, the summary and the footer; push to disk. With
+        ``io`` (a callable taking a function), the file writing is handed to it (a background
+        thread: the in-memory part stays here, ordered).
+        """
         self._close_chunk()
         summary_start = self._data_end + len(self._pending)
         tail = _record(DataEnd(data_section_crc=0))
         blob = bytes(self._pending) + tail + self._summary(summary_start + len(tail))
-        self._stream.seek(self._data_end)
-        self._stream.write(blob)
-        self._stream.truncate()
-        self._stream.flush()
+        offset = self._data_end
         self._data_end = summary_start
         self._pending = bytearray()
 
-    def finish(self):
+        def write():
+            self._stream.seek(offset)
+            self._stream.write(blob)
+            self._stream.truncate()
+            self._stream.flush()
+        if io is None:
+            write()
+        else:
+            io(write)
+
+    def finish(self, io=None):
         if not self.finished:
-            self.flush()
+            self.flush(io)
             self.finished = True
 
 
@@ -239,7 +250,7 @@ class BagWriter:
         Uncompressed MCAP chunk size in bytes.
     """
 
-    def __init__(self, path, chunk_size=1 << 20):
+    def __init__(self, path, chunk_size=1 << 20, background=False):
         self.path = Path(path)
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise ValueError(f'bag {self.path}: already exists; choose a new --out directory')
@@ -247,6 +258,13 @@ class BagWriter:
         self.mcap_path = self.path / f'{self.path.name}_0.mcap'
         self._stream = open(self.mcap_path, 'wb')
         self._writer = McapFile(self._stream, chunk_size=chunk_size)
+        # background: a flush only builds the records; one thread writes the files, in order
+        # (the recorder flushes every second on the executor that also paces real-time ticks).
+        self._io = None
+        self._io_error = None
+        if background:
+            from concurrent.futures import ThreadPoolExecutor
+            self._io = ThreadPoolExecutor(max_workers=1, thread_name_prefix='bag-io')
         self._schemas = {}
         self._channels = {}  # topic -> (channel id, msgtype, qos)
         self._counts = {}
@@ -254,6 +272,7 @@ class BagWriter:
         self._last = None
         self._closed = False
         self._metadata_written = -math.inf
+        self._template = None
 
     def add_topic(self, name, msgtype, qos=None):
         """Register a topic (absolute name) of ``msgtype``; returns its channel id."""
@@ -292,28 +311,56 @@ class BagWriter:
         """
         if self._closed:
             return
-        self._writer.flush()
+        self._check_io()
+        self._writer.flush(self._submit if self._io else None)
         if time.monotonic() - self._metadata_written >= METADATA_EVERY_S:
             self._write_metadata()
 
+    def _submit(self, job):
+        def run():
+            try:
+                job()
+            except Exception as exc:  # noqa: BLE001 - reported by the next flush or close
+                self._io_error = exc
+        self._io.submit(run)
+
+    def _check_io(self):
+        if self._io_error is not None:
+            exc, self._io_error = self._io_error, None
+            raise OSError(f'bag {self.path}: writing failed: {exc}') from exc
+
     def _write_metadata(self):
         self._metadata_written = time.monotonic()
-        topics = [(name, msgtype, qos, self._flushed(cid, name))
+        counts = self._writer.flushed_counts
+        topics = [(name, msgtype, qos, counts.get(cid, 0))
                   for name, (cid, msgtype, qos) in self._channels.items()]
-        write_metadata(self.path, self.mcap_path.name, topics, self._writer.start_time,
-                       self._writer.end_time)
+        key = tuple(self._channels)
+        if self._template is None or self._template[0] != key:
+            self._template = (key, MetadataTemplate(self.mcap_path.name, topics))
+        text = self._template[1].render([n for *_x, n in topics], self._writer.start_time,
+                                        self._writer.end_time)
+        tmp = self.path / 'metadata.yaml.tmp'
 
-    def _flushed(self, cid, name):
-        return self._writer.flushed_counts.get(cid, 0)
+        def write():
+            tmp.write_text(text)
+            tmp.replace(self.path / 'metadata.yaml')
+        if self._io is not None:
+            self._submit(write)
+        else:
+            write()
 
     def close(self):
         """Finish the MCAP file (summary, index) and write metadata.yaml."""
         if self._closed:
             return
-        self._writer.finish()
-        self._stream.close()
+        self._writer.finish(self._submit if self._io else None)
         self._write_metadata()
+        if self._io is not None:
+            self._io.shutdown(wait=True)
+            self._io = None
+        self._stream.close()
         self._closed = True
+        self._check_io()
 
     def __enter__(self):
         return self
@@ -353,6 +400,38 @@ def bag_info(mcap_name, topics, first, last):
         'custom_data': None,
         'ros_distro': 'kilted',
     }}
+
+
+class MetadataTemplate:
+    """
+    ``metadata.yaml`` text of one set of topics with the counts and times left open: the
+    recorder rewrites it every second, and dumping the YAML each time would cost ~15 ms.
+    Rendered, it is the same text as ``yaml.dump(bag_info(...))``.
+    """
+
+    _BASE = 7_340_000_000_000_000_000  # sentinel numbers no real count or stamp reaches
+
+    def __init__(self, mcap_name, topics):
+        n = len(topics)
+        marked = [(name, msgtype, qos, self._BASE + i) for i, (name, msgtype, qos, _c)
+                  in enumerate(topics)]
+        info = bag_info(mcap_name, marked, self._BASE + n + 1, self._BASE + n + 2)
+        inner = info['rosbag2_bagfile_information']
+        inner['duration']['nanoseconds'] = self._BASE + n + 3
+        inner['message_count'] = self._BASE + n + 4
+        inner['files'][0]['duration']['nanoseconds'] = self._BASE + n + 3
+        inner['files'][0]['message_count'] = self._BASE + n + 4
+        text = yaml.dump(info, Dumper=_DUMPER, sort_keys=False)
+        text = text.replace('{', '{{').replace('}', '}}')
+        for i in range(n + 5):
+            text = text.replace(str(self._BASE + i), '{%d}' % i)
+        self._format = text
+        self._n = n
+
+    def render(self, counts, first, last):
+        first = first or 0
+        duration = (last - first) if last is not None else 0
+        return self._format.format(*counts, 0, first, 0, duration, sum(counts))
 
 
 def write_metadata(bag_dir, mcap_name, topics, first, last):

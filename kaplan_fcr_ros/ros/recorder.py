@@ -4,7 +4,9 @@ mcap_recorder: writes every topic of the run, CDR as received, to a rosbag2/MCAP
 Stamps: in stepped mode the i-th sample of a 100 Hz topic is tick i (``i * 10 ms``, the
 sim time); ``clock`` is stamped with its own value; in real-time mode samples are stamped
 with their arrival time from the start of the run. The bag is flushed every second (chunk
-closed, metadata.yaml rewritten) so a crash loses at most the last second; it is closed when
+closed and written with a complete summary and footer, metadata.yaml rewritten; the file
+writing on a background thread, off the executor) so a crash loses at most the last second
+and leaves a bag every MCAP tool opens; it is closed when
 the injector reports the run over and the evaluator's final result has arrived (or after
 ``results_timeout_s``).
 """
@@ -36,7 +38,7 @@ class McapRecorderNode(Node):
                                       'wait for the evaluator final result before closing')
         self.results_timeout_s = declare(self, 'results_timeout_s', 10.0, 's',
                                          'close this long after the run ends at the latest')
-        self.bag = BagWriter(self.bag_path)
+        self.bag = BagWriter(self.bag_path, background=True)
         self.counts = {}
         self.last_stamp = 0
         self.t0 = None
