@@ -317,3 +317,28 @@ def test_sigkill_of_the_launcher_single_layout_leaves_a_bag_every_tool_opens(tmp
     shutil.copytree(bag_dir, copy)
     assert main(['bag', 'recover', str(copy)]) == 0
     assert _metadata(copy)[0] == counts
+
+
+def test_the_launcher_repairs_the_bag_of_a_recorder_that_died_in_its_write(tmp_path):
+    # A recorder killed inside a flush's write leaves the summary cut off: the launcher's
+    # finish step rewrites it before reading the results (no tool sees a torn bag).
+    from kaplan_fcr_ros.bag import cdr
+    from kaplan_fcr_ros.bag.writer import BagWriter
+    from kaplan_fcr_ros.ros.launcher import _finish
+    writer = BagWriter(tmp_path / 'died')
+    writer.add_topic('/b_died/run/metadata', 'std_msgs/msg/String')
+    writer.write('/b_died/run/metadata', 0, cdr.encode_string(json.dumps({'test': 'x'})))
+    writer.add_topic('/b_died/plant/power', 'std_msgs/msg/Float64')
+    for k in range(500):
+        writer.write('/b_died/plant/power', k * 10_000_000, cdr.encode_float64(float(k)))
+    writer.flush()
+    shutil.copytree(tmp_path / 'died', tmp_path / 'torn')
+    writer.close()
+    (mcap_file,) = (tmp_path / 'torn').glob('*.mcap')
+    mcap_file.write_bytes(mcap_file.read_bytes()[:-30])
+    result = _finish(tmp_path / 'torn', 1, 'mcap_recorder exited with code -9', 1.0)
+    assert result.metadata == {'test': 'x'}
+    assert _standard_counts(tmp_path / 'torn')[1] == {'/b_died/run/metadata': 1,
+                                                      '/b_died/plant/power': 500}
+    assert _metadata(tmp_path / 'torn')[0] == {'/b_died/run/metadata': 1,
+                                               '/b_died/plant/power': 500}

@@ -27,7 +27,7 @@ import yaml
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics,
+from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Schema, Statistics,
                           SummaryOffset)
 
 from .. import __version__
@@ -78,6 +78,7 @@ class McapFile:
         self._pending = bytearray()  # closed chunks not yet on disk
         self._reset_chunk()
         self.finished = False
+        self.flush()  # a valid (empty) MCAP file from the start
 
     def _reset_chunk(self):
         self._buf = bytearray()
@@ -487,4 +488,5 @@ def write_run(path, result, namespace='', results=None):
     return Path(path)
 
 
-__all__ = ['BagWriter', 'McapFile', 'write_run', 'bag_info', 'write_metadata', 'FLOAT64', 'BOOL', 'CLOCK']
+__all__ = ['BagWriter', 'McapFile', 'MetadataTemplate', 'write_run', 'bag_info', 'write_metadata',
+           'FLOAT64', 'BOOL', 'CLOCK']
