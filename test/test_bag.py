@@ -308,8 +308,8 @@ def test_a_chunk_declaring_100_mb_in_3_kb_is_refused_at_once(tmp_path, capsys):
     hostile = _hostile_mcap(tmp_path / 'bomb.mcap')
     assert hostile.stat().st_size < 3300
     started = time.process_time()
-    with pytest.raises(InputError, match=r'bomb\.mcap: chunk at byte 8? ?.*100000000 '
-                                         r'decompressed bytes'):
+    with pytest.raises(InputError, match=r'bomb\.mcap: chunk at byte 29 declares 100000000 '
+                                         r'decompressed bytes from \d+ compressed'):
         read_bag(hostile)
     assert time.process_time() - started < 0.5
     assert main(['score', str(hostile)]) == 2

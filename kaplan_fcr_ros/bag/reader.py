@@ -333,6 +333,9 @@ def scan_mcap(file, collector, lenient=False):
                     return False, pos, str(exc).removeprefix(f'{file}: ')
                 try:
                     for inner, ibody, iend in _records(raw, 0, len(raw)):
+                        if inner == 0:
+                            raise InputError(f'{file}: chunk at byte {offset}: invalid record '
+                                             f'opcode 0 at byte {ibody - 9} of its data')
                         collector.record(file, inner, raw, ibody, iend, offset)
                 except _Truncated:
                     raise InputError(f'{file}: chunk at byte {offset}: records run past its '

@@ -120,12 +120,6 @@ class McapFile:
         if len(buf) >= self._chunk_size:
             self._close_chunk()
 
-    def add_messages(self, channel_id, log_times, blob, width, sequences, publish_times=None):
-        """Append many messages of ``width`` data bytes each (``blob`` holds them in order)."""
-        for i, (stamp, seq) in enumerate(zip(log_times, sequences)):
-            self.add_message(channel_id, stamp, blob[i * width:(i + 1) * width],
-                             stamp if publish_times is None else publish_times[i], seq)
-
     def _close_chunk(self):
         if not self._index:
             return  # schemas and channels alone stay for the next chunk (and the summary)
