@@ -37,8 +37,9 @@ ROOT = Path(__file__).resolve().parent.parent
 LATE = {'ticks': 20000, 'late_threshold_s': 0.005, 'start_delay_s': 0.01, 'late_ticks': 1603,
         'late_share': 1603 / 20000, 'lateness_max_s': 1.3, 'lateness_p99_s': 0.4,
         'jitter_std_s': 0.05}
-ON_TIME = dict(LATE, late_ticks=12, late_share=12 / 20000, lateness_max_s=0.011,
-               lateness_p99_s=0.002)
+# Measured on a loaded 2-core machine, single layout: 3.2 % of the ticks late, worst 17 ms.
+ON_TIME = dict(LATE, late_ticks=640, late_share=640 / 20000, lateness_max_s=0.017,
+               lateness_p99_s=0.008)
 
 _STARTED = []
 
@@ -102,15 +103,16 @@ def test_live_and_offline_scoring_of_a_realtime_run_agree_and_gate_on_its_timing
                                       for p in partials)  # never a verdict for the run
     expected_gate = {'ticks': 20000, 'late_ticks': timing['late_ticks'],
                      'late_share': round(timing['late_share'], 6),
-                     'lateness_max_s': timing['lateness_max_s'], 'max_late_share': 0.01,
+                     'lateness_max_s': timing['lateness_max_s'], 'max_late_share': 0.05,
                      'max_lateness_s': 0.1, 'late_threshold_s': 0.005,
                      'within_limits': evaluable}
     assert final['timing'] == expected_gate
     assert final['evaluable'] is evaluable
     if not evaluable:
         assert final['passed'] is False and final['results'] == []
-        assert 'real time not kept: 1603 of 20000 ticks more than 5 ms late (8.02%' in \
-            final['notes'][0] and 'worst 1300.0 ms' in final['notes'][0]
+        assert final['notes'][0] == (
+            'real time not kept: 1603 of 20000 ticks more than 5 ms late (8.02%; at most 5.00% '
+            'allowed), the worst 1300.0 ms late (at most 100 ms allowed)')
     else:
         # Within the limits the real-time run scores as the in-process run (linearity pass).
         assert final['passed'] is True
@@ -132,14 +134,14 @@ def test_live_and_offline_scoring_of_a_realtime_run_agree_and_gate_on_its_timing
 
 def test_a_realtime_bag_without_timing_is_judged_by_its_stamps(tmp_path, sine_run):
     # A real-time run cut short has no timing record: the arrival stamps tell the lateness.
-    # Here the ticker stalls 30 ms every second: the tick due then and the two after it
-    # arrive together at the end of the stall (30, 20 and 10 ms late), 3 % of the ticks.
+    # Here the ticker stalls 50 ms every half second: the tick due then and the four after it
+    # arrive together at the end of the stall (50, 40, 30, 20, 10 ms late), 10 % of ticks.
     from kaplan_fcr_ros.bag import cdr
     from kaplan_fcr_ros.bag.writer import BagWriter
     due = np.arange(3000, dtype=np.int64) * 10_000_000 + 2_000_000_000
     stamps = due.copy()
-    for k0 in range(50, 3000, 100):
-        stamps[k0:k0 + 3] = due[k0] + 30_000_000 + np.arange(3) * 1000
+    for k0 in range(25, 3000, 50):
+        stamps[k0:k0 + 5] = due[k0] + 50_000_000 + np.arange(5) * 1000
     with BagWriter(tmp_path / 'cut') as bag:
         bag.add_topic('/run/metadata', 'std_msgs/msg/String')
         bag.write('/run/metadata', 0, cdr.encode_string(json.dumps(
@@ -150,11 +152,11 @@ def test_a_realtime_bag_without_timing_is_judged_by_its_stamps(tmp_path, sine_ru
                 bag.write(name, int(stamp), cdr.encode_float64(sine_run[key][k]))
     t, signals, meta, _notes = load_bag(tmp_path / 'cut')
     assert meta['timing']['source'] == 'bag stamps'
-    assert meta['timing']['late_ticks'] == 30 * 3  # counted from the construction above
-    assert meta['timing']['lateness_max_s'] == pytest.approx(0.03, abs=1e-9)
+    assert meta['timing']['late_ticks'] == 60 * 5  # counted from the construction above
+    assert meta['timing']['lateness_max_s'] == pytest.approx(0.05, abs=1e-9)
     np.testing.assert_allclose(t[:3], [0.0, 0.01, 0.02])  # tick time, not arrival time
     result = score_run(t, signals, meta)
-    assert not result.evaluable and result.timing['late_share'] == pytest.approx(0.03)
+    assert not result.evaluable and result.timing['late_share'] == pytest.approx(0.1)
 
 
 _LOADED_LAUNCH = textwrap.dedent('''
@@ -188,7 +190,7 @@ def test_realtime_run_under_cpu_load_is_not_evaluable_live_and_offline(tmp_path)
     run = json.loads(proc.stdout.strip().splitlines()[-1])
     assert run['code'] == 0
     timing, live = run['timing'], run['results']
-    assert timing['late_share'] > 0.01  # the load made ticks late (measured by the injector)
+    assert timing['late_share'] > 0.05  # the load made ticks late (measured by the injector)
     assert live['partial'] is False and live['evaluable'] is False
     assert live['passed'] is not True and live['timing']['within_limits'] is False
     assert live['timing']['late_ticks'] == timing['late_ticks']

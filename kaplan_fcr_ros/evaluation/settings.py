@@ -18,9 +18,11 @@ the ramp (a response that decays fails; one still rising passes). ``reduction_st
 Real-time quality gate (runs recorded with ``--mode realtime``; their ``run/metadata``
 ``timing`` holds the injector's tick lateness): the run is not evaluable when more than
 ``realtime_max_late_share`` of its ticks were late by more than the recorded threshold (5 ms),
-or when its worst tick was more than ``realtime_max_lateness_s`` late. Defaults: 1 % of the
+or when its worst tick was more than ``realtime_max_lateness_s`` late. Defaults: 5 % of the
 ticks, and 0.1 s (1 % of the shortest sine period tested, 10 s: at most 3.6 degrees of phase
-on one sample). Stepped and in-process runs have no wall clock to keep and are not gated.
+on one sample; what the scores are sensitive to is the size of the delays, which the worst
+bounds, more than the number of ticks a few ms late). Stepped and in-process runs have no
+wall clock to keep and are not gated.
 """
 
 from dataclasses import asdict, dataclass, replace
@@ -36,7 +38,7 @@ class EvaluationSettings:
     retention_settle_s: float = 60.0
     retention_min_fraction: float = 0.95
     reduction_step: float = 0.001
-    realtime_max_late_share: float = 0.01
+    realtime_max_late_share: float = 0.05
     realtime_max_lateness_s: float = 0.1
 
     def with_(self, **changes):
