@@ -360,3 +360,57 @@ def test_odd_run_metadata_is_a_clear_error_naming_bag_and_key(tmp_path, capsys, 
     assert main(['score', str(bag)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and key in err[0] and str(bag) in err[0]
+
+
+def _small_bag_bytes(tmp_path_factory):
+    bag = tmp_path_factory.mktemp('fuzz') / 'small'
+    writer = _open_writer(bag)
+    _write_ticks(writer, 0, 60)
+    writer.flush()
+    _write_ticks(writer, 60, 120)
+    writer.close()
+    return (bag / 'small_0.mcap').read_bytes()
+
+
+@pytest.fixture(scope='module')
+def small_bag_bytes(tmp_path_factory):
+    return _small_bag_bytes(tmp_path_factory)
+
+
+def test_reader_and_recover_on_mangled_files_give_data_or_a_clear_error(tmp_path_factory,
+                                                                         small_bag_bytes):
+    # Fuzz: cut, overwrite and flip bytes anywhere in a small bag; the reader returns what
+    # it can or raises InputError / ValueError (the CLI's one-line error), never another
+    # exception; recover_bag likewise, and what it leaves opens with the mcap library.
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from kaplan_fcr_ros.bag.recover import recover_bag
+    size = len(small_bag_bytes)
+    root = tmp_path_factory.mktemp('mangled')
+    counter = iter(range(10 ** 6))
+
+    @settings(max_examples=150, deadline=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @given(cut=st.integers(0, size), edits=st.lists(
+        st.tuples(st.integers(0, size - 1), st.binary(min_size=1, max_size=8)), max_size=3))
+    def check(cut, edits):
+        data = bytearray(small_bag_bytes)
+        for at, blob in edits:
+            data[at:at + len(blob)] = blob
+        bag = root / f'b{next(counter)}'
+        bag.mkdir()
+        (bag / 'b_0.mcap').write_bytes(bytes(data[:max(cut, 0)]))
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            try:
+                read_bag(bag)
+            except ValueError:
+                pass
+            try:
+                recover_bag(bag)
+            except ValueError:
+                return
+        with open(bag / 'b_0.mcap', 'rb') as fh:
+            list(make_reader(fh).iter_messages())  # recovered: a valid MCAP file
+    check()
