@@ -414,3 +414,27 @@ def test_reader_and_recover_on_mangled_files_give_data_or_a_clear_error(tmp_path
         with open(bag / 'b_0.mcap', 'rb') as fh:
             list(make_reader(fh).iter_messages())  # recovered: a valid MCAP file
     check()
+
+
+def test_stale_metadata_yaml_of_a_whole_file_is_rewritten_by_recover_if_needed(tmp_path):
+    # A kill between a flush's two writes: the .mcap holds the second flush, metadata.yaml
+    # still says the first. recover_if_needed (the launcher's call) sees it from the summary.
+    from kaplan_fcr_ros.bag.recover import recover_if_needed
+    writer = _open_writer(tmp_path / 'b')
+    _write_ticks(writer, 0, 400)
+    writer.flush()
+    stale = (tmp_path / 'b' / 'metadata.yaml').read_text()
+    _write_ticks(writer, 400, 900)
+    writer.flush()
+    shutil.copytree(tmp_path / 'b', tmp_path / 'killed')
+    writer.close()
+    (tmp_path / 'killed' / 'metadata.yaml').write_text(stale.replace('b_0.mcap', 'killed_0.mcap'))
+    (tmp_path / 'killed' / 'b_0.mcap').rename(tmp_path / 'killed' / 'killed_0.mcap')
+    assert _metadata_counts(tmp_path / 'killed')[0]['/plant/power'] == 400
+    report = recover_if_needed(tmp_path / 'killed')
+    assert report.metadata_rewritten and not report.repaired
+    counts, duration, total = _metadata_counts(tmp_path / 'killed')
+    assert counts == {'/run/metadata': 1, '/fcr/frequency': 900, '/plant/power': 900}
+    assert total == 1801 and duration == 899 * 10_000_000
+    assert recover_if_needed(tmp_path / 'killed') is None  # consistent now
+    assert recover_if_needed(tmp_path / 'b') is None  # a closed bag: nothing to do

@@ -13,6 +13,7 @@ rewritten.
 """
 
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +22,8 @@ import yaml
 from ..errors import InputError
 from .reader import MAGIC, _Collector, _mcap_files, scan_mcap
 from .writer import McapFile, bag_info
+
+_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 
 
 @dataclass
@@ -112,10 +115,12 @@ def _metadata_agrees(path, files, topics, first, last):
         duration = info['duration']['nanoseconds']
         start = info['starting_time']['nanoseconds_since_epoch']
         paths = info['relative_file_paths']
+        total = info['message_count']
     except (OSError, yaml.YAMLError, KeyError, TypeError):
         return False
     want = {name: n for name, _t, _q, n in topics}
-    return (have == want and paths == [f.name for f in files] and start == (first or 0)
+    return (have == want and total == sum(want.values())
+            and paths == [f.name for f in files] and start == (first or 0)
             and duration == ((last - (first or 0)) if last is not None else 0))
 
 
@@ -164,15 +169,57 @@ def recover_bag(path):
     return report
 
 
-def recover_if_torn(path):
-    """:func:`recover_bag` when a file of the bag lacks its footer; None when all are whole."""
+def _summary_message_count(file):
+    """The message count in a whole file's summary statistics (None if it has none)."""
+    with open(file, 'rb') as fh:
+        size = fh.seek(0, os.SEEK_END)
+        fh.seek(size - len(MAGIC) - 29)
+        footer = fh.read(29)
+        if footer[0] != 0x02:
+            return None
+        summary_start, offsets_start = struct.unpack_from('<QQ', footer, 9)
+        end = offsets_start or (size - len(MAGIC) - 29)
+        if not 0 < summary_start <= end <= size:
+            return None
+        fh.seek(summary_start)
+        summary = fh.read(end - summary_start)
+    pos = 0
+    while pos + 9 <= len(summary):
+        opcode, length = struct.unpack_from('<BQ', summary, pos)
+        if opcode == 0x0B and pos + 17 <= len(summary):
+            return struct.unpack_from('<Q', summary, pos + 9)[0]
+        pos += 9 + length
+    return None
+
+
+def _metadata_message_count(bag_dir):
+    try:
+        info = yaml.load((Path(bag_dir) / 'metadata.yaml').read_text(), Loader=_LOADER)
+        return int(info['rosbag2_bagfile_information']['message_count'])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return None
+
+
+def recover_if_needed(path):
+    """
+    :func:`recover_bag` when a file of the bag lacks its footer, or when ``metadata.yaml``
+    counts other messages than the files' summaries (a crash between the two writes of a
+    flush); None when the bag is whole and consistent. Cheap: reads only the summaries.
+    """
     try:
         files = _mcap_files(path)
     except ValueError:
         return None
-    if not any(is_torn(f) for f in files):
-        return None
-    return recover_bag(path)
+    if any(is_torn(f) for f in files):
+        return recover_bag(path)
+    if Path(path).is_dir():
+        counts = [_summary_message_count(f) for f in files]
+        if None in counts or sum(counts) != _metadata_message_count(path):
+            return recover_bag(path)
+    return None
 
 
-__all__ = ['Recovery', 'recover_bag', 'recover_if_torn', 'is_torn']
+recover_if_torn = recover_if_needed  # the earlier name
+
+
+__all__ = ['Recovery', 'recover_bag', 'recover_if_needed', 'is_torn']

@@ -59,10 +59,10 @@ def _parameters(request, mode, unit_file, overrides, bag, watchdog_s, start_time
 
 def _finish(bag, code, message, wall):
     from ..bag.reader import read_bag
-    from ..bag.recover import recover_if_torn
+    from ..bag.recover import recover_if_needed
     result = LaunchResult(Path(bag), code, message, wall_s=wall)
     try:
-        recover_if_torn(bag)  # a recorder that died leaves no footer: rewrite it
+        recover_if_needed(bag)  # a recorder killed inside a flush: summary, metadata.yaml
         data = read_bag(bag)
     except ValueError as exc:
         result.message = (message + '; ' if message else '') + str(exc)
