@@ -90,7 +90,7 @@ class TestResult:
         if self.source:
             out['source'] = self.source
         if self.timing:
-            out['timing'] = {k: _num(v) if not isinstance(v, (bool, dict)) else v
+            out['timing'] = {k: v if isinstance(v, (bool, int, str)) else _num(v)
                              for k, v in self.timing.items()}
         return out
 
