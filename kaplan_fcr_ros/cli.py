@@ -224,7 +224,8 @@ def cmd_launch(args):
 
 def cmd_check_governor(args):
     from .ros.check import check_governor
-    problems, stats = check_governor(args.namespace, args.domain_id, args.timeout)
+    problems, stats = check_governor(args.namespace, args.domain_id, args.timeout,
+                                     droop=args.droop, hold_max_s=args.hold_max)
     for key, value in stats.items():
         print(f'{key}: {value:.4g}' if isinstance(value, float) else f'{key}: {value}')
     if problems:
@@ -232,7 +233,7 @@ def cmd_check_governor(args):
             print(f'FAIL: {problem}')
         return 1
     print('governor conforms: one finite setpoint in [0, 1] per frequency message, '
-          'rising when frequency falls')
+          'rising when frequency falls; left in the steady state it started from')
     return 0
 
 
@@ -295,6 +296,12 @@ def build_parser():
     p.add_argument('--domain-id', type=int, default=None)
     p.add_argument('--timeout', type=float, default=10.0, metavar='S',
                    help='how long to wait for a governor to appear')
+    p.add_argument('--droop', type=float, default=None, metavar='PU',
+                   help="the governor's configured droop: the measured static droop must "
+                   'match it within 5 %%')
+    p.add_argument('--hold-max', type=float, default=300.0, metavar='S',
+                   help='longest hold at 49.9 and at 50.1 Hz waiting for the setpoint to '
+                   'settle (default 300 s of sim time)')
     p.set_defaults(func=cmd_check_governor)
 
     p = sub.add_parser('score', help='score recorded runs (bags) or TSO CSV files')

@@ -175,12 +175,23 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
     step = max(1, int(round(native / rate_hz))) if rate_hz else 1
     idx = slice(None, None, step)
 
+    t_ns = bag.topics[bag.find_topic(FREQUENCY.name)][0]
+
     def column(topic, scale=1.0):
+        """A topic's values on the frequency's ticks; blank (NaN) where it has none."""
+        out = np.full(len(t), np.nan)
         try:
-            _t, values = bag.series(topic)
+            stamps, values = bag.topics[bag.find_topic(topic)]
         except ValueError:
-            return np.full(len(t), np.nan)[idx]
-        return np.asarray(values, dtype=float)[: len(t)][idx] * scale
+            return out[idx]  # not in the bag (an optional topic)
+        values = np.asarray(values, dtype=float)
+        if len(stamps) == len(t_ns) and np.array_equal(stamps, t_ns):
+            out[:] = values
+        elif len(stamps):  # a topic not published, or not on every tick: match stamps
+            at = np.clip(np.searchsorted(t_ns, stamps), 0, len(t_ns) - 1)
+            hit = t_ns[at] == stamps
+            out[at[hit]] = values[hit]
+        return out[idx] * scale
 
     columns = {
         'InsAcPow': column(POWER.name),

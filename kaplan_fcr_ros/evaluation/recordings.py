@@ -45,8 +45,24 @@ def expand(paths):
     return out
 
 
+#: Signals a run may lack: a governor need not publish its performance modes (the plug-in
+#: contract makes them optional) and field data may lack the guide-vane or flow signal.
+OPTIONAL_SIGNALS = ('performance_up', 'performance_down', 'gv_position', 'flow')
+
+#: An optional topic shorter than the frequency is still scored (cut to the common length)
+#: when it is the same ticks and ends at most this long before the frequency (a crash cuts
+#: every topic at about the same tick); otherwise it was not published once per tick.
+OPTIONAL_CUT_S = 2.0
+
+
 def load_bag(path):
-    """``(t, signals, meta, notes)`` of a bag; time from the frequency topic."""
+    """
+    ``(t, signals, meta, notes)`` of a bag; time from the frequency topic.
+
+    An optional signal (``OPTIONAL_SIGNALS``) whose topic holds no message, or not one
+    message per frequency tick, is left out of ``signals`` with a note: the rest is scored
+    (Requirement 13 is then marked not evaluable by the scorer).
+    """
     bag = read_bag(path)
     meta = bag.metadata
     if meta is None:
@@ -58,7 +74,15 @@ def load_bag(path):
         try:
             stamps, values = bag.topics[bag.find_topic(topic)]
         except ValueError:
-            continue
+            continue  # an optional topic the bag does not have
+        if key in OPTIONAL_SIGNALS and len(t_ns) and len(stamps) != len(t_ns):
+            n = min(len(stamps), len(t_ns))
+            same_ticks = n > 0 and np.array_equal(stamps[:n], t_ns[:n])
+            if not same_ticks or (t_ns[-1] - stamps[n - 1]) * 1e-9 > OPTIONAL_CUT_S:
+                if len(stamps):
+                    notes.append(f'{topic}: {len(stamps)} messages for {len(t_ns)} frequency '
+                                 'ticks (expected one per tick): not scored')
+                continue
         if len(stamps) != len(t_ns) or not np.array_equal(stamps, t_ns):
             common = min(len(stamps), len(t_ns))
             if key in ('frequency', 'power_mw'):

@@ -103,6 +103,8 @@ def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
             fcr_n_capacity_mw=meta.get('fcr_n_capacity_mw') or 0.0, modes=modes,
             mode_shift_enabled=op.get('mode_shift', True), k_min=_k_min(data, 'fcr-d'),
             partial=partial)
+        if modes is None:
+            _mode_signal_missing(rows, result, meta, direction)
         result.results += rows
         result.notes += [f'pending: {x}' for x in info['pending']]
         result.reduction = {'k_red_ss': info['k_red_ss'], 'k_red_dyn': info['k_red_dyn']}
@@ -135,6 +137,25 @@ def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
         result.info = {}
     else:
         raise NotEvaluable(f'test kind {kind!r}: expected step, ramp, sine or replay')
+
+
+def _mode_signal_missing(rows, result, meta, direction):
+    """
+    Requirement 13 without the performance-mode signal (optional in the plug-in contract,
+    optional in TSO CSV files): its row stays, not evaluable (``passed`` None), saying why.
+    """
+    if meta.get('mode') == 'field data':
+        what = f'the file has no PerfMode{direction.capitalize()} column'
+    else:
+        from ..topics import PERF_DOWN, PERF_UP
+        topic = PERF_UP.name if direction == 'up' else PERF_DOWN.name
+        what = f'the governor did not publish {topic} (optional)'
+    note = f'not evaluable: {what}'
+    for row in rows:
+        if row.requirement == '13':
+            row.value, row.passed, row.margin, row.note = None, None, None, note
+    if any(row.requirement == '13' for row in rows):
+        result.notes.append(f'Requirement 13 {note}; every other requirement scored')
 
 
 def score_sine_group(items, settings=None, edition=None):

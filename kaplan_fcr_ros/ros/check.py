@@ -1,11 +1,27 @@
 """
-``kaplan-fcr check-governor``: a short conformance sequence against whatever governor is on
-the graph (built-in or a user's node).
+``kaplan-fcr check-governor``: a conformance sequence against whatever governor is on the
+graph (built-in or a user's node).
 
 The checker plays injector and plant (the shipped study unit, so governors that use power
 feedback see realistic values): it sends frequency in lockstep, one message at a time, and
 reports what is wrong: no answer, more or fewer than one setpoint per frequency message, NaN,
-setpoints outside [0, 1], a response of the wrong sign.
+setpoints outside [0, 1], a response of the wrong sign, a static droop other than the one
+configured.
+
+The sequence (sim time, 10 ms per message):
+
+1. 50.0 Hz for 3 s: the starting setpoint (mean of the last second);
+2. 49.9 Hz, then 3. 50.1 Hz, each held until the setpoint has settled (its 1 s mean moved by
+   at most ``SETTLE_FRACTION`` of the step so far, or ``SETTLE_ABS_PU``, over the last
+   ``SETTLE_WINDOW_S``), at least ``HOLD_MIN_S`` and at most ``hold_max_s``: long enough for a
+   slow integrating governor (a PI with T_feedback 31 s settles in about 3 minutes). The sign
+   is judged on the settled levels, and the static droop is measured from them;
+4. a ramp to 49.5 Hz in 2 s and 2 s there (the FCR-D range);
+5. 50.0 Hz until the setpoint is back at its starting value (within ``RESTORE_FRACTION`` of the
+   measured half-step, at least ``RESTORE_ABS_PU``) and steady, at most ``restore_max_s``: the
+   governor then leaves the check in the steady state it started from, so a test run right
+   after it gives what a freshly started governor gives. When it does not get back, the check
+   says so: restart the governor before a run.
 """
 
 import math
@@ -20,14 +36,28 @@ from .. import DT
 from ..topics import FREQUENCY, GV_POSITION, GV_SETPOINT, POWER, absolute
 from .common import localhost_only, qos
 
-#: (duration s, start Hz, end Hz) segments of the conformance sequence.
-SEQUENCE = ((3.0, 50.0, 50.0), (4.0, 49.9, 49.9), (4.0, 50.1, 50.1), (2.0, 49.9, 49.5),
-            (2.0, 49.5, 49.5), (2.0, 50.0, 50.0))
+F_NOMINAL = 50.0
+#: The fixed parts of the sequence: (duration s, start Hz, end Hz).
+START = (3.0, 50.0, 50.0)
+FCR_D_PART = ((2.0, 49.9, 49.5), (2.0, 49.5, 49.5))
+#: The settling holds (Hz), in order: below and above nominal, at the FCR-N band's edges.
+HOLDS = (49.9, 50.1)
+HOLD_MIN_S = 11.0
+SETTLE_WINDOW_S = 10.0
+SETTLE_FRACTION = 0.002
+SETTLE_ABS_PU = 1e-4
+RESTORE_MIN_S = 5.0
+RESTORE_FRACTION = 0.02
+RESTORE_ABS_PU = 1e-4
+#: Relative deviation of the measured static droop from ``droop`` that is accepted.
+DROOP_TOLERANCE = 0.05
 
 
 def conformance_sequence():
-    parts = [np.linspace(a, b, int(round(d / DT))) for d, a, b in SEQUENCE]
-    return np.concatenate(parts)
+    """The sequence with every hold at its minimum (what a fast governor gets), in Hz."""
+    parts = [START, (HOLD_MIN_S, HOLDS[0], HOLDS[0]), (HOLD_MIN_S, HOLDS[1], HOLDS[1]),
+             *FCR_D_PART, (RESTORE_MIN_S, 50.0, 50.0)]
+    return np.concatenate([np.linspace(a, b, int(round(d / DT))) for d, a, b in parts])
 
 
 class GovernorCheck(Node):
@@ -46,8 +76,86 @@ class GovernorCheck(Node):
         self.answers.append(msg.data)
 
 
-def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_s=1.0):
-    """Run the conformance sequence; returns ``(problems, stats)``."""
+class _NoAnswer(Exception):
+    pass
+
+
+class _Lockstep:
+    """Plays injector and plant: one frequency message, one answer, one plant step."""
+
+    def __init__(self, node, executor, answer_timeout_s):
+        self.node, self.executor, self.answer_timeout_s = node, executor, answer_timeout_s
+        self.f, self.u, self.p = [], [], []
+
+    def tick(self, fk):
+        node, k = self.node, len(self.u)
+        node.freq_pub.publish(Float64(data=float(fk)))
+        wait_until = time.monotonic() + (self.answer_timeout_s * (3 if k == 0 else 1))
+        while len(node.answers) <= k and time.monotonic() < wait_until:
+            self.executor.spin_once(timeout_sec=0.01)
+        if len(node.answers) <= k:
+            raise _NoAnswer(k)
+        u = node.answers[k]
+        if k == 0:
+            node.plant.reset(np.array([u if math.isfinite(u) else 0.5]))
+        out = node.plant.outputs()
+        power = float(out['power_mw'][0])
+        node.gv_pub.publish(Float64(data=float(out['gv_position'][0])))
+        node.power_pub.publish(Float64(data=power))
+        if math.isfinite(u):
+            node.plant.step(np.array([min(max(u, 0.0), 1.0)]))
+        self.f.append(float(fk))
+        self.u.append(u)
+        self.p.append(power)
+        return u
+
+    def level(self, seconds=1.0, of=None, end=None):
+        """Mean of the setpoints (or ``of``) over the last ``seconds`` before ``end``."""
+        values = self.u if of is None else of
+        end = len(values) if end is None else end
+        n = int(round(seconds / DT))
+        window = np.asarray(values[max(0, end - n):end], dtype=float)
+        return float(window.mean()) if len(window) else math.nan
+
+    def play(self, duration_s, start_hz, end_hz):
+        for fk in np.linspace(start_hz, end_hz, int(round(duration_s / DT))):
+            self.tick(fk)
+
+    def hold(self, frequency_hz, min_s, max_s, done):
+        """Hold ``frequency_hz`` at least ``min_s``, until ``done()`` (checked every second)
+        or ``max_s``; returns ``(seconds held, done)``."""
+        per_second = int(round(1.0 / DT))
+        start = len(self.u)
+        while True:
+            for _ in range(per_second):
+                self.tick(frequency_hz)
+            held = (len(self.u) - start) * DT
+            if held >= min_s - 1e-9 and done():
+                return held, True
+            if held >= max_s - 1e-9:
+                return held, False
+
+
+def _settled(run, reference):
+    """The setpoint's 1 s mean has moved little over the last ``SETTLE_WINDOW_S``."""
+    now = run.level()
+    before = run.level(end=len(run.u) - int(round(SETTLE_WINDOW_S / DT)))
+    if not (math.isfinite(now) and math.isfinite(before)):
+        return False
+    return abs(now - before) <= max(SETTLE_FRACTION * abs(now - reference), SETTLE_ABS_PU)
+
+
+def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_s=1.0,
+                   droop=None, hold_max_s=300.0, restore_max_s=300.0,
+                   droop_tolerance=DROOP_TOLERANCE):
+    """
+    Run the conformance sequence; returns ``(problems, stats)``.
+
+    ``droop`` (pu, optional): the droop the governor is configured with; the static droop
+    measured (guide-vane and power basis) must match it on one basis within
+    ``droop_tolerance`` (relative). ``stats['restored']`` tells whether the governor was
+    brought back to its starting steady state.
+    """
     localhost_only()
     from .common import make_executor
     context = rclpy.Context()
@@ -58,8 +166,9 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
     executor.add_node(node)
     ns = node.get_namespace()
     problems = []
-    f = conformance_sequence()
-    setpoints = []
+    stats = {}
+    restart = ('the check left its state in the governor: restart the governor before a '
+               'test run')
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not (
@@ -73,38 +182,48 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
             problems.append(f'no node publishes {absolute(GV_SETPOINT.name, ns)} '
                             f'(waited {timeout_s:g} s)')
         if problems:
-            return problems, {}
+            return problems, stats
         for _ in range(5):
             executor.spin_once(timeout_sec=0.1)  # let both sides match
+        run = _Lockstep(node, executor, answer_timeout_s)
         started = time.monotonic()
-        for k, fk in enumerate(f):
-            node.freq_pub.publish(Float64(data=float(fk)))
-            wait_until = time.monotonic() + (answer_timeout_s * (3 if k == 0 else 1))
-            while len(node.answers) <= k and time.monotonic() < wait_until:
-                executor.spin_once(timeout_sec=0.01)
-            if len(node.answers) <= k:
-                problems.append(f'no answer on {absolute(GV_SETPOINT.name, ns)} to frequency '
-                                f'message {k} within {answer_timeout_s:g} s')
-                break
-            u = node.answers[k]
-            setpoints.append(u)
-            if k == 0:
-                node.plant.reset(np.array([u if math.isfinite(u) else 0.5]))
-            out = node.plant.outputs()
-            node.gv_pub.publish(Float64(data=float(out['gv_position'][0])))
-            node.power_pub.publish(Float64(data=float(out['power_mw'][0])))
-            if math.isfinite(u):
-                node.plant.step(np.array([min(max(u, 0.0), 1.0)]))
+        levels, held, settled, powers = {}, {}, {}, {}
+        restored, restore_s, no_answer = False, None, False
+        try:
+            run.play(*START)
+            levels[50.0], powers[50.0] = run.level(), run.level(of=run.p)
+            reference = levels[50.0]
+            for f_hold in HOLDS:
+                held[f_hold], settled[f_hold] = run.hold(
+                    f_hold, HOLD_MIN_S, hold_max_s, lambda ref=reference: _settled(run, ref))
+                levels[f_hold], powers[f_hold] = run.level(), run.level(of=run.p)
+                reference = levels[f_hold]
+            for part in FCR_D_PART:
+                run.play(*part)
+            start_level = levels[50.0]
+            half_step = abs(levels[HOLDS[0]] - levels[HOLDS[1]]) / 2
+            tolerance = max(RESTORE_FRACTION * half_step, RESTORE_ABS_PU) \
+                if math.isfinite(half_step) else RESTORE_ABS_PU
+
+            def back():
+                last = np.asarray(run.u[-int(round(1.0 / DT)):], dtype=float)
+                return bool(np.all(np.abs(last - start_level) <= tolerance)) and \
+                    _settled(run, start_level)
+            restore_s, restored = run.hold(50.0, RESTORE_MIN_S, restore_max_s, back)
+        except _NoAnswer as exc:
+            no_answer = True
+            problems.append(f'no answer on {absolute(GV_SETPOINT.name, ns)} to frequency '
+                            f'message {exc.args[0]} within {answer_timeout_s:g} s')
         elapsed = time.monotonic() - started
         for _ in range(20):
             executor.spin_once(timeout_sec=0.01)  # late extra answers
-        sent = len(setpoints) if problems else len(f)
+        sent = len(run.u) + (1 if no_answer else 0)
         stats = {'frequency_messages': sent, 'setpoints': len(node.answers),
-                 'answers_per_second': len(setpoints) / elapsed if elapsed > 0 else None}
+                 'answers_per_second': len(run.u) / elapsed if elapsed > 0 else None}
         if len(node.answers) > sent:
             problems.append(f'wrong rate: {len(node.answers)} setpoints for {sent} frequency '
                             'messages (expected exactly one per message)')
-        values = np.asarray(setpoints, dtype=float)
+        values = np.asarray(run.u, dtype=float)
         bad = ~np.isfinite(values)
         if bad.any():
             problems.append(f'{int(bad.sum())} setpoints are NaN or inf (first at message '
@@ -113,17 +232,56 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
         if outside.any():
             problems.append(f'{int(outside.sum())} setpoints outside [0, 1] pu (e.g. '
                             f'{values[outside][0]:g} at message {int(np.argmax(outside))})')
-        if len(values) == len(f) and not bad.any():
-            t = np.arange(len(f)) * DT
-            level = lambda a, b: values[(t >= a) & (t < b)].mean()  # noqa: E731
-            at_50, at_499, at_501 = level(2.0, 3.0), level(6.0, 7.0), level(10.0, 11.0)
-            stats.update(setpoint_at_50_hz=at_50, setpoint_at_49_9_hz=at_499,
-                         setpoint_at_50_1_hz=at_501)
-            if not at_499 > at_50 > at_501:
-                problems.append('wrong sign: the setpoint must rise when frequency falls '
-                                f'(50.0 Hz: {at_50:.4f}, 49.9 Hz: {at_499:.4f}, 50.1 Hz: '
-                                f'{at_501:.4f} pu)')
+        if len(levels) == 1 + len(HOLDS) and not bad.any():
+            _judge(problems, stats, levels, powers, held, settled, node.rated, droop,
+                   droop_tolerance, hold_max_s)
+        stats['restored'] = restored
+        if restore_s is not None:
+            stats['restore_s'] = restore_s
+        if restore_s is not None and not restored:
+            problems.append(
+                f'not back in steady state: after {restore_s:g} s at 50.0 Hz the setpoint is '
+                f'{run.level():.4f} pu, {start_level:.4f} pu at the start (tolerance '
+                f'{tolerance:.2g} pu); {restart}')
+        elif not restored:
+            problems.append(restart)
         return problems, stats
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def _judge(problems, stats, levels, powers, held, settled, rated_mw, droop, tolerance,
+           hold_max_s):
+    """Sign and static droop from the settled levels."""
+    at_50, at_499, at_501 = levels[50.0], levels[49.9], levels[50.1]
+    stats.update(setpoint_at_50_hz=at_50, setpoint_at_49_9_hz=at_499,
+                 setpoint_at_50_1_hz=at_501, hold_49_9_hz_s=held[49.9],
+                 hold_50_1_hz_s=held[50.1])
+    for f_hold in HOLDS:
+        if not settled[f_hold]:
+            problems.append(f'not settled: the setpoint still moves after {held[f_hold]:g} s '
+                            f'at {f_hold:g} Hz (at most {hold_max_s:g} s held); the sign and '
+                            'droop are judged on where it got to')
+    if not at_499 > at_50 > at_501:
+        problems.append('wrong sign: the setpoint must rise when frequency falls (settled '
+                        f'levels 50.0 Hz: {at_50:.4f}, 49.9 Hz: {at_499:.4f}, 50.1 Hz: '
+                        f'{at_501:.4f} pu)')
+        return
+    # Static droop: relative frequency change over relative response, between the holds.
+    df = (HOLDS[1] - HOLDS[0]) / F_NOMINAL
+    droop_gv = df / (at_499 - at_501)
+    dp = (powers[49.9] - powers[50.1]) / rated_mw
+    droop_power = df / dp if dp > 0 else math.inf
+    stats.update(static_droop_gv=droop_gv, static_droop_power=droop_power)
+    if droop is not None:
+        stats['configured_droop'] = float(droop)
+        errors = {'guide-vane': abs(droop_gv / droop - 1),
+                  'power': abs(droop_power / droop - 1)}
+        basis = min(errors, key=errors.get)
+        stats['droop_deviation'] = errors[basis]
+        stats['droop_basis'] = basis
+        if errors[basis] > tolerance:
+            problems.append(f'static droop {droop_gv:.4g} (guide-vane basis) and '
+                            f'{droop_power:.4g} (power basis): neither within '
+                            f'{tolerance:.0%} of the configured {droop:g}')
