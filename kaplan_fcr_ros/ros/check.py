@@ -20,8 +20,10 @@ The sequence (sim time, 10 ms per message):
 5. 50.0 Hz until the setpoint is back at its starting value (within ``RESTORE_FRACTION`` of the
    measured half-step, at least ``RESTORE_ABS_PU``) and steady, at most ``restore_max_s``: the
    governor then leaves the check in the steady state it started from, so a test run right
-   after it gives what a freshly started governor gives. When it does not get back, the check
-   says so: restart the governor before a run.
+   after it gives what a freshly started governor gives. The tolerance is tight (1e-5 pu for
+   a 4 % droop): a slow governor answering a short sine period moves its setpoint by less
+   than the servo's backlash, and there a leftover of 0.005 pu turns the measured phase by
+   tens of degrees. When it does not get back, the check says so: restart the governor.
 """
 
 import math
@@ -47,8 +49,8 @@ SETTLE_WINDOW_S = 10.0
 SETTLE_FRACTION = 0.002
 SETTLE_ABS_PU = 1e-4
 RESTORE_MIN_S = 5.0
-RESTORE_FRACTION = 0.02
-RESTORE_ABS_PU = 1e-4
+RESTORE_FRACTION = 2e-4
+RESTORE_ABS_PU = 1e-5
 #: Relative deviation of the measured static droop from ``droop`` that is accepted.
 DROOP_TOLERANCE = 0.05
 
@@ -146,7 +148,7 @@ def _settled(run, reference):
 
 
 def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_s=1.0,
-                   droop=None, hold_max_s=300.0, restore_max_s=300.0,
+                   droop=None, hold_max_s=300.0, restore_max_s=600.0,
                    droop_tolerance=DROOP_TOLERANCE):
     """
     Run the conformance sequence; returns ``(problems, stats)``.

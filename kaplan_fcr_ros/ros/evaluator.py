@@ -15,6 +15,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, String
 
 from .. import DT
+from ..evaluation.recordings import OPTIONAL_SIGNALS
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
@@ -124,7 +125,10 @@ class FcrEvaluatorNode(Node):
     def _try_final(self):
         if self.final is not None or self.metadata is None:
             return
-        if self.mode_realtime or all(len(v) >= self.expected_ticks for v in self.data.values()):
+        # An optional topic nobody published (a governor without performance modes) is not
+        # waited for.
+        if self.mode_realtime or all(len(v) >= self.expected_ticks for k, v in
+                                     self.data.items() if v or k not in OPTIONAL_SIGNALS):
             self.publish(partial=False)
 
     def _final_timeout(self):

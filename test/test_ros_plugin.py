@@ -1,0 +1,260 @@
+"""
+The governor plug-in contract (issue 7, item 5), with governors that do the minimum:
+test/governors/setpoint_only_governor.py publishes only ``governor/gv_setpoint``.
+
+- The performance-mode topics are optional: a bag without them scores (Requirement 13 not
+  evaluable, with a note; everything else scored) and exports to CSV.
+- ``check-governor`` judges sign and static droop on settled holds (a slow integrating governor
+  passes, an inverted one fails) and hands the governor back in the steady state it started
+  from (a run after the check equals a run on a freshly started governor).
+
+ROS domain ids: ``domain(50)`` to ``domain(59)`` (test_ros_graph's scheme).
+"""
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from kaplan_fcr_ros.bag import cdr
+from kaplan_fcr_ros.bag.tso_csv import export_bag, read_tso_csv
+from kaplan_fcr_ros.bag.writer import BagWriter
+from kaplan_fcr_ros.cli import main
+from kaplan_fcr_ros.evaluation.recordings import load_bag
+from kaplan_fcr_ros.evaluation.score import score_run
+from kaplan_fcr_ros.ros.launcher import launch
+from kaplan_fcr_ros.sim import make_request, simulate
+from kaplan_fcr_ros.topics import (BOOL, FLOAT64, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP,
+                                   POWER, RUN_METADATA)
+
+from test_ros_graph import ROOT, domain, env_for, signals_of
+
+GOVERNOR = ROOT / 'test' / 'governors' / 'setpoint_only_governor.py'
+
+
+def _governor(domain_id, namespace, *params):
+    """Start the setpoint-only governor (``params``: ``name:=value``) under ``namespace``."""
+    args = [a for p in params for a in ('-p', p)]
+    return subprocess.Popen([sys.executable, str(GOVERNOR), '--ros-args', *args,
+                             '-r', f'__ns:=/{namespace}'], env=env_for(domain_id))
+
+
+def _stop(proc):
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=10)
+
+
+def _check(domain_id, namespace, *extra):
+    """``kaplan-fcr check-governor``; returns the completed process and its stats."""
+    check = subprocess.run([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'check-governor',
+                            '--namespace', namespace, '--domain-id', str(domain_id), *extra],
+                           capture_output=True, text=True, timeout=300, env=env_for(domain_id),
+                           cwd=ROOT)
+    stats = dict(re.findall(r'^(\w+): (\S+)$', check.stdout, re.M))
+    return check, stats
+
+
+# -- Optional mode topics, without ROS: a bag as the recorder leaves it ------------------------
+
+@pytest.fixture(scope='module')
+def sine_run():
+    return simulate(make_request('fcr-n-sine:10', 0.75, 0.04), progress=False)[0]
+
+
+def _bag_without_modes(path, run, modes):
+    """
+    The bag the recorder writes for a governor without performance modes: ``declared`` (the
+    recorder's case: topics declared, no message), ``absent`` (no such topic) or ``sparse``
+    (three messages, not one per tick).
+    """
+    stamps = np.arange(len(run.t), dtype=np.int64) * 10_000_000
+    with BagWriter(path) as bag:
+        bag.add_topic('/run/metadata', RUN_METADATA.msgtype)
+        bag.write('/run/metadata', 0, cdr.encode_string(json.dumps(run.metadata)))
+        for topic in (PERF_UP, PERF_DOWN) if modes != 'absent' else ():
+            bag.add_topic('/' + topic.name, BOOL)
+        columns = [('/' + t.name, cdr.float64_batch(run[k])) for t, k in (
+            (FREQUENCY, 'frequency'), (POWER, 'power_mw'), (GV_POSITION, 'gv_position'))]
+        for name, _batch in columns:
+            bag.add_topic(name, FLOAT64)
+        for k, stamp in enumerate(stamps):
+            for name, batch in columns:
+                bag.write(name, int(stamp), batch[k].tobytes())
+            if modes == 'sparse' and k in (0, 500, 1000):
+                bag.write('/' + PERF_UP.name, int(stamp), cdr.bool_batch([k == 500])[0].tobytes())
+    return path
+
+
+@pytest.mark.parametrize('modes', ['declared', 'absent', 'sparse'])
+def test_a_bag_without_mode_topics_scores_and_exports(tmp_path, sine_run, modes):
+    bag = _bag_without_modes(tmp_path / 'bag', sine_run, modes)
+    t, signals, meta, notes = load_bag(bag)
+    # Before: the empty mode topics cut every signal to 0 samples ("not evaluable").
+    assert len(t) == len(sine_run.t) == 20000
+    assert 'performance_up' not in signals
+    if modes == 'sparse':
+        assert any('3 messages for 20000 frequency ticks' in n for n in notes)
+    scored = score_run(t, signals, meta).to_dict()
+    expected = score_run(sine_run.t, sine_run.signals, sine_run.metadata).to_dict()
+    assert scored['evaluable'] and scored['results'] == expected['results']
+    assert scored['sine'] == expected['sine']
+    assert main(['score', str(bag), '--json', str(tmp_path / 'r.json')]) == 0
+    # Before: IndexError in export-csv.
+    csv = export_bag(bag, tmp_path / 'csv')
+    log = read_tso_csv(csv)
+    assert len(log.t) == 20000
+    np.testing.assert_allclose(log.columns['InsAcPow'], sine_run['power_mw'], atol=0.005)  # 0.01 MW
+    up = log.columns['PerfModeUp']
+    if modes == 'sparse':  # the three messages at their own ticks, blank elsewhere
+        assert np.flatnonzero(np.isfinite(up)).tolist() == [0, 500, 1000]
+        assert up[500] == 1 and up[0] == 0
+    else:
+        assert np.isnan(up).all()
+    assert np.isnan(log.columns['PerfModeDown']).all()
+
+
+# -- The README's external-governor flow with a setpoint-only governor -------------------------
+
+@pytest.fixture(scope='module')
+def external_ramp(tmp_path_factory):
+    """fcr-d-up-ramp on the graph with the setpoint-only governor (about 105 000 ticks)."""
+    out = tmp_path_factory.mktemp('ext_ramp')
+    d, ns = domain(50), 'p_plugin_ramp'
+    governor = _governor(d, ns, 'load:=0.45', 'droop:=0.04')
+    try:
+        result = launch(make_request('fcr-d-up-ramp', 0.45, 0.04), governor='external',
+                        namespace=ns, domain_id=d, out=out)
+    finally:
+        _stop(governor)
+    return result, ns, out
+
+
+def test_external_setpoint_only_governor_ramp_is_scored_but_requirement_13(external_ramp):
+    result, ns, out = external_ramp
+    assert result.returncode == 0, result.message
+    _bag, recorded = signals_of(result.bag, ns)
+    assert len(recorded['gv_setpoint'][1]) == len(recorded['frequency'][1]) == 105000
+    assert len(recorded['performance_up'][1]) == 0  # declared by the recorder, never published
+    live = result.results
+    # Offline, as the README says: score the bag (before: "not evaluable", exit 1).
+    code = main(['score', str(result.bag), '--json', str(out / 'scored.json')])
+    assert code == 0
+    (offline,) = json.loads((out / 'scored.json').read_text())
+    assert offline['evaluable'] and live['evaluable']
+    assert offline['results'] == live['results']  # live and offline agree, row for row
+    rows = {r['requirement']: r for r in offline['results']}
+    assert {'1', '2', '3', 'drop-back', '4', '12', '13'} <= set(rows)
+    # Scored: every row but the informational nadir and Requirement 13.
+    unscored = {(r['requirement'], r['quantity']) for r in offline['results']
+                if r['passed'] is None}
+    assert unscored == {('4', 'dP_nadir'), ('13', 'mode_sequence')}
+    r13 = [r for r in offline['results'] if r['requirement'] == '13']
+    assert len(r13) == 1 and r13[0]['passed'] is None and r13[0]['value'] is None
+    assert 'not evaluable' in r13[0]['note']
+    assert 'governor/performance_mode_up' in r13[0]['note']
+    assert any('Requirement 13 not evaluable' in n for n in offline['notes'])
+
+
+def test_external_setpoint_only_governor_bag_exports_to_csv(external_ramp, tmp_path):
+    result, _ns, _out = external_ramp
+    # Before: IndexError (the mode topics hold no message).
+    assert main(['export-csv', str(result.bag), '--out', str(tmp_path), '--rate', '10']) == 0
+    (csv,) = tmp_path.glob('*.csv')
+    log = read_tso_csv(csv)
+    assert len(log.t) == 10500  # 1050 s at 10 Hz
+    assert np.isnan(log.columns['PerfModeUp']).all()
+    assert np.isfinite(log.columns['ContSetP']).all()
+    assert np.isfinite(log.columns['InsAcPow']).all()
+
+
+# -- check-governor ----------------------------------------------------------------------------
+
+def test_check_governor_passes_a_slow_integrating_governor_and_measures_its_droop():
+    # Pure integrating (no proportional part), T_feedback 31 s, droop 4 %. Before: "wrong
+    # sign" (50.0 Hz: 0.7500, 49.9 Hz: 0.7553, 50.1 Hz: 0.7501 pu after 4 s holds).
+    d, ns = domain(51), 'p_plugin_slow'
+    governor = _governor(d, ns, 'load:=0.75', 'droop:=0.04', 'gain:=0.0',
+                         'feedback_time_s:=31.0')
+    try:
+        check, stats = _check(d, ns, '--droop', '0.04')
+    finally:
+        _stop(governor)
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert 'wrong sign' not in check.stdout
+    # Static response: (0.1 Hz / 50 Hz) / 0.04 = 0.05 pu GV either side of 0.75.
+    assert float(stats['setpoint_at_49_9_hz']) == pytest.approx(0.80, abs=0.001)
+    assert float(stats['setpoint_at_50_1_hz']) == pytest.approx(0.70, abs=0.001)
+    # Measured static droop within 2 % of the configured 0.04 (what is left unsettled).
+    assert float(stats['static_droop_gv']) == pytest.approx(0.04, rel=0.02)
+    assert stats['droop_basis'] == 'guide-vane' and float(stats['droop_deviation']) < 0.02
+    assert stats['restored'] == 'True'
+    # A 31 s lag needs long holds: 4 s would not do (at least 100 s each).
+    assert float(stats['hold_49_9_hz_s']) > 100 and float(stats['hold_50_1_hz_s']) > 100
+
+
+def test_check_governor_fails_an_inverted_slow_governor():
+    d, ns = domain(52), 'p_plugin_inverted'
+    governor = _governor(d, ns, 'load:=0.6', 'droop:=0.04', 'sign:=-1.0')
+    try:
+        check, _stats = _check(d, ns)
+    finally:
+        _stop(governor)
+    assert check.returncode == 1
+    assert 'FAIL: wrong sign' in check.stdout
+
+
+def test_check_governor_flags_a_droop_other_than_the_configured_one():
+    d, ns = domain(53), 'p_plugin_droop'
+    governor = subprocess.Popen([sys.executable, str(ROOT / 'examples' / 'simple_governor.py'),
+                                 '--ros-args', '-p', 'load:=0.6', '-p', 'droop:=0.08', '-r',
+                                 f'__ns:=/{ns}'], env=env_for(d))
+    try:
+        check, stats = _check(d, ns, '--droop', '0.04')
+    finally:
+        _stop(governor)
+    assert check.returncode == 1
+    # The example: a 2 s lag on (50 - f) / 50 / droop, so the measured droop is its 0.08.
+    assert float(stats['static_droop_gv']) == pytest.approx(0.08, rel=0.01)
+    assert 'FAIL: static droop' in check.stdout and 'configured 0.04' in check.stdout
+
+
+def _sine_run(d, ns, out):
+    result = launch(make_request('fcr-n-sine:10', 0.75, 0.04), governor='external',
+                    namespace=ns, domain_id=d, out=out)
+    assert result.returncode == 0, result.message
+    _bag, recorded = signals_of(result.bag, ns)
+    return result.results['sine'][0]['phase_deg'], recorded['gv_setpoint'][1]
+
+
+def test_a_run_after_check_governor_equals_a_run_on_a_fresh_governor(tmp_path):
+    # A slow governor (31 s, no proportional part) on a 10 s sine moves its setpoint by
+    # 0.0026 pu, less than the servo's 0.0035 pu backlash: there the phase is sensitive to
+    # any state the check leaves (before: 110.0 deg after the check, -32.1 deg fresh).
+    params = ('load:=0.75', 'droop:=0.04', 'gain:=0.0', 'feedback_time_s:=31.0')
+    d, ns = domain(54), 'p_plugin_fresh'
+    governor = _governor(d, ns, *params)
+    try:
+        fresh_phase, fresh_u = _sine_run(d, ns, tmp_path / 'fresh')
+    finally:
+        _stop(governor)
+    d, ns = domain(55), 'p_plugin_checked'
+    governor = _governor(d, ns, *params)
+    try:
+        check, stats = _check(d, ns)
+        assert check.returncode == 0, check.stdout
+        assert stats['restored'] == 'True'
+        checked_phase, checked_u = _sine_run(d, ns, tmp_path / 'checked')
+    finally:
+        _stop(governor)
+    diff = np.abs(checked_u - fresh_u)
+    print(f'phase fresh {fresh_phase} deg, after the check {checked_phase} deg; setpoints '
+          f'differ by at most {diff.max():.3g} pu (first {diff[0]:.3g} pu)')
+    # Restored to 2e-4 of the 0.05 pu half-step (1e-5 pu): the run's setpoints are the fresh
+    # run's to 2e-5 pu (before: 0.005 pu off at the start), the phase the same to 0.5 deg.
+    assert diff.max() < 2e-5
+    assert checked_phase == pytest.approx(fresh_phase, abs=0.5)
