@@ -199,7 +199,8 @@ def test_check_governor_passes_a_slow_integrating_governor_and_measures_its_droo
 
 def test_check_governor_fails_an_inverted_slow_governor():
     d, ns = domain(52), 'p_plugin_inverted'
-    governor = _governor(d, ns, 'load:=0.6', 'droop:=0.04', 'sign:=-1.0')
+    governor = _governor(d, ns, 'load:=0.6', 'droop:=0.04', 'sign:=-1.0',
+                         'feedback_time_s:=10.0')
     try:
         check, _stats = _check(d, ns)
     finally:
@@ -235,7 +236,10 @@ def test_a_run_after_check_governor_equals_a_run_on_a_fresh_governor(tmp_path):
     # A slow governor (31 s, no proportional part) on a 10 s sine moves its setpoint by
     # 0.0026 pu, less than the servo's 0.0035 pu backlash: there the phase is sensitive to
     # any state the check leaves (before: 110.0 deg after the check, -32.1 deg fresh).
-    params = ('load:=0.75', 'droop:=0.04', 'gain:=0.0', 'feedback_time_s:=31.0')
+    # Parameters only: a governor that resets itself on run/operating_point would hide what
+    # the check leaves.
+    params = ('load:=0.75', 'droop:=0.04', 'gain:=0.0', 'feedback_time_s:=31.0',
+              'operating_point_topic:=false')
     d, ns = domain(54), 'p_plugin_fresh'
     governor = _governor(d, ns, *params)
     try:

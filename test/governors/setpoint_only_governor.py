@@ -13,10 +13,11 @@ guide-vane basis), on the FCR-N band (deviation clipped to +-0.1 Hz)::
 ``gain`` 0 makes it a pure first-order integrating governor (no proportional part): correct
 but slow with ``feedback_time_s`` 31 s.
 
-Operating point: parameters ``load`` (Y0, pu GV opening) and ``droop`` (pu). With
-``-p operating_point_topic:=true`` it instead waits for the latched ``run/operating_point``
-(std_msgs/String, JSON with ``load`` and the droops) before it answers, when the graph
-offers one.
+Operating point: from the latched ``run/operating_point`` (std_msgs/String holding JSON,
+transient-local) when the graph offers it: ``initial_gv`` is Y0, ``droop`` the tested
+product's droop; it then starts again in steady state. Without it (or with
+``-p operating_point_topic:=false``), the parameters ``load`` (Y0, pu GV opening) and
+``droop`` (pu).
 
     python3 test/governors/setpoint_only_governor.py --ros-args -p load:=0.75 -r __ns:=/g1
 """
@@ -39,27 +40,28 @@ class SetpointOnlyGovernor(Node):
         self.gain = self.declare_parameter('gain', 0.25).value           # K
         self.t_feedback = self.declare_parameter('feedback_time_s', 31.0).value  # s
         self.sign = self.declare_parameter('sign', 1.0).value            # -1: inverted (a bug)
-        self.from_topic = self.declare_parameter('operating_point_topic', False).value
         self.dt = 0.01                                                    # s, one tick
         self.integral = None
         self.operating_point = None
-        self.pub = self.create_publisher(Float64, 'governor/gv_setpoint', 10)
-        self.create_subscription(Float64, 'fcr/frequency', self.on_frequency, 10)
-        if self.from_topic:
-            latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                 reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-            self.create_subscription(String, 'run/operating_point', self.on_operating_point,
-                                     latched)
+        # Keep-last 1000: the recorder may fetch a few seconds behind the lockstep.
+        self.pub = self.create_publisher(Float64, 'governor/gv_setpoint', 1000)
+        self.create_subscription(Float64, 'fcr/frequency', self.on_frequency, 1000)
+        if not self.declare_parameter('operating_point_topic', True).value:
+            return  # parameters only (and no reset at the start of a run)
+        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(String, 'run/operating_point', self.on_operating_point,
+                                 latched)
 
     def on_operating_point(self, msg):
         data = json.loads(msg.data)
         self.operating_point = data
-        self.load = float(data['load'])
-        self.droop = float(data['droop'])
+        self.load = float(data.get('initial_gv', data.get('load_gv', self.load)))
+        self.droop = float(data.get('droop') or self.droop)
         self.integral = None  # a new run: start again in steady state
-        self.get_logger().info(f'operating point from run/operating_point: load {self.load}, '
-                               f'droop {self.droop}')
+        self.get_logger().info(f'operating point from run/operating_point: load {self.load:g} '
+                               f'pu, droop {self.droop:g} pu')
 
     def on_frequency(self, msg):
         e = self.sign * max(-0.1, min(0.1, 50.0 - msg.data)) / 50.0 / self.droop
