@@ -262,3 +262,10 @@ def test_a_run_after_check_governor_equals_a_run_on_a_fresh_governor(tmp_path):
     # run's to 2e-5 pu (before: 0.005 pu off at the start), the phase the same to 0.5 deg.
     assert diff.max() < 2e-5
     assert checked_phase == pytest.approx(fresh_phase, abs=0.5)
+
+
+@pytest.mark.parametrize('args', [['--droop', 'nan'], ['--droop', '0'], ['--hold-max', 'nan'],
+                                  ['--hold-max', '5']])
+def test_check_governor_rejects_bad_options_before_touching_the_graph(args, capsys):
+    assert main(['check-governor', *args]) == 2  # input error: nothing was run
+    assert args[0] in capsys.readouterr().err

@@ -145,7 +145,7 @@ def _mode_signal_missing(rows, result, meta, direction):
     optional in TSO CSV files): its row stays, not evaluable (``passed`` None), saying why.
     """
     if meta.get('mode') == 'field data':
-        what = f'the file has no PerfMode{direction.capitalize()} column'
+        what = f'the file has no PerfMode{direction.capitalize()} values'
     else:
         from ..topics import PERF_DOWN, PERF_UP
         topic = PERF_UP.name if direction == 'up' else PERF_DOWN.name

@@ -158,6 +158,14 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
     ``droop_tolerance`` (relative). ``stats['restored']`` tells whether the governor was
     brought back to its starting steady state.
     """
+    from ..errors import InputError
+    if droop is not None and not (math.isfinite(droop) and droop > 0):
+        raise InputError(f'--droop {droop}: expected the configured droop in pu, > 0 '
+                         '(0.04 = 4 %)')
+    for name, value in (('--hold-max', hold_max_s), ('restore_max_s', restore_max_s)):
+        if not (math.isfinite(value) and value >= HOLD_MIN_S):
+            raise InputError(f'{name} {value}: expected seconds of sim time, at least '
+                             f'{HOLD_MIN_S:g}')
     localhost_only()
     from .common import make_executor
     context = rclpy.Context()
