@@ -108,7 +108,8 @@ def test_a_bag_without_mode_topics_scores_and_exports(tmp_path, sine_run, modes)
     csv = export_bag(bag, tmp_path / 'csv')
     log = read_tso_csv(csv)
     assert len(log.t) == 20000
-    np.testing.assert_allclose(log.columns['InsAcPow'], sine_run['power_mw'], atol=0.005)  # 0.01 MW
+    # InsAcPow is written with 2 decimals (0.01 MW): rounding error at most 0.005 MW.
+    np.testing.assert_allclose(log.columns['InsAcPow'], sine_run['power_mw'], atol=0.0051)
     up = log.columns['PerfModeUp']
     if modes == 'sparse':  # the three messages at their own ticks, blank elsewhere
         assert np.flatnonzero(np.isfinite(up)).tolist() == [0, 500, 1000]
@@ -269,3 +270,30 @@ def test_a_run_after_check_governor_equals_a_run_on_a_fresh_governor(tmp_path):
 def test_check_governor_rejects_bad_options_before_touching_the_graph(args, capsys):
     assert main(['check-governor', *args]) == 2  # input error: nothing was run
     assert args[0] in capsys.readouterr().err
+
+
+def test_setpoint_only_governor_takes_its_operating_point_from_the_graph(tmp_path):
+    """No load or droop given to the governor: it reads ``run/operating_point``."""
+    from kaplan_fcr_ros import topics
+    if not hasattr(topics, 'OPERATING_POINT'):
+        pytest.skip('the graph does not offer run/operating_point yet')
+    d, ns = domain(56), 'p_plugin_op'
+    # Its own defaults are Y0 = 0.6 and 4 %; the run is at Y0 = 0.75 and 8 %. A fast lag
+    # (T_feedback 0.1 s) so that the setpoint follows the static droop line closely.
+    governor = _governor(d, ns, 'feedback_time_s:=0.1')
+    try:
+        result = launch(make_request('fcr-n-sine:10', 0.75, 0.08), governor='external',
+                        namespace=ns, domain_id=d, out=tmp_path)
+    finally:
+        _stop(governor)
+    assert result.returncode == 0, result.message
+    _bag, recorded = signals_of(result.bag, ns)
+    u = recorded['gv_setpoint'][1]
+    assert len(u) == 20000
+    # Steady state at 50 Hz on the first tick: Y0 = 0.75 exactly (the default would be 0.6).
+    assert u[0] == pytest.approx(0.75, abs=1e-9)
+    # Static response to +-0.1 Hz at 8 %: (0.1 / 50) / 0.08 = 0.025 pu either side (0.05 at
+    # the default 4 %). The governor's gain at a 10 s period: |(K + 1 / (1 + j w tau))| /
+    # (1 + K) with K = 0.25, tau = (1 + K) * 0.1 s, w = 2 pi / 10 s: 0.997.
+    half = (u[-2000:].max() - u[-2000:].min()) / 2
+    assert half == pytest.approx(0.997 * 0.025, rel=0.01)
