@@ -87,6 +87,9 @@ def _bag_without_modes(path, run, modes):
                 bag.write(name, int(stamp), batch[k].tobytes())
             if modes == 'sparse' and k in (0, 500, 1000):
                 bag.write('/' + PERF_UP.name, int(stamp), cdr.bool_batch([k == 500])[0].tobytes())
+            if modes == 'cut' and k < len(stamps) - 50:  # a crash cut it 0.5 s early
+                for topic in (PERF_UP, PERF_DOWN):
+                    bag.write('/' + topic.name, int(stamp), cdr.bool_batch([False])[0].tobytes())
     return path
 
 
@@ -117,6 +120,15 @@ def test_a_bag_without_mode_topics_scores_and_exports(tmp_path, sine_run, modes)
     else:
         assert np.isnan(up).all()
     assert np.isnan(log.columns['PerfModeDown']).all()
+
+
+def test_mode_topics_cut_short_by_a_crash_are_still_scored(tmp_path, sine_run):
+    # One message per tick up to 0.5 s before the end (within OPTIONAL_CUT_S = 2 s): the
+    # signals are cut to the common 19 950 ticks and the modes kept, as before.
+    bag = _bag_without_modes(tmp_path / 'bag', sine_run, 'cut')
+    t, signals, _meta, notes = load_bag(bag)
+    assert len(t) == len(signals['performance_up']) == len(signals['power_mw']) == 19950
+    assert not signals['performance_up'].any() and not notes
 
 
 # -- The README's external-governor flow with a setpoint-only governor -------------------------
