@@ -286,9 +286,6 @@ def test_check_governor_rejects_bad_options_before_touching_the_graph(args, caps
 
 def test_setpoint_only_governor_takes_its_operating_point_from_the_graph(tmp_path):
     """No load or droop given to the governor: it reads ``run/operating_point``."""
-    from kaplan_fcr_ros import topics
-    if not hasattr(topics, 'OPERATING_POINT'):
-        pytest.skip('the graph does not offer run/operating_point yet')
     d, ns = domain(56), 'p_plugin_op'
     # Its own defaults are Y0 = 0.6 and 4 %; the run is at Y0 = 0.75 and 8 %. A fast lag
     # (T_feedback 0.1 s) so that the setpoint follows the static droop line closely.
