@@ -21,6 +21,7 @@ from std_msgs.msg import Bool, Float64, String
 from .. import DT
 from ..bag.reader import check_run_metadata
 from ..errors import InputError
+from ..evaluation.recordings import OPTIONAL_SIGNALS
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
@@ -155,7 +156,10 @@ class FcrEvaluatorNode(Node):
     def _try_final(self):
         if self.final is not None or self.metadata is None:
             return
-        if self.mode_realtime or all(len(v) >= self.expected_ticks for v in self.data.values()):
+        # An optional topic nobody published (a governor without performance modes) is not
+        # waited for.
+        if self.mode_realtime or all(len(v) >= self.expected_ticks for k, v in
+                                     self.data.items() if v or k not in OPTIONAL_SIGNALS):
             self.publish(partial=False)
 
     def _final_timeout(self):
