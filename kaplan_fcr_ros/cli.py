@@ -448,6 +448,13 @@ def cmd_export_csv(args):
     return EXIT_OK
 
 
+def cmd_bag_recover(args):
+    from .bag.recover import recover_bag
+    for path in args.bags:
+        print(recover_bag(path).describe())
+    return 0
+
+
 def cmd_launch(args):
     from .ros.launcher import launch
     from .sim.runner import make_request
@@ -501,7 +508,8 @@ def launch_complete(result):
 
 def cmd_check_governor(args):
     from .ros.check import check_governor
-    problems, stats = check_governor(args.namespace, args.domain_id, args.timeout)
+    problems, stats = check_governor(args.namespace, args.domain_id, args.timeout,
+                                     droop=args.droop, hold_max_s=args.hold_max)
     for key, value in stats.items():
         print(f'{key}: {value:.4g}' if isinstance(value, float) else f'{key}: {value}')
     if problems:
@@ -513,7 +521,7 @@ def cmd_check_governor(args):
         print('governor does not conform')
         return EXIT_FAILED if args.strict else EXIT_OK
     print('governor conforms: one finite setpoint in [0, 1] per frequency message, '
-          'rising when frequency falls')
+          'rising when frequency falls; left in the steady state it started from')
     return EXIT_OK
 
 
@@ -580,6 +588,12 @@ def build_parser():
     p.add_argument('--domain-id', type=DOMAIN_ID, default=None)
     p.add_argument('--timeout', type=SECONDS, default=10.0, metavar='S',
                    help='how long to wait for a governor to appear')
+    p.add_argument('--droop', type=number(0.0, 1.0, low_open=True, unit=' pu'), default=None,
+                   metavar='PU', help="the governor's configured droop: the measured static "
+                   'droop must match it within 5 %%')
+    p.add_argument('--hold-max', type=SECONDS, default=300.0, metavar='S',
+                   help='longest hold at 49.9 and at 50.1 Hz waiting for the setpoint to '
+                   'settle (default 300 s of sim time)')
     _add_strict(p, 'exit 1 when the governor does not conform')
     p.set_defaults(func=cmd_check_governor)
 
@@ -638,6 +652,13 @@ def build_parser():
     p.add_argument('--area', default='SE3', type=area,
                    help='bidding area in the file name (letters and digits)')
     p.set_defaults(func=cmd_export_csv)
+
+    bag = sub.add_parser('bag', help='bag maintenance')
+    bag_sub = bag.add_subparsers(dest='bag_command', required=True)
+    p = bag_sub.add_parser('recover', help='repair bags cut short by a crash (summary, footer, '
+                           'metadata.yaml) so that every MCAP tool opens them')
+    p.add_argument('bags', nargs='+', metavar='PATH', help='bag directories or .mcap files')
+    p.set_defaults(func=cmd_bag_recover)
 
     unit = sub.add_parser('unit', help='show a unit or its theoretical capacity')
     unit_sub = unit.add_subparsers(dest='unit_command', required=True, parser_class=_Parser)

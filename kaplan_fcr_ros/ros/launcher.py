@@ -81,10 +81,12 @@ def _parameters(request, mode, unit_file, overrides, bag, watchdog_s, start_time
 
 def _finish(bag, code, message, wall, run_id=''):
     from ..bag.reader import read_bag
+    from ..bag.recover import recover_if_needed
     result = LaunchResult(Path(bag), code, message, wall_s=wall, run_id=run_id)
     if not Path(bag).exists():
         return result  # refused before any node started: nothing recorded
     try:
+        recover_if_needed(bag)  # a recorder killed inside a flush: summary, metadata.yaml
         data = read_bag(bag)
     except ValueError as exc:
         result.message = (message + '; ' if message else '') + str(exc)
