@@ -345,6 +345,6 @@ def test_check_governor_follows_the_convention(monkeypatch, capsys):
     for name, expected in (('faulty', (EXIT_OK, EXIT_FAILED)),
                            ('absent', (EXIT_INCOMPLETE, EXIT_INCOMPLETE)),
                            ('good', (EXIT_OK, EXIT_OK))):
-        monkeypatch.setattr(check, 'check_governor', lambda *a, _r=answers[name]: _r)
+        monkeypatch.setattr(check, 'check_governor', lambda *a, _r=answers[name], **kw: _r)
         assert (main(['check-governor']), main(['check-governor', '--strict'])) == expected
     assert 'FAIL: setpoint falls' in capsys.readouterr().out
