@@ -156,11 +156,20 @@ def cmd_score(args):
 def cmd_prequal(args):
     from .prequal.programme import run_programme
     from .prequal.report import write_report
+    if getattr(args, 'measured', None):
+        from .identify.compare import load_measured
+        load_measured(args.measured)  # a bad file is an input error before anything runs
     out = Path(args.out) if args.out else unique_dir('prequal', _slug(
         f'{_unit(args).get("unit.name")}_{args.edition}'))
     document, scored, groups = run_programme(args.programme, _unit(args), args.edition, out,
                                              _settings(args), workers=args.workers)
     report = write_report(document, scored, groups, out)
+    if getattr(args, 'measured', None):
+        from .identify.compare import add_to_report
+        comparison = add_to_report(out, document, args.measured)
+        print(f'model against measured ({args.measured}): agree on {comparison["agree"]} of '
+              f'{comparison["compared"]} requirements; differ: '
+              f'{", ".join(comparison["differ"]) or "none"}')
     for product, s in document['summary'].items():
         failed = [r for r, ok in s['requirements'].items() if not ok]
         print(f'{product:<11} prequalified: {"yes" if s["prequalified"] else "no ":<4} '
@@ -170,6 +179,29 @@ def cmd_prequal(args):
     print(f'{len(document["tests"])} results in {document["timing_s"]["total"]:.0f} s')
     print(f'results: {out / "results.json"}')
     print(f'report: {report}')
+    return 0
+
+
+def cmd_identify(args):
+    from .identify import identify
+    unit = _unit(args)
+    keys = [k for k in args.fit.split(',') if k.strip()] if args.fit else None
+    out = Path(args.out) if args.out else unique_dir('identify', _slug(unit.get('unit.name')))
+    result, (unit_path, json_path, html_path) = identify(
+        args.paths, unit, keys, out, droop=args.droop, fcr_n_droop=args.fcr_n_droop,
+        load=args.load, test=args.test, edition=args.edition, offset=not args.no_offset,
+        max_nfev=args.max_nfev, global_samples=args.global_samples)
+    for key, p in result['parameters'].items():
+        state = 'determined' if p['determined'] else 'NOT determined (start value kept)'
+        print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} 99 % CI '
+              f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}]  {state}')
+    for t in result['tests']:
+        print(f'{t["name"]}: {t["test"]}, rms error {t["rms_start_mw"]:.3f} -> '
+              f'{t["rms_mw"]:.3f} MW (noise {t["noise_mw"]:.3f} MW)')
+    print(f'{result["simulate_calls"]} simulations in {result["timing_s"]["total"]:.0f} s')
+    print(f'unit: {unit_path}')
+    print(f'results: {json_path}')
+    print(f'report: {html_path}')
     return 0
 
 
@@ -318,7 +350,38 @@ def build_parser():
     p.add_argument('--out', default=None, metavar='DIR',
                    help='output folder (default prequal/<unit>_<edition>)')
     p.add_argument('--workers', type=int, default=2, help='processes writing bags (default 2)')
+    p.add_argument('--measured', default=None, metavar='RESULTS.json',
+                   help='results scored from the real unit (score --json): the report '
+                        'compares them with this prediction')
     p.set_defaults(func=cmd_prequal)
+
+    p = sub.add_parser('identify', help='fit unit parameters to recorded tests (bags, CSVs)')
+    p.add_argument('paths', nargs='+', metavar='PATH',
+                   help='bags, TSO CSV files, or folders of them (steps, ramps, sines)')
+    p.add_argument('--unit', default=None, metavar='BASE',
+                   help='the unit the fit starts from (default: study unit)')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                   help='override a start value')
+    p.add_argument('--fit', default=None, metavar='KEY,...',
+                   help='dotted unit keys to fit (default: servo time constants, delays, dead '
+                        'bands and backlash, water and compensation time constants)')
+    p.add_argument('--droop', type=float, default=None, metavar='EP',
+                   help="a CSV's tested droop in pu (bags say theirs)")
+    p.add_argument('--fcr-n-droop', type=float, default=None, metavar='EP',
+                   help='FCR-N droop beside FCR-D in combination ramp CSVs')
+    p.add_argument('--load', type=float, default=None, metavar='Y0',
+                   help='load setpoint (default: from ContSetP / GuideVane, or the bag)')
+    p.add_argument('--test', default=None, help='the test a CSV holds (default: its name)')
+    p.add_argument('--edition', default=None, choices=available_editions())
+    p.add_argument('--no-offset', action='store_true',
+                   help='do not remove a constant power offset per log')
+    p.add_argument('--max-nfev', type=int, default=30, metavar='N',
+                   help='most least-squares evaluations (default 30)')
+    p.add_argument('--global-samples', type=int, default=16, metavar='N',
+                   help='parameter sets tried for the global start (default 16; 0 = off)')
+    p.add_argument('--out', default=None, metavar='DIR',
+                   help='output folder (default identify/<unit>)')
+    p.set_defaults(func=cmd_identify)
 
     p = sub.add_parser('import-csv', help='convert a TSO CSV file to a bag')
     p.add_argument('csv', metavar='FILE')

@@ -197,15 +197,27 @@ class _Progress:
             sys.stderr.write('\n')
 
 
-def simulate(requests, progress=True, label='simulating'):
+def _scratch(steps, n):
+    """A writable ``(steps, n)`` view of one row: every tick overwrites it (signals not kept)."""
+    return np.lib.stride_tricks.as_strided(np.empty(n), shape=(steps, n),
+                                           strides=(0, np.dtype(float).itemsize))
+
+
+def simulate(requests, progress=True, label='simulating', record=None):
     """
     Run one or more requests as lanes of one batch; returns a list of :class:`RunResult`.
 
     Deterministic: the same requests give bit-identical results, and a lane's result does
-    not depend on which other lanes run beside it.
+    not depend on which other lanes run beside it. ``record`` (names from ``SIGNALS``) keeps
+    only those signals in the results, which saves memory for many long lanes (default: all).
     """
     if not isinstance(requests, (list, tuple)):
         requests = [requests]
+    keep = SIGNALS if record is None else tuple(record)
+    unknown = [name for name in keep if name not in SIGNALS]
+    if unknown:
+        raise ValueError(f'record: unknown signal(s) {", ".join(unknown)} '
+                         f'(expected some of {", ".join(SIGNALS)})')
     governor, plant, models = build_lanes(requests)
     n = len(requests)
     lengths = [len(r.signal.f) for r in requests]
@@ -214,7 +226,8 @@ def simulate(requests, progress=True, label='simulating'):
     for i, r in enumerate(requests):
         freq[:lengths[i], i] = r.signal.f
         freq[lengths[i]:, i] = r.signal.f[-1]
-    rec = {name: np.empty((steps, n)) for name in SIGNALS}
+    rec = {name: np.empty((steps, n)) if name in keep else _scratch(steps, n)
+           for name in SIGNALS}
     governor.reset(freq[0])
     power_feedback = None  # tick 0 has no plant sample before it (as in the node graph)
     bar = _Progress(steps, label, progress)
@@ -245,8 +258,9 @@ def simulate(requests, progress=True, label='simulating'):
     results = []
     for i, (r, m) in enumerate(zip(requests, models)):
         length = lengths[i]
-        signals = {name: rec[name][:length, i].copy() for name in SIGNALS}
+        signals = {name: rec[name][:length, i].copy() for name in keep}
         for name in ('performance_up', 'performance_down'):
-            signals[name] = signals[name].astype(bool)
+            if name in signals:
+                signals[name] = signals[name].astype(bool)
         results.append(RunResult(np.arange(length) * DT, signals, r.metadata(m)))
     return results

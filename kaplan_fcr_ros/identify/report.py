@@ -1,0 +1,205 @@
+"""
+What ``identify`` writes: the fitted unit (``unit.yaml``, loadable by ``--unit`` from any
+folder), ``identify.json`` and ``identify.html`` (measured against simulated power per test,
+and the Bode plot of measured against simulated ``F(jw)`` for sine sets).
+"""
+
+import base64
+import html
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import DT, __version__
+from ..evaluation.sine import sine_period
+from ..model.unit import UnitModel
+from ..signals.sequences import sine_periods
+
+CSS = """
+body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px;color:#222;
+max-width:1200px}h1{font-size:22px}h2{font-size:18px;margin-top:28px;
+border-bottom:1px solid #ccc}table{border-collapse:collapse;margin:8px 0 16px 0;font-size:13px}
+th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f0f0f0}
+td.l,th.l{text-align:left}.yes{background:#d9f2d9}.no{background:#f3e3c0}
+.meta{color:#555;font-size:13px}img{max-width:100%;border:1px solid #eee}
+"""
+
+
+def fitted_unit(base, values):
+    """The base unit with the fitted values, its characteristic as an absolute path."""
+    unit = base.with_overrides(values)
+    unit.data['unit']['characteristic'] = str(base.characteristic_path)
+    return unit
+
+
+def _capacity(model, log):
+    op = log.op
+    droop = op.fcr_n_droop if log.test.product == 'fcr-n' else op.fcr_d_droop
+    return model.capacity_mw(log.test.product, op.load_gv, droop,
+                             op.fcr_n_droop if log.test.product != 'fcr-n' else 0.0)
+
+
+def sine_responses(logs, simulated, model):
+    """
+    Per sine log: ``F`` of the measured and of the simulated power (same fit window, same
+    normalisation by the fitted unit's ``dP_theo``; no FME correction: model against data).
+    """
+    out = []
+    for log, power in zip(logs, simulated):
+        if log.test.kind != 'sine':
+            continue
+        period = log.test.period_s
+        table = {row['period_s']: row for row in sine_periods(log.edition)}
+        stationary = table.get(period, {}).get('stationary', 5)
+        length = log.t[-1] + (log.t[1] - log.t[0])
+        start = max(0.0, length - stationary * period)
+        capacity = _capacity(model, log)
+        tf, ff = log.frequency_raw
+        f_at = np.interp(log.t, tf, ff)
+        p_sim = np.interp(log.t, log.signal.t, power)
+        try:
+            measured = sine_period(log.t, f_at, log.power_mw, period, start, log.test.product,
+                                   capacity)
+            model_fit = sine_period(log.t, f_at, p_sim, period, start, log.test.product,
+                                    capacity)
+        except ValueError:
+            continue
+        out.append({'name': log.name, 'product': log.test.product, 'period_s': period,
+                    'measured': {'gain_normalized': measured['gain_normalized'],
+                                 'phase_deg': measured['phase_deg']},
+                    'simulated': {'gain_normalized': model_fit['gain_normalized'],
+                                  'phase_deg': model_fit['phase_deg']}})
+    return out
+
+
+def _png(fig):
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format='png', dpi=90)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return base64.b64encode(buffer.getvalue()).decode('ascii')
+
+
+def _power_figure(log, start, fitted):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, (ax, axr) = plt.subplots(2, 1, figsize=(10, 4.6), sharex=True,
+                                  gridspec_kw={'height_ratios': [3, 1]})
+    ps = np.interp(log.t, log.signal.t, start)
+    pf = np.interp(log.t, log.signal.t, fitted)
+    ax.plot(log.t, log.power_mw, color='0.6', lw=0.8, label='measured')
+    ax.plot(log.t, ps, color='tab:orange', lw=0.9, ls='--', label='start unit')
+    ax.plot(log.t, pf, color='tab:blue', lw=1.0, label='fitted unit')
+    ax.set_ylabel('power (MW)')
+    ax.set_title(f'{log.name}: {log.test.name}')
+    ax.legend(loc='best', fontsize=8)
+    r = pf - log.power_mw
+    axr.plot(log.t, r - r.mean(), color='tab:blue', lw=0.6)
+    axr.set_ylabel('fitted - meas. (MW)')
+    axr.set_xlabel('time (s)')
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _bode_figure(responses):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    for product in sorted({r['product'] for r in responses}):
+        rows = sorted((r for r in responses if r['product'] == product),
+                      key=lambda r: r['period_s'])
+        w = [2 * math.pi / r['period_s'] for r in rows]
+        for which, style in (('measured', 'o'), ('simulated', 'x--')):
+            am.semilogx(w, [r[which]['gain_normalized'] for r in rows], style,
+                        label=f'{product} {which}')
+            ap.semilogx(w, [r[which]['phase_deg'] for r in rows], style)
+    am.set_ylabel('|F(jw)| (normalised gain, pu)')
+    ap.set_ylabel('phase of F (deg)')
+    ap.set_xlabel('angular frequency w (rad/s)')
+    am.legend(fontsize=8)
+    am.grid(True, which='both', alpha=0.3)
+    ap.grid(True, which='both', alpha=0.3)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _fmt(x, digits=4):
+    if x is None:
+        return '&ndash;'
+    if isinstance(x, float):
+        return f'{x:.{digits}g}'
+    return html.escape(str(x))
+
+
+def write_outputs(out, base, logs, result, options=None):
+    """Write ``unit.yaml``, ``identify.json`` and ``identify.html`` in ``out``; returns paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    unit = fitted_unit(base, result['values'])
+    unit_path = out / 'unit.yaml'
+    header = (f'# Fitted by kaplan-fcr identify {__version__} from {len(logs)} log(s), start '
+              f'unit {base.source}.\n# Parameters the logs do not determine keep their start '
+              'values (identify.json says which).\n')
+    unit_path.write_text(header + unit.to_yaml())
+    responses = sine_responses(logs, result['simulated'], UnitModel(unit))
+    document = {
+        'software': {'name': 'kaplan_fcr_ros', 'version': __version__},
+        'start_unit': base.source,
+        'fitted_unit': str(unit_path),
+        'options': options or {},
+        'determined_rule': (
+            'ci = fitted -/+ 2.576 std (99 %) from the Jacobian at the solution '
+            '(cov = s^2 (J^T J)^+, s^2 = SSR/(N - p)), widened by half a sample for delays; '
+            'determined when the half-width is at most max(0.15 |value|, floor), floor '
+            '0.0015 pu for pu keys and 0.02 s for s keys. Undetermined parameters keep their '
+            'start value.'),
+        'parameters': result['parameters'],
+        'tests': result['tests'],
+        'sine_responses': responses,
+        'fit': {'rounds': result['rounds'], 'simulate_calls': result['simulate_calls'],
+                'lanes_simulated': result['lanes'], 'timing_s': result['timing_s'],
+                'dt_s': DT},
+    }
+    json_path = out / 'identify.json'
+    json_path.write_text(json.dumps(document, indent=1))
+    rows = []
+    for key, p in result['parameters'].items():
+        det = 'yes' if p['determined'] else 'no'
+        rows.append(f'<tr><td class="l">{html.escape(key)}</td><td>{_fmt(p["start"])}</td>'
+                    f'<td>{_fmt(p["value"])}</td><td>{_fmt(p["ci"][0])} .. {_fmt(p["ci"][1])}'
+                    f'</td><td>{html.escape(p["unit"])}</td><td class="{det}">{det}</td></tr>')
+    tests = []
+    for t in result['tests']:
+        tests.append(f'<tr><td class="l">{html.escape(t["name"])}</td><td class="l">'
+                     f'{html.escape(t["test"])}</td><td>{_fmt(t["rms_start_mw"])}</td>'
+                     f'<td>{_fmt(t["rms_mw"])}</td><td>{_fmt(t["noise_mw"])}</td>'
+                     f'<td>{_fmt(t["offset_mw"])}</td><td class="l">'
+                     f'{html.escape(t["operating_point_source"])}</td></tr>')
+    figures = [f'<h3>{html.escape(log.name)}</h3><img alt="power" src="data:image/png;base64,'
+               f'{_power_figure(log, s, f)}">'
+               for log, s, f in zip(logs, result['start_simulated'], result['simulated'])]
+    bode = ''
+    if responses:
+        bode = (f'<h2>Sine tests: measured against simulated F(jw)</h2><img alt="bode" '
+                f'src="data:image/png;base64,{_bode_figure(responses)}">')
+    page = f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>identify</title>
+<style>{CSS}</style></head><body><h1>Identified unit parameters</h1>
+<p class="meta">Start unit {html.escape(base.source)}; fitted unit
+{html.escape(str(unit_path))}; {result['simulate_calls']} simulations
+({result['lanes']} lanes) in {result['timing_s']['total']:.0f} s.
+{html.escape(document['determined_rule'])}</p>
+<table><tr><th class="l">key</th><th>start</th><th>value</th><th>99 % CI</th><th>unit</th>
+<th>determined</th></tr>{''.join(rows)}</table>
+<h2>Fit error per test</h2><table><tr><th class="l">log</th><th class="l">test</th>
+<th>rms, start (MW)</th><th>rms, fitted (MW)</th><th>noise (MW)</th><th>offset (MW)</th>
+<th class="l">operating point from</th></tr>{''.join(tests)}</table>
+{bode}<h2>Measured against simulated power</h2>{''.join(figures)}</body></html>
+"""
+    html_path = out / 'identify.html'
+    html_path.write_text(page)
+    return unit_path, json_path, html_path
