@@ -365,8 +365,9 @@ def build_parser():
     p.add_argument('--fit', default=None, metavar='KEY,...',
                    help='dotted unit keys to fit (default: servo time constants, delays, dead '
                         'bands and backlash, water and compensation time constants)')
-    p.add_argument('--droop', type=float, default=None, metavar='EP',
-                   help="a CSV's tested droop in pu (bags say theirs)")
+    p.add_argument('--droop', type=float, action='append', default=None, metavar='EP',
+                   help="the CSVs' tested droop in pu: once for all PATHs or once per PATH, "
+                        'in order (bags say theirs)')
     p.add_argument('--fcr-n-droop', type=float, default=None, metavar='EP',
                    help='FCR-N droop beside FCR-D in combination ramp CSVs')
     p.add_argument('--load', type=float, default=None, metavar='Y0',

@@ -341,6 +341,19 @@ def fit(problem, max_nfev=30, global_samples=16):
         judged[p.key] = {'fitted': float(v), 'std': float(s), 'half': float(half),
                          'ci': [float(low), float(high)],
                          'determined': bool(half <= p.tolerance(v))}
+    # Which log alone would determine each parameter (its rows of J, the pooled s^2, all
+    # parameters free): a by-product of the same Jacobian, no further simulation.
+    s2 = float(r @ r) / max(len(r) - len(params), 1)
+    by_log, row = {p.key: [] for p in params}, 0
+    for log in problem.logs:
+        rows = slice(row, row + len(log.t))
+        row += len(log.t)
+        part = jac[rows]
+        std_log, _sv = covariance(part, np.full(part.shape[0], math.sqrt(s2)), scales)
+        for p, v, sl in zip(params, x, std_log):
+            half = Z_CI * sl + (0.5 * DT if is_quantised(p.key) else 0.0)
+            if half <= p.tolerance(v):
+                by_log[p.key].append(log.name)
     current = {p.key: (judged[p.key]['fitted'] if judged[p.key]['determined'] else p.start)
                for p in params}
     free = [p for p in params if judged[p.key]['determined']]
@@ -367,7 +380,8 @@ def fit(problem, max_nfev=30, global_samples=16):
                       'determined': j['determined'], 'unit': p.unit,
                       'bounds': [float(p.lower), float(p.upper)],
                       'tolerance': float(p.tolerance(j['fitted'])),
-                      'fitted_value': j['fitted']}
+                      'fitted_value': j['fitted'],
+                      'determined_by_one_log': by_log[p.key]}
     stats_start = problem.per_log(r_start)
     stats_final = problem.per_log(final)
     tests = []
