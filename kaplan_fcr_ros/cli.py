@@ -193,7 +193,7 @@ def cmd_identify(args):
         max_nfev=args.max_nfev, global_samples=args.global_samples)
     for key, p in result['parameters'].items():
         state = 'determined' if p['determined'] else 'NOT determined (start value kept)'
-        print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} 99 % CI '
+        print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} CI '
               f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}]  {state}')
     for t in result['tests']:
         print(f'{t["name"]}: {t["test"]}, rms error {t["rms_start_mw"]:.3f} -> '

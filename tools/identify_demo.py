@@ -5,7 +5,7 @@ Generates field logs with our own model at parameters the fit does not know (ser
 constants, delays, backlash and T_W differ from the study unit), adds power-transducer noise
 (uniform, +-0.5 % of the reading), exports them at 10 Hz as TSO CSVs, runs `identify` from
 the study unit with the default parameter set, and prints per parameter the truth, the fitted
-value, the 99 % interval and whether it was recovered; per log the fit error against the noise.
+value, the interval and whether it was recovered; per log the fit error against the noise.
 
     .venv/bin/python tools/identify_demo.py --out /tmp/identify_demo          # full set
     .venv/bin/python tools/identify_demo.py --out /tmp/identify_demo --quick  # short logs
@@ -73,7 +73,7 @@ def main():
         max_nfev=args.max_nfev)
     print(f'logs generated in {generated:.0f} s; identify took {result["timing_s"]["total"]:.0f}'
           f' s ({result["simulate_calls"]} simulate calls, {result["lanes"]} lanes)')
-    print(f'{"key":<40}{"start":>9}{"truth":>9}{"value":>9}  {"99 % CI":<21} det  in CI  '
+    print(f'{"key":<40}{"start":>9}{"truth":>9}{"value":>9}  {"CI":<21} det  in CI  '
           'within tol  determined by one log')
     summary = {}
     for key, p in result['parameters'].items():

@@ -17,8 +17,11 @@ Confidence intervals and "determined" (documented in the README):
 
 * ``std`` from the Jacobian at the solution: ``cov = s^2 (J^T J)^+`` with
   ``s^2 = SSR / (N - p)`` (the residual variance), a pseudo-inverse on scaled columns;
-* ``ci = value -/+ 2.576 std`` (99 %, normal approximation), for delays widened by half a
-  sample (delays are whole samples), clipped to the parameter's bounds;
+* ``std`` is inflated by ``sqrt((1 + rho) / (1 - rho))`` for the lag-1 autocorrelation
+  ``rho`` of the residuals (effective number of independent samples; 1 for white noise);
+* ``ci = value -/+ 3 std`` (99.7 % for a normal, linear model; the model is not smooth in
+  delays, dead bands and backlash), for delays widened by half a sample (delays are whole
+  samples), clipped to the parameter's bounds;
 * ``determined``: the CI half-width is within the tolerance ``max(0.15 |value|, floor)``,
   floor 0.0015 pu for dead bands and backlash (pu keys), 0.02 s for times (s keys), 15 % of
   the parameter's scale otherwise. A parameter that is not determined is reported at its
@@ -48,8 +51,9 @@ DEFAULT_KEYS = (
 #: Keys every lane of a batch must share (one characteristic and head per batch).
 SHARED_KEYS = ('unit.nominal_head_m', 'unit.head_m', 'unit.characteristic', 'unit.name')
 RELATIVE_TOLERANCE = 0.15
-#: Two-sided 99 % normal quantile: the intervals are 99 % intervals.
-Z_CI = 2.575829
+#: Intervals are +-3 standard deviations (99.7 % for a normal, linear model): the model is not
+#: smooth in delays, dead bands and backlash, so the linearised sigma is taken wider than 99 %.
+Z_CI = 3.0
 
 
 def is_quantised(key):
@@ -225,13 +229,24 @@ class _Evaluator:
         return self.evaluate(x)[1]
 
 
-def covariance(jac, residual, scales):
+def autocorrelation_inflation(residual):
+    """``(1 + rho) / (1 - rho)`` for the lag-1 autocorrelation ``rho >= 0`` of residuals."""
+    r = np.asarray(residual, dtype=float)
+    r = r - r.mean()
+    denominator = float(r @ r)
+    if len(r) < 3 or denominator == 0:
+        return 1.0
+    rho = min(max(float(r[1:] @ r[:-1]) / denominator, 0.0), 0.95)
+    return (1 + rho) / (1 - rho)
+
+
+def covariance(jac, residual, scales, inflation=1.0):
     """``(std per column, singular values of the scaled Jacobian)``; inf where undetermined."""
     n, p = jac.shape
     if p == 0:
         return np.zeros(0), np.zeros(0)
     js = jac * scales
-    s2 = float(residual @ residual) / max(n - p, 1)
+    s2 = float(residual @ residual) / max(n - p, 1) * inflation
     u, sv, vt = np.linalg.svd(js, full_matrices=False)
     keep = sv > sv.max() * 1e-8 if sv.max() > 0 else np.zeros_like(sv, dtype=bool)
     inv = np.where(keep, 1.0 / np.where(keep, sv, 1.0) ** 2, 0.0)
@@ -330,8 +345,11 @@ def fit(problem, max_nfev=30, global_samples=16):
     x0, info = global_start(problem, params, {}, np.array([p.start for p in params]),
                             global_samples)
     x, r, jac, record = _solve(problem, params, {}, x0, max_nfev)
-    std, sv = covariance(jac, r, scales)
-    record.update(round=1, singular_values=[float(v) for v in sv], global_start=info)
+    inflation = float(np.mean([autocorrelation_inflation(part) for part in
+                               np.split(r, np.cumsum([len(log.t) for log in problem.logs])[:-1])]))
+    std, sv = covariance(jac, r, scales, inflation)
+    record.update(round=1, singular_values=[float(v) for v in sv], global_start=info,
+                  autocorrelation_inflation=inflation)
     rounds = [record]
     judged = {}
     for p, v, s in zip(params, x, std):
@@ -349,7 +367,8 @@ def fit(problem, max_nfev=30, global_samples=16):
         rows = slice(row, row + len(log.t))
         row += len(log.t)
         part = jac[rows]
-        std_log, _sv = covariance(part, np.full(part.shape[0], math.sqrt(s2)), scales)
+        std_log, _sv = covariance(part, np.full(part.shape[0], math.sqrt(s2)), scales,
+                                  inflation)
         for p, v, sl in zip(params, x, std_log):
             half = Z_CI * sl + (0.5 * DT if is_quantised(p.key) else 0.0)
             if half <= p.tolerance(v):

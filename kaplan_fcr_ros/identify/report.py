@@ -153,8 +153,9 @@ def write_outputs(out, base, logs, result, options=None):
         'fitted_unit': str(unit_path),
         'options': options or {},
         'determined_rule': (
-            'ci = fitted -/+ 2.576 std (99 %) from the Jacobian at the solution '
-            '(cov = s^2 (J^T J)^+, s^2 = SSR/(N - p)), widened by half a sample for delays; '
+            'ci = fitted -/+ 3 std from the Jacobian at the solution '
+            '(cov = s^2 (J^T J)^+, s^2 = SSR/(N - p) times (1 + rho)/(1 - rho) for the '
+            "residuals' lag-1 autocorrelation rho), widened by half a sample for delays; "
             'determined when the half-width is at most max(0.15 |value|, floor), floor '
             '0.0015 pu for pu keys and 0.02 s for s keys. Undetermined parameters keep their '
             'start value.'),
@@ -193,7 +194,7 @@ def write_outputs(out, base, logs, result, options=None):
 {html.escape(str(unit_path))}; {result['simulate_calls']} simulations
 ({result['lanes']} lanes) in {result['timing_s']['total']:.0f} s.
 {html.escape(document['determined_rule'])}</p>
-<table><tr><th class="l">key</th><th>start</th><th>value</th><th>99 % CI</th><th>unit</th>
+<table><tr><th class="l">key</th><th>start</th><th>value</th><th>CI (3 std)</th><th>unit</th>
 <th>determined</th></tr>{''.join(rows)}</table>
 <h2>Fit error per test</h2><table><tr><th class="l">log</th><th class="l">test</th>
 <th>rms, start (MW)</th><th>rms, fitted (MW)</th><th>noise (MW)</th><th>offset (MW)</th>
