@@ -142,7 +142,7 @@ def _from_bag(path, unit, options):
                                ('load_gv', 'fcr_n_droop', 'fcr_d_droop', 'lfsm', 'mode_shift')
                                if k in recorded})
     common = min(len(t), len(tp))
-    return test, op, (t[:common], f[:common]), tp[:common] - t[0], np.asarray(
+    return test, op, (t[:common], f[:common]), tp[:common], np.asarray(
         p[:common], dtype=float), str(meta.get('edition', '2025')), source
 
 

@@ -95,7 +95,8 @@ def _power_figure(log, start, fitted):
     ax.plot(log.t, ps, color='tab:orange', lw=0.9, ls='--', label='start unit')
     ax.plot(log.t, pf, color='tab:blue', lw=1.0, label='fitted unit')
     ax.set_ylabel('power (MW)')
-    ax.set_title(f'{log.name}: {log.test.name}')
+    test = 'replay (FCR-N)' if log.test.kind == 'replay' else log.test.name
+    ax.set_title(f'{log.name}: {test}', fontsize=9)
     ax.legend(loc='best', fontsize=8)
     r = pf - log.power_mw
     axr.plot(log.t, r - r.mean(), color='tab:blue', lw=0.6)
