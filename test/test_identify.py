@@ -110,6 +110,14 @@ def test_a_bag_gives_its_operating_point_but_never_its_unit(tmp_path):
     assert log.op_source == 'bag metadata'
     (p,) = parameters(BASE, ['waterway.water_time_constant_s'])
     assert p.start == 1.2  # the start unit's value, not the bag's 2.5
+    result, _paths = identify([bag], BASE, [p.key], tmp_path / 'out', global_samples=0,
+                              max_nfev=10)
+    (test,) = result['tests']
+    # simulated from the start unit, so it misses the bag's power before the fit ...
+    assert test['rms_start_mw'] > 0.01
+    # ... and the noise-free 100 Hz bag gives the recorded T_W back
+    assert result['parameters'][p.key]['value'] == pytest.approx(2.5, rel=0.01)
+    assert result['parameters'][p.key]['determined']
 
 
 def test_identify_recovers_the_parameters_the_logs_determine(tmp_path, field_logs):
