@@ -5,12 +5,12 @@ the measured power at the log's own sample times, the test and the operating poi
 Where the operating point comes from (recorded in ``FitLog.op_source``):
 
 * a bag: its ``run/metadata`` test and operating point (never its unit: the fit starts from
-  the unit it is given);
+  the unit it is given); options only for a bag that records no operating point;
 * a TSO CSV: the test from the file name (or ``test``), the droop(s) from the caller, and the
   load setpoint ``Y0`` from the first ``ContSetP`` (else ``GuideVane``) sample, less the
   governor's steady-state output at the first frequency sample (the log is taken to start in
   steady state, as every simulated run does); ``load`` overrides it;
-* explicit options (``load``, ``droop``, ``fcr_n_droop``, ``test``) for either.
+* ``test`` names the test of a CSV whose name does not say it.
 
 Frequency reconstruction: linear interpolation between samples, except that a jump (a change
 over one sample interval of more than 0.02 Hz and three times the neighbouring changes: a step
@@ -125,22 +125,20 @@ def _from_bag(path, unit, options):
                          'import field data with `kaplan-fcr import-csv` or give a CSV')
     t, f = bag.series(FREQUENCY.name)
     tp, p = bag.series(POWER.name)
-    test = parse_test(options.get('test') or meta['test'])
+    test = parse_test(meta['test'])
     recorded = dict(meta.get('operating_point') or {})
     source = 'bag metadata'
-    if options.get('load') is not None or options.get('droop') is not None:
-        load = options.get('load') or recorded.get('load_gv')
-        droop = options.get('droop') or (recorded.get('fcr_n_droop') if test.product == 'fcr-n'
-                                          else recorded.get('fcr_d_droop'))
-        op = _operating_point(test, load, droop, options.get('fcr_n_droop'), unit)
-        source = 'options (--load/--droop) over bag metadata'
-    else:
-        if 'load_gv' not in recorded:
-            raise InputError(f'bag {path}: run/metadata has no operating_point.load_gv; give '
-                             '--load and --droop')
+    if 'load_gv' in recorded:
         op = OperatingPoint(**{k: recorded[k] for k in
                                ('load_gv', 'fcr_n_droop', 'fcr_d_droop', 'lfsm', 'mode_shift')
                                if k in recorded})
+    else:  # e.g. a bag made by import-csv: no operating point recorded
+        if options.get('load') is None or options.get('droop') is None:
+            raise InputError(f'bag {path}: run/metadata has no operating_point.load_gv; give '
+                             '--load and --droop')
+        op = _operating_point(test, options['load'], options['droop'],
+                              options.get('fcr_n_droop'), unit)
+        source = 'options (--load, --droop): the bag records no operating point'
     common = min(len(t), len(tp))
     return test, op, (t[:common], f[:common]), tp[:common], np.asarray(
         p[:common], dtype=float), str(meta.get('edition', '2025')), source
