@@ -10,7 +10,8 @@ value, the interval and whether it was recovered; per log the fit error against 
     .venv/bin/python tools/identify_demo.py --out /tmp/identify_demo          # full set
     .venv/bin/python tools/identify_demo.py --out /tmp/identify_demo --quick  # short logs
 
-Takes about 20 minutes (full) on one core, most of it simulating.
+The full set simulates about 40 CPU-minutes; --quick (a 200 s FCR-N step log, six periods of
+the 25 s FCR-N sine, a 90 s FCR-D up ramp log) a few.
 """
 
 import argparse
@@ -46,6 +47,14 @@ def logs(out, truth, quick):
         s = sine('fcr-n', 25.0, periods=6)
         made.append((write_log(out / 'n_sine', 'fcr-n-sine:25', 0.6, 0.04, truth, signal=s,
                                seed=2), 0.04))
+        # FCR-D up: 49.9 Hz, ramp at 0.24 Hz/s to 49.5 Hz, hold, back to 49.9 Hz (LFSM and
+        # mode shifting on, as in the TSOs' ramp test)
+        t = np.arange(int(90 / DT)) * DT
+        f = np.interp(t, [0, 10, 10 + 0.4 / 0.24, 50, 50 + 0.4 / 0.24, 90],
+                      [49.9, 49.9, 49.5, 49.5, 49.9, 49.9])
+        made.append((write_log(out / 'd_up_ramp', 'fcr-d-up-ramp', 0.45, 0.04, truth,
+                               signal=Signal(t, f, {'kind': 'ramp'}), test_type='Ramp',
+                               seed=3), 0.04))
         return made
     made.append((write_log(out / 'n_step', 'fcr-n-step', 0.6, 0.0133, truth, seed=1), 0.0133))
     made.append((write_log(out / 'd_up_ramp', 'fcr-d-up-ramp', 0.45, 0.04, truth, seed=2),
