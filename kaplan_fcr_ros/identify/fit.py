@@ -386,8 +386,7 @@ def fit(problem, max_nfev=30, global_samples=16):
         rounds.append(record2)
         if inside:
             current.update({p.key: float(v) for p, v in zip(free, x2)})
-    final = problem.run([current])[0]
-    r_start = problem.run([start])[0]
+    final, r_start = problem.run([current, start])  # both as lanes of one call
     out = {}
     for p in params:
         j = judged[p.key]
