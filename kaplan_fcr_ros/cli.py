@@ -234,7 +234,7 @@ def cmd_identify(args):
     result, (unit_path, json_path, html_path) = identify(
         args.paths, unit, keys, out, droop=args.droop, fcr_n_droop=args.fcr_n_droop,
         load=args.load, test=args.test, edition=args.edition, offset=not args.no_offset,
-        max_nfev=args.max_nfev, global_samples=args.global_samples)
+        max_nfev=args.max_nfev, global_samples=args.global_samples, manifest=args.manifest)
     for key, p in result['parameters'].items():
         state = 'determined' if p['determined'] else 'NOT determined (start value kept)'
         print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} CI '
@@ -418,8 +418,11 @@ def build_parser():
     p.set_defaults(func=cmd_prequal)
 
     p = sub.add_parser('identify', help='fit unit parameters to recorded tests (bags, CSVs)')
-    p.add_argument('paths', nargs='+', metavar='PATH',
+    p.add_argument('paths', nargs='*', metavar='PATH',
                    help='bags, TSO CSV files, or folders of them (steps, ramps, sines)')
+    p.add_argument('--manifest', default=None, metavar='FILE',
+                   help='a campaign manifest (as for score): file, test, initial_gv, droop '
+                        'per log')
     p.add_argument('--unit', default=None, metavar='BASE',
                    help='the unit the fit starts from (default: study unit)')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',

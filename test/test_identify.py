@@ -246,3 +246,22 @@ def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_
     assert c['compared'] > 0 and c['agree'] == c['compared'] and c['differ'] == []
     assert 'Fitted model against the measured results' in (out / 'report.html').read_text()
     assert f'agree on {c["agree"]} of {c["compared"]}' in capsys.readouterr().out
+
+
+def test_a_campaign_manifest_gives_each_log_its_droop_and_load(tmp_path, field_logs):
+    from kaplan_fcr_ros.identify import collect_logs
+    folder, step, sine = field_logs
+    manifest = folder / 'campaign.yaml'
+    manifest.write_text(f'name: G1\ntests:\n'
+                        f'  - {{file: {step.relative_to(folder)}, droop: 0.0133}}\n'
+                        f'  - {{file: {sine.relative_to(folder)}, droop: 0.04, '
+                        f'initial_gv: 0.6}}\n')
+    files, logs = collect_logs([], BASE, manifest=manifest)
+    assert [log.op.fcr_n_droop for log in logs] == [0.0133, 0.04]
+    assert logs[0].op.load_gv == pytest.approx(0.6, abs=2e-5)  # from ContSetP
+    assert logs[1].op.load_gv == 0.6 and 'initial_gv' in logs[1].op_source
+    assert [log.test.kind for log in logs] == ['replay', 'sine']
+    bad = folder / 'bad.yaml'
+    bad.write_text(f'tests:\n  - {{file: {step.relative_to(folder)}}}\n')
+    with pytest.raises(ValueError, match=r'bad.yaml, line 2: .*--droop'):
+        collect_logs([], BASE, manifest=bad)

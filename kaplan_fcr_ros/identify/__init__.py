@@ -13,23 +13,18 @@ from .fit import DEFAULT_KEYS, Problem, fit, parameters
 from .logs import expand_logs, load_log
 from .report import write_outputs
 
-__all__ = ['DEFAULT_KEYS', 'identify', 'load_log']
+__all__ = ['DEFAULT_KEYS', 'collect_logs', 'identify', 'load_log']
 
 
-def identify(paths, unit=None, keys=None, out='identify', droop=None, fcr_n_droop=None,
-             load=None, test=None, edition=None, offset=True, max_nfev=30,
-             global_samples=16):
+def collect_logs(paths, unit, droop=None, fcr_n_droop=None, load=None, test=None,
+                 edition=None, manifest=None):
     """
-    Fit ``keys`` (dotted unit keys, default ``DEFAULT_KEYS``) of ``unit`` (a UnitConfig; the
-    study unit by default) to the logs named by ``paths`` and write the results in ``out``.
-    ``droop`` (for CSVs) is one value for all paths or a list with one per path.
-
-    Returns ``(result, (unit_path, json_path, html_path))``; ``result`` holds
-    ``parameters`` (per key ``value``, ``ci``, ``determined``...), ``tests`` (fit error per
-    log) and the optimiser's record.
+    ``(files, logs)``: the :class:`~.logs.FitLog` of every path (folders expanded; ``droop``
+    one value for all paths or one per path) and of every entry of a campaign ``manifest``
+    (its ``file``, ``test``, ``period``, ``initial_gv`` as the load setpoint, ``droop`` and
+    ``fcr_n_droop``; a key it leaves out falls back to the options).
     """
-    unit = unit or UnitConfig.load()
-    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    paths = [paths] if isinstance(paths, (str, Path)) else list(paths or [])
     droops = list(droop) if isinstance(droop, (list, tuple)) else [droop] * len(paths)
     if len(droops) == 1:
         droops = droops * len(paths)
@@ -42,15 +37,53 @@ def identify(paths, unit=None, keys=None, out='identify', droop=None, fcr_n_droo
         for file in expand_logs([path]):
             files.append(file)
             logs.append(load_log(file, unit, droop=ep, **options))
+    if manifest:
+        from ..prequal.campaign import load_manifest
+        _name, entries = load_manifest(manifest)
+        for e in entries:
+            name = e.test or test
+            if name and e.period and name.endswith('-sine'):
+                name = f'{name}:{e.period:g}'
+            try:
+                log = load_log(e.file, unit, droop=e.droop if e.droop is not None else (
+                    droops[0] if len(set(droops)) == 1 and droops else None),
+                    fcr_n_droop=e.fcr_n_droop if e.fcr_n_droop is not None else fcr_n_droop,
+                    load=e.initial_gv if e.initial_gv is not None else load, test=name,
+                    edition=edition)
+            except InputError as exc:
+                raise InputError(f'{e.where}: {exc}') from None
+            if e.initial_gv is not None:
+                log.op_source = f'{e.where}, initial_gv'
+            files.append(Path(e.file))
+            logs.append(log)
     if not logs:
-        raise InputError('identify: expected at least one bag or TSO CSV')
-    models = {str(Path(log.path)) for log in logs}
-    if len(models) != len(logs):
+        raise InputError('identify: expected at least one bag or TSO CSV (PATH or --manifest)')
+    if len({str(Path(f).resolve()) for f in files}) != len(files):
         raise InputError('identify: a log is named twice')
+    return files, logs
+
+
+def identify(paths, unit=None, keys=None, out='identify', droop=None, fcr_n_droop=None,
+             load=None, test=None, edition=None, offset=True, max_nfev=30,
+             global_samples=16, manifest=None):
+    """
+    Fit ``keys`` (dotted unit keys, default ``DEFAULT_KEYS``) of ``unit`` (a UnitConfig; the
+    study unit by default) to the logs named by ``paths`` (and a campaign ``manifest``) and
+    write the results in ``out``. ``droop`` (for CSVs) is one value for all paths or a list
+    with one per path. See :func:`collect_logs`.
+
+    Returns ``(result, (unit_path, json_path, html_path))``; ``result`` holds
+    ``parameters`` (per key ``value``, ``ci``, ``determined``...), ``tests`` (fit error per
+    log) and the optimiser's record.
+    """
+    unit = unit or UnitConfig.load()
+    files, logs = collect_logs(paths, unit, droop, fcr_n_droop, load, test, edition, manifest)
     problem = Problem(logs, unit, parameters(unit, keys), offset=offset)
     result = fit(problem, max_nfev=max_nfev, global_samples=global_samples)
-    record = dict(options, droop=droops, keys=[p.key for p in problem.params], offset=offset,
-                  max_nfev=max_nfev, global_samples=global_samples,
-                  logs=[str(p) for p in files])
+    record = {'droop': droop, 'fcr_n_droop': fcr_n_droop, 'load': load, 'test': test,
+              'edition': edition, 'manifest': str(manifest) if manifest else None,
+              'keys': [p.key for p in problem.params], 'offset': offset,
+              'max_nfev': max_nfev, 'global_samples': global_samples,
+              'logs': [str(p) for p in files]}
     paths_out = write_outputs(out, unit, logs, result, record)
     return result, paths_out
