@@ -62,6 +62,13 @@ def load_bag(path):
     An optional signal (``OPTIONAL_SIGNALS``) whose topic holds no message, or not one
     message per frequency tick, is left out of ``signals`` with a note: the rest is scored
     (Requirement 13 is then marked not evaluable by the scorer).
+
+    Tick-stamped bags (every mode but real time and field data: sample stamps on the
+    ``dt_s`` grid) are aligned by stamp, never by index: the common ticks of the topics are
+    scored (a crash ends topics at different ticks: noted), and a tick missing from the
+    frequency or the power inside that range is NaN, with a note naming the topic, the count
+    and the time range, so the requirements that need it are not evaluable. Real-time bags
+    pair samples by index (stamps are arrival times); a count mismatch is noted.
     """
     bag = read_bag(path)
     meta = bag.metadata
@@ -69,29 +76,15 @@ def load_bag(path):
         raise ValueError(f'bag {path}: holds no run/metadata; import field data with '
                          '`kaplan-fcr import-csv`')
     t_ns, _f = bag.topics[bag.find_topic(FREQUENCY.name)]
-    signals, notes = {}, []
-    for key, topic in SCORED_TOPICS.items():
-        try:
-            stamps, values = bag.topics[bag.find_topic(topic)]
-        except ValueError:
-            continue  # an optional topic the bag does not have
-        if key in OPTIONAL_SIGNALS and len(t_ns) and len(stamps) != len(t_ns):
-            n = min(len(stamps), len(t_ns))
-            same_ticks = n > 0 and np.array_equal(stamps[:n], t_ns[:n])
-            if not same_ticks or (t_ns[-1] - stamps[n - 1]) * 1e-9 > OPTIONAL_CUT_S:
-                if len(stamps):
-                    notes.append(f'{topic}: {len(stamps)} messages for {len(t_ns)} frequency '
-                                 'ticks (expected one per tick): not scored')
-                continue
-        if len(stamps) != len(t_ns) or not np.array_equal(stamps, t_ns):
-            common = min(len(stamps), len(t_ns))
-            if key in ('frequency', 'power_mw'):
-                notes.append(f'{topic}: {len(stamps)} samples, frequency has {len(t_ns)}; '
-                             f'scoring the first {common}')
-            t_ns, values = t_ns[:common], values[:common]
-            for k in signals:
-                signals[k] = signals[k][:common]
-        signals[key] = values
+    dt_ns = int(round((meta.get('dt_s') or 0.01) * 1e9))
+    if meta.get('mode') not in ('realtime', 'field data') and len(t_ns) and \
+            not np.any((t_ns - t_ns[0]) % dt_ns):
+        t_ns, signals, notes = _align_by_stamp(bag, dt_ns)
+    else:
+        t_ns, signals, notes = _pair_by_index(bag, t_ns, meta.get('mode') == 'realtime')
+    report = bag._json(RECORDER_REPORT)
+    if isinstance(report, dict) and report.get('complete') is False:
+        notes.append(f'recorder: {report.get("error") or "samples lost"}')
     if bag.truncated:
         notes.append('bag ends early (cut short by a crash?): scored what it holds')
     meta = dict(meta, source=str(path))
@@ -104,6 +97,108 @@ def load_bag(path):
             meta['timing'] = timing_from_stamps(t_ns, meta.get('dt_s') or 0.01)
         return np.arange(len(t_ns)) * (meta.get('dt_s') or 0.01), signals, meta, notes
     return t_ns * 1e-9, signals, meta, notes
+
+
+#: Topic of the recorder's end-of-run report in a bag (JSON; see ``ros/recorder.py``).
+RECORDER_REPORT = 'recorder/report'
+
+
+def _ranges(ticks_missing, dt_ns):
+    """``'n ticks (t = a-b s, ...)'`` for sorted missing tick stamps (ns)."""
+    runs, start = [], 0
+    for i in range(1, len(ticks_missing) + 1):
+        if i == len(ticks_missing) or ticks_missing[i] - ticks_missing[i - 1] != dt_ns:
+            runs.append((ticks_missing[start], ticks_missing[i - 1]))
+            start = i
+    shown = ', '.join(f'{a * 1e-9:.2f}-{b * 1e-9:.2f} s' for a, b in runs[:5])
+    more = f' and {len(runs) - 5} more gaps' if len(runs) > 5 else ''
+    n = len(ticks_missing)
+    return f'{n} tick{"s" if n != 1 else ""} missing (t = {shown}{more})'
+
+
+def _align_by_stamp(bag, dt_ns):
+    """Signals of a tick-stamped bag on the common tick grid of its topics (see load_bag)."""
+    present = {}
+    for key, topic in SCORED_TOPICS.items():
+        try:
+            present[key] = (topic, *bag.topics[bag.find_topic(topic)])
+        except ValueError:
+            continue  # an optional topic the bag does not have
+    notes = []
+    required = [k for k in present if k not in OPTIONAL_SIGNALS]
+    start = max(present[k][1][0] for k in required if len(present[k][1]))
+    ends = {k: int(present[k][1][-1]) for k in required if len(present[k][1])}
+    end = min(ends.values())
+    if len(ends) < len(required):
+        end = start - dt_ns  # a required topic without any message: nothing to score
+    grid = np.arange(start, end + 1, dt_ns, dtype=np.int64)
+    for k, last in ends.items():
+        if last > end:
+            topic, stamps = present[k][0], present[k][1]
+            notes.append(f'{topic}: ends at t = {last * 1e-9:.2f} s, another scored topic at '
+                         f'{end * 1e-9:.2f} s ({int(np.count_nonzero(stamps > end))} samples '
+                         f'after it); scoring the common {len(grid)} ticks')
+    signals = {}
+    for key, (topic, stamps, values) in present.items():
+        on_grid = (stamps >= start) & (stamps <= end)
+        idx = (stamps[on_grid] - start) // dt_ns
+        have = np.zeros(len(grid), dtype=bool)
+        have[idx] = True
+        missing = grid[~have]
+        if key in OPTIONAL_SIGNALS:
+            cut = len(stamps) and (end - stamps[-1]) * 1e-9 <= OPTIONAL_CUT_S
+            inner = missing[missing <= stamps[-1]] if len(stamps) else missing
+            if not len(stamps) or len(inner) or not cut:
+                if len(stamps):
+                    notes.append(f'{topic}: {len(stamps)} messages for {len(grid)} frequency '
+                                 'ticks (expected one per tick): not scored')
+                continue
+            if len(missing):
+                grid_end = int(stamps[-1])
+                # shorter than the common part by a crash (at most OPTIONAL_CUT_S): cut there
+                keep = grid <= grid_end
+                grid = grid[keep]
+                for k in signals:
+                    signals[k] = signals[k][keep]
+                have = have[keep]
+        out = np.full(len(grid), np.nan) if values.dtype != bool else \
+            np.zeros(len(grid), dtype=bool)
+        out[idx[idx < len(grid)]] = values[on_grid][idx < len(grid)]
+        if not have.all():
+            notes.append(f'{topic}: {_ranges(grid[~have], dt_ns)} inside the run (samples '
+                         'lost): the requirements that need them are not evaluable')
+        signals[key] = out
+    return grid, signals, notes
+
+
+def _pair_by_index(bag, t_ns, realtime):
+    """Signals paired by sample index (real-time and field-data bags): counts are checked."""
+    signals, notes = {}, []
+    for key, topic in SCORED_TOPICS.items():
+        try:
+            stamps, values = bag.topics[bag.find_topic(topic)]
+        except ValueError:
+            continue  # an optional topic the bag does not have
+        if key in OPTIONAL_SIGNALS and len(t_ns) and len(stamps) != len(t_ns):
+            n = min(len(stamps), len(t_ns))
+            same_ticks = realtime or (n > 0 and np.array_equal(stamps[:n], t_ns[:n]))
+            if not same_ticks or (t_ns[-1] - stamps[n - 1]) * 1e-9 > OPTIONAL_CUT_S:
+                if len(stamps):
+                    notes.append(f'{topic}: {len(stamps)} messages for {len(t_ns)} frequency '
+                                 'ticks (expected one per tick): not scored')
+                continue
+        if len(stamps) != len(t_ns) or (not realtime and not np.array_equal(stamps, t_ns)):
+            common = min(len(stamps), len(t_ns))
+            if key in ('frequency', 'power_mw') or realtime:
+                why = (' (real time: paired by index; samples lost or the run cut short)'
+                       if realtime else '')
+                notes.append(f'{topic}: {len(stamps)} samples, frequency has {len(t_ns)}; '
+                             f'scoring the first {common}{why}')
+            t_ns, values = t_ns[:common], values[:common]
+            for k in signals:
+                signals[k] = signals[k][:common]
+        signals[key] = values
+    return t_ns, signals, notes
 
 
 def _test_from_name(log):
