@@ -102,6 +102,15 @@ def _finish(bag, code, message, wall, run_id=''):
         code == 0 and isinstance(result.results, dict)
         and result.results.get('partial') is False
         and isinstance(result.status, dict) and result.status.get('state') == 'done')
+    # The recorder's end-of-run check (ros/recorder.py): a per-tick topic short of ticks
+    # makes the run incomplete, whatever the evaluator said about what it received.
+    report = data._json('recorder/report')
+    if isinstance(report, dict):
+        result.metadata = dict(result.metadata, recorder=report)
+        if report.get('complete') is False:
+            result.complete = False
+            error = f'mcap_recorder lost samples: {report.get("error")}'
+            result.message = (result.message + '; ' if result.message else '') + error
     return result
 
 

@@ -9,6 +9,15 @@ writing on a background thread, off the executor) so a crash loses at most the l
 and leaves a bag every MCAP tool opens; it is closed when
 the injector reports the run over and the evaluator's final result has arrived (or after
 ``results_timeout_s``).
+
+No silent loss: a per-tick sample is stamped with the tick its publisher sent it for, from
+the DDS publication sequence number (the k-th sample a publisher sends is tick k from its
+first one), so a sample lost in transport leaves a gap at its own tick instead of shifting
+every later one (``load_bag`` then finds the gap). At the end of a stepped run the recorder
+compares each per-tick topic with the injector's tick count (``run/status`` ``ticks``): a
+topic short of ticks is logged as an error and written, with every gap, to the bag on
+``recorder/report`` (JSON, ``complete`` false); the launcher then reports the run incomplete.
+``drop_samples`` (test only) discards samples on arrival to exercise that path.
 """
 
 import json
@@ -21,11 +30,33 @@ from std_msgs.msg import Bool, Float64, String
 
 from ..bag import cdr
 from ..bag.writer import BagWriter
-from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, RESULTS, RUN_STATUS, STRING, absolute,
-                      qos_profile)
+from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, FREQUENCY, GV_SETPOINT, POWER, RESULTS,
+                      RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING, absolute, qos_profile)
 from .common import declare, finished_future, mark_done, qos, spin_node
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
+NS_PER_TICK = 10_000_000
+#: The recorder takes the waiting samples this often (s); the queues hold SIGNAL_QOS_DEPTH.
+POLL_S = 0.005
+#: The recorder's end-of-run report in the bag (not a graph topic: nothing publishes it).
+REPORT_TOPIC = 'recorder/report'
+#: Per-tick topics every stepped run has (the performance modes are optional for a governor).
+REQUIRED = (FREQUENCY, GV_SETPOINT, POWER)
+
+
+def parse_drops(items, where='drop_samples'):
+    """``['fcr/frequency:1000:3']`` -> ``{'fcr/frequency': (1000, 3)}`` (test only)."""
+    drops = {}
+    for item in items:
+        if not item or item == 'none':
+            continue
+        try:
+            topic, first, count = item.rsplit(':', 2)
+            drops[topic.strip('/')] = (int(first), int(count))
+        except ValueError:
+            raise ValueError(f'{where}: {item!r}: expected TOPIC:FIRST:COUNT, e.g. '
+                             'fcr/frequency:1000:3') from None
+    return drops
 
 
 class McapRecorderNode(Node):
@@ -38,8 +69,18 @@ class McapRecorderNode(Node):
                                       'wait for the evaluator final result before closing')
         self.results_timeout_s = declare(self, 'results_timeout_s', 10.0, 's',
                                          'close this long after the run ends at the latest')
+        self.drops = parse_drops(declare(self, 'drop_samples', ['none'], '',
+                                         'test only: TOPIC:FIRST:COUNT samples to discard'))
         self.bag = BagWriter(self.bag_path, background=True)
         self.counts = {}
+        self.arrived = {}  # samples that arrived, per topic (counts: the ones recorded)
+        self.first_seq = {}  # per topic: publication sequence number of its first sample
+        self.next_tick = {}  # per topic: the tick after the last one recorded
+        self.gaps = {}  # per topic: [(first tick, count)] of the ticks never received
+        self.expected_ticks = None
+        self.report = None
+        self.relative = {}
+        self.per_tick = {absolute(t.name, self.get_namespace()) for t in SIGNAL_TOPICS}
         self.last_stamp = 0
         self.t0 = None
         self.ended_at = None
@@ -48,19 +89,64 @@ class McapRecorderNode(Node):
         self.failed = False
         self.closed = False
         ns = self.get_namespace()
+        # The subscriptions live on a tap node the executor does not spin: the recorder takes
+        # their samples itself (``_drain``), with the DDS message info (the EventsExecutor
+        # cannot hand it to a callback), which carries the publication sequence number.
+        self.tap = Node('mcap_recorder_tap', namespace=self.get_namespace(), context=context,
+                        enable_rosout=False, start_parameter_services=False)
+        self.subs = []
         for topic in ALL_TOPICS:
             full = absolute(topic.name, ns)
             self.bag.add_topic(full, topic.msgtype, qos_profile(topic))
             self.counts[full] = 0
-            self.create_subscription(MSG_CLASSES[topic.msgtype], topic.name,
-                                     self._writer(full, topic.msgtype, topic.latched),
-                                     qos(topic), raw=True)
+            self.arrived[full] = 0
+            self.relative[full] = topic.name
+            self.next_tick[full] = 0
+            sub = self.tap.create_subscription(MSG_CLASSES[topic.msgtype], topic.name,
+                                               self._writer(full, topic.msgtype,
+                                                            topic.latched),
+                                               qos(topic), raw=True)
+            self.subs.append(sub)
+        self.create_timer(POLL_S, self._drain)
         self.create_timer(1.0, self._flush)
 
+    def _drain(self):
+        """Take every sample waiting on the tap's subscriptions, with its message info."""
+        for sub in self.subs:
+            while not self.closed:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                sub.callback(*taken)
+
+    def _tick_of(self, full, info):
+        """The tick of a per-tick sample: from its sequence number (the count as fallback)."""
+        expected = self.next_tick[full]
+        seq = info.get('publication_sequence_number') if isinstance(info, dict) else None
+        tick = expected
+        if isinstance(seq, int) and 0 < seq < 2 ** 62:
+            first = self.first_seq.setdefault(full, seq)
+            if seq - first >= expected:  # a restarted publisher counts from 1 again
+                tick = seq - first
+        if tick > expected:
+            self.gaps.setdefault(full, []).append((expected, tick - expected))
+        self.next_tick[full] = tick + 1
+        return tick
+
+    def _dropped(self, full):
+        rule = self.drops.get(self.relative[full])
+        n = self.arrived[full]
+        self.arrived[full] += 1
+        return rule is not None and rule[0] <= n < rule[0] + rule[1]
+
     def _writer(self, full, msgtype, latched):
-        def write(raw):
+        def write(raw, info):
             if self.closed:
                 return
+            per_tick = msgtype != CLOCK and not latched
+            if per_tick and self.drops and self._dropped(full):
+                return  # test only: as if the transport had lost it
             if self.realtime:
                 now = time.monotonic_ns()
                 self.t0 = self.t0 if self.t0 is not None else now
@@ -71,7 +157,9 @@ class McapRecorderNode(Node):
             elif latched:
                 stamp = self.last_stamp
             else:
-                stamp = self.counts[full] * 10_000_000
+                stamp = self._tick_of(full, info) * NS_PER_TICK
+            if self.realtime and per_tick:
+                self._tick_of(full, info)  # gaps are found in real time too
             self.last_stamp = max(self.last_stamp, stamp)
             self.bag.write(full, stamp, raw)
             self.counts[full] += 1
@@ -90,12 +178,42 @@ class McapRecorderNode(Node):
         return write
 
     def _caught_up(self):
-        """Stepped: every signal topic heard from has all ticks (a peer's queue may lag)."""
-        ticks = getattr(self, 'expected_ticks', None)
+        """Stepped: every signal topic heard from has its last tick (a peer's queue may lag)."""
+        ticks = self.expected_ticks
         if self.realtime or self.failed or not isinstance(ticks, int):
             return True
-        return all(n >= ticks for full, n in self.counts.items()
-                   if n and full.rsplit('/', 1)[-1] not in ('metadata', 'results', 'status'))
+        return all(self.next_tick[full] >= ticks for full, n in self.counts.items()
+                   if n and full in self.next_tick and full in self.per_tick)
+
+    def check_counts(self):
+        """
+        At the end of a run: the per-tick topics short of the injector's tick count, as the
+        report written to the bag (``None`` when the tick count is unknown).
+        """
+        ticks = self.expected_ticks
+        if self.realtime or not isinstance(ticks, int) or self.failed:
+            return None  # real time: the plant ticks on its own clock, not the injector's
+        ns = self.get_namespace()
+        required = {absolute(t.name, ns) for t in REQUIRED}
+        topics, short = {}, []
+        for full in sorted(self.per_tick):
+            n = self.counts[full]
+            if n == 0 and full not in required:
+                continue  # an optional topic this governor does not publish
+            gaps = [[first, count] for first, count in self.gaps.get(full, [])]
+            topics[full] = {'recorded': n, 'expected': ticks, 'missing': max(0, ticks - n),
+                            'gaps': gaps}
+            if n < ticks:
+                where = ', '.join(f'ticks {a}-{a + c - 1} (t = {a * 0.01:.2f}-'
+                                  f'{(a + c - 1) * 0.01:.2f} s)' for a, c in gaps[:5])
+                short.append(f'{full}: {n} of {ticks} ticks recorded, {ticks - n} lost'
+                             + (f' at {where}' if where else ''))
+        report = {'schema': 1, 'complete': not short, 'ticks': ticks, 'topics': topics,
+                  'error': '; '.join(short) or None}
+        if short:
+            self.get_logger().error('samples lost, the run is not evaluable as recorded: '
+                                    + '; '.join(short))
+        return report
 
     def _flush(self):
         if self.closed:
@@ -110,11 +228,21 @@ class McapRecorderNode(Node):
     def close(self):
         if not self.closed:
             self.closed = True
+            self.report = self.check_counts()
+            if self.report is not None:
+                name = absolute(REPORT_TOPIC, self.get_namespace())
+                self.bag.add_topic(name, STRING, qos_profile(RUN_METADATA))
+                self.bag.write(name, self.last_stamp, cdr.encode_string(json.dumps(
+                    self.report)))
             self.bag.close()
         mark_done(self)
 
     def on_stop(self):
         self.close()
+
+    def destroy_node(self):
+        self.tap.destroy_node()
+        return super().destroy_node()
 
 
 def main(args=None):
