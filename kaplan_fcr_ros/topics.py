@@ -67,8 +67,14 @@ PUBLISHER_OF = {CLOCK_TOPIC: INJECTOR, FREQUENCY: INJECTOR, RUN_METADATA: INJECT
                 RUNNER_ANGLE: PLANT, POWER: PLANT, FLOW: PLANT, HEAD: PLANT,
                 RESULTS: EVALUATOR, RUN_CLAIM: LAUNCHER_PREFIX}
 
-#: Reliable, keep-last depth for the 100 Hz signals: deep enough that lockstep drops nothing.
-SIGNAL_QOS_DEPTH = 1000
+#: Reliable, keep-last depth for the 100 Hz signals on every node of the graph (publishers and
+#: subscriptions): 100 s of samples, so a recorder or evaluator starved of CPU can fall that far
+#: behind a publisher without a loss (1000 was seen to lose 9 of 20 000 under load). The
+#: history costs memory only while a reader lags (measured: 1.9 MiB for 9 idle topics at either
+#: depth; 131 MiB with 10 000 samples queued on each of 9 topics, writer and reader in one
+#: process, against 5 MiB at depth 1000). Depth is not part of DDS QoS matching: an external
+#: governor with the documented depth 1000 still matches.
+SIGNAL_QOS_DEPTH = 10000
 
 
 def absolute(topic_name, namespace=''):
