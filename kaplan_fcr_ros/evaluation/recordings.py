@@ -157,7 +157,7 @@ def _align_by_stamp(bag, dt_ns):
                 grid_end = int(stamps[-1])
                 # shorter than the common part by a crash (at most OPTIONAL_CUT_S): cut there
                 keep = grid <= grid_end
-                grid = grid[keep]
+                grid, end = grid[keep], grid_end
                 for k in signals:
                     signals[k] = signals[k][keep]
                 have = have[keep]
