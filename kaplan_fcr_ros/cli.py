@@ -94,6 +94,22 @@ def _add_csv_options(p):
                    help='sine period of a CSV when its name and headers do not say')
     p.add_argument('--fcr-n-capacity', type=float, default=None, metavar='MW',
                    help='FCR-N dP_theo for Requirement 1b of a combination ramp CSV')
+    p.add_argument('--power-unit', default=None, choices=('MW', 'kW'),
+                   help='unit of a CSV\'s power columns without a units row (default MW)')
+    p.add_argument('--timezone', default=None, metavar='TZ',
+                   help='time zone of DateTime when the file name has none (UTC, CET...)')
+    p.add_argument('--implausible', default='reject', choices=('reject', 'exclude'),
+                   help='implausible samples make the test not evaluable (reject, default) '
+                        'or are left out of scoring (exclude); either way they are listed')
+    p.add_argument('--rated-power', type=float, default=None, metavar='MW',
+                   help="the unit's rated power, for the plausible power range of CSVs")
+
+
+def _csv_read_options(args):
+    from .evaluation.plausibility import PlausibilitySettings
+    return {'power_unit': args.power_unit, 'timezone': args.timezone,
+            'plausibility': PlausibilitySettings(action=args.implausible,
+                                                 rated_power_mw=args.rated_power)}
 
 
 def cmd_run(args):
@@ -125,7 +141,8 @@ def cmd_score(args):
     from .evaluation.score import score_run, score_sine_group
     settings = _settings(args)
     options = {'test': args.test, 'capacity_mw': args.capacity, 'period_s': args.period,
-               'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025'}
+               'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025',
+               **_csv_read_options(args)}
     singles, sines = [], {}
     for path in expand(args.paths):
         t, signals, meta, notes = load_recording(path, **options)
@@ -178,7 +195,7 @@ def cmd_import_csv(args):
     path = unique_dir(args.out, _slug(Path(args.csv).stem))
     import_csv(args.csv, path, test=args.test, capacity_mw=args.capacity,
                period_s=args.period, fcr_n_capacity_mw=args.fcr_n_capacity,
-               edition=args.edition or '2025')
+               edition=args.edition or '2025', **_csv_read_options(args))
     print(f'bag: {path}')
     return 0
 

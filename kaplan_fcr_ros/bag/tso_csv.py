@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
+
 SERVICES = {'fcr-n': 'Fcrn', 'fcr-d-up': 'FcrdUp', 'fcr-d-down': 'FcrdDo'}
 PRODUCTS = {v.lower(): k for k, v in SERVICES.items()}
 TIME_FORMAT = '%Y%m%dT%H%M%S.%f'
@@ -23,9 +25,35 @@ TIME_FORMAT = '%Y%m%dT%H%M%S.%f'
 DEFAULT_START = datetime(2026, 1, 1, tzinfo=timezone.utc)
 
 
+#: Longest field accepted (characters): a TSO record holds numbers and a time stamp.
+MAX_FIELD_CHARS = 256
+#: Power columns the format gives in MW (a units row or ``power_unit`` may say kW).
+POWER_COLUMNS = ('InsAcPow', 'CalcBaseline')
+FREQUENCY_COLUMNS = ('ApplFreqSig', 'GridFreq')
+#: Columns the scorer reads; a units row must give them a unit it understands.
+KNOWN_COLUMNS = POWER_COLUMNS + FREQUENCY_COLUMNS + (
+    'GuideVane', 'BladeAng', 'ContSetP', 'ContOutSig', 'PerfModeUp', 'PerfModeDown')
+POWER_UNITS = {'mw': 1.0, 'kw': 1e-3}
+#: No hydro unit is this large in MW: a larger median power is a file in kW (or W).
+MAX_PLAUSIBLE_MW = 2000.0
+#: Time-zone names a file name may carry: fixed offsets, and zones with EU summer time
+#: (``CET`` is central European civil time, CET in winter and CEST in summer).
+FIXED_ZONES = {'utc': 0, 'gmt': 0, 'z': 0}
+DST_ZONES = {'cet': 'CET', 'cest': 'CET', 'met': 'MET', 'eet': 'EET', 'eest': 'EET',
+             'wet': 'WET', 'west': 'WET'}
+_TIME = re.compile(r'(\d{4})(\d{2})(\d{2})T(\d{2})(\d{2})(\d{2})(?:[.,](\d{1,6}))?')
+_NUMBER = re.compile(r'[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?')
+_OFFSET = re.compile(r'(?:utc|gmt)([+-])(\d{1,2})(?::?(\d{2}))?')
+_EPOCH = datetime(1970, 1, 1)
+
+
 @dataclass
 class TsoLog:
-    """One TSO CSV file: time (s from the first record), columns, and what the name says."""
+    """
+    One TSO CSV file: time (s from the first record), columns (power in MW), and what the
+    name says. ``lines`` holds each record's line number in the file; ``notes`` what the
+    reader accepted beyond the plain format (BOM, time zone, units row, kW, gaps, drift).
+    """
 
     path: Path
     t: np.ndarray
@@ -35,6 +63,11 @@ class TsoLog:
     service: str = ''
     test_type: str = ''
     resource: str = ''
+    lines: np.ndarray = None
+    units: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    timezone: str = 'UTC'
+    rate_hz: float = 0.0
 
     @property
     def product(self):
@@ -42,17 +75,32 @@ class TsoLog:
 
     def column(self, name):
         if name not in self.columns:
-            raise ValueError(f'{self.path}: no column {name!r} (has '
+            raise InputError(f'{self.path}: no column {name!r} (has '
                              f'{", ".join(self.columns) or "none"})')
         return self.columns[name]
 
 
 def parse_datetime(text):
+    """A ``YYYYMMDDThhmmss.nnn`` time stamp as an aware UTC datetime."""
+    naive = _naive_time(text)
+    if naive is None:
+        raise InputError(f'DateTime {text!r}: expected YYYYMMDDThhmmss.nnn, e.g. '
+                         '20160330T093702.012')
+    return naive.replace(tzinfo=timezone.utc)
+
+
+def _naive_time(text, decimal_comma=False):
+    match = _TIME.fullmatch(text.strip())
+    if not match or (not decimal_comma and ',' in text):
+        return None
+    y, mo, d, h, mi, s, frac = match.groups()
     try:
-        return datetime.strptime(text.strip(), TIME_FORMAT).replace(tzinfo=timezone.utc)
+        stamp = datetime(int(y), int(mo), int(d), int(h), int(mi), int(s))
     except ValueError:
-        raise ValueError(f'DateTime {text!r}: expected YYYYMMDDThhmmss.nnn, e.g. '
-                         '20160330T093702.012') from None
+        return None
+    if frac:
+        stamp = stamp + timedelta(microseconds=int(frac.ljust(6, '0')))
+    return stamp
 
 
 def parse_name(path):
@@ -66,40 +114,360 @@ def parse_name(path):
     return resource, service, test_type, period
 
 
-def read_tso_csv(path):
-    """Read a TSO CSV file; raises ValueError naming the file, line and field when malformed."""
+def name_fields(path):
+    """``(timezone, rate_hz)`` a TSO file name gives (``''`` / 0 when it is not a TSO name)."""
+    parts = Path(path).stem.split('_')
+    if len(parts) < 5 or parts[1].lower() not in PRODUCTS:
+        return '', 0.0
+    rate = 0.0
+    if len(parts) >= 7:
+        match = re.fullmatch(r'(\d+(?:\.\d+)?)hz', parts[6].lower())
+        rate = float(match.group(1)) if match else 0.0
+    return parts[4], rate
+
+
+def resolve_zone(name, where):
+    """``(kind, value)``: ``('fixed', offset_s)`` or ``('zone', ZoneInfo)`` for a zone name."""
+    key = name.strip().lower()
+    if key in FIXED_ZONES:
+        return 'fixed', FIXED_ZONES[key]
+    match = _OFFSET.fullmatch(key)
+    if match:
+        sign, hours, minutes = match.groups()
+        offset = int(hours) * 3600 + int(minutes or 0) * 60
+        if offset <= 14 * 3600:
+            return 'fixed', offset if sign == '+' else -offset
+    if key in DST_ZONES:
+        from zoneinfo import ZoneInfo
+        try:
+            return 'zone', ZoneInfo(DST_ZONES[key])
+        except Exception:  # no tz database on this machine
+            raise InputError(f'{where}: time zone {name!r} needs the system time-zone '
+                             'database (tzdata)') from None
+    raise InputError(f'{where}: time zone {name!r}: expected UTC, UTC+hh:mm, CET, EET or WET '
+                     '(CET/EET/WET with summer time)')
+
+
+def _error(path, line, column, text):
+    where = f'{path}, line {line}' + (f', column {column}' if column else '')
+    return InputError(f'{where}: {text}')
+
+
+def _decode(path, data):
+    """Text lines of ``data`` (UTF-8, BOM accepted; cp1252 only in the two header lines)."""
+    notes = []
+    if data.startswith(b'\xef\xbb\xbf'):
+        data = data[3:]
+        notes.append('UTF-8 byte-order mark at the start of the file: ignored')
+    elif data[:2] in (b'\xff\xfe', b'\xfe\xff'):
+        raise _error(path, 1, None, 'UTF-16 text; expected ASCII or UTF-8 (save the log as '
+                     'UTF-8 CSV)')
+    sep = b'\n' if b'\n' in data else b'\r'
+    raw = data.split(sep)
+    if raw and raw[-1] == b'':
+        raw.pop()
+        complete_end = True
+    else:
+        complete_end = False
+    try:
+        text = data.decode('utf-8')
+        lines = text.split(sep.decode())
+        if complete_end:
+            lines.pop()
+        lines = [x[:-1] if x.endswith('\r') else x for x in lines]
+        return lines, notes, complete_end
+    except UnicodeDecodeError:
+        pass
+    lines = []
+    for number, line in enumerate(raw, start=1):
+        line = line[:-1] if line.endswith(b'\r') else line
+        try:
+            lines.append(line.decode('utf-8'))
+        except UnicodeDecodeError as exc:
+            if number <= 2:
+                lines.append(line.decode('cp1252', errors='replace'))
+                notes.append(f'line {number}: not UTF-8, read as Windows-1252 (cp1252) text')
+                continue
+            before = line[:exc.start]
+            column = before.count(b',') + before.count(b';') + 1
+            raise _error(path, number, f'{column} (field {column})',
+                         f'byte 0x{line[exc.start]:02x} is not UTF-8 text; expected ASCII '
+                         'numbers and time stamps') from None
+    return lines, notes, complete_end
+
+
+def _split(path, number, line, delimiter):
+    if len(line) > MAX_FIELD_CHARS * 64:
+        for j, cell in enumerate(line.split(delimiter), start=1):
+            if len(cell) > MAX_FIELD_CHARS:
+                raise _error(path, number, f'{j} (field {j})', f'field of {len(cell)} '
+                             f'characters, expected at most {MAX_FIELD_CHARS}')
+    if '"' in line:
+        try:
+            cells = next(csv.reader([line], delimiter=delimiter, strict=True))
+        except csv.Error as exc:
+            raise _error(path, number, None, f'not a CSV record ({exc})') from None
+    else:
+        cells = line.split(delimiter)
+    for j, cell in enumerate(cells, start=1):
+        if len(cell) > MAX_FIELD_CHARS:
+            raise _error(path, number, f'{j} (field {j})', f'field of {len(cell)} characters, '
+                         f'expected at most {MAX_FIELD_CHARS}')
+    return cells
+
+
+def _number(cell, decimal_comma):
+    """A float, NaN for a blank (or ``NaN``) field, None when not a number."""
+    if not cell:
+        return np.nan
+    if cell.isascii() and '_' not in cell:
+        try:
+            value = float(cell)
+        except ValueError:
+            value = None
+        if value is not None and np.isfinite(value):
+            return value
+    if cell.lower() == 'nan':
+        return np.nan
+    if decimal_comma and cell.count(',') == 1 and '.' not in cell:
+        cell = cell.replace(',', '.')
+    if _NUMBER.fullmatch(cell):
+        value = float(cell)
+        return value if np.isfinite(value) else None
+    return None
+
+
+def _header(path, line_no, cells):
+    header = [h.strip() for h in cells]
+    match = re.fullmatch(r'DateTime(\d+(?:\.\d+)?)?', header[0])
+    if not match:
+        raise _error(path, line_no, '1', f'first column is {header[0][:40]!r}, expected '
+                     'DateTime (or DateTime<period> in a sine file)')
+    period = float(match.group(1)) if match.group(1) else 0.0
+    suffix = match.group(1) or ''
+    names = []
+    for j, name in enumerate(header[1:], start=2):
+        if suffix and name.endswith(suffix):
+            name = name[:-len(suffix)]
+        elif period:
+            base = re.sub(r'\d+(?:\.\d+)?$', '', name)
+            if base in KNOWN_COLUMNS:
+                raise _error(path, line_no, f'{j} ({name})', f'header period {name[len(base):]}'
+                             f' differs from DateTime{suffix}: one sine period per file')
+        names.append(name)
+    seen = {}
+    for j, name in enumerate(names, start=2):
+        if name and name in seen:
+            raise _error(path, line_no, None, f'column {name!r} appears twice (columns '
+                         f'{seen[name]} and {j}): expected each column once')
+        seen.setdefault(name, j)
+    return period, names
+
+
+def _units_row(path, line_no, names, cells):
+    """Units per column from a units row (``MW``, ``kW``, ``Hz``, ``%``...)."""
+    units = {}
+    for name, cell in zip(names, cells[1:]):
+        unit = cell.strip().strip('[]()').strip()
+        if not unit:
+            continue
+        units[name] = unit
+        low = unit.lower()
+        if name in POWER_COLUMNS and low not in POWER_UNITS:
+            raise _error(path, line_no, name, f'unit {unit!r}, expected MW or kW')
+        if name in FREQUENCY_COLUMNS and low != 'hz':
+            raise _error(path, line_no, name, f'unit {unit!r}, expected Hz')
+    return units
+
+
+def _utc_seconds(path, naive, lines, zone, zone_name):
+    """Seconds since 1970 (UTC) of local wall-clock times; DST switches resolved in order."""
+    local = np.array([(x - _EPOCH).total_seconds() for x in naive])
+    kind, value = zone
+    if kind == 'fixed':
+        return local - value
+    hours = np.floor(local / 3600.0)
+    offsets = np.empty((len(local), 2))
+    exists = np.ones(len(local), dtype=bool)
+    for hour in np.unique(hours):
+        at = _EPOCH + timedelta(seconds=float(hour) * 3600 + 1800)
+        pair = []
+        for fold in (0, 1):
+            aware = at.replace(fold=fold, tzinfo=value)
+            pair.append(aware.utcoffset().total_seconds())
+        back = (at.replace(tzinfo=value).astimezone(timezone.utc)
+                .astimezone(value).replace(tzinfo=None))
+        sel = hours == hour
+        offsets[sel] = pair
+        exists[sel] = back == at
+    if not exists.all():
+        i = int(np.argmin(exists))
+        raise _error(path, int(lines[i]), 'DateTime', f'{naive[i]:%Y%m%dT%H%M%S} does not exist '
+                     f'in {zone_name} (skipped by the switch to summer time)')
+    utc = local - offsets[:, 0]
+    ambiguous = offsets[:, 0] != offsets[:, 1]
+    if ambiguous.any():
+        # Autumn: the wall clock repeats an hour. Records after the clock went back are in the
+        # second pass (fold 1, the winter offset).
+        back = np.flatnonzero(np.diff(local) < 0) + 1
+        if len(back):
+            second = np.zeros(len(local), dtype=bool)
+            second[back[0]:] = True
+            use = ambiguous & second
+            utc[use] = local[use] - offsets[use, 1]
+    return utc
+
+
+def read_tso_csv(path, power_unit=None, tz=None):
+    """
+    Read a TSO CSV file; raises :class:`~kaplan_fcr_ros.errors.InputError` naming the file,
+    line and column when malformed.
+
+    Accepted beyond the plain format (each written into ``notes``): a UTF-8 byte-order mark;
+    ';' as delimiter, then ',' or '.' decimals; a units row after the column names (``MW`` or
+    ``kW`` for power, ``Hz`` for frequency); ``DateTime`` in the file name's time zone (UTC,
+    ``UTC+hh:mm``, or CET/EET/WET with summer time: time stays monotonic across the switch);
+    dropped records and a sampling interval off the name's rate (scored on the actual time
+    stamps); ``NaN`` fields as blanks; an incomplete last record (a logger cut off) dropped.
+
+    ``power_unit``: ``'MW'`` or ``'kW'`` for files without a units row (the format's MW by
+    default; a kW file is never guessed: a median power above 2000 MW is refused).
+    ``tz``: the time zone when the file name does not carry one (default UTC).
+    """
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f'{path}: no such file')
-    with open(path, newline='') as fh:
-        rows = list(csv.reader(fh))
-    rows = [r for r in rows if r and any(cell.strip() for cell in r)]
-    if len(rows) < 3:
-        raise ValueError(f'{path}: expected a header and at least two records')
-    header = [h.strip() for h in rows[0]]
-    match = re.fullmatch(r'DateTime(\d*(?:\.\d+)?)', header[0])
-    if not match:
-        raise ValueError(f'{path}: first column is {header[0]!r}, expected DateTime')
-    period = float(match.group(1)) if match.group(1) else 0.0
-    names = [re.sub(r'\d+(?:\.\d+)?$', '', h) if period else h for h in header]
-    times, data = [], [[] for _ in names[1:]]
-    for line, row in enumerate(rows[1:], start=2):
-        if len(row) > len(names):
-            raise ValueError(f'{path}, line {line}: {len(row)} fields, header has {len(names)}')
-        row = row + [''] * (len(names) - len(row))
-        times.append(parse_datetime(row[0]))
-        for j, cell in enumerate(row[1:]):
-            cell = cell.strip()
-            try:
-                data[j].append(float(cell) if cell else np.nan)
-            except ValueError:
-                raise ValueError(f'{path}, line {line}, column {names[j + 1]}: {cell!r} is not '
-                                 "a number (expected '.' decimals)") from None
-    start = times[0]
-    t = np.array([(x - start).total_seconds() for x in times])
+        raise InputError(f'{path}: no such file')
+    lines, notes, complete_end = _decode(path, path.read_bytes())
+    numbered = [(i, x) for i, x in enumerate(lines, start=1) if x.strip(' \t,;"')]
+    if not numbered:
+        raise InputError(f'{path}: empty file; expected a header and at least two records')
+    head_no, head = numbered[0]
+    delimiter = ';' if ';' in head and ',' not in head else ','
+    decimal_comma = delimiter == ';'
+    if delimiter == ';':
+        notes.append("';'-delimited file: ',' or '.' accepted as decimal separator")
+    period, names = _header(path, head_no, _split(path, head_no, head, delimiter))
+    rows = numbered[1:]
+    units = {}
+    if rows:
+        number, line = rows[0]
+        cells = _split(path, number, line, delimiter)
+        if _naive_time(cells[0], decimal_comma) is None and not cells[0].strip()[:1].isdigit():
+            units = _units_row(path, number, names, cells)
+            rows = rows[1:]
+            notes.append(f'line {number}: units row ' + ', '.join(
+                f'{k} [{v}]' for k, v in units.items()))
+    if len(rows) < 2:
+        raise InputError(f'{path}: {len(rows)} records, expected a header and at least two')
+    width = len(names) + 1
+    decimals = "',' or '.'" if decimal_comma else "'.'"
+    naive, line_numbers = [], []
+    data = [[] for _ in names]
+    for k, (number, line) in enumerate(rows):
+        cells = _split(path, number, line, delimiter)
+        if len(cells) > width:
+            extra = cells[width:]
+            if any(c.strip() for c in extra):
+                raise _error(path, number, None, f'{len(cells)} fields, header has {width}')
+            cells = cells[:width]
+        if len(cells) < width:
+            if k == len(rows) - 1 and not complete_end and len(rows) > 2:
+                notes.append(f'line {number}: incomplete last record ({len(cells)} of {width} '
+                             'fields, no line end): dropped')
+                break
+            cells = cells + [''] * (width - len(cells))
+        stamp = _naive_time(cells[0], decimal_comma)
+        if stamp is None:
+            raise _error(path, number, 'DateTime', f'{cells[0].strip()[:40]!r}: expected '
+                         'YYYYMMDDThhmmss.nnn, e.g. 20160330T093702.012')
+        naive.append(stamp)
+        line_numbers.append(number)
+        for j, cell in enumerate(cells[1:]):
+            value = _number(cell.strip(), decimal_comma)
+            if value is None:
+                raise _error(path, number, names[j] or f'{j + 2} (field {j + 2})',
+                             f'{cell.strip()[:40]!r} is not a finite number (expected '
+                             f'{decimals} decimals, blank when not applicable)')
+            data[j].append(value)
+    line_numbers = np.array(line_numbers)
+    # Time zone: the file name's, else the caller's, else UTC.
+    name_zone, name_rate = name_fields(path)
+    if name_zone and tz and name_zone.lower() != str(tz).lower():
+        raise InputError(f'{path}: the file name says time zone {name_zone!r}, the option '
+                         f'says {tz!r}')
+    zone_name = name_zone or tz or 'UTC'
+    zone = resolve_zone(zone_name, f'{path} (file name)' if name_zone else str(path))
+    if not name_zone and not tz:
+        notes.append('no time zone in the file name: DateTime read as UTC')
+    utc = _utc_seconds(path, naive, line_numbers, zone, zone_name)
+    steps = np.diff(utc)
+    if len(steps) and steps.min() <= 0:
+        i = int(np.argmax(steps <= 0)) + 1
+        hint = (' (a summer-time switch? the file name says UTC)'
+                if zone[0] == 'fixed' and abs(steps[i - 1] + 3600) < 1 else '')
+        raise _error(path, int(line_numbers[i]), 'DateTime',
+                     f'{naive[i]:%Y%m%dT%H%M%S.%f} is not after the previous record '
+                     f'(line {line_numbers[i - 1]}): expected increasing time{hint}')
+    if zone[0] == 'zone':
+        offsets = naive[0] - datetime.fromtimestamp(utc[0], timezone.utc).replace(tzinfo=None)
+        last = naive[-1] - datetime.fromtimestamp(utc[-1], timezone.utc).replace(tzinfo=None)
+        if offsets != last:
+            notes.append(f'DateTime crosses a summer-time switch in {zone_name}: time kept '
+                         'monotonic (UTC)')
+    start = datetime.fromtimestamp(float(utc[0]), timezone.utc)
+    t = utc - utc[0]
+    columns = {n: np.array(v) for n, v in zip(names, data) if n}
+    # Power units: a units row or the caller; MW by the format; kW never guessed.
+    want = str(power_unit).lower() if power_unit else None
+    if want and want not in POWER_UNITS:
+        raise InputError(f'power unit {power_unit!r}: expected MW or kW')
+    for name in POWER_COLUMNS:
+        if name not in columns:
+            continue
+        given = units.get(name, '').lower() or None
+        if given and want and given != want:
+            raise InputError(f'{path}: the units row gives {name} in {units[name]}, the '
+                             f'option says {power_unit}')
+        unit = given or want or 'mw'
+        if unit != 'mw':
+            columns[name] = columns[name] * POWER_UNITS[unit]
+            notes.append(f'{name} in kW ({"units row" if given else "option"}): read as MW')
+    if 'InsAcPow' in columns:
+        values = columns['InsAcPow']
+        if np.isfinite(values).any():
+            median = float(np.nanmedian(np.abs(values)))
+            if median > MAX_PLAUSIBLE_MW:
+                raise InputError(f'{path}: InsAcPow median {median:.1f} MW is larger than any '
+                                 'hydro unit; if the logger wrote kW, add a units row (kW) or '
+                                 'give the power unit kW (--power-unit kW)')
+    notes += _sampling_notes(t, name_rate)
     resource, service, test_type, name_period = parse_name(path)
-    return TsoLog(path, t, {n: np.array(v) for n, v in zip(names[1:], data)}, start,
-                  period or name_period, service, test_type, resource)
+    if period and name_period and abs(period - name_period) > 1e-9:
+        raise InputError(f'{path}: the file name says period {name_period:g} s, the header '
+                         f'DateTime{period:g}')
+    return TsoLog(path, t, columns, start, period or name_period, service, test_type,
+                  resource, line_numbers, units, notes, zone_name, name_rate)
+
+
+def _sampling_notes(t, name_rate):
+    """Notes on dropped records and on an interval off the nominal rate."""
+    dt = np.diff(t)
+    if not len(dt):
+        return []
+    median = float(np.median(dt))
+    notes = []
+    dropped = dt > 1.5 * median
+    if dropped.any():
+        missing = int(np.sum(np.rint(dt[dropped] / median) - 1))
+        notes.append(f'{missing} records missing in {int(dropped.sum())} gaps (longest '
+                     f'{dt.max():.3f} s): scored on the actual time stamps')
+    if name_rate > 0:
+        nominal = 1.0 / name_rate
+        off = median / nominal - 1.0
+        if abs(off) > 1e-3:
+            notes.append(f'sampling interval {median:.6g} s, {off * 100:+.2f} % off the '
+                         f'{name_rate:g} Hz of the file name: scored on the actual time stamps')
+    return notes
 
 
 def read_frequency_csv(path):

@@ -10,9 +10,11 @@ import numpy as np
 
 from ..bag.reader import read_bag
 from ..bag.tso_csv import read_tso_csv
+from ..errors import InputError
 from ..signals.catalog import parse_test
 from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER
 from .events import detect_ramp_events, detect_step_windows
+from .plausibility import apply_plausibility
 from .series import NotEvaluable
 
 #: Signals the scorers read, by the topic that carries them.
@@ -45,8 +47,11 @@ def expand(paths):
     return out
 
 
-def load_bag(path):
-    """``(t, signals, meta, notes)`` of a bag; time from the frequency topic."""
+def load_bag(path, plausibility=None):
+    """
+    ``(t, signals, meta, notes)`` of a bag; time from the frequency topic. Implausible
+    samples are flagged (:mod:`.plausibility`, ``plausibility`` its settings).
+    """
     bag = read_bag(path)
     meta = bag.metadata
     if meta is None:
@@ -71,7 +76,10 @@ def load_bag(path):
     if bag.truncated:
         notes.append('bag ends early (cut short by a crash?): scored what it holds')
     meta = dict(meta, source=str(path))
-    return t_ns * 1e-9, signals, meta, notes
+    notes = list(meta.get('import_notes') or []) + notes
+    t, signals, _lines, more, meta['plausibility'] = apply_plausibility(
+        t_ns * 1e-9, signals, meta, plausibility)
+    return t, signals, meta, notes + more
 
 
 def _test_from_name(log):
@@ -96,12 +104,13 @@ def csv_signals(log):
             freq = log.columns[name]
             break
     if freq is None:
-        raise ValueError(f'{log.path}: no ApplFreqSig or GridFreq column with values')
+        raise InputError(f'{log.path}: no ApplFreqSig or GridFreq column with values')
     signals = {'frequency': freq, 'power_mw': log.column('InsAcPow')}
     for key, name in (('performance_up', 'PerfModeUp'), ('performance_down', 'PerfModeDown')):
         if name in log.columns and np.isfinite(log.columns[name]).all():
             signals[key] = log.columns[name] > 0.5
-    if 'GuideVane' in log.columns and np.isfinite(log.columns['GuideVane']).all():
+    if 'GuideVane' in log.columns and np.isfinite(log.columns['GuideVane']).all() \
+            and log.units.get('GuideVane', '%') == '%':
         signals['gv_position'] = log.columns['GuideVane'] / 100.0
     return signals
 
@@ -111,14 +120,14 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
     """Run metadata for a TSO log; event times found in the frequency."""
     name = test or _test_from_name(log)
     if name is None:
-        raise ValueError(f'{log.path}: cannot tell the test from the file name; give --test')
+        raise InputError(f'{log.path}: cannot tell the test from the file name; give --test')
     if period_s and name.endswith('-sine'):
         name = f'{name}:{period_s:g}'
     spec = parse_test(name)
     if spec.kind == 'sine' and period_s:
         spec = parse_test(f'{spec.product}-sine:{period_s:g}')
     if capacity_mw is None:
-        raise ValueError(f'{log.path}: give --capacity MW (the unit\'s dP_theo for this test)')
+        raise InputError(f'{log.path}: give --capacity MW (the unit\'s dP_theo for this test)')
     f = signals['frequency']
     events = {'kind': spec.kind}
     if spec.kind == 'step':
@@ -138,16 +147,24 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
 
 
 def load_csv(path, test=None, capacity_mw=None, period_s=None, fcr_n_capacity_mw=None,
-             edition='2025'):
-    """``(t, signals, meta, notes)`` of a TSO CSV file."""
-    log = read_tso_csv(path)
+             edition='2025', power_unit=None, timezone=None, plausibility=None):
+    """
+    ``(t, signals, meta, notes)`` of a TSO CSV file (``power_unit``, ``timezone``: see
+    :func:`~kaplan_fcr_ros.bag.tso_csv.read_tso_csv`); implausible samples flagged with
+    their CSV line (:mod:`.plausibility`). Every problem of the file is an InputError.
+    """
+    log = read_tso_csv(path, power_unit=power_unit, tz=timezone)
     signals = csv_signals(log)
     try:
         meta = csv_metadata(log, log.t, signals, test, capacity_mw, period_s,
                             fcr_n_capacity_mw, edition)
-    except NotEvaluable as exc:
-        raise ValueError(f'{path}: {exc}') from None
-    return log.t, signals, meta, []
+    except InputError:
+        raise
+    except (ValueError, ArithmeticError, IndexError) as exc:
+        raise InputError(f'{path}: {exc}') from None
+    t, signals, _lines, notes, meta['plausibility'] = apply_plausibility(
+        log.t, signals, meta, plausibility, log.lines, field_data=True)
+    return t, signals, meta, log.notes + notes
 
 
 def load_recording(path, **csv_options):
@@ -155,7 +172,7 @@ def load_recording(path, **csv_options):
     path = Path(path)
     if path.suffix.lower() == '.csv':
         return load_csv(path, **csv_options)
-    return load_bag(path)
+    return load_bag(path, plausibility=csv_options.get('plausibility'))
 
 
 def import_csv(path, out, **csv_options):
@@ -169,7 +186,9 @@ def import_csv(path, out, **csv_options):
     from ..bag.writer import BagWriter
     from ..topics import (BOOL, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER,
                           RUN_METADATA, absolute, qos_profile)
-    t, signals, meta, _notes = load_csv(path, **csv_options)
+    t, signals, meta, notes = load_csv(path, **csv_options)
+    meta = dict(meta, import_notes=notes)
+    meta.pop('plausibility', None)  # judged again whenever the bag is scored
     stamps = np.rint((t - t[0]) * 1e9).astype(np.int64)
     topics = [(FREQUENCY, 'frequency'), (POWER, 'power_mw'), (GV_POSITION, 'gv_position'),
               (PERF_UP, 'performance_up'), (PERF_DOWN, 'performance_down')]

@@ -59,6 +59,11 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     edition = str(edition or meta.get('edition') or '2025')
     data = load_edition(edition)
     result = _base(meta, edition)
+    rejected = (meta.get('plausibility') or {}).get('not_evaluable')
+    if rejected:  # implausible samples found on loading (evaluation/plausibility.py)
+        result.evaluable = False
+        result.notes.append(rejected)
+        return result
     try:
         t, f, p = check_series(t, signals.get('frequency'), signals.get('power_mw'),
                                names=('frequency', 'power'))
