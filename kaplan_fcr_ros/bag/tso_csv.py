@@ -41,9 +41,9 @@ MAX_PLAUSIBLE_MW = 2000.0
 FIXED_ZONES = {'utc': 0, 'gmt': 0, 'z': 0}
 DST_ZONES = {'cet': 'CET', 'cest': 'CET', 'met': 'MET', 'eet': 'EET', 'eest': 'EET',
              'wet': 'WET', 'west': 'WET'}
-_TIME = re.compile(r'(\d{4})(\d{2})(\d{2})T(\d{2})(\d{2})(\d{2})(?:[.,](\d{1,6}))?')
-_NUMBER = re.compile(r'[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?')
-_OFFSET = re.compile(r'(?:utc|gmt)([+-])(\d{1,2})(?::?(\d{2}))?')
+_TIME = re.compile(r'(\d{4})(\d{2})(\d{2})T(\d{2})(\d{2})(\d{2})(?:[.,](\d{1,6}))?', re.ASCII)
+_NUMBER = re.compile(r'[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?', re.ASCII)
+_OFFSET = re.compile(r'(?:utc|gmt)([+-])(\d{1,2})(?::?(\d{2}))?', re.ASCII)
 _EPOCH = datetime(1970, 1, 1)
 
 
@@ -190,17 +190,26 @@ def _decode(path, data):
                 continue
             before = line[:exc.start]
             column = before.count(b',') + before.count(b';') + 1
-            raise _error(path, number, f'{column} (field {column})',
+            first = raw[0].decode('cp1252', errors='replace').strip('\ufeff\r')
+            header = [h.strip() for h in first.replace(';', ',').split(',')]
+            raise _error(path, number, _label(header, column),
                          f'byte 0x{line[exc.start]:02x} is not UTF-8 text; expected ASCII '
                          'numbers and time stamps') from None
     return lines, notes, complete_end
 
 
-def _split(path, number, line, delimiter):
+def _label(header, j):
+    """Column ``j`` (1-based) by its header name, else by its number."""
+    if header and j <= len(header) and header[j - 1]:
+        return header[j - 1]
+    return f'{j} (field {j})'
+
+
+def _split(path, number, line, delimiter, header=None):
     if len(line) > MAX_FIELD_CHARS * 64:
         for j, cell in enumerate(line.split(delimiter), start=1):
             if len(cell) > MAX_FIELD_CHARS:
-                raise _error(path, number, f'{j} (field {j})', f'field of {len(cell)} '
+                raise _error(path, number, _label(header, j), f'field of {len(cell)} '
                              f'characters, expected at most {MAX_FIELD_CHARS}')
     if '"' in line:
         try:
@@ -211,7 +220,7 @@ def _split(path, number, line, delimiter):
         cells = line.split(delimiter)
     for j, cell in enumerate(cells, start=1):
         if len(cell) > MAX_FIELD_CHARS:
-            raise _error(path, number, f'{j} (field {j})', f'field of {len(cell)} characters, '
+            raise _error(path, number, _label(header, j), f'field of {len(cell)} characters, '
                          f'expected at most {MAX_FIELD_CHARS}')
     return cells
 
@@ -347,11 +356,12 @@ def read_tso_csv(path, power_unit=None, tz=None):
     if delimiter == ';':
         notes.append("';'-delimited file: ',' or '.' accepted as decimal separator")
     period, names = _header(path, head_no, _split(path, head_no, head, delimiter))
+    header = ['DateTime'] + names
     rows = numbered[1:]
     units = {}
     if rows:
         number, line = rows[0]
-        cells = _split(path, number, line, delimiter)
+        cells = _split(path, number, line, delimiter, header)
         if _naive_time(cells[0], decimal_comma) is None and not cells[0].strip()[:1].isdigit():
             units = _units_row(path, number, names, cells)
             rows = rows[1:]
@@ -364,7 +374,7 @@ def read_tso_csv(path, power_unit=None, tz=None):
     naive, line_numbers = [], []
     data = [[] for _ in names]
     for k, (number, line) in enumerate(rows):
-        cells = _split(path, number, line, delimiter)
+        cells = _split(path, number, line, delimiter, header)
         if len(cells) > width:
             extra = cells[width:]
             if any(c.strip() for c in extra):
@@ -385,7 +395,7 @@ def read_tso_csv(path, power_unit=None, tz=None):
         for j, cell in enumerate(cells[1:]):
             value = _number(cell.strip(), decimal_comma)
             if value is None:
-                raise _error(path, number, names[j] or f'{j + 2} (field {j + 2})',
+                raise _error(path, number, _label(header, j + 2),
                              f'{cell.strip()[:40]!r} is not a finite number (expected '
                              f'{decimals} decimals, blank when not applicable)')
             data[j].append(value)
@@ -459,11 +469,13 @@ def _sampling_notes(t, name_rate):
     dropped = dt > 1.5 * median
     if dropped.any():
         missing = int(np.sum(np.rint(dt[dropped] / median) - 1))
-        notes.append(f'{missing} records missing in {int(dropped.sum())} gaps (longest '
-                     f'{dt.max():.3f} s): scored on the actual time stamps')
+        gaps = int(dropped.sum())
+        notes.append(f'{missing} records missing in {gaps} gap{"s" if gaps > 1 else ""} '
+                     f'(longest {dt.max():.3f} s): scored on the actual time stamps')
     if name_rate > 0:
         nominal = 1.0 / name_rate
-        off = median / nominal - 1.0
+        # The mean regular interval: time stamps are rounded to 1 ms, a median would hide it.
+        off = float(np.mean(dt[~dropped])) / nominal - 1.0
         if abs(off) > 1e-3:
             notes.append(f'sampling interval {median:.6g} s, {off * 100:+.2f} % off the '
                          f'{name_rate:g} Hz of the file name: scored on the actual time stamps')
