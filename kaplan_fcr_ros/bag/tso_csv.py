@@ -488,9 +488,11 @@ def read_frequency_csv(path):
     columns ``time_s,frequency_hz`` with an optional header.
     """
     path = Path(path)
-    with open(path) as fh:
-        first = fh.readline()
-    if first.startswith('DateTime'):
+    if not path.is_file():
+        raise InputError(f'{path}: no such file')
+    with open(path, 'rb') as fh:
+        first = fh.readline(4096).decode('utf-8', errors='replace').lstrip('\ufeff')
+    if first.lstrip('"').startswith('DateTime'):
         log = read_tso_csv(path)
         for name in ('ApplFreqSig', 'GridFreq'):
             if name in log.columns and np.isfinite(log.columns[name]).any():
