@@ -336,9 +336,11 @@ def test_time_zones_fixed_offsets_and_the_option(tmp_path, reference):
     plain = write(tmp_path, csv_bytes(t, columns, zone=plus2), 'field_log.csv')
     assert read_tso_csv(plain, tz='UTC+2').start == START
     assert any('DateTime read as UTC' in n for n in read_tso_csv(plain).notes)
-    with pytest.raises(InputError, match="file name says time zone 'UTC\\+02:00', the option "
-                                         "says 'CET'"):
-        read_tso_csv(path, tz='CET')
+    # The option overrides the name (a logger on CET all year, no summer time), said in notes.
+    log = read_tso_csv(path, tz='UTC+01:00')
+    assert log.start == START + timedelta(hours=1)
+    assert 'DateTime read in time zone UTC+01:00 as asked; the file name says UTC+02:00' \
+        in log.notes
     bad = write(tmp_path, csv_bytes(t[:30], {k: v[:30] for k, v in columns.items()}),
                 name('Mars'))
     with pytest.raises(InputError, match=r"time zone 'Mars': expected UTC, UTC\+hh:mm, CET"):
@@ -398,3 +400,21 @@ def test_cli_score_takes_the_reading_options(tmp_path, reference, capsys):
                  '--json', str(js)]) == 0
     out = capsys.readouterr().out
     assert 'fcr-n-step' in out and 'FAIL' in out and 'InsAcPow in kW (option)' in out
+
+
+def test_wall_clock_time_skipped_by_the_spring_switch_is_refused(tmp_path):
+    # 29 March 2026, CET: 02:00-03:00 does not exist (clocks go from 02:00 to 03:00 CEST).
+    lines = ['DateTime,InsAcPow,GridFreq'] + [
+        f'20260329T0230{i // 10:02d}.{i % 10}00,10.0,50.0' for i in range(30)]
+    path = write(tmp_path, ('\r\n'.join(lines) + '\r\n').encode(), name('CET'))
+    with pytest.raises(InputError, match=r'line 2, column DateTime: 20260329T023000 does not '
+                                         r'exist in CET \(skipped by the switch to summer time\)'):
+        read_tso_csv(path)
+
+
+def test_quoted_fields_and_lf_records_read_as_the_plain_file(tmp_path, reference):
+    t, columns, ref = reference
+    text = csv_bytes(t, columns, newline='\n').decode()
+    head, rest = text.split('\n', 1)
+    quoted = ','.join(f'"{h}"' for h in head.split(',')) + '\n' + rest
+    same_scores(scored(write(tmp_path, quoted.encode())), ref)

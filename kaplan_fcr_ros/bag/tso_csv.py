@@ -341,7 +341,8 @@ def read_tso_csv(path, power_unit=None, tz=None):
 
     ``power_unit``: ``'MW'`` or ``'kW'`` for files without a units row (the format's MW by
     default; a kW file is never guessed: a median power above 2000 MW is refused).
-    ``tz``: the time zone when the file name does not carry one (default UTC).
+    ``tz``: the time zone of ``DateTime``, overriding the file name's (e.g. ``UTC+01:00`` for a
+    logger kept on CET without summer time); default the file name's, else UTC.
     """
     path = Path(path)
     if not path.is_file():
@@ -402,11 +403,11 @@ def read_tso_csv(path, power_unit=None, tz=None):
     line_numbers = np.array(line_numbers)
     # Time zone: the file name's, else the caller's, else UTC.
     name_zone, name_rate = name_fields(path)
-    if name_zone and tz and name_zone.lower() != str(tz).lower():
-        raise InputError(f'{path}: the file name says time zone {name_zone!r}, the option '
-                         f'says {tz!r}')
-    zone_name = name_zone or tz or 'UTC'
-    zone = resolve_zone(zone_name, f'{path} (file name)' if name_zone else str(path))
+    zone_name = tz or name_zone or 'UTC'
+    zone = resolve_zone(zone_name, f'{path} (file name)' if not tz else f'{path} (option)')
+    if tz and name_zone and name_zone.lower() != str(tz).lower():
+        notes.append(f'DateTime read in time zone {tz} as asked; the file name says '
+                     f'{name_zone}')
     if not name_zone and not tz:
         notes.append('no time zone in the file name: DateTime read as UTC')
     utc = _utc_seconds(path, naive, line_numbers, zone, zone_name)

@@ -113,7 +113,7 @@ def find_implausible(t, signals, meta, settings=None, field_data=None):
         low, high = -settings.power_margin * rated, (1 + settings.power_margin) * rated
         basis.append(f'rated {rated:g} MW')
     swing = _abs(meta.get('capacity_mw')) + _abs(meta.get('fcr_n_capacity_mw'))
-    if swing > 0:
+    if swing > 0 and meta.get('kind') != 'replay':  # a replay may leave the tested band
         median = float(np.median(p[finite]))
         half = settings.band_capacities * swing + 0.05 * abs(median)
         low, high = max(low, median - half), min(high, median + half)
