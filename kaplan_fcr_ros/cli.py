@@ -97,7 +97,8 @@ def _add_csv_options(p):
     p.add_argument('--power-unit', default=None, choices=('MW', 'kW'),
                    help='unit of a CSV\'s power columns without a units row (default MW)')
     p.add_argument('--timezone', default=None, metavar='TZ',
-                   help='time zone of DateTime when the file name has none (UTC, CET...)')
+                   help="time zone of a CSV's DateTime, overriding the file name's (UTC, "
+                        'UTC+01:00, CET...)')
     p.add_argument('--implausible', default='reject', choices=('reject', 'exclude'),
                    help='implausible samples make the test not evaluable (reject, default) '
                         'or are left out of scoring (exclude); either way they are listed')

@@ -203,8 +203,10 @@ def import_csv(path, out, **csv_options):
     from ..topics import (BOOL, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER,
                           RUN_METADATA, absolute, qos_profile)
     t, signals, meta, notes = load_csv(path, **csv_options)
+    if not meta['plausibility']['excluded']:  # flagged samples are judged again on scoring
+        notes = [n for n in notes if not n.startswith('implausible:')]
     meta = dict(meta, import_notes=notes)
-    meta.pop('plausibility', None)  # judged again whenever the bag is scored
+    meta.pop('plausibility', None)
     stamps = np.rint((t - t[0]) * 1e9).astype(np.int64)
     topics = [(FREQUENCY, 'frequency'), (POWER, 'power_mw'), (GV_POSITION, 'gv_position'),
               (PERF_UP, 'performance_up'), (PERF_DOWN, 'performance_down')]
