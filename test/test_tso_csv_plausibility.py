@@ -142,9 +142,10 @@ def test_identical_values_while_the_frequency_holds_are_not_frozen(log):
     signals = {'frequency': columns['GridFreq'], 'power_mw': p}
     meta = {'capacity_mw': D, 'product': 'fcr-n', 'mode': 'field data'}
     assert find_implausible(t, signals, meta) == []
-    # ... while the same 300 s over the 49.9 Hz step are (activation 0 -> 1).
+    # ... while 300 s that keep the value of 900 s over the step from 50.1 Hz back to 50.0 Hz
+    # are (activation -1 -> 0).
     p = columns['InsAcPow'].copy()
-    p[(t >= 900.0) & (t < 1200.0)] = 30.0
+    p[(t >= 900.0) & (t < 1200.0)] = p[np.searchsorted(t, 900.0)]
     (flag,) = find_implausible(t, dict(signals, power_mw=p), meta)
     assert flag['kind'] == 'frozen logger'
     # Simulated data (noise-free) are never judged frozen: a unit that does not respond FAILs.
@@ -179,3 +180,21 @@ def test_clean_log_flags_nothing(log):
     assert notes == [] and report == {'action': 'reject', 'flagged': 0, 'excluded': 0,
                                       'not_evaluable': None}
     assert np.array_equal(out_t, t) and out is signals
+
+
+def test_a_unit_held_at_its_limit_is_not_a_frozen_logger():
+    # Noise-free power (a simulated run exported as CSV) that rises into a limit while the
+    # FCR-D up ramp still asks for more, holds there 60 s, and follows the ramp back down.
+    t = np.arange(0, 120, 0.1)
+    f = np.interp(t, [0, 10, 13.2, 70, 73.2, 120], [49.9, 49.9, 49.45, 49.45, 49.9, 49.9])
+    demand = np.clip((49.9 - f) / 0.4, 0, 1)
+    p = 20.0 + np.minimum(5.0 * demand, 3.5)  # the limit at 70 % of a 5 MW dP_theo
+    meta = {'capacity_mw': 5.0, 'product': 'fcr-d-up', 'mode': 'field data'}
+    signals = {'frequency': f, 'power_mw': p}
+    assert find_implausible(t, signals, meta) == []
+    # The same hold with a frozen power channel: the power stays although the demand falls.
+    frozen = p.copy()
+    frozen[t >= 20.0] = frozen[np.searchsorted(t, 20.0)]
+    (flag,) = find_implausible(t, dict(signals, power_mw=frozen), meta)
+    assert flag['kind'] == 'frozen logger' and 'asks for 100% of full activation' in \
+        flag['expected']

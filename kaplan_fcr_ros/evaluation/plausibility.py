@@ -15,6 +15,9 @@ A sample is implausible when
   repeats the identical value for at least ``frozen_s`` while the frequency asks for a change
   of at least ``frozen_activation`` of the product's full activation (measured up to
   ``frozen_lag_s`` before the end of the run of identical values, so a response may lag).
+  A unit that ran into a limit holds its power too: when the power clearly rose (fell) into
+  the repeated value, only a later fall (rise) of the demand counts, which a unit at its
+  limit follows and a frozen logger does not.
 
 ``action`` says what happens to flagged samples: ``'reject'`` (default) makes the test not
 evaluable, the reason naming each flagged sample's time and CSV line (or sample index of a
@@ -129,11 +132,11 @@ def find_implausible(t, signals, meta, settings=None, field_data=None):
     if field_data is None:
         field_data = meta.get('mode') == 'field data'
     if field_data and f is not None and len(p) > 2:
-        flags += _frozen(t, f, p, meta.get('product', 'fcr-n'), settings)
+        flags += _frozen(t, f, p, meta.get('product') or 'fcr-n', settings, swing)
     return flags
 
 
-def _frozen(t, f, p, product, settings):
+def _frozen(t, f, p, product, settings, swing):
     out = []
     change = np.flatnonzero(np.diff(p) != 0) + 1
     starts = np.concatenate([[0], change])
@@ -141,11 +144,20 @@ def _frozen(t, f, p, product, settings):
     long = (t[ends] - t[starts]) >= settings.frozen_s
     if not long.any():
         return out
-    a = _activation(product, f)
+    # Demand in the power's direction (FCR-D down: more activation, less power).
+    demand = _activation(product, f) * (-1.0 if product == 'fcr-d-down' else 1.0)
     for i0, i1 in zip(starts[long], ends[long]):
         until = np.searchsorted(t, t[i1] - settings.frozen_lag_s, side='right')
-        span = a[i0:max(until, i0 + 1)]
-        moved = np.nanmax(np.abs(span - a[i0])) if np.isfinite(span).any() else 0.0
+        span = demand[i0:max(until, i0 + 1)]
+        if not np.isfinite(span).all():
+            continue
+        trend = _trend(t, p, i0, swing)
+        if trend > 0:    # rose into this value (a limit?): only a falling demand tells
+            moved = float(np.max(np.maximum.accumulate(span) - span))
+        elif trend < 0:  # fell into it: only a rising demand tells
+            moved = float(np.max(span - np.minimum.accumulate(span)))
+        else:
+            moved = float(np.max(np.abs(span - span[0])))
         if moved >= settings.frozen_activation:
             out.append({'kind': 'frozen logger', 'signal': 'power', 'index': int(i0),
                         'indices': list(range(int(i0) + 1, int(i1) + 1)),
@@ -154,6 +166,15 @@ def _frozen(t, f, p, product, settings):
                                     f'activation, the power stays at {p[i0]:.6g} MW for '
                                     f'{t[i1] - t[i0]:.1f} s'})
     return out
+
+
+def _trend(t, p, i0, swing):
+    """+1 / -1 when the power clearly rose / fell over the 2 s into sample ``i0``, else 0."""
+    before = (t >= t[i0] - 2.0) & (t < t[i0] - 0.2)
+    if not before.any():
+        return 0
+    delta = p[i0] - float(np.median(p[before]))
+    return int(np.sign(delta)) if abs(delta) > 0.02 * swing + 0.02 else 0
 
 
 def describe(flag, t, lines=None):
