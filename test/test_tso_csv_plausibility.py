@@ -185,7 +185,8 @@ def test_clean_log_flags_nothing(log):
 def test_a_unit_held_at_its_limit_is_not_a_frozen_logger():
     # Noise-free power (a simulated run exported as CSV) that rises into a limit while the
     # FCR-D up ramp still asks for more, holds there 60 s, and follows the ramp back down.
-    t = np.arange(0, 120, 0.1)
+    # (Starting 2 s before the ramp, ending 4 s after it: no 10 s of steady frequency.)
+    t = np.arange(8, 77, 0.1)
     f = np.interp(t, [0, 10, 13.2, 70, 73.2, 120], [49.9, 49.9, 49.45, 49.45, 49.9, 49.9])
     demand = np.clip((49.9 - f) / 0.4, 0, 1)
     p = 20.0 + np.minimum(5.0 * demand, 3.5)  # the limit at 70 % of a 5 MW dP_theo
@@ -196,5 +197,22 @@ def test_a_unit_held_at_its_limit_is_not_a_frozen_logger():
     frozen = p.copy()
     frozen[t >= 20.0] = frozen[np.searchsorted(t, 20.0)]
     (flag,) = find_implausible(t, dict(signals, power_mw=frozen), meta)
-    assert flag['kind'] == 'frozen logger' and 'asks for 100% of full activation' in \
-        flag['expected']
+    # Demand falls from 1 to 0.49 by 5 s before the end (f = 49.73 Hz at 72 s): 51 %.
+    assert flag['kind'] == 'frozen logger'
+    assert flag['expected'].startswith('a response: the frequency asks for 51% of full '
+                                       'activation, the power stays at 23.5 MW')
+
+
+def test_noise_free_recording_is_not_judged_frozen_and_says_so(log):
+    # An exported simulation: power exactly steady over holds. A frozen channel cannot be told
+    # from a unit that stays (limit, wind-up) there, so the check is skipped with a note.
+    t, columns = step_log(noise=0.0)
+    p = columns['InsAcPow'].copy()
+    p[(t >= 900.0) & (t < 1200.0)] = p[np.searchsorted(t, 900.0)]
+    signals = {'frequency': columns['GridFreq'], 'power_mw': p}
+    meta = {'capacity_mw': D, 'product': 'fcr-n', 'mode': 'field data'}
+    _t, _s, _l, notes, report = apply_plausibility(t, signals, meta)
+    assert report['flagged'] == 0
+    (note,) = notes
+    assert note.startswith('power repeats 30 MW for ') and 'not checked for a frozen logger' \
+        in note

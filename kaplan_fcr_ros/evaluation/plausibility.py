@@ -6,18 +6,22 @@ A sample is implausible when
 
 - its frequency lies outside ``f_min_hz`` .. ``f_max_hz`` (45-55 Hz: no synchronous grid runs
   there; a logger glitch or a wrong column);
-- its power lies outside the unit's range: ``[-margin, 1 + margin] * rated`` when the rated
-  power is known (a bag's unit, or ``rated_power_mw``), and in any case outside the band a
-  response can reach around the recording's median power: ``median +- (band_capacities *
-  (|dP_theo| + |dP_theo,N|) + 5 % of the median)`` (a response swings the power by about
-  ``dP_theo``, +20 % overshoot at most, around its baseline);
+- its power lies outside the unit's range: ``[-margin, 1 + margin] * rated`` when the user
+  gives the most the unit can deliver (``rated_power_mw``; not taken from a unit file, whose
+  ``rated_power_mw`` is the nominal power, exceeded at heads above nominal), and in any case
+  outside the band a response can reach around the recording's median power: ``median +-
+  (band_capacities * (|dP_theo| + |dP_theo,N|) + 5 % of the median)`` (a response swings the
+  power by about ``dP_theo``, +20 % overshoot at most, around its baseline);
 - it belongs to a frozen logger (field data only; simulated power is noise-free): the power
   repeats the identical value for at least ``frozen_s`` while the frequency asks for a change
-  of at least ``frozen_activation`` of the product's full activation (measured up to
+  of at least ``frozen_activation`` of the product's full activation and at least
+  ``FROZEN_MIN_MW`` of power (measured up to
   ``frozen_lag_s`` before the end of the run of identical values, so a response may lag).
   A unit that ran into a limit holds its power too: when the power clearly rose (fell) into
   the repeated value, only a later fall (rise) of the demand counts, which a unit at its
-  limit follows and a frozen logger does not.
+  limit follows and a frozen logger does not. A recording whose power repeats one value for
+  ``frozen_s`` over steady frequency has no noise (a simulated run exported, a coarse
+  transducer): it is not checked for a frozen logger, and a note says so.
 
 ``action`` says what happens to flagged samples: ``'reject'`` (default) makes the test not
 evaluable, the reason naming each flagged sample's time and CSV line (or sample index of a
@@ -34,6 +38,9 @@ import numpy as np
 ACTIVATION = {'fcr-n': (50.0, 49.9, -1.0), 'fcr-d-up': (49.9, 49.5, 0.0),
               'fcr-d-down': (50.1, 50.5, 0.0)}
 ACTIONS = ('reject', 'exclude')
+#: A frozen logger is judged only where the response asked for is at least this large (MW,
+#: five steps of the TSOs' 0.01 MW resolution).
+FROZEN_MIN_MW = 0.05
 
 
 @dataclass(frozen=True)
@@ -59,17 +66,6 @@ class PlausibilitySettings:
             raise InputError(f'rated power {self.rated_power_mw!r} MW: expected a number > 0')
 
 
-def rated_power(meta):
-    """The unit's rated power from a run's metadata (``unit.unit.rated_power_mw``), or None."""
-    unit = (meta or {}).get('unit') or {}
-    value = (unit.get('unit') or {}).get('rated_power_mw') if isinstance(unit, dict) else None
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return None
-    return value if np.isfinite(value) and value > 0 else None
-
-
 def _activation(product, f):
     f0, f1, lo = ACTIVATION.get(product, ACTIVATION['fcr-n'])
     return np.clip((f - f0) / (f1 - f0), lo, 1.0)
@@ -83,10 +79,19 @@ def _abs(x):
     return abs(x) if np.isfinite(x) else 0.0
 
 
-def find_implausible(t, signals, meta, settings=None, field_data=None):
+def frequency_flags(t, f, settings=None):
+    """Indices of the samples whose frequency lies outside the plausible range."""
+    settings = settings or PlausibilitySettings()
+    f = np.asarray(f, dtype=float)
+    with np.errstate(invalid='ignore'):
+        return np.flatnonzero((f < settings.f_min_hz) | (f > settings.f_max_hz))
+
+
+def find_implausible(t, signals, meta, settings=None, field_data=None, notes=None):
     """
     Flags of implausible samples: list of dicts ``kind``, ``signal``, ``index`` (first
-    sample), ``indices`` (all samples flagged), ``value``, ``expected``.
+    sample), ``indices`` (all samples flagged), ``value``, ``expected``. ``notes`` (a list)
+    receives what could not be checked.
     """
     settings = settings or PlausibilitySettings()
     meta = meta or {}
@@ -95,9 +100,7 @@ def find_implausible(t, signals, meta, settings=None, field_data=None):
     f = signals.get('frequency')
     if f is not None:
         f = np.asarray(f, dtype=float)
-        with np.errstate(invalid='ignore'):
-            bad = np.flatnonzero((f < settings.f_min_hz) | (f > settings.f_max_hz))
-        for i in bad:
+        for i in frequency_flags(t, f, settings):
             flags.append({'kind': 'frequency outside range', 'signal': 'frequency',
                           'index': int(i), 'indices': [int(i)], 'value': float(f[i]),
                           'unit': 'Hz',
@@ -111,7 +114,7 @@ def find_implausible(t, signals, meta, settings=None, field_data=None):
         return flags
     low, high = -np.inf, np.inf
     basis = []
-    rated = settings.rated_power_mw or rated_power(meta)
+    rated = settings.rated_power_mw
     if rated:
         low, high = -settings.power_margin * rated, (1 + settings.power_margin) * rated
         basis.append(f'rated {rated:g} MW')
@@ -131,12 +134,13 @@ def find_implausible(t, signals, meta, settings=None, field_data=None):
                           'expected': f'{low:.2f}-{high:.2f} MW ({", ".join(basis)})'})
     if field_data is None:
         field_data = meta.get('mode') == 'field data'
-    if field_data and f is not None and len(p) > 2:
-        flags += _frozen(t, f, p, meta.get('product') or 'fcr-n', settings, swing)
+    if field_data and f is not None and len(p) > 2 and swing > 0:
+        flags += _frozen(t, f, p, meta.get('product') or 'fcr-n', settings, swing,
+                         notes if notes is not None else [])
     return flags
 
 
-def _frozen(t, f, p, product, settings, swing):
+def _frozen(t, f, p, product, settings, swing, notes):
     out = []
     change = np.flatnonzero(np.diff(p) != 0) + 1
     starts = np.concatenate([[0], change])
@@ -146,6 +150,15 @@ def _frozen(t, f, p, product, settings, swing):
         return out
     # Demand in the power's direction (FCR-D down: more activation, less power).
     demand = _activation(product, f) * (-1.0 if product == 'fcr-d-down' else 1.0)
+    # A power that repeats one value over a steady hold has no noise to lose (a simulated
+    # run exported, or a coarse transducer): a frozen channel cannot be told apart there.
+    for i0, i1 in zip(starts[long], ends[long]):
+        span = demand[i0:i1 + 1]
+        if np.isfinite(span).all() and np.ptp(span) < 0.01:
+            notes.append(f'power repeats {p[i0]:.6g} MW for {t[i1] - t[i0]:.1f} s of steady '
+                         f'frequency from t = {t[i0]:.1f} s: a noise-free recording, not '
+                         'checked for a frozen logger')
+            return out
     for i0, i1 in zip(starts[long], ends[long]):
         until = np.searchsorted(t, t[i1] - settings.frozen_lag_s, side='right')
         span = demand[i0:max(until, i0 + 1)]
@@ -158,7 +171,7 @@ def _frozen(t, f, p, product, settings, swing):
             moved = float(np.max(span - np.minimum.accumulate(span)))
         else:
             moved = float(np.max(np.abs(span - span[0])))
-        if moved >= settings.frozen_activation:
+        if moved >= settings.frozen_activation and moved * swing >= FROZEN_MIN_MW:
             out.append({'kind': 'frozen logger', 'signal': 'power', 'index': int(i0),
                         'indices': list(range(int(i0) + 1, int(i1) + 1)),
                         'value': float(p[i0]), 'unit': 'MW', 'until_index': int(i1),
@@ -203,14 +216,15 @@ def apply_plausibility(t, signals, meta, settings=None, lines=None, field_data=N
     """
     settings = settings or PlausibilitySettings()
     t = np.asarray(t, dtype=float)
-    flags = find_implausible(t, signals, meta, settings, field_data)
+    info = []
+    flags = find_implausible(t, signals, meta, settings, field_data, info)
     report = {'action': settings.action, 'flagged': 0, 'excluded': 0, 'not_evaluable': None}
     if not flags:
-        return t, signals, lines, [], report
+        return t, signals, lines, info, report
     indices = sorted({i for fl in flags for i in fl['indices']} | {fl['index'] for fl in flags
                                                                  if 'until_index' not in fl})
     report['flagged'] = len(indices)
-    notes, by_kind = [], {}
+    notes, by_kind = info, {}
     for fl in flags:
         by_kind.setdefault(fl['kind'], []).append(fl)
     for kind, items in by_kind.items():

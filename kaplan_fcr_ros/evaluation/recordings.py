@@ -4,7 +4,6 @@ CSV in the TSO exchange format (the test, capacity and, for sines, period named 
 or by the file name; event times found in the recorded frequency).
 """
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ from ..errors import InputError
 from ..signals.catalog import parse_test
 from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER
 from .events import detect_ramp_events, detect_step_windows
-from .plausibility import PlausibilitySettings, apply_plausibility
+from .plausibility import apply_plausibility, frequency_flags
 from .series import NotEvaluable
 
 #: Signals the scorers read, by the topic that carries them.
@@ -160,25 +159,22 @@ def load_csv(path, test=None, capacity_mw=None, period_s=None, fcr_n_capacity_mw
         product = parse_test(test).product if test else log.product
     except ValueError:
         product = log.product
-    # Implausible samples first, so that a glitch cannot mislead the event detection either;
-    # events are found in the data without them whatever is done with them.
     pre = {'capacity_mw': capacity_mw, 'fcr_n_capacity_mw': fcr_n_capacity_mw,
            'product': product, 'mode': 'field data'}
-    exclude = replace(plausibility or PlausibilitySettings(), action='exclude')
-    t, clean, _lines, notes, report = apply_plausibility(log.t, signals, pre, exclude,
+    t, clean, _lines, notes, report = apply_plausibility(log.t, signals, pre, plausibility,
                                                          log.lines, field_data=True)
+    # Events are found in the frequency without its implausible samples, whatever is done
+    # with them (a glitch must not mislead the event detection either).
+    odd = frequency_flags(log.t, signals['frequency'], plausibility)
+    keep = np.ones(len(log.t), dtype=bool)
+    keep[odd] = False
     try:
-        meta = csv_metadata(log, t, clean, test, capacity_mw, period_s, fcr_n_capacity_mw,
-                            edition)
+        meta = csv_metadata(log, log.t[keep], {'frequency': signals['frequency'][keep]}, test,
+                            capacity_mw, period_s, fcr_n_capacity_mw, edition)
     except InputError:
         raise
     except (ValueError, ArithmeticError, IndexError) as exc:
         raise InputError(f'{path}: {exc}') from None
-    settings = plausibility or PlausibilitySettings()
-    if settings.action == 'reject':
-        _t, _s, _l, notes, report = apply_plausibility(log.t, signals, pre, settings,
-                                                       log.lines, field_data=True)
-        t, clean = log.t, signals
     meta['plausibility'] = report
     return t, clean, meta, log.notes + notes
 
