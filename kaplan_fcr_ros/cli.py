@@ -103,7 +103,8 @@ def _add_csv_options(p):
                    help='implausible samples make the test not evaluable (reject, default) '
                         'or are left out of scoring (exclude); either way they are listed')
     p.add_argument('--rated-power', type=float, default=None, metavar='MW',
-                   help="the unit's rated power, for the plausible power range of CSVs")
+                   help='the most power the unit delivers; samples beyond 1.1 x are '
+                        'implausible')
 
 
 def _csv_read_options(args):
