@@ -123,8 +123,9 @@ def test_constant_csv_is_an_input_error_not_zero_division(tmp_path, capsys):
     # Every record the same (DateTime included): ZeroDivisionError in event detection before.
     lines = ['DateTime,InsAcPow,GridFreq'] + ['20260101T000000.000,10.0,50.0'] * 300
     path = write(tmp_path, ('\r\n'.join(lines) + '\r\n').encode())
-    with pytest.raises(InputError, match=r'line 3, column DateTime: .*not after the previous '
-                                         r'record \(line 2\)'):
+    with pytest.raises(InputError, match=r'line 3, column DateTime: 20260101T000000.000 is not '
+                                         r'after the previous record \(20260101T000000.000, '
+                                         r'line 2\)'):
         load_csv(path, capacity_mw=D)
     assert main(['score', str(path), '--capacity', '3']) == 2
     err = capsys.readouterr().err
@@ -321,8 +322,9 @@ def test_utc_file_with_a_clock_going_back_an_hour_is_refused(tmp_path, reference
     path = write(tmp_path, csv_bytes(t, columns, start=start, zone=ZoneInfo('CET')),
                  name('UTC'))
     # 02:59:59.960 CEST (record 14999, line 15001) is followed by 02:00:00.000 CET.
-    with pytest.raises(InputError, match=r'line 15002, column DateTime: 20261025T020000.000000 '
-                                         r'is not after the previous record \(line 15001\).*'
+    with pytest.raises(InputError, match=r'line 15002, column DateTime: 20261025T020000.000 is '
+                                         r'not after the previous record \(20261025T025959.960, '
+                                         r'line 15001\).*'
                                          r'summer-time switch\? the file name says UTC'):
         read_tso_csv(path)
 

@@ -372,7 +372,7 @@ def read_tso_csv(path, power_unit=None, tz=None):
         raise InputError(f'{path}: {len(rows)} records, expected a header and at least two')
     width = len(names) + 1
     decimals = "',' or '.'" if decimal_comma else "'.'"
-    naive, line_numbers = [], []
+    naive, texts, line_numbers = [], [], []
     data = [[] for _ in names]
     for k, (number, line) in enumerate(rows):
         cells = _split(path, number, line, delimiter, header)
@@ -392,6 +392,7 @@ def read_tso_csv(path, power_unit=None, tz=None):
             raise _error(path, number, 'DateTime', f'{cells[0].strip()[:40]!r}: expected '
                          'YYYYMMDDThhmmss.nnn, e.g. 20160330T093702.012')
         naive.append(stamp)
+        texts.append(cells[0].strip())
         line_numbers.append(number)
         for j, cell in enumerate(cells[1:]):
             value = _number(cell.strip(), decimal_comma)
@@ -417,8 +418,8 @@ def read_tso_csv(path, power_unit=None, tz=None):
         hint = (' (a summer-time switch? the file name says UTC)'
                 if zone[0] == 'fixed' and abs(steps[i - 1] + 3600) < 1 else '')
         raise _error(path, int(line_numbers[i]), 'DateTime',
-                     f'{naive[i]:%Y%m%dT%H%M%S.%f} is not after the previous record '
-                     f'(line {line_numbers[i - 1]}): expected increasing time{hint}')
+                     f'{texts[i]} is not after the previous record ({texts[i - 1]}, '
+                     f'line {line_numbers[i - 1]}): expected increasing time{hint}')
     if zone[0] == 'zone':
         offsets = naive[0] - datetime.fromtimestamp(utc[0], timezone.utc).replace(tzinfo=None)
         last = naive[-1] - datetime.fromtimestamp(utc[-1], timezone.utc).replace(tzinfo=None)
