@@ -420,3 +420,11 @@ def test_quoted_fields_and_lf_records_read_as_the_plain_file(tmp_path, reference
     head, rest = text.split('\n', 1)
     quoted = ','.join(f'"{h}"' for h in head.split(',')) + '\n' + rest
     same_scores(scored(write(tmp_path, quoted.encode())), ref)
+
+
+def test_too_many_columns_are_refused(tmp_path):
+    header = 'DateTime,InsAcPow,GridFreq' + ',x' * 2000
+    lines = [header] + [f'20260101T0000{i // 10:02d}.{i % 10}00,10.0,50.0' for i in range(30)]
+    path = write(tmp_path, ('\r\n'.join(lines) + '\r\n').encode())
+    with pytest.raises(InputError, match='line 1: 2003 columns, expected at most 1000'):
+        read_tso_csv(path)

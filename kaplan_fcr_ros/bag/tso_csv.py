@@ -4,6 +4,11 @@ decimals, CRLF records, first field ``DateTime`` as ``YYYYMMDDThhmmss.nnn``, a h
 column names; sine files carry the period in every header (``DateTime40``, ``InsAcPow40``).
 Blank fields are non-applicable (read as NaN).
 
+The reader (:func:`read_tso_csv`) also takes what real loggers write (BOM, ';' delimiters with
+',' decimals, a units row, kW, local time with summer time, dropped records, clock drift) and
+refuses the rest with an :class:`~kaplan_fcr_ros.errors.InputError` naming file, line and
+column; the export side writes the plain format only.
+
 File name: ``[Resource]_[Service]_[TestType]_[Area]_[Timezone]_[Interval]_[SamplingRate]_[Date].csv``
 with ``Service`` one of ``Fcrn``, ``FcrdUp``, ``FcrdDo``.
 """
@@ -27,6 +32,8 @@ DEFAULT_START = datetime(2026, 1, 1, tzinfo=timezone.utc)
 
 #: Longest field accepted (characters): a TSO record holds numbers and a time stamp.
 MAX_FIELD_CHARS = 256
+#: Most columns accepted (a TSO log has a few dozen).
+MAX_COLUMNS = 1000
 #: Power columns the format gives in MW (a units row or ``power_unit`` may say kW).
 POWER_COLUMNS = ('InsAcPow', 'CalcBaseline')
 FREQUENCY_COLUMNS = ('ApplFreqSig', 'GridFreq')
@@ -247,6 +254,9 @@ def _number(cell, decimal_comma):
 
 
 def _header(path, line_no, cells):
+    if len(cells) > MAX_COLUMNS:
+        raise _error(path, line_no, None, f'{len(cells)} columns, expected at most '
+                     f'{MAX_COLUMNS}')
     header = [h.strip() for h in cells]
     match = re.fullmatch(r'DateTime(\d+(?:\.\d+)?)?', header[0])
     if not match:
