@@ -142,3 +142,37 @@ def test_mutations_of_a_valid_file(tmp_path, ops, seed, cut, newline, bom, flip)
     path = tmp_path / NAME
     path.write_bytes(data)
     outcome(path)
+
+
+def step_lines():
+    """The 2025 FCR-N step sequence at 5 Hz with a proportional response (3 MW at 0.1 Hz)."""
+    from kaplan_fcr_ros.signals.sequences import fcr_n_step
+    sig = fcr_n_step()
+    t, f = sig.t[::20], sig.f[::20]
+    p = 30.0 + 3.0 * np.clip((50.0 - f) / 0.1, -1, 1)
+    lines = ['DateTime,InsAcPow,GridFreq']
+    for x, fx, px in zip(t, f, p):
+        s = int(round(x * 10))
+        stamp = f'20260401T{8 + s // 36000:02d}{s // 600 % 60:02d}{s // 10 % 60:02d}.{s % 10}00'
+        lines.append(f'{stamp},{px:.2f},{fx:.3f}')
+    return lines
+
+
+STEP = step_lines()
+STEP_NAME = 'G1_Fcrn_Step_SE3_UTC_080000-082100_5Hz_20260401.csv'
+
+
+@settings(max_examples=25, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(ops=st.lists(st.tuples(st.sampled_from(
+    ['truncate_lines', 'drop', 'repeat', 'swap', 'blank_cell', 'odd_cell', 'extra_column']),
+    st.integers(0, 10_000), st.integers(0, 10_000)), min_size=1, max_size=3),
+    seed=st.integers(0, 2 ** 16))
+def test_mutations_of_a_step_log(tmp_path, ops, seed):
+    # Event detection and Requirement 1 over mutated records: a result or an InputError.
+    # (At 5 Hz the unmutated log is not evaluable until the coverage slack follows the
+    # sample interval, issue 8 item 1; the detection of its events is exercised either way.)
+    data = ('\r\n'.join(mutate(STEP, ops, np.random.default_rng(seed))) + '\r\n').encode()
+    path = tmp_path / STEP_NAME
+    path.write_bytes(data)
+    outcome(path)
