@@ -216,3 +216,15 @@ def test_noise_free_recording_is_not_judged_frozen_and_says_so(log):
     (note,) = notes
     assert note.startswith('power repeats 30 MW for ') and 'not checked for a frozen logger' \
         in note
+
+
+def test_a_frequency_column_that_is_not_in_hz_is_an_input_error(tmp_path):
+    # A logger writing the deviation (Hz) or mHz instead of the frequency: not a few odd
+    # samples but a wrong column.
+    lines = ['DateTime,InsAcPow,GridFreq'] + [
+        f'20260101T0000{i // 10:02d}.{i % 10}00,10.0,0.0{i % 3}' for i in range(300)]
+    path = tmp_path / 'G3_Fcrn_Step_SE3_UTC_x_10Hz_20260101.csv'
+    path.write_text('\r\n'.join(lines) + '\r\n')
+    with pytest.raises(InputError, match=r'line 2: 300 of 300 frequency samples outside '
+                                         r'45-55 Hz \(first: 0\): expected the frequency in Hz'):
+        load_csv(path, capacity_mw=D)

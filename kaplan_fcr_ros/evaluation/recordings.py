@@ -168,6 +168,11 @@ def load_csv(path, test=None, capacity_mw=None, period_s=None, fcr_n_capacity_mw
     odd = frequency_flags(log.t, signals['frequency'], plausibility)
     keep = np.ones(len(log.t), dtype=bool)
     keep[odd] = False
+    if len(odd) > len(keep) // 2:
+        i = int(odd[0])
+        raise InputError(f'{path}, line {int(log.lines[i])}: {len(odd)} of {len(keep)} '
+                         f'frequency samples outside 45-55 Hz (first: '
+                         f'{signals["frequency"][i]:g}): expected the frequency in Hz')
     try:
         meta = csv_metadata(log, log.t[keep], {'frequency': signals['frequency'][keep]}, test,
                             capacity_mw, period_s, fcr_n_capacity_mw, edition)
