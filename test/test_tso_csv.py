@@ -428,3 +428,12 @@ def test_too_many_columns_are_refused(tmp_path):
     path = write(tmp_path, ('\r\n'.join(lines) + '\r\n').encode())
     with pytest.raises(InputError, match='line 1: 2003 columns, expected at most 1000'):
         read_tso_csv(path)
+
+
+def test_record_without_time_stamp_is_not_taken_for_a_units_row(tmp_path):
+    lines = ['DateTime,InsAcPow,GridFreq', ',10.0,50.0'] + [
+        f'20260101T0000{i // 10:02d}.{i % 10}00,10.0,50.0' for i in range(1, 30)]
+    path = write(tmp_path, ('\r\n'.join(lines) + '\r\n').encode())
+    with pytest.raises(InputError, match=r"line 2, column DateTime: '': expected "
+                                         r"YYYYMMDDThhmmss.nnn"):
+        read_tso_csv(path)

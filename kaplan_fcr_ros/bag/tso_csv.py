@@ -373,7 +373,10 @@ def read_tso_csv(path, power_unit=None, tz=None):
     if rows:
         number, line = rows[0]
         cells = _split(path, number, line, delimiter, header)
-        if _naive_time(cells[0], decimal_comma) is None and not cells[0].strip()[:1].isdigit():
+        numbers = [c for c in cells[1:] if c.strip() and _number(c.strip(), decimal_comma)
+                   is not None]
+        if _naive_time(cells[0], decimal_comma) is None and not cells[0].strip()[:1].isdigit() \
+                and not numbers:
             units = _units_row(path, number, names, cells)
             rows = rows[1:]
             notes.append(f'line {number}: units row ' + ', '.join(
@@ -412,7 +415,7 @@ def read_tso_csv(path, power_unit=None, tz=None):
                              f'{decimals} decimals, blank when not applicable)')
             data[j].append(value)
     line_numbers = np.array(line_numbers)
-    # Time zone: the file name's, else the caller's, else UTC.
+    # Time zone: the caller's, else the file name's, else UTC.
     name_zone, name_rate = name_fields(path)
     zone_name = tz or name_zone or 'UTC'
     zone = resolve_zone(zone_name, f'{path} (file name)' if not tz else f'{path} (option)')
