@@ -6,6 +6,7 @@ never averaged in. The step log and its reference values are those of test_tso_c
 """
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -183,19 +184,21 @@ def test_clean_log_flags_nothing(log):
 
 
 def test_a_unit_held_at_its_limit_is_not_a_frozen_logger():
-    # Noise-free power (a simulated run exported as CSV) that rises into a limit while the
-    # FCR-D up ramp still asks for more, holds there 60 s, and follows the ramp back down.
-    # (Starting 2 s before the ramp, ending 4 s after it: no 10 s of steady frequency.)
-    t = np.arange(8, 77, 0.1)
+    # Power (10 mW noise, 0.01 MW resolution) that rises into a limiter holding it exactly
+    # while the FCR-D up ramp still asks for more, holds there 60 s, and follows the ramp
+    # back down. (200 s of noisy steady power before: a log that shows its noise.)
+    t = np.arange(-200, 77, 0.1)
     f = np.interp(t, [0, 10, 13.2, 70, 73.2, 120], [49.9, 49.9, 49.45, 49.45, 49.9, 49.9])
     demand = np.clip((49.9 - f) / 0.4, 0, 1)
-    p = 20.0 + np.minimum(5.0 * demand, 3.5)  # the limit at 70 % of a 5 MW dP_theo
+    noise = np.random.default_rng(3).normal(0, 0.01, len(t))
+    p = np.round(20.0 + 5.0 * demand + noise, 2)
+    p = np.where(20.0 + 5.0 * demand >= 23.5, 23.5, p)  # the limit at 70 % of 5 MW
     meta = {'capacity_mw': 5.0, 'product': 'fcr-d-up', 'mode': 'field data'}
     signals = {'frequency': f, 'power_mw': p}
     assert find_implausible(t, signals, meta) == []
     # The same hold with a frozen power channel: the power stays although the demand falls.
     frozen = p.copy()
-    frozen[t >= 20.0] = frozen[np.searchsorted(t, 20.0)]
+    frozen[t >= 20.0] = 23.5
     (flag,) = find_implausible(t, dict(signals, power_mw=frozen), meta)
     # Demand falls from 1 to 0.49 by 5 s before the end (f = 49.73 Hz at 72 s): 51 %.
     assert flag['kind'] == 'frozen logger'
@@ -204,8 +207,9 @@ def test_a_unit_held_at_its_limit_is_not_a_frozen_logger():
 
 
 def test_noise_free_recording_is_not_judged_frozen_and_says_so(log):
-    # An exported simulation: power exactly steady over holds. A frozen channel cannot be told
-    # from a unit that stays (limit, wind-up) there, so the check is skipped with a note.
+    # An exported simulation: no noise. A frozen channel cannot be told from a unit held in
+    # its dead band or backlash (slow sines of the study unit: up to 30 s at one value while
+    # the demand reverses by 46 %), so the check is skipped with a note.
     t, columns = step_log(noise=0.0)
     p = columns['InsAcPow'].copy()
     p[(t >= 900.0) & (t < 1200.0)] = p[np.searchsorted(t, 900.0)]
@@ -214,8 +218,8 @@ def test_noise_free_recording_is_not_judged_frozen_and_says_so(log):
     _t, _s, _l, notes, report = apply_plausibility(t, signals, meta)
     assert report['flagged'] == 0
     (note,) = notes
-    assert note.startswith('power repeats 30 MW for ') and 'not checked for a frozen logger' \
-        in note
+    assert re.fullmatch(r'power repeats one value for up to \d+\.\d s and shows no '
+                        r'measurement noise: not checked for a frozen logger', note)
 
 
 def test_a_frequency_column_that_is_not_in_hz_is_an_input_error(tmp_path):

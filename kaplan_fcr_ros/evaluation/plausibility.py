@@ -19,9 +19,10 @@ A sample is implausible when
   ``frozen_lag_s`` before the end of the run of identical values, so a response may lag).
   A unit that ran into a limit holds its power too: when the power clearly rose (fell) into
   the repeated value, only a later fall (rise) of the demand counts, which a unit at its
-  limit follows and a frozen logger does not. A recording whose power repeats one value for
-  ``frozen_s`` over steady frequency has no noise (a simulated run exported, a coarse
-  transducer): it is not checked for a frozen logger, and a note says so.
+  limit follows and a frozen logger does not. A recording without measurement noise (the
+  median second difference of its power is 0: a simulated run exported, a coarse transducer)
+  cannot tell a frozen channel from a unit in its own dead band and is not checked for it;
+  a note says so.
 
 ``action`` says what happens to flagged samples: ``'reject'`` (default) makes the test not
 evaluable, the reason naming each flagged sample's time and CSV line (or sample index of a
@@ -150,15 +151,16 @@ def _frozen(t, f, p, product, settings, swing, notes):
         return out
     # Demand in the power's direction (FCR-D down: more activation, less power).
     demand = _activation(product, f) * (-1.0 if product == 'fcr-d-down' else 1.0)
-    # A power that repeats one value over a steady hold has no noise to lose (a simulated
-    # run exported, or a coarse transducer): a frozen channel cannot be told apart there.
-    for i0, i1 in zip(starts[long], ends[long]):
-        span = demand[i0:i1 + 1]
-        if np.isfinite(span).all() and np.ptp(span) < 0.01:
-            notes.append(f'power repeats {p[i0]:.6g} MW for {t[i1] - t[i0]:.1f} s of steady '
-                         f'frequency from t = {t[i0]:.1f} s: a noise-free recording, not '
-                         'checked for a frozen logger')
-            return out
+    # Without measurement noise (a simulated run exported, a transducer coarser than its
+    # noise) a unit in its own dead band or backlash repeats one value as a frozen channel
+    # does: judged only where most samples differ from the straight line through their
+    # neighbours (a noisy power).
+    curvature = np.abs(np.diff(p, 2))
+    curvature = curvature[np.isfinite(curvature)]
+    if not len(curvature) or float(np.median(curvature)) == 0.0:
+        notes.append(f'power repeats one value for up to {np.max(t[ends] - t[starts]):.1f} s '
+                     'and shows no measurement noise: not checked for a frozen logger')
+        return out
     for i0, i1 in zip(starts[long], ends[long]):
         until = np.searchsorted(t, t[i1] - settings.frozen_lag_s, side='right')
         span = demand[i0:max(until, i0 + 1)]
