@@ -572,12 +572,23 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
     step = max(1, int(round(native / rate_hz))) if rate_hz else 1
     idx = slice(None, None, step)
 
+    t_ns = bag.topics[bag.find_topic(FREQUENCY.name)][0]
+
     def column(topic, scale=1.0):
+        """A topic's values on the frequency's ticks; blank (NaN) where it has none."""
+        out = np.full(len(t), np.nan)
         try:
-            _t, values = bag.series(topic)
+            stamps, values = bag.topics[bag.find_topic(topic)]
         except ValueError:
-            return np.full(len(t), np.nan)[idx]
-        return np.asarray(values, dtype=float)[: len(t)][idx] * scale
+            return out[idx]  # not in the bag (an optional topic)
+        values = np.asarray(values, dtype=float)
+        if len(stamps) == len(t_ns) and np.array_equal(stamps, t_ns):
+            out[:] = values
+        elif len(stamps):  # a topic not published, or not on every tick: match stamps
+            at = np.clip(np.searchsorted(t_ns, stamps), 0, len(t_ns) - 1)
+            hit = t_ns[at] == stamps
+            out[at[hit]] = values[hit]
+        return out[idx] * scale
 
     columns = {
         'InsAcPow': column(POWER.name),
@@ -599,11 +610,42 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
         kind, f'Sine{period:g}')
     resource = str((meta.get('unit') or {}).get('unit', {}).get('name', 'unit'))
     resource = re.sub(r'[^A-Za-z0-9]', '', resource) or 'unit'
+    given, area = area, re.sub(r'[^A-Za-z0-9]', '', str(area))  # a name part, never a path
+    if not area:
+        raise InputError(f'--area {given!r}: expected letters and digits, e.g. SE3')
     rate = native / step
     tt = t[idx]
     name = file_name(resource, meta.get('product', 'fcr-n'), test_type, DEFAULT_START,
                      float(tt[-1] - tt[0]), round(rate, 3), area)
+    # The TSO name does not carry the operating point: add it after the date, so that two
+    # runs of one test at different points never share a name.
+    name = name[:-len('.csv')] + operating_point_suffix(meta) + '.csv'
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return write_tso_csv(out_dir / name, tt - tt[0], columns, DEFAULT_START,
+    path = out_dir / name
+    i = 2
+    while path.exists():  # never overwrite: a second file of the same run gets _2, _3...
+        path = out_dir / f'{name[:-len(".csv")]}_{i}.csv'
+        i += 1
+    return write_tso_csv(path, tt - tt[0], columns, DEFAULT_START,
                          period if kind == 'sine' else 0.0, decimals)
+
+
+def operating_point_suffix(meta):
+    """``_Y0.6_Ep0.04`` (and ``_EpN0.04`` for a combination test) from run metadata."""
+    op = meta.get('operating_point') or {}
+    parts = []
+    try:
+        if op.get('load_gv') is not None:
+            parts.append(f'Y{float(op["load_gv"]):g}')
+        product = meta.get('product', '')
+        fcr_n, fcr_d = float(op.get('fcr_n_droop') or 0), float(op.get('fcr_d_droop') or 0)
+        if product.startswith('fcr-d') and fcr_d:
+            parts.append(f'Ep{fcr_d:g}')
+            if fcr_n:
+                parts.append(f'EpN{fcr_n:g}')
+        elif fcr_n:
+            parts.append(f'Ep{fcr_n:g}')
+    except (TypeError, ValueError):
+        return ''
+    return ''.join('_' + re.sub(r'[^A-Za-z0-9.]', '', p) for p in parts)
