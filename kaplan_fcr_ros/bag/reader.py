@@ -137,7 +137,9 @@ def check_run_metadata(meta, where='run/metadata'):
         _need(isinstance(windows, dict), where, 'events.windows', windows,
               'an object of name: [start_s, end_s]')
         for name, span in windows.items():
-            _need(isinstance(span, list) and len(span) == 2 and all(map(_is_number, span))
+            # [start_s, end_s], or with the hold's frequency [start_s, end_s, f_hz] as the
+            # sequences (and so every FCR-N step bag and imported step CSV) write them.
+            _need(isinstance(span, list) and len(span) in (2, 3) and all(map(_is_number, span))
                   and span[0] < span[1], where, f'events.windows.{name}', span,
                   '[start_s, end_s] with start < end')
     ramps = events.get('ramps')
