@@ -385,7 +385,8 @@ def cmd_score_campaign(args):
     document, figures, groups = score_campaign(
         entries, name, unit, args.edition or '2025', _settings(args), manifest=args.manifest,
         test=args.test, period=args.period, capacity=args.capacity,
-        fcr_n_capacity=args.fcr_n_capacity, droop=args.droop, fcr_n_droop=args.fcr_n_droop)
+        fcr_n_capacity=args.fcr_n_capacity, droop=args.droop, fcr_n_droop=args.fcr_n_droop,
+        **_csv_read_options(args))
     for test in document['tests']:
         _print_result(test)
         source = test.get('capacity_source')

@@ -232,3 +232,22 @@ def test_a_frequency_column_that_is_not_in_hz_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match=r'line 2: 300 of 300 frequency samples outside '
                                          r'45-55 Hz \(first: 0\): expected the frequency in Hz'):
         load_csv(path, capacity_mw=D)
+
+
+def test_a_campaign_checks_its_csvs_as_score_does(tmp_path, log):
+    # The same spiked log scored as a field campaign (`score --manifest`) must not pass either:
+    # the campaign path reads CSVs itself (prequal/campaign.py) and must apply the same checks.
+    t, columns = log
+    columns, i = spiked(t, columns, at_s=630.0)
+    path = write(tmp_path, csv_bytes(t, columns))
+    manifest = tmp_path / 'campaign.yaml'
+    manifest.write_text(f'tests:\n  - file: {path.name}\n    capacity: {D}\n')
+    js = tmp_path / 'c.json'
+    code = main(['score', '--manifest', str(manifest), '--json', str(js)])
+    (result,) = json.loads(js.read_text())
+    assert code == 3 and result['evaluable'] is False and result['passed'] is False
+    assert any(f'line {i + 2}' in n for n in result['notes'])
+    code = main(['score', '--manifest', str(manifest), '--json', str(js),
+                 '--implausible', 'exclude'])
+    (result,) = json.loads(js.read_text())
+    assert code == 0 and result['evaluable'] is True and result['passed'] is False

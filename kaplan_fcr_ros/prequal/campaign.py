@@ -38,6 +38,7 @@ import yaml
 
 from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
+from ..evaluation.plausibility import apply_plausibility
 from ..evaluation.recordings import csv_metadata, csv_signals, is_bag, load_bag
 from ..evaluation.results import TestResult
 from ..evaluation.score import score_run, score_sine_group
@@ -325,7 +326,7 @@ def resolve_capacity(entry, log, spec, unit=None, capacity=None, droop=None,
 def _load_entry(entry, edition, unit, options):
     """``(t, signals, meta, notes, source)`` of one entry."""
     if is_bag(entry.file):
-        t, signals, meta, notes = load_bag(entry.file)
+        t, signals, meta, notes = load_bag(entry.file, plausibility=options.get('plausibility'))
         source = {'kind': 'bag', 'text': f'run/metadata of bag {entry.file.name}'}
         if entry.capacity is not None or options.get('capacity') is not None:
             cap = entry.capacity if entry.capacity is not None else options['capacity']
@@ -336,7 +337,8 @@ def _load_entry(entry, edition, unit, options):
         return t, signals, meta, notes, source
     if entry.file.suffix.lower() != '.csv':
         raise InputError(f'{entry.where}: {entry.file}: expected a TSO .csv file or a bag')
-    log = read_tso_csv(entry.file)
+    log = read_tso_csv(entry.file, power_unit=options.get('power_unit'),
+                       tz=options.get('timezone'))
     signals = csv_signals(log)
     test = entry.test or options.get('test')
     period = entry.period or options.get('period')
@@ -361,7 +363,12 @@ def _load_entry(entry, edition, unit, options):
         options.get('fcr_n_droop'), options.get('fcr_n_capacity'))
     meta = dict(probe, capacity_mw=cap, fcr_n_capacity_mw=n_cap,
                 operating_point={k: v for k, v in op.items() if v is not None})
-    return log.t, signals, meta, [], source
+    # The same plausibility checks as `score` of a single file (evaluation/plausibility.py):
+    # they need the capacity, so they come after it.
+    t, clean, _lines, notes, report = apply_plausibility(
+        log.t, signals, meta, options.get('plausibility'), log.lines, field_data=True)
+    meta['plausibility'] = report
+    return t, clean, meta, log.notes + notes, source
 
 
 def entries_from_paths(paths):
@@ -378,7 +385,8 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
     Returns ``(document, figures, sine_groups)``: ``figures`` are
     ``(entry, request-like, (t, f, p), TestResult)`` for the report's time-series figures.
     ``options``: ``test``, ``period``, ``capacity``, ``fcr_n_capacity``, ``droop``,
-    ``fcr_n_droop`` (the command-line defaults for every CSV).
+    ``fcr_n_droop`` (the command-line defaults for every CSV), and the reading options of
+    ``score``: ``power_unit``, ``timezone``, ``plausibility`` (a PlausibilitySettings).
     """
     from .programme import summarise
     started = time.monotonic()
