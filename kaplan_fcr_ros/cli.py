@@ -259,6 +259,24 @@ def _add_csv_options(p):
                    help='sine period of a CSV when its name and headers do not say')
     p.add_argument('--fcr-n-capacity', type=CAPACITY, default=None, metavar='MW',
                    help='FCR-N dP_theo for Requirement 1b of a combination ramp CSV')
+    p.add_argument('--power-unit', default=None, choices=('MW', 'kW'),
+                   help='unit of a CSV\'s power columns without a units row (default MW)')
+    p.add_argument('--timezone', default=None, metavar='TZ',
+                   help="time zone of a CSV's DateTime, overriding the file name's (UTC, "
+                        'UTC+01:00, CET...)')
+    p.add_argument('--implausible', default='reject', choices=('reject', 'exclude'),
+                   help='implausible samples make the test not evaluable (reject, default) '
+                        'or are left out of scoring (exclude); either way they are listed')
+    p.add_argument('--rated-power', type=float, default=None, metavar='MW',
+                   help='the most power the unit delivers; samples beyond 1.1 x are '
+                        'implausible')
+
+
+def _csv_read_options(args):
+    from .evaluation.plausibility import PlausibilitySettings
+    return {'power_unit': args.power_unit, 'timezone': args.timezone,
+            'plausibility': PlausibilitySettings(action=args.implausible,
+                                                 rated_power_mw=args.rated_power)}
 
 
 def _check_run_args(args):
@@ -318,7 +336,8 @@ def cmd_score(args):
     check_out_file(args.json)
     settings = _settings(args)
     options = {'test': args.test, 'capacity_mw': args.capacity, 'period_s': args.period,
-               'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025'}
+               'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025',
+               **_csv_read_options(args)}
     singles, sines = [], {}
     for path in expand(args.paths):
         t, signals, meta, notes = load_recording(path, **options)
@@ -366,7 +385,8 @@ def cmd_score_campaign(args):
     document, figures, groups = score_campaign(
         entries, name, unit, args.edition or '2025', _settings(args), manifest=args.manifest,
         test=args.test, period=args.period, capacity=args.capacity,
-        fcr_n_capacity=args.fcr_n_capacity, droop=args.droop, fcr_n_droop=args.fcr_n_droop)
+        fcr_n_capacity=args.fcr_n_capacity, droop=args.droop, fcr_n_droop=args.fcr_n_droop,
+        **_csv_read_options(args))
     for test in document['tests']:
         _print_result(test)
         source = test.get('capacity_source')
@@ -467,7 +487,7 @@ def cmd_import_csv(args):
     path = unique_dir(args.out, _slug(Path(args.csv).stem) or 'csv')
     import_csv(args.csv, path, test=args.test, capacity_mw=args.capacity,
                period_s=args.period, fcr_n_capacity_mw=args.fcr_n_capacity,
-               edition=args.edition or '2025')
+               edition=args.edition or '2025', **_csv_read_options(args))
     print(f'bag: {path}')
     return EXIT_OK
 
