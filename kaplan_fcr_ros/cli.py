@@ -64,8 +64,14 @@ def _add_test_options(p):
 
 
 def _settings(args):
+    from .errors import InputError
     from .evaluation.settings import EvaluationSettings
-    return EvaluationSettings().with_(t_fme_s=getattr(args, 't_fme', None))
+    in_loop = bool(getattr(args, 'fme_in_loop', False))
+    t_fme = getattr(args, 't_fme', None)
+    if in_loop and t_fme:
+        raise InputError(f'--fme-in-loop with --t-fme {t_fme:g}: the FME is either in the '
+                         'loop (no F_FME correction) or bypassed (T_FME applied), not both')
+    return EvaluationSettings().with_(t_fme_s=t_fme, fme_in_loop=in_loop or None)
 
 
 def _print_result(test):
@@ -74,6 +80,9 @@ def _print_result(test):
     print(f'{test["test"]} ({test.get("source") or test["edition"]}): {status}')
     for note in test.get('notes', []):
         print(f'  note: {note}')
+    fme = (test.get('assumptions') or {}).get('fme')
+    if fme:
+        print(f'  assumed: {fme["note"]}')
     for r in test['results']:
         verdict = {True: 'pass', False: 'FAIL', None: '-'}[r['passed']]
         limit = r['limit'] if r['limit'] is not None else '-'
@@ -305,6 +314,10 @@ def build_parser():
                    help="requirements edition (default: the bag's, or 2025)")
     p.add_argument('--t-fme', type=float, default=None, metavar='S',
                    help='FME time constant multiplied into F(jw) (default 1 s; 0 = off)')
+    p.add_argument('--fme-in-loop', action='store_true',
+                   help='the test signal went through the frequency measurement equipment: '
+                        'no F_FME correction of sine results (field tests injecting at the '
+                        'FME input)')
     _add_csv_options(p)
     p.set_defaults(func=cmd_score)
 

@@ -50,6 +50,13 @@ sequences:
     # FCR-D needs these periods only with mode shifting.
     fcr_d_mode_shift_only_s: [90, 150, 300]
 
+# Linear band of each product as deviations |f - 50 Hz|: activation starts at from_hz and is
+# full at to_hz (FCR-N 49.9-50.1 Hz, FCR-D up 49.9-49.5 Hz, FCR-D down 50.1-50.5 Hz).
+bands:
+  fcr-n: {from_hz: 0.0, to_hz: 0.1}
+  fcr-d-up: {from_hz: 0.1, to_hz: 0.5}
+  fcr-d-down: {from_hz: 0.1, to_hz: 0.5}
+
 limits:
   fcr_n_step:
     up: [-0.05, 0.20]      # (dP_ss,1 - |dP_theo|)/|dP_theo|

@@ -64,7 +64,7 @@ def detect_step_windows(t, f, edition='2025'):
             raise NotEvaluable(f'fcr-n-step: no step from {nominal[prev][2]} to '
                                f'{nominal[nxt][2]} Hz found after t = {times[-1]:.1f} s')
         times.append(crossing)
-    times.append(float(t[-1]) + float(np.median(np.diff(t))))
+    times.append(float(t[-1]))  # the last hold ends with the last record
     windows = {label: (times[i], times[i + 1], nominal[label][2])
                for i, label in enumerate(labels)}
     for label, (start, end, level) in windows.items():
@@ -91,7 +91,7 @@ def detect_ramp_events(t, f, direction, edition='2025'):
         end = start + 2 * half
         found.append(dict(ramp, start_s=start, end_s=end, from_hz=level))
         level, after = ramp['target_hz'], end
-    end_of_data = float(t[-1]) + float(np.median(np.diff(t)))
+    end_of_data = float(t[-1])
     for this, nxt in zip(found, found[1:] + [None]):
         this['hold_until_s'] = nxt['start_s'] if nxt else end_of_data
         _check_level(t, f, this['end_s'], this['hold_until_s'], this['target_hz'],

@@ -7,9 +7,12 @@ shifting). Down-direction formulas mirror the up ones with ``dP -> -dP``.
 
 import numpy as np
 
+from .. import F_NOMINAL
+from ..signals.editions import product_band
 from .reduction import largest_factor
 from .results import Result, at_least, at_most, bounded
-from .series import NotEvaluable, integral, running_integral, value_at, window_mean
+from .series import (NotEvaluable, coverage_slack, integral, running_integral, value_at,
+                     window_mean)
 
 
 def _by_number(ramps):
@@ -32,8 +35,42 @@ def _intervals(t, flags):
     return [(float(t[s]), float(t[e]) if e < len(t) else None) for s, e in zip(starts, ends)]
 
 
+def _refused_block(t, f, modes, spans, sign, threshold):
+    """
+    The longest time after a switch-off at which a new deviation beyond ``threshold`` found
+    performance mode still blocked: a lower bound of the unit's block time (0 when no
+    deviation came while blocked).
+    """
+    modes = np.asarray(modes, dtype=bool)
+    beyond = sign * (F_NOMINAL - np.asarray(f)) >= threshold
+    events = np.flatnonzero(beyond[1:] & ~beyond[:-1]) + 1
+    longest = 0.0
+    offs = [off for _on, off in spans if off is not None]
+    for off in offs:
+        later_on = [on for on, _ in spans if on > off]
+        until = min(later_on) if later_on else np.inf
+        for i in events:
+            if not off < t[i] < until:
+                continue
+            # Refused: the mode stays off while the deviation is beyond the threshold.
+            j = i
+            while j < len(t) and beyond[j]:
+                j += 1
+            if not modes[i:j].any():
+                longest = max(longest, float(t[i] - off))
+    return longest
+
+
 def score_mode_shifting(t, f, modes, ramps, sign, limits, mode_shift_enabled):
-    """Requirement 13 rows from the recorded performance-mode flags of the tested direction."""
+    """
+    Requirement 13 rows from the recorded performance-mode flags of the tested direction.
+
+    Edition keys (``limits.mode_shift``): ``max_on_s`` (switch off within), ``block_min_s``
+    and ``block_max_s`` (blocked 5-15 min), ``threshold_hz`` (switch on only beyond).
+    ``performance_block_max_s`` is the longest time after a switch-off at which a new
+    deviation beyond the threshold was refused (a lower bound of the block time, 0 when the
+    sequence brought no deviation while blocked); it must not exceed ``block_max_s``.
+    """
     if modes is None:
         return [Result('13', 'mode_sequence', None, 0, 'violations', None,
                        note='no performance-mode signal recorded')]
@@ -54,7 +91,14 @@ def score_mode_shifting(t, f, modes, ramps, sign, limits, mode_shift_enabled):
         rows.append(at_least('13', 'performance_block_min_s', min(gaps), limits['block_min_s'],
                              's', limits['block_min_s']))
     threshold = limits['threshold_hz']
-    worst = min((sign * (50.0 - np.interp(on, t, f)) for on, _ in spans), default=threshold)
+    refused = _refused_block(t, f, modes, spans, sign, threshold)
+    block_max = at_most('13', 'performance_block_max_s', refused, limits['block_max_s'] + dt,
+                        's', limits['block_max_s'])
+    if refused == 0.0:
+        block_max.note = 'no deviation came while blocked: the maximum block time is not tested'
+    rows.append(block_max)
+    worst = min((sign * (F_NOMINAL - np.interp(on, t, f)) for on, _ in spans),
+                default=threshold)
     rows.append(at_least('13', 'switch_on_deviation_hz', worst, threshold - 0.005, 'Hz',
                          threshold))
 
@@ -77,13 +121,23 @@ def score_mode_shifting(t, f, modes, ramps, sign, limits, mode_shift_enabled):
 
 
 def _covers(t, end_s, what):
-    if t[-1] < end_s - 0.05:
+    if t[-1] < end_s - coverage_slack(t):
         raise NotEvaluable(f'{what}: needs data up to {end_s:.1f} s, have {t[-1]:.1f} s')
+
+
+def _hold_mean(t, p, ramp, length_s):
+    """``P_ss`` after a ramp: mean over the last ``length_s`` of its hold."""
+    end = ramp['hold_until_s']
+    if end - ramp['end_s'] < length_s - coverage_slack(t):
+        raise NotEvaluable(f'hold after ramp {ramp["ramp"]}: {end - ramp["end_s"]:.1f} s from '
+                           f'the end of the ramp, shorter than the {length_s:g} s averaging '
+                           'window')
+    return window_mean(t, p, end, length_s)
 
 
 def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
                      fcr_n_capacity_mw=0.0, modes=None, mode_shift_enabled=True,
-                     k_min=0.75, partial=False):
+                     k_min=0.75, partial=False, k_max=1.0, band=None):
     """
     Score an FCR-D ramp test.
 
@@ -99,12 +153,20 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
     limits : dict
         The edition's ``limits``.
     fcr_n_capacity_mw : float
-        ``|dP_N|`` for Requirement 1b (combination ramps 7 and 8, when present).
+        ``|dP_N|`` for Requirement 1b (combination ramps 7 and 8, when present). Missing
+        (0 or None) with combination ramps in the data: 1b rows carry the measured change,
+        ``passed`` None and a note saying what is missing (never silently left out).
     modes : bool array or None
         Recorded performance mode of this direction.
     partial : bool
         Data of a run still going: requirements whose windows are not yet covered are left
         out (listed in ``info['pending']``) instead of making the whole test not evaluable.
+    k_min, k_max : float
+        Range of the reduction factors (edition ``limits.reduction``). ``K_red,ss`` is the
+        largest factor for which Requirement 1 and every evaluated 1b row pass with
+        ``dP_theo`` (and, in 1b, the combined theoretical change) scaled by it.
+    band : (start_hz, width_hz)
+        The FCR-D band of this direction (edition ``bands``), for 1b's expected change.
 
     Returns
     -------
@@ -121,37 +183,64 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
     if missing:
         raise NotEvaluable(f'ramp sequence: ramps {missing} missing')
     w = settings.steady_state_window_s
-    rows, info = [], {'direction': direction, 'windows': {}, 'pending': [],
-                      'k_red_ss': None, 'k_red_dyn': None}
+    band_start, band_width = band or product_band(f'fcr-d-{direction}')
+    rows, info = [], {'direction': direction, 'windows': {}, 'pending': [], 'notes': [],
+                      'k_red_ss': None, 'k_red_dyn': None, 'window_s': w}
+    checks_ss = []  # (x, theoretical, limits, requirement, quantity) scaled by K_red,ss
 
     def steady_state():  # Requirement 1: P_ss,3 - P_ss,4.
-        p3 = window_mean(t, p, r[3]['hold_until_s'], w)
-        p4 = window_mean(t, p, r[4]['hold_until_s'], w)
+        p3 = _hold_mean(t, p, r[3], w)
+        p4 = _hold_mean(t, p, r[4], w)
         info['windows'].update({'P_ss3': (r[3]['hold_until_s'] - w, r[3]['hold_until_s'], p3),
                                 'P_ss4': (r[4]['hold_until_s'] - w, r[4]['hold_until_s'], p4)})
         x = p3 - p4
         lim1 = limits['fcr_d_steady_state']
         rows.append(steady_state_rows(x, d, sign, lim1, '1', 'dP_ss'))
-        info['k_red_ss'] = largest_factor(
-            lambda k: steady_state_rows(x, d * k, sign, lim1, '1', 'dP_ss').passed, k_min,
-            step=settings.reduction_step)
+        checks_ss.append((x, d, lim1, '1', 'dP_ss'))
 
     def combination():  # Requirement 1b: ramps present in the data, checked by this edition.
         comb = limits['fcr_d_combination']
-        if not fcr_n_capacity_mw:
+        present = [n for n in comb['ramps'] if n in r]
+        if not present:
+            if fcr_n_capacity_mw:
+                info['notes'].append('Requirement 1b: an FCR-N capacity was given but the data '
+                                     'hold no combination ramps (7, 8): 1b not checked')
             return
-        p6 = window_mean(t, p, r[6]['hold_until_s'], w)
+        p6 = _hold_mean(t, p, r[6], w)
         info['windows']['P_ss6'] = (r[6]['hold_until_s'] - w, r[6]['hold_until_s'], p6)
-        for number in comb['ramps']:
-            if number not in r:
-                continue
-            px = window_mean(t, p, r[number]['hold_until_s'], w)
+        for number in present:
+            px = _hold_mean(t, p, r[number], w)
             info['windows'][f'P_ss{number}'] = (r[number]['hold_until_s'] - w,
                                                 r[number]['hold_until_s'], px)
+            quantity = f'dP_ss_ramp{number}'
+            if not fcr_n_capacity_mw:
+                why = ('not evaluable: the FCR-N capacity |dP_N| is missing (give '
+                       '--fcr-n-capacity MW, or fcr_n_capacity_mw in the run metadata)')
+                rows.append(Result('1b', quantity, px - p6, None, 'MW', None, None, why))
+                if why not in info['notes']:
+                    info['notes'].append(f'Requirement 1b {why}')
+                continue
             df = abs(r[number]['target_hz'] - r[6]['target_hz'])
-            theo = abs(fcr_n_capacity_mw) + (df - 0.1) / 0.4 * d
-            rows.append(steady_state_rows(px - p6, theo, sign, comb, '1b',
-                                          f'dP_ss_ramp{number}'))
+            theo = abs(fcr_n_capacity_mw) + (df - band_start) / band_width * d
+            rows.append(steady_state_rows(px - p6, theo, sign, comb, '1b', quantity))
+            checks_ss.append((px - p6, theo, comb, '1b', quantity))
+
+    def reduction_ss():
+        # K_red,ss scales dP_theo in Requirement 1 and the combined theoretical change in
+        # 1b (the combination test belongs to Requirement 1: docs/requirements.md names only
+        # 4, 8 and 10 as having no reduction factor).
+        if not checks_ss:
+            return
+        info['k_red_ss'] = largest_factor(
+            lambda k: all(steady_state_rows(x, theo * k, sign, lim, req, q).passed
+                          for x, theo, lim, req, q in checks_ss), k_min, k_max,
+            step=settings.reduction_step)
+        combined = [c for c in checks_ss if c[3] == '1b']
+        if combined:
+            info['k_red_ss_1b'] = largest_factor(
+                lambda k: all(steady_state_rows(x, theo * k, sign, lim, req, q).passed
+                              for x, theo, lim, req, q in combined), k_min, k_max,
+                step=settings.reduction_step)
 
     def activation():  # Requirements 2 and 3 and the drop-back rule: ramp 5.
         act = limits['fcr_d_activation']
@@ -170,7 +259,7 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
                              dp75 - settings.drop_back_tolerance * d, 'MW', d))
         info['k_red_dyn'] = largest_factor(
             lambda k: dp75 >= act['power_fraction'] * d * k and e75 >= act['energy_s'] * d * k,
-            k_min, step=settings.reduction_step)
+            k_min, k_max, step=settings.reduction_step)
         info.update(t_activation=t0, baseline_activation=base5, dP_7_5s=dp75, E_7_5s=e75)
 
     def deactivation():  # Requirement 4: after ramps 1 and 2.
@@ -197,7 +286,7 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
         # activation at the end of the hold against the highest 10 s mean reached in it.
         _covers(t, r[3]['hold_until_s'], 'activation retained (ramp-3 hold)')
         base3 = window_mean(t, p, r[3]['start_s'], settings.baseline_window_s)
-        p3 = window_mean(t, p, r[3]['hold_until_s'], w)
+        p3 = _hold_mean(t, p, r[3], w)
         hold = (t >= r[3]['end_s'] + settings.retention_settle_s) & (t < r[3]['hold_until_s'])
         if hold.sum() > 2:
             a = sign * (p[hold] - base3)
@@ -213,7 +302,7 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
         rows.extend(score_mode_shifting(t, f, modes, ramps, sign, limits['mode_shift'],
                                         mode_shift_enabled))
 
-    for block in (steady_state, combination, activation, deactivation, retention,
+    for block in (steady_state, combination, reduction_ss, activation, deactivation, retention,
                   mode_shifting):
         try:
             block()

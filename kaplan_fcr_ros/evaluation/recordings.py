@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.reader import read_bag
+from ..errors import InputError
 from ..bag.tso_csv import read_tso_csv
 from ..signals.catalog import parse_test
 from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER
@@ -112,11 +113,21 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
     name = test or _test_from_name(log)
     if name is None:
         raise ValueError(f'{log.path}: cannot tell the test from the file name; give --test')
-    if period_s and name.endswith('-sine'):
-        name = f'{name}:{period_s:g}'
+    if name.endswith('-sine'):
+        # A sine test named without its period: the period comes from --period, else from
+        # the file's name and headers (Sine40, DateTime40).
+        period = period_s or log.period_s
+        if not period:
+            raise InputError(f'{log.path}: --test {name} without a period, and neither the '
+                             'file name nor the headers carry one (e.g. Sine40, DateTime40); '
+                             f'give --test {name}:PERIOD or --period S')
+        name = f'{name}:{period:g}'
     spec = parse_test(name)
     if spec.kind == 'sine' and period_s:
         spec = parse_test(f'{spec.product}-sine:{period_s:g}')
+    if spec.kind == 'sine' and log.period_s and abs(spec.period_s - log.period_s) > 1e-6:
+        raise InputError(f'{log.path}: test {spec.name} has a period of {spec.period_s:g} s, '
+                         f'but the file name or headers say {log.period_s:g} s')
     if capacity_mw is None:
         raise ValueError(f'{log.path}: give --capacity MW (the unit\'s dP_theo for this test)')
     f = signals['frequency']

@@ -5,7 +5,7 @@ JSON shape (``TestResult.to_dict``)::
 
     {"test", "product", "direction", "edition", "operating_point", "capacity_mw",
      "evaluable", "notes", "results": [{"requirement", "quantity", "value", "limit", "unit",
-     "passed", "margin"}], "sine": [...], "reduction": {...}}
+     "passed", "margin"}], "sine": [...], "reduction": {...}, "assumptions": {...}}
 
 ``limit`` is a number (a bound; which side is told by the requirement) or ``[low, high]``.
 ``margin`` is signed and normalised (positive passes): for a bound, the distance to it divided
@@ -66,6 +66,7 @@ class TestResult:
     evaluable: bool = True
     notes: list = field(default_factory=list)
     source: str = ''
+    assumptions: dict = field(default_factory=dict)  # e.g. {'fme': {...}} of sine scoring
     info: dict = field(default_factory=dict, repr=False)  # plot data, not in the JSON
 
     @property
@@ -88,6 +89,9 @@ class TestResult:
             out['reduction'] = {k: _num(v) for k, v in self.reduction.items()}
         if self.source:
             out['source'] = self.source
+        if self.assumptions:
+            out['assumptions'] = {k: dict(v) if isinstance(v, dict) else v
+                                  for k, v in self.assumptions.items()}
         return out
 
 

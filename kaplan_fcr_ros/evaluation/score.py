@@ -8,7 +8,7 @@ sine periods (one ``F(jw)``).
 
 import numpy as np
 
-from ..signals.editions import load_edition
+from ..signals.editions import load_edition, product_band, reduction_range
 from .ramp import score_fcr_d_ramp
 from .results import Result, TestResult, at_most
 from .settings import EvaluationSettings
@@ -18,8 +18,11 @@ from .steady import score_fcr_n_step
 
 
 def _k_min(edition_data, product):
-    key = 'fcr-n' if product == 'fcr-n' else 'fcr-d'
-    return edition_data['limits']['reduction'][key]['min']
+    return reduction_range(product, edition_data)[0]
+
+
+def _k_range(edition_data, product):
+    return reduction_range(product, edition_data)
 
 
 def _base(meta, edition):
@@ -87,25 +90,30 @@ def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
         rows, levels = score_fcr_n_step(t, p, windows, capacity, limits['fcr_n_step'], settings)
         result.results += rows
         from .reduction import largest_factor
-        k_min = _k_min(data, 'fcr-n')
+        k_min, k_max = _k_range(data, 'fcr-n')
         k_ss = largest_factor(lambda k: all(r.passed for r in score_fcr_n_step(
-            t, p, windows, capacity, limits['fcr_n_step'], settings, k)[0]), k_min,
+            t, p, windows, capacity, limits['fcr_n_step'], settings, k)[0]), k_min, k_max,
             step=settings.reduction_step)
         result.reduction = {'k_red_ss': k_ss}
-        result.info = {'levels': levels, 'windows': windows}
+        result.info = {'levels': levels, 'windows': windows,
+                       'window_s': settings.steady_state_window_s}
     elif kind == 'ramp':
         capacity = _capacity(meta)
         direction = meta.get('direction')
         modes = signals.get(f'performance_{direction}')
         op = meta.get('operating_point') or {}
+        k_min, k_max = _k_range(data, 'fcr-d')
         rows, info = score_fcr_d_ramp(
             t, f, p, events['ramps'], direction, capacity, limits, settings,
             fcr_n_capacity_mw=meta.get('fcr_n_capacity_mw') or 0.0, modes=modes,
-            mode_shift_enabled=op.get('mode_shift', True), k_min=_k_min(data, 'fcr-d'),
-            partial=partial)
+            mode_shift_enabled=op.get('mode_shift', True), k_min=k_min, k_max=k_max,
+            partial=partial, band=product_band(f'fcr-d-{direction}', data))
         result.results += rows
+        result.notes += info['notes']
         result.notes += [f'pending: {x}' for x in info['pending']]
         result.reduction = {'k_red_ss': info['k_red_ss'], 'k_red_dyn': info['k_red_dyn']}
+        if 'k_red_ss_1b' in info:
+            result.reduction['k_red_ss_1b'] = info['k_red_ss_1b']
         result.info = info
     elif kind == 'sine':
         capacity = _capacity(meta)
@@ -114,8 +122,10 @@ def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
         if start is None:
             stationary = events.get('stationary_periods', 5)
             start = max(t[0], t[-1] + (t[1] - t[0]) - stationary * period)
-        row = sine_period(t, f, p, period, start, result.product, capacity, settings.t_fme_s)
+        row = sine_period(t, f, p, period, start, result.product, capacity,
+                          settings.applied_t_fme_s, product_band(result.product, data)[1])
         result.sine = [row]
+        result.assumptions['fme'] = settings.fme_assumption()
         lin = limits['linearity']['max_ratio']
         r = at_most('10', 'linearity', row['linearity'], lin, '', lin)
         r.passed = bool(row['linearity'] < lin)
@@ -151,6 +161,7 @@ def score_sine_group(items, settings=None, edition=None):
     data = load_edition(edition)
     product = meta0.get('product')
     result = _base(dict(meta0, test=f'{product}-sine'), edition)
+    result.assumptions['fme'] = settings.fme_assumption()
     rows = []
     for t, signals, meta in items:
         if meta.get('product') != product:
@@ -162,13 +173,34 @@ def score_sine_group(items, settings=None, edition=None):
         rows += single.sine
     rows.sort(key=lambda r: r['period_s'])
     result.sine = rows
+    missing = _missing_periods(data, product, [r['period_s'] for r in rows],
+                               (meta0.get('operating_point') or {}).get('mode_shift', True))
+    if missing:
+        result.notes.append(f'periods of the edition not in this set: '
+                            f'{", ".join(f"{p:g}" for p in missing)} s')
     try:
         res, info = score_sine_set(rows, product, data['limits'], data['power_system'],
-                                   settings, _k_min(data, product))
+                                   settings, *_k_range(data, product))
         result.results += res
         result.reduction = {'k_red_dyn': info['k_red_dyn']}
+        if info.get('k_granted', 1.0) != 1.0:
+            result.reduction['k_granted'] = info['k_granted']
         result.info = info
     except NotEvaluable as exc:
         result.evaluable = False
         result.notes.append(str(exc))
     return result
+
+
+def _missing_periods(data, product, periods, mode_shift=True):
+    """
+    Periods of the edition's sine table not in ``periods``; for FCR-D the periods needed only
+    with mode shifting (``fcr_d_mode_shift_only_s``) are left out when it is disabled.
+    """
+    sine = data['sequences']['sine']
+    wanted = [float(row['period_s']) for row in sine['periods']]
+    if product != 'fcr-n' and not mode_shift:
+        only = {float(x) for x in sine.get('fcr_d_mode_shift_only_s') or []}
+        wanted = [p for p in wanted if p not in only]
+    have = {round(float(p), 6) for p in periods}
+    return [p for p in wanted if round(p, 6) not in have]

@@ -34,10 +34,28 @@ def check_series(t, *values, names=('f', 'P'), max_gap_s=1.0):
     return out
 
 
+def sample_interval(t):
+    """The typical sample interval of ``t`` (s): the median spacing."""
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+
+def coverage_slack(t):
+    """
+    How far a window may reach past the first or last record and still count as covered:
+    one sample interval (a record stands for the interval up to the next one), so 0.01 s at
+    100 Hz and 0.2 s at 5 Hz, plus a rounding allowance of 1 microsecond.
+    """
+    return sample_interval(t) + 1e-6
+
+
 def window_mean(t, y, end_s, length_s):
-    """Mean of ``y`` over ``[end - length, end)``; NotEvaluable if the data do not cover it."""
+    """
+    Mean of ``y`` over ``[end - length, end)``; NotEvaluable if the data do not cover it
+    (within one sample interval at either end, see :func:`coverage_slack`).
+    """
     start = end_s - length_s
-    if t[0] > start + 0.05 or t[-1] < end_s - 0.05:
+    slack = coverage_slack(t)
+    if t[0] > start + slack or t[-1] < end_s - slack:
         raise NotEvaluable(f'window {start:.1f}-{end_s:.1f} s: data cover only '
                            f'{t[0]:.1f}-{t[-1]:.1f} s')
     mask = (t >= start - 1e-9) & (t < end_s - 1e-9)

@@ -13,7 +13,13 @@ log-magnitude and unwrapped phase linear in log frequency. ``drop_back_tolerance
 well-damped oscillations). ``retention_settle_s`` / ``retention_min_fraction``: Requirement
 12, the activation at the end of the ramp-3 hold (its ``P_ss,3`` window) must be at least
 this fraction of the highest 10 s mean reached in the hold from ``retention_settle_s`` after
-the ramp (a response that decays fails; one still rising passes). ``reduction_step``: resolution of the reduction-factor search.
+the ramp (a response that decays fails; one still rising passes). ``reduction_step``: resolution of the reduction-factor search (0.001, for every
+requirement with a reduction factor: 1, 1b, 2, 3 and 9). ``fme_in_loop``: the test signal
+went through the frequency measurement equipment (a field test injecting at the FME input),
+so ``F(jw)`` already contains it and no ``F_FME`` is applied (``t_fme_s`` is then ignored).
+``performance_extension_decades``: Requirement 9 ("for all w") is also checked this many
+decades beyond the shortest and longest tested period, ``F`` held at the measured end values
+(see :mod:`kaplan_fcr_ros.evaluation.sine`).
 """
 
 from dataclasses import asdict, dataclass, replace
@@ -29,6 +35,25 @@ class EvaluationSettings:
     retention_settle_s: float = 60.0
     retention_min_fraction: float = 0.95
     reduction_step: float = 0.001
+    fme_in_loop: bool = False
+    performance_extension_decades: float = 1.0
+
+    @property
+    def applied_t_fme_s(self):
+        """The FME time constant multiplied into ``F(jw)``: 0 when the FME is in the loop."""
+        return 0.0 if self.fme_in_loop else float(self.t_fme_s)
+
+    def fme_assumption(self):
+        """What the sine scoring assumed about the FME, for results and console."""
+        if self.fme_in_loop:
+            return {'fme_in_loop': True, 't_fme_s': 0.0,
+                    'note': 'test signal through the FME: no F_FME correction'}
+        if self.t_fme_s:
+            return {'fme_in_loop': False, 't_fme_s': float(self.t_fme_s),
+                    'note': f'test signal bypassed the FME: F multiplied by '
+                            f'1/({self.t_fme_s:g} s + 1)'}
+        return {'fme_in_loop': False, 't_fme_s': 0.0,
+                'note': 'no F_FME correction (T_FME = 0)'}
 
     def with_(self, **changes):
         return replace(self, **{k: v for k, v in changes.items() if v is not None})

@@ -7,15 +7,22 @@ suppression, performance margin) and 10 (linearity).
 frequency control error ``e = f_ref - f`` (negative when power lags). If the test signal
 bypasses the FME, ``F`` is multiplied by ``1/(T_FME s + 1)``.
 Power system model: ``G(jw) = (dP_X/df_X)(f0/S_n) / (2 H jw + K_f f0)``.
+
+Requirement 9 holds "for all w": it is checked on the tested range and beyond it, with ``F``
+held at its measured value (magnitude and phase) of the shortest and longest tested period
+for ``performance_extension_decades`` (settings, default one decade) on either side. Holding
+is the simplest extension that adds no shape the data do not show; beyond the longest period
+a governor with droop tends to its static gain (the held value is close to it), and beyond the
+shortest period the held magnitude is larger than a lagging unit's, which with the phase held
+as well is the harder case for ``|1 + F G|``. The worst period is reported wherever it lies.
 """
 
 import numpy as np
 
+from ..signals.editions import full_band_hz
 from .reduction import largest_factor
 from .results import Result, at_most
 from .series import NotEvaluable
-
-FULL_BAND = {'fcr-n': 0.1, 'fcr-d-up': 0.4, 'fcr-d-down': 0.4}
 
 
 def fit_sine(t, y, period_s):
@@ -35,12 +42,13 @@ def _wrap(angle):
     return (angle - np.pi / 2) % (-2 * np.pi) + np.pi / 2
 
 
-def sine_period(t, f, p, period_s, start_s, product, capacity_mw, t_fme_s=0.0):
+def sine_period(t, f, p, period_s, start_s, product, capacity_mw, t_fme_s=0.0, band_hz=None):
     """
     Fit one sine-test period file over its stationary part (``t >= start_s``).
 
     Returns a dict: ``period_s``, ``amplitude_mw``, ``amplitude_hz``, ``phase_deg``,
     ``gain_normalized``, ``F`` (complex, FME-corrected), ``linearity``, ``periods_fitted``.
+    ``band_hz``: the product's full band ``df_X`` (default: the default edition's ``bands``).
     """
     mask = t >= start_s - 1e-9
     fitted_periods = (t[mask][-1] - t[mask][0] + (t[1] - t[0])) / period_s if mask.any() else 0
@@ -54,7 +62,8 @@ def sine_period(t, f, p, period_s, start_s, product, capacity_mw, t_fme_s=0.0):
         raise NotEvaluable(f'sine {period_s:g} s: frequency amplitude {a_f * 1000:.2f} mHz, '
                            'expected a sine test signal')
     phase = _wrap(phi_p - (phi_f + np.pi))  # against e = f_ref - f
-    gain = a_p / a_f * FULL_BAND[product] / abs(capacity_mw)
+    band = band_hz if band_hz is not None else full_band_hz()[product]
+    gain = a_p / a_f * band / abs(capacity_mw)
     w = 2 * np.pi / period_s
     F = gain * np.exp(1j * phase) / (1 + 1j * w * t_fme_s)
     residual = np.sqrt(np.sum((pp - p_est) ** 2))
@@ -86,6 +95,25 @@ def interpolate_response(periods, responses, points):
     return w, np.exp(log_mag) * np.exp(1j * phase)
 
 
+def extend_response(periods, responses, points, decades=1.0):
+    """
+    ``F`` on the Requirement 9 grid: :func:`interpolate_response` over the tested range plus
+    ``decades`` on either side (``points // 4`` log-spaced points each) where ``F`` is held at
+    the measured value of the nearest tested period. Returns ``(w, F, tested)`` with
+    ``tested`` a boolean mask of the points inside the tested range.
+    """
+    w_in, f_in = interpolate_response(periods, responses, points)
+    if not decades or decades <= 0:
+        return w_in, f_in, np.ones_like(w_in, dtype=bool)
+    n = max(2, points // 4)
+    w_lo = np.logspace(np.log10(w_in[0]) - decades, np.log10(w_in[0]), n + 1)[:-1]
+    w_hi = np.logspace(np.log10(w_in[-1]), np.log10(w_in[-1]) + decades, n + 1)[1:]
+    w = np.concatenate([w_lo, w_in, w_hi])
+    F = np.concatenate([np.full(n, f_in[0]), f_in, np.full(n, f_in[-1])])
+    tested = np.concatenate([np.zeros(n, bool), np.ones(len(w_in), bool), np.zeros(n, bool)])
+    return w, F, tested
+
+
 def _cases(power, product):
     key = 'fcr-n' if product == 'fcr-n' else 'fcr-d'
     cases = power['cases'][key]
@@ -112,11 +140,15 @@ def performance(w, F, case, limits, k_red=1.0):
     return float(margins[i]), float(2 * np.pi / w[i]), {'abs_gc': np.abs(gc), 'inv_d': inv_d}
 
 
-def score_sine_set(rows, product, limits, power, settings, k_min):
+def score_sine_set(rows, product, limits, power, settings, k_min, k_max=1.0):
     """
     Requirements 8, 9 and 10 from fitted periods (``sine_period`` dicts of one product).
 
-    Returns ``(results, info)``; ``info`` holds the interpolated curves and ``k_red_dyn``.
+    Requirement 8 uses the curve interpolated between the tested periods; Requirement 9 the
+    extended grid of :func:`extend_response`. Returns ``(results, info)``; ``info`` holds the
+    curves (``w``/``F`` of Requirement 8, ``w_performance``/``F_performance`` of 9),
+    ``k_red_dyn`` and, for FCR-N accepted with the reduced stability margin, ``k_granted``
+    (the edition's ``fcr_n_granted_fraction``).
     """
     if len(rows) < 2:
         raise NotEvaluable(f'sine tests of {product}: {len(rows)} period(s), expected at least '
@@ -130,16 +162,32 @@ def score_sine_set(rows, product, limits, power, settings, k_min):
     row = Result('8', 'stability_margin', margin, stab['margin'], '',
                  bool(margin >= stab['margin_reduced'] and right),
                  (margin - stab['margin']) / stab['margin'])
+    k_granted = 1.0
     if not right:
         row.note = 'Nyquist curve passes left of -1'
     elif stab['margin_reduced'] <= margin < stab['margin']:
         row.note = f'accepted with reduced margin (>= {stab["margin_reduced"]})'
+        if product == 'fcr-n':
+            k_granted = float(stab['fcr_n_granted_fraction'])
+            row.note += f': FCR-N granted {k_granted:g} of its capacity'
     results.append(row)
     perf_limits = limits['performance']
-    p_margin, worst, curves = performance(w, F, perf_case, perf_limits)
+    decades = getattr(settings, 'performance_extension_decades', 1.0)
+    w9, F9, tested = extend_response(periods, [r['F'] for r in rows], settings.nyquist_points,
+                                     decades)
+    p_margin, worst, curves = performance(w9, F9, perf_case, perf_limits)
     results.append(Result('9', 'performance_margin', p_margin, 0.0, '', bool(p_margin > 0),
                           p_margin))
-    results.append(Result('9', 'performance_worst_period_s', worst, None, 's', None))
+    worst_row = Result('9', 'performance_worst_period_s', worst, None, 's', None)
+    lo, hi = min(periods), max(periods)
+    if not lo - 1e-9 <= worst <= hi + 1e-9:
+        worst_row.note = (f'outside the tested periods {lo:g}-{hi:g} s (F held at the measured '
+                          f'value of the {"longest" if worst > hi else "shortest"} tested '
+                          'period)')
+    results.append(worst_row)
+    in_margin, in_worst, _ = performance(w9[tested], F9[tested], perf_case, perf_limits)
+    results.append(Result('9', 'performance_margin_tested_range', in_margin, None, '', None,
+                          in_margin, f'between {lo:g} and {hi:g} s, worst at {in_worst:.1f} s'))
     worst_lin = max(r['linearity'] for r in rows)
     worst_lin_period = rows[int(np.argmax([r['linearity'] for r in rows]))]['period_s']
     lin = at_most('10', 'linearity', worst_lin, limits['linearity']['max_ratio'], '',
@@ -147,8 +195,9 @@ def score_sine_set(rows, product, limits, power, settings, k_min):
     lin.passed = bool(worst_lin < limits['linearity']['max_ratio'])
     lin.note = f'worst at {worst_lin_period:g} s'
     results.append(lin)
-    k_dyn = largest_factor(lambda k: performance(w, F, perf_case, perf_limits, k)[0] > 0,
-                           k_min, step=settings.reduction_step * 5)
+    k_dyn = largest_factor(lambda k: performance(w9, F9, perf_case, perf_limits, k)[0] > 0,
+                           k_min, k_max, step=settings.reduction_step)
     info = {'w': w, 'F': F, 'G0': g0, 'k_red_dyn': k_dyn, 'performance': curves,
-            'stability_margin': margin}
+            'w_performance': w9, 'F_performance': F9, 'stability_margin': margin,
+            'k_granted': k_granted}
     return results, info

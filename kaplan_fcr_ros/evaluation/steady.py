@@ -8,13 +8,24 @@ Requirement 1 for the FCR-N step sequence (docs/requirements.md, "FCR-N step seq
 """
 
 from .results import bounded
-from .series import window_mean
+from .series import NotEvaluable, coverage_slack, window_mean
 
 
 def steady_levels(t, p, windows, length_s):
-    """``P_ss`` of each hold label (mean over the last ``length_s`` of the hold)."""
-    return {label: window_mean(t, p, end, length_s) for label, (_start, end, *_f) in
-            windows.items() if label.startswith('P_ss')}
+    """
+    ``P_ss`` of each hold label (mean over the last ``length_s`` of the hold). Holds may be
+    stretched by any amount and shortened as long as the averaging window still fits in the
+    hold (within one sample interval); a shorter hold is NotEvaluable, naming it.
+    """
+    levels = {}
+    for label, (start, end, *_f) in windows.items():
+        if not label.startswith('P_ss'):
+            continue
+        if end - start < length_s - coverage_slack(t):
+            raise NotEvaluable(f'hold {label} ({start:.1f}-{end:.1f} s): {end - start:.1f} s, '
+                               f'shorter than the {length_s:g} s averaging window')
+        levels[label] = window_mean(t, p, end, length_s)
+    return levels
 
 
 def score_fcr_n_step(t, p, windows, capacity_mw, limits, settings, k_red=1.0):

@@ -21,9 +21,11 @@ from functools import lru_cache
 import numpy as np
 
 from .. import F_NOMINAL
+from ..signals.editions import full_band_hz
 from .characteristic import AXIS, load_characteristic
 
-FULL_BAND_HZ = {'fcr-n': 0.1, 'fcr-d-up': 0.4, 'fcr-d-down': 0.4}
+#: Band widths of the products (Hz), from the default requirements edition's ``bands``.
+FULL_BAND_HZ = full_band_hz()
 
 
 @lru_cache(maxsize=16)

@@ -55,7 +55,7 @@ def parse_test(text):
                     value = float(period)
                 except ValueError:
                     raise ValueError(f'test {text!r}: expected {name}:PERIOD with the period in '
-                                     's, e.g. {name}:40') from None
+                                     f's, e.g. {name}:40') from None
                 if not value > 0:
                     raise ValueError(f'test {text!r}: period must be > 0 s')
                 return TestSpec('sine', product, value)
