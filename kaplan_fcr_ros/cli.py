@@ -95,6 +95,16 @@ def _write_json(path, data):
     Path(path).write_text(json.dumps(data, indent=1))
 
 
+def _edition_arg(text):
+    """A shipped edition name or an edition YAML file (argparse type)."""
+    if text in available_editions():
+        return text
+    if Path(text).suffix.lower() in ('.yaml', '.yml') and Path(text).is_file():
+        return text
+    raise argparse.ArgumentTypeError(f'{text!r}: expected one of '
+                                     f'{", ".join(available_editions())} or an edition YAML file')
+
+
 def _add_csv_options(p):
     p.add_argument('--test', default=None, help='the test a CSV holds (default: from its name)')
     p.add_argument('--capacity', type=float, default=None, metavar='MW',
@@ -310,8 +320,9 @@ def build_parser():
     p.add_argument('paths', nargs='+', metavar='PATH',
                    help='bags, TSO CSV files, or folders of them (a sine set scores as one)')
     p.add_argument('--json', metavar='FILE', help='write the results JSON here')
-    p.add_argument('--edition', default=None, choices=available_editions(),
-                   help="requirements edition (default: the bag's, or 2025)")
+    p.add_argument('--edition', default=None, type=_edition_arg, metavar='EDITION',
+                   help=f"requirements edition: {', '.join(available_editions())} or an "
+                        "edition YAML file (default: the bag's, or 2025)")
     p.add_argument('--t-fme', type=float, default=None, metavar='S',
                    help='FME time constant multiplied into F(jw) (default 1 s; 0 = off)')
     p.add_argument('--fme-in-loop', action='store_true',

@@ -9,6 +9,7 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from ..evaluation.sine import power_system  # noqa: E402
+from ..signals.editions import load_edition  # noqa: E402
 
 
 def _series(ax, t, f, p, title):
@@ -35,8 +36,9 @@ def step_figure(t, f, p, score):
     fig, ax = plt.subplots(figsize=(10, 3.6))
     _series(ax, t, f, p, f'{score.test} at Y0 = {score.operating_point.get("load_gv")}')
     levels = score.info.get('levels', {})
-    windows = {k: (v[1] - 60.0, v[1], levels[k]) for k, v in score.info.get('windows', {}).items()
-               if k in levels}
+    length = score.info['window_s']  # the steady-state averaging window used in scoring
+    windows = {k: (v[1] - length, v[1], levels[k]) for k, v in
+               score.info.get('windows', {}).items() if k in levels}
     _windows(ax, windows)
     fig.tight_layout()
     return fig
@@ -52,14 +54,16 @@ def ramp_figure(t, f, p, score):
                          f'FCR-D droop {score.operating_point.get("fcr_d_droop")}')
     _windows(ax, info.get('windows', {}))
     # Deactivation (Requirement 4).
+    deact = load_edition(score.edition)['limits']['fcr_d_deactivation']
     ax4 = fig.add_subplot(grid[1, 0])
     t1, tn = info['t_deactivation'], info['t_nadir']
     m = (t >= t1 - 5) & (t <= tn + 45)
     dp = sign * (p - info['baseline_deactivation'])
     ax4.plot(t[m], dp[m], lw=1.0, label='activated power dP')
     ax4.axhline(info['overshoot_level'], color='gray', ls='--', lw=0.8,
-                label='min(|dP_nadir|, 0.5 dP_theo)')
-    ax4.plot([tn], [info['dP_nadir']], 'o', color='tab:orange', label='nadir (t1 + 4.4 s)')
+                label=f'min(|dP_nadir|, {deact["nadir_cap_fraction"]:g} dP_theo)')
+    ax4.plot([tn], [info['dP_nadir']], 'o', color='tab:orange',
+             label=f'nadir (t1 + {deact["nadir_after_s"]:g} s)')
     area = (t >= tn) & (t <= info['t_overshoot_peak'])
     ax4.fill_between(t[area], info['overshoot_level'], dp[area],
                      where=dp[area] > info['overshoot_level'], color='tab:red', alpha=0.3,
@@ -69,19 +73,22 @@ def ramp_figure(t, f, p, score):
     ax4.set_title('Deactivation, Requirement 4', fontsize=9)
     ax4.legend(fontsize=7)
     ax4.grid(alpha=0.3)
-    # Activation (Requirements 2, 3).
+    # Activation (Requirements 2, 3), at the edition's time and power fraction.
+    act = load_edition(score.edition)['limits']['fcr_d_activation']
+    at_s, fraction = act['at_s'], act['power_fraction']
     ax2 = fig.add_subplot(grid[1, 1])
     t0 = info['t_activation']
     m = (t >= t0 - 3) & (t <= t0 + 20)
     dp = sign * (p - info['baseline_activation'])
     ax2.plot(t[m], dp[m], lw=1.0, label='activated power dP')
-    fill = (t >= t0) & (t <= t0 + 7.5)
-    ax2.fill_between(t[fill], 0, dp[fill], alpha=0.2, label=f'E_7.5s = {info["E_7_5s"]:.1f} MWs')
-    ax2.axvline(t0 + 7.5, color='tab:orange', ls='--', lw=0.8)
-    ax2.plot([t0 + 7.5], [info['dP_7_5s']], 'o', color='tab:orange',
-             label=f'dP_7.5s = {info["dP_7_5s"]:.2f} MW')
-    ax2.axhline(0.86 * score.capacity_mw, color='gray', ls=':', lw=0.8,
-                label='0.86 dP_theo')
+    fill = (t >= t0) & (t <= t0 + at_s)
+    ax2.fill_between(t[fill], 0, dp[fill], alpha=0.2,
+                     label=f'E_{at_s:g}s = {info["E_7_5s"]:.1f} MWs')
+    ax2.axvline(t0 + at_s, color='tab:orange', ls='--', lw=0.8)
+    ax2.plot([t0 + at_s], [info['dP_7_5s']], 'o', color='tab:orange',
+             label=f'dP_{at_s:g}s = {info["dP_7_5s"]:.2f} MW')
+    ax2.axhline(fraction * score.capacity_mw, color='gray', ls=':', lw=0.8,
+                label=f'{fraction:g} dP_theo')
     ax2.set_xlabel('time (s)')
     ax2.set_ylabel('dP (MW)')
     ax2.set_title('Activation, Requirements 2 and 3', fontsize=9)
@@ -151,13 +158,14 @@ def disturbance_figure(groups, perf_limits):
     for g in groups:
         if 'performance' not in g.info:
             continue
-        w = g.info['w']
+        w = g.info.get('w_performance', g.info['w'])  # Requirement 9's (extended) grid
         curves = g.info['performance']
         if not drawn:
-            ax.loglog(w, curves['inv_d'], 'k--', lw=1, label='|1/D(jw)|, D = 1/(70 s + 1)')
+            ax.loglog(w, curves['inv_d'], 'k--', lw=1, label=f'|1/D(jw)|, D = 1/('
+                      f'{perf_limits["disturbance_time_constant_s"]:g} s + 1)')
             drawn = True
         ax.loglog(w, perf_limits['factor'] * curves['abs_gc'], lw=1.2,
-                  label=f'{g.product}: 0.95 |G/(1 + F G)|')
+                  label=f'{g.product}: {perf_limits["factor"]:g} |G/(1 + F G)|')
     ax.set_xlabel('angular frequency w (rad/s)')
     ax.set_ylabel('magnitude (pu)')
     ax.set_title('Disturbance suppression (performance case), Requirement 9', fontsize=10)

@@ -23,8 +23,10 @@ from ..unit_config import PACKAGE_ROOT, UnitConfig
 DEFAULT_PROGRAMME = PACKAGE_ROOT / 'config' / 'programmes' / 'study.yaml'
 ENTRY_KEYS = {'id', 'test', 'load', 'droop_level', 'initial_gv', 'droop', 'fcr_n_droop',
               'endurance', 'periods', 'note'}
-#: Requirements without a reduction factor: failing one fails the product.
-HARD = ('1b', '4', '8', '10', '12', '13', 'drop-back')
+#: Requirements without a reduction factor: failing one fails the product. docs/requirements.md
+#: names 4, 8 and 10; 12, 13 and the drop-back rule have none either. 1b (the combination test,
+#: filed under Requirement 1) is reduced by K_red,ss like Requirement 1 (evaluation/ramp.py).
+HARD = ('4', '8', '10', '12', '13', 'drop-back')
 
 
 def load_programme(path=None):
@@ -112,6 +114,11 @@ def summarise(tests, sine_groups, edition):
                     continue
                 verdicts[r.requirement] = verdicts.get(r.requirement, True) and r.passed
         not_evaluable = [t.test for t in own + sines if not t.evaluable]
+        # Rows that could not be checked (e.g. 1b without an FCR-N capacity) block the verdict.
+        not_evaluated = sorted({r.requirement for t in own + sines for r in t.results
+                                if r.passed is None and r.note.startswith('not evaluable')})
+        # FCR-N accepted with the reduced stability margin is granted a fraction of capacity.
+        k_granted = min((g.reduction.get('k_granted', 1.0) for g in sines), default=1.0)
         limits = red['fcr-n' if product == 'fcr-n' else 'fcr-d']
         k_ss = [t.reduction.get('k_red_ss') for t in own if 'k_red_ss' in t.reduction]
         k_dyn = [t.reduction.get('k_red_dyn') for t in own + sines
@@ -125,16 +132,19 @@ def summarise(tests, sine_groups, edition):
             k = None if ks is None or k_red_dyn is None else min(ks, k_red_dyn)
             points.append({'test': t.test, 'operating_point': t.operating_point,
                            'dP_theo_mw': t.capacity_mw, 'k_red': k,
-                           'capacity_mw': None if k is None else k * t.capacity_mw})
-        prequalified = (not hard_failed and not not_evaluable and k_red_ss is not None
-                        and k_red_dyn is not None and k_red_ss >= limits['min'])
+                           'capacity_mw': None if k is None else k * k_granted * t.capacity_mw})
+        prequalified = (not hard_failed and not not_evaluable and not not_evaluated
+                        and k_red_ss is not None and k_red_dyn is not None
+                        and k_red_ss >= limits['min'])
         capacities = [p['capacity_mw'] for p in points if p['capacity_mw'] is not None]
         summary[product] = {
             'product': product, 'direction': direction,
             'requirements': verdicts,
             'failed_without_reduction': hard_failed,
             'not_evaluable': not_evaluable,
+            'not_evaluated': not_evaluated,
             'k_red_ss': k_red_ss, 'k_red_dyn': k_red_dyn,
+            'k_granted': k_granted,
             'points': points,
             'prequalified': bool(prequalified),
             'prequalified_capacity_mw': min(capacities) if prequalified and capacities

@@ -17,6 +17,7 @@ from std_msgs.msg import Bool, Float64, String
 from .. import DT
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
+from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
                       RUN_METADATA, RUN_STATUS)
 from .common import LATCHED, declare, qos, spin_node
@@ -72,11 +73,13 @@ class FcrEvaluatorNode(Node):
     def _on_metadata(self, msg):
         self.metadata = json.loads(msg.data)
         events = self.metadata.get('events', {})
+        edition = self.metadata.get('edition') or DEFAULT_EDITION
+        at_s = load_edition(edition)['limits']['fcr_d_activation']['at_s']
         times = []
         for window in (events.get('windows') or {}).values():
             times.append(window[1])
         for ramp in events.get('ramps') or []:
-            times += [ramp['start_s'] + 7.5, ramp['hold_until_s']]
+            times += [ramp['start_s'] + at_s, ramp['hold_until_s']]
         self.checkpoints = sorted(int(round(x / DT)) for x in times)
 
     def _maybe_partial(self, n):

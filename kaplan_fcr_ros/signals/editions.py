@@ -17,7 +17,8 @@ def available_editions():
 
 
 @lru_cache(maxsize=None)
-def _load(path):
+def _load(path, stamp=None):
+    # ``stamp`` (modification time and size) keys the cache: an edited file is read again.
     with open(path) as fh:
         return yaml.safe_load(fh)
 
@@ -35,7 +36,8 @@ def load_edition(edition=DEFAULT_EDITION):
     if not path.is_file():
         raise ValueError(f'edition {edition!r}: unknown, expected one of '
                          f'{", ".join(available_editions())} or a YAML file')
-    return _load(str(path.resolve()))
+    stat = path.stat()
+    return _load(str(path.resolve()), (stat.st_mtime_ns, stat.st_size))
 
 
 def edition_limits(edition=DEFAULT_EDITION):
