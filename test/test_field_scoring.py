@@ -370,3 +370,22 @@ def test_fcr_n_granted_fraction_applies_with_the_reduced_stability_margin(tmp_pa
                                    edition['power_system'], EvaluationSettings(t_fme_s=0), 0.9)
     assert info['k_granted'] == 0.6
     assert 'granted 0.6' in {r.quantity: r for r in results}['stability_margin'].note
+
+
+def test_live_evaluator_checkpoints_use_the_editions_activation_time(tmp_path):
+    # ros/evaluator.py published a partial result at ramp start + 7.5 s, a constant of the
+    # edition; it now reads limits.fcr_d_activation.at_s of the run's edition.
+    from types import SimpleNamespace
+
+    from kaplan_fcr_ros.ros.evaluator import FcrEvaluatorNode
+
+    def at_5(d):
+        d['limits']['fcr_d_activation']['at_s'] = 5.0
+    ramps = fcr_d_ramp('up').events['ramps']
+    for edition, at in (('2025', 7.5), (edition_file(tmp_path, at_5), 5.0)):
+        node = SimpleNamespace()
+        msg = SimpleNamespace(data=json.dumps({'edition': edition, 'events': {'ramps': ramps}}))
+        FcrEvaluatorNode._on_metadata(node, msg)
+        want = sorted(int(round(x / 0.01)) for r in ramps
+                      for x in (r['start_s'] + at, r['hold_until_s']))
+        assert node.checkpoints == want
