@@ -3,24 +3,29 @@ Field files at the TSOs' logging rates (5 Hz minimum for FCR-N, 10 Hz for FCR-D)
 same values as the 100 Hz original, within the sampling error.
 
 The files are made from our own runs: `export-csv --rate R` of a bag (power written to
-0.01 MW, frequency to 0.001 Hz, as the TSO resolution) and direct decimation of the bag's
-arrays (no rounding, first sample dropped so the grid is not aligned with the events). The
-reference is the bag scored with its own event times (run metadata).
+0.01 MW, frequency to 0.001 Hz, the TSO resolution) and direct decimation of the bag's arrays
+(no rounding, first sample dropped so the grid is not aligned with the events). The reference
+is the bag scored with its own event times (run metadata).
 
-Tolerances, derived per quantity (dt = 1/R, dt0 = 0.01 s of the original, q = 0.005 MW half
-the written resolution, 0 for direct decimation; S = max |dP/dt| of the original over the
-relevant interval, computed from the 100 Hz data):
+Tolerances, derived per quantity from the 100 Hz original (dt = 1/R, dt0 = 0.01 s, q = 0.005 MW
+half the written power resolution, 0 for direct decimation; over an interval: S = max |dP/dt|,
+C = max |d2P/dt2|, TV = total variation sum |dP|, A = max |P - mean P|):
 
-- a mean over a window (``P_ss``, baselines): the window ends are found in the file to within
-  one sample and the mean is a sample sum: ``q + (dt + dt0) S``; a difference of two means
-  (Requirements 1, 1b) twice that;
-- a value at a time (``dP_7.5s``, ``dP_nadir``): the event time is found to within a sample,
-  interpolation adds at most ``dt S``: ``q + 2 dt S`` plus the baseline's mean error;
-- an integral over ``T`` (``E_7.5s``, ``E_overshoot``): ``T`` times the level error, plus the
-  start time error times the integrand at both ends, plus ``T (dt + dt0) S`` for the sum;
-- a minimum over an interval (drop-back): the sampled minimum misses the true one by at most
-  ``dt S``;
-- times of the performance-mode flags (Requirement 13): one sample of each, ``dt + dt0``; the
+- event times: a window end (a step, or a ramp start ending the previous hold; the last hold
+  ends with the last record) moves by at most d = dt; a ramp start is found where the sampled,
+  centred-smoothed frequency crosses half-way, exact on a linear ramp but for the 0.0005 Hz
+  rounding of the frequency: d0 = 0.0005 Hz / rate + 1 ms;
+- a mean over a window of length L (``P_ss``, baselines): q + ((dt + dt0) TV + 2 d A) / L (the
+  sample sums differ by at most a step's variation per sample; the ends move by d); a
+  difference of two means (Requirements 1, 1b) the sum of both;
+- a value at a time after a ramp start (``dP_7.5s``, ``dP_nadir``): q + S d0 plus the linear
+  interpolation error min(S dt/2, C dt^2/8), plus the baseline mean's error;
+- an integral over T (``E_7.5s``, ``E_overshoot`` up to its running maximum): T times the
+  level error (q, the baseline's, and for ``E_overshoot`` the nadir level's), plus d0 times the
+  integrand at both ends, plus (dt + dt0) TV / 2 for the two trapezoid sums;
+- the minimum after 7.5 s (drop-back): the sampled minimum misses the true one by S dt;
+- the retained activation (a ratio of means near 1): the two means' errors over the activation;
+- times of the performance-mode flags (Requirement 13): one sample of each, dt + dt0; the
   deviation at switch-on moves with the ramp-1 rate over that time, plus 0.0005 Hz rounding.
 """
 
@@ -64,19 +69,39 @@ def _values(result):
 
 
 class Slope:
-    """max |dP/dt| of the 100 Hz original over intervals."""
+    """Derivatives, variation and spread of the 100 Hz original's power over intervals."""
 
     def __init__(self, bag):
         t, signals, meta, _ = load_bag(bag)
         self.t, self.p, self.meta = t, signals['power_mw'], meta
         self.dp = np.abs(np.gradient(self.p, t))
+        self.d2p = np.abs(np.gradient(np.gradient(self.p, t), t))
 
-    def over(self, a, b):
-        mask = (self.t >= a - 1.0) & (self.t <= b + 1.0)
-        return float(self.dp[mask].max())
+    def _mask(self, a, b):
+        return (self.t >= a - 1e-9) & (self.t <= b + 1e-9)
+
+    def S(self, a, b):
+        return float(self.dp[self._mask(a, b)].max())
+
+    def C(self, a, b):
+        return float(self.d2p[self._mask(a, b)].max())
+
+    def TV(self, a, b):
+        return float(np.abs(np.diff(self.p[self._mask(a, b)])).sum())
+
+    def A(self, a, b):
+        seg = self.p[self._mask(a, b)]
+        return float(np.abs(seg - seg.mean()).max())
 
     def at(self, time):
         return float(np.interp(time, self.t, self.p))
+
+    def mean_tol(self, a, b, dt, q, d):
+        return q + ((dt + DT0) * self.TV(a - d, b + d) + 2 * d * self.A(a - d, b + d)) / (b - a)
+
+    def point_tol(self, time, dt, q, d0):
+        s = self.S(time - dt, time + dt)
+        return q + s * d0 + min(s * dt / 2, self.C(time - dt, time + dt) * dt ** 2 / 8)
 
 
 def step_tolerances(slope, dt, q, window_s=60.0):
@@ -84,7 +109,7 @@ def step_tolerances(slope, dt, q, window_s=60.0):
 
     def mean_tol(label):
         end = windows[label][1]
-        return q + (dt + DT0) * slope.over(end - window_s, end)
+        return slope.mean_tol(end - window_s, end, dt, q, dt)
     base = 0.5 * (mean_tol('P_ss0') + mean_tol('P_ss3'))
     return {('1', 'dP_ss_up'): mean_tol('P_ss1') + base,
             ('1', 'dP_ss_down'): mean_tol('P_ss2') + base}
@@ -96,34 +121,41 @@ def ramp_tolerances(slope, dt, q, edition='2025'):
     w, base_w = 60.0, 10.0
     st = DT0 + dt
 
-    def mean_tol(end, length):
-        return q + st * slope.over(end - length, end)
+    def d0(n):
+        return 0.0005 / r[n]['rate_hz_s'] + 1e-3
 
     def hold(n):
-        return mean_tol(r[n]['hold_until_s'], w)
+        end = r[n]['hold_until_s']
+        return slope.mean_tol(end - w, end, dt, q, dt)
+
+    def baseline(n):
+        return slope.mean_tol(r[n]['start_s'] - base_w, r[n]['start_s'], dt, q, d0(n))
     tol = {('1', 'dP_ss'): hold(3) + hold(4)}
     for n in (7, 8):
         tol[('1b', f'dP_ss_ramp{n}')] = hold(n) + hold(6)
     act = limits['fcr_d_activation']
     t0, at = r[5]['start_s'], act['at_s']
-    b5 = mean_tol(t0, base_w)
-    point = q + 2 * dt * slope.over(t0 + at - dt, t0 + at + dt) + b5
-    tol[('2', 'dP_7.5s')] = point
-    ends = abs(slope.at(t0) - slope.at(t0 - 1)) + abs(slope.at(t0 + at) - slope.at(t0 - 1))
-    tol[('3', 'E_7.5s')] = at * (q + b5) + dt * ends + at * st * slope.over(t0, t0 + at)
-    tol[('drop-back', 'dP_min_after_7.5s')] = (q + b5 + dt * slope.over(t0 + at, r[6]['start_s']))
+    b5 = baseline(5)
+    tol[('2', 'dP_7.5s')] = slope.point_tol(t0 + at, dt, q, d0(5)) + b5
+    base5 = slope.at(t0 - base_w / 2)
+    ends = abs(slope.at(t0) - base5) + abs(slope.at(t0 + at) - base5)
+    tol[('3', 'E_7.5s')] = (at * (q + b5) + d0(5) * ends
+                            + st * slope.TV(t0 - d0(5), t0 + at + d0(5)) / 2)
+    tol[('drop-back', 'dP_min_after_7.5s')] = (q + b5
+                                               + dt * slope.S(t0 + at, r[6]['start_s']))
     deact = limits['fcr_d_deactivation']
     t1 = r[1]['start_s']
     tn = t1 + deact['nadir_after_s']
-    b1 = mean_tol(t1, base_w)
-    nadir = q + 2 * dt * slope.over(tn - dt, tn + dt) + b1
+    b1 = baseline(1)
+    nadir = slope.point_tol(tn, dt, q, d0(1)) + b1
     tol[('4', 'dP_nadir')] = nadir
-    window = deact['window_s']
-    tol[('4', 'E_overshoot')] = window * (nadir + q + b1) + window * st * slope.over(tn, tn + window)
-    # Ratio of two means to the activation (about |P_ss,3 - baseline|, here > 4 MW).
+    span = deact['window_s']
+    tol[('4', 'E_overshoot')] = (span * (nadir + q + b1) + d0(1) * 2 * abs(slope.at(tn) - slope.at(t1 - 5))
+                                 + st * slope.TV(tn, tn + span) / 2)
+    # A ratio near 1 of two means to the activation |P_ss,3 - baseline|.
     activation = abs(slope.at(r[3]['hold_until_s'] - 1) - slope.at(r[3]['start_s'] - 1))
-    tol[('12', 'activation_retained')] = 4 * (q + st * slope.over(r[3]['end_s'],
-                                                                   r[3]['hold_until_s'])) / activation
+    hold3 = slope.mean_tol(r[3]['end_s'] + 60, r[3]['hold_until_s'], dt, q, dt)
+    tol[('12', 'activation_retained')] = 2 * (hold3 + hold(3) + baseline(3)) / activation
     for quantity in ('performance_on_max_s', 'performance_block_min_s',
                      'performance_block_max_s'):
         tol[('13', quantity)] = st + 1e-6
