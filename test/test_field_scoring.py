@@ -389,3 +389,16 @@ def test_live_evaluator_checkpoints_use_the_editions_activation_time(tmp_path):
         want = sorted(int(round(x / 0.01)) for r in ramps
                       for x in (r['start_s'] + at, r['hold_until_s']))
         assert node.checkpoints == want
+
+
+def test_fcr_d_mode_shift_only_periods_come_from_the_edition():
+    from kaplan_fcr_ros.evaluation.score import _missing_periods
+    data = load_edition('2025')
+    tested = [10, 15, 25, 40, 50, 60, 70]
+    # FCR-D needs 90, 150 and 300 s only with mode shifting (edition fcr_d_mode_shift_only_s).
+    assert _missing_periods(data, 'fcr-d-up', tested, mode_shift=False) == []
+    assert _missing_periods(data, 'fcr-d-up', tested, mode_shift=True) == [90, 150, 300]
+    assert _missing_periods(data, 'fcr-n', tested) == [90, 150, 300]
+    changed = dict(data, sequences=dict(data['sequences'], sine=dict(
+        data['sequences']['sine'], fcr_d_mode_shift_only_s=[150, 300])))
+    assert _missing_periods(changed, 'fcr-d-up', tested, mode_shift=False) == [90]
