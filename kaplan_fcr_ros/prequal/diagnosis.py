@@ -132,7 +132,7 @@ def capacity(summary, document, fails):
         texts.append(f'prequalified capacity {summary["prequalified_capacity_mw"]:.2f} MW '
                      f'(smallest over {len(summary["points"])} tested point(s) of '
                      'min(K_red,ss, K_red,dyn) x |dP_theo|)')
-    for name, reqs, key in (('K_red,ss', ('1',), 'k_red_ss'),
+    for name, reqs, key in (('K_red,ss', ('1', '1b'), 'k_red_ss'),  # 1b reduces as 1
                             ('K_red,dyn', ('2', '3', '9'), 'k_red_dyn')):
         if summary.get(key) is not None:
             continue
