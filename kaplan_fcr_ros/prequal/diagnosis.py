@@ -150,8 +150,10 @@ def capacity(summary, document, fails):
             elif low > 1:
                 needs.append(f'{where} delivers more than allowed: it would need K >= '
                              f'{low:.3f}, above 1; a reduction cannot help')
-        text = (f'no {name} in [{k_min:g}, 1] makes Requirement{"s" if len(reqs) > 1 else ""}'
-                f' {", ".join(reqs)} pass')
+        # Name the requirements of this factor that failed (1b shares K_red,ss with 1).
+        named = [q for q in reqs if any(f['requirement'] == q for f in rows)] or list(reqs)
+        text = (f'no {name} in [{k_min:g}, 1] makes Requirement{"s" if len(named) > 1 else ""}'
+                f' {", ".join(named)} pass')
         if needs:
             text += ' (' + '; '.join(needs) + ')'
         texts.append(text)
