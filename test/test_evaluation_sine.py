@@ -88,19 +88,20 @@ def test_margins_match_independent_computation_for_rational_F(T):
     g_perf = (600 / 0.1) * (50 / 42000) / (2 * 4.5238 * 1j * w + 0.01 * 50)
     np.testing.assert_allclose(g_perf, power_system(perf, w), rtol=1e-12)
     # Requirement 9 holds for all w: the documented grid reaches one decade beyond the tested
-    # periods (3000 s .. 1 s) with F held at its values at 300 s and 10 s. Independent: the
-    # exact F inside, the held values outside; 0.005 for the interpolation between periods.
+    # periods (3000 s .. 1 s). Below 2 pi/300 s the first-order extension through F(300 s) is
+    # exact for this F; above 2 pi/10 s F is held at F(10 s). Independent: the exact F up to
+    # w_hi, the held value beyond; 0.005 for the interpolation between periods.
     w9 = np.logspace(np.log10(2 * np.pi / 3000), np.log10(2 * np.pi / 1), 40000)
-    w_lo, w_hi = 2 * np.pi / 300, 2 * np.pi / 10
-    held = F(1j * np.clip(w9, w_lo, w_hi))
+    w_hi = 2 * np.pi / 10
+    held = F(1j * np.minimum(w9, w_hi))
     g_perf = (600 / 0.1) * (50 / 42000) / (2 * 4.5238 * 1j * w9 + 0.01 * 50)
     inv_d = np.abs(1 + 70j * w9)
 
     def margin9(F_w):
         return np.min((inv_d - 0.95 * np.abs(g_perf / (1 + F_w * g_perf))) / inv_d)
     assert q['performance_margin'].value == pytest.approx(margin9(held), abs=0.005)
-    # Holding the lagging end value is the conservative side for this F: never above the
-    # margin of the exact F over the same grid.
+    # Holding the short-period end value is the conservative side for this F: never above
+    # the margin of the exact F over the same grid.
     assert q['performance_margin'].value <= margin9(F(1j * w9)) + 0.005
     assert q['stability_margin'].passed == (margin >= 0.4085)
 

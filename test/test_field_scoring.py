@@ -402,3 +402,29 @@ def test_fcr_d_mode_shift_only_periods_come_from_the_edition():
     changed = dict(data, sequences=dict(data['sequences'], sine=dict(
         data['sequences']['sine'], fcr_d_mode_shift_only_s=[150, 300])))
     assert _missing_periods(changed, 'fcr-d-up', tested, mode_shift=False) == [90]
+
+
+def test_requirement_9_beyond_the_longest_period_follows_a_first_order_lag():
+    # A slow PI with droop: F = 0.95/(1 + 30 s), still lagging at 300 s (0.804 at -32 deg).
+    # Below 2 pi/300 s the scorer extends F as K/(1 + jwT) through F(300 s), exact for this F
+    # (K = |F|/cos phi = 0.95), so its margin equals the exact one over the documented grid.
+    # Holding F(300 s) instead would put |F(0)| at 0.804 < 0.95 - 1/14.29 and fail the unit.
+    def F(w):
+        return 0.95 / (1 + 30j * w)
+    rows_ = [{'period_s': float(T), 'F': complex(F(2 * np.pi / T)), 'linearity': 0.1}
+             for T in PERIODS]
+    edition = load_edition('2025')
+    results, info = score_sine_set(rows_, 'fcr-n', edition['limits'], edition['power_system'],
+                                   EvaluationSettings(t_fme_s=0), 0.9)
+    q = {r.quantity: r for r in results}
+    w = np.logspace(np.log10(2 * np.pi / 3000), np.log10(2 * np.pi / 1), 200000)
+    g = (600 / 0.1) * (50 / 42000) / (2 * 4.5238 * 1j * w + 0.01 * 50)
+    inv_d = np.abs(1 + 70j * w)
+    exact = F(np.minimum(w, 2 * np.pi / 10))        # held above the shortest period
+    held_low = np.where(w < 2 * np.pi / 300, F(2 * np.pi / 300), exact)
+
+    def margin(F_w):
+        return np.min((inv_d - 0.95 * np.abs(g / (1 + F_w * g))) / inv_d)
+    assert margin(held_low) < 0 < margin(exact)
+    assert q['performance_margin'].value == pytest.approx(margin(exact), abs=0.005)
+    assert q['performance_margin'].passed

@@ -18,8 +18,8 @@ requirement with a reduction factor: 1, 1b, 2, 3 and 9). ``fme_in_loop``: the te
 went through the frequency measurement equipment (a field test injecting at the FME input),
 so ``F(jw)`` already contains it and no ``F_FME`` is applied (``t_fme_s`` is then ignored).
 ``performance_extension_decades``: Requirement 9 ("for all w") is also checked this many
-decades beyond the shortest and longest tested period, ``F`` held at the measured end values
-(see :mod:`kaplan_fcr_ros.evaluation.sine`).
+decades beyond the shortest and longest tested period (``F`` held beyond the shortest, a
+first-order lag through the longest: see :mod:`kaplan_fcr_ros.evaluation.sine`).
 """
 
 from dataclasses import asdict, dataclass, replace

@@ -8,13 +8,20 @@ frequency control error ``e = f_ref - f`` (negative when power lags). If the tes
 bypasses the FME, ``F`` is multiplied by ``1/(T_FME s + 1)``.
 Power system model: ``G(jw) = (dP_X/df_X)(f0/S_n) / (2 H jw + K_f f0)``.
 
-Requirement 9 holds "for all w": it is checked on the tested range and beyond it, with ``F``
-held at its measured value (magnitude and phase) of the shortest and longest tested period
-for ``performance_extension_decades`` (settings, default one decade) on either side. Holding
-is the simplest extension that adds no shape the data do not show; beyond the longest period
-a governor with droop tends to its static gain (the held value is close to it), and beyond the
-shortest period the held magnitude is larger than a lagging unit's, which with the phase held
-as well is the harder case for ``|1 + F G|``. The worst period is reported wherever it lies.
+Requirement 9 holds "for all w": it is checked on the tested range and beyond it, for
+``performance_extension_decades`` (settings, default one decade) on either side:
+
+* beyond the shortest period ``F`` is held at its measured value there (magnitude and phase):
+  a lagging unit's real magnitude falls further, so the held value is the harder case for
+  ``|1 + F G|`` while ``G`` is small;
+* beyond the longest period a governor with droop tends to its static gain, and the response
+  there is that of a first-order lag: ``F = K/(1 + jwT)`` through the measured value
+  ``|F| e^(j phi)`` at the longest period (``K = |F|/cos phi``, ``T = tan(-phi)/w``), when that
+  phase is a lag of 0 to 75 degrees; otherwise ``F`` is held there too. Holding a value still
+  lagging (0.75 at -40 degrees at 300 s is typical of a slow PI) would claim a static gain the
+  unit does not have and fail units that pass.
+
+The worst period is reported wherever it lies.
 """
 
 import numpy as np
@@ -95,12 +102,29 @@ def interpolate_response(periods, responses, points):
     return w, np.exp(log_mag) * np.exp(1j * phase)
 
 
+MAX_LAG_FOR_FIT_DEG = 75.0
+
+
+def low_frequency_extension(w, w_end, f_end):
+    """
+    ``F`` below the longest tested period: a first-order lag through ``f_end`` at ``w_end``
+    when its phase is a lag of 0 to ``MAX_LAG_FOR_FIT_DEG``, else ``f_end`` held.
+    """
+    phi = float(np.angle(f_end))
+    if not -np.radians(MAX_LAG_FOR_FIT_DEG) <= phi < 0:
+        return np.full(len(w), complex(f_end))
+    gain = abs(f_end) / np.cos(phi)
+    tau = np.tan(-phi) / w_end
+    return gain / (1 + 1j * np.asarray(w) * tau)
+
+
 def extend_response(periods, responses, points, decades=1.0):
     """
     ``F`` on the Requirement 9 grid: :func:`interpolate_response` over the tested range plus
-    ``decades`` on either side (``points // 4`` log-spaced points each) where ``F`` is held at
-    the measured value of the nearest tested period. Returns ``(w, F, tested)`` with
-    ``tested`` a boolean mask of the points inside the tested range.
+    ``decades`` on either side (``points // 4`` log-spaced points each): beyond the shortest
+    period ``F`` is held at its measured value, beyond the longest it follows
+    :func:`low_frequency_extension`. Returns ``(w, F, tested)`` with ``tested`` a boolean mask
+    of the points inside the tested range.
     """
     w_in, f_in = interpolate_response(periods, responses, points)
     if not decades or decades <= 0:
@@ -109,7 +133,8 @@ def extend_response(periods, responses, points, decades=1.0):
     w_lo = np.logspace(np.log10(w_in[0]) - decades, np.log10(w_in[0]), n + 1)[:-1]
     w_hi = np.logspace(np.log10(w_in[-1]), np.log10(w_in[-1]) + decades, n + 1)[1:]
     w = np.concatenate([w_lo, w_in, w_hi])
-    F = np.concatenate([np.full(n, f_in[0]), f_in, np.full(n, f_in[-1])])
+    F = np.concatenate([low_frequency_extension(w_lo, w_in[0], f_in[0]), f_in,
+                        np.full(n, f_in[-1])])
     tested = np.concatenate([np.zeros(n, bool), np.ones(len(w_in), bool), np.zeros(n, bool)])
     return w, F, tested
 
@@ -181,9 +206,9 @@ def score_sine_set(rows, product, limits, power, settings, k_min, k_max=1.0):
     worst_row = Result('9', 'performance_worst_period_s', worst, None, 's', None)
     lo, hi = min(periods), max(periods)
     if not lo - 1e-9 <= worst <= hi + 1e-9:
-        worst_row.note = (f'outside the tested periods {lo:g}-{hi:g} s (F held at the measured '
-                          f'value of the {"longest" if worst > hi else "shortest"} tested '
-                          'period)')
+        how = ('F extended from the longest tested period' if worst > hi
+               else 'F held at the value of the shortest tested period')
+        worst_row.note = f'outside the tested periods {lo:g}-{hi:g} s ({how})'
     results.append(worst_row)
     in_margin, in_worst, _ = performance(w9[tested], F9[tested], perf_case, perf_limits)
     results.append(Result('9', 'performance_margin_tested_range', in_margin, None, '', None,
