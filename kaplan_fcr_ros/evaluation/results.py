@@ -68,6 +68,7 @@ class TestResult:
     source: str = ''
     assumptions: dict = field(default_factory=dict)  # e.g. {'fme': {...}} of sine scoring
     info: dict = field(default_factory=dict, repr=False)  # plot data, not in the JSON
+    timing: dict = field(default_factory=dict)  # real-time runs: the timing gate's figures
 
     @property
     def passed(self):
@@ -92,6 +93,9 @@ class TestResult:
         if self.assumptions:
             out['assumptions'] = {k: dict(v) if isinstance(v, dict) else v
                                   for k, v in self.assumptions.items()}
+        if self.timing:
+            out['timing'] = {k: v if isinstance(v, (bool, int, str)) else _num(v)
+                             for k, v in self.timing.items()}
         return out
 
 

@@ -20,6 +20,15 @@ so ``F(jw)`` already contains it and no ``F_FME`` is applied (``t_fme_s`` is the
 ``performance_extension_decades``: Requirement 9 ("for all w") is also checked this many
 decades beyond the shortest and longest tested period (``F`` held beyond the shortest, a
 first-order lag through the longest: see :mod:`kaplan_fcr_ros.evaluation.sine`).
+
+Real-time quality gate (runs recorded with ``--mode realtime``; their ``run/metadata``
+``timing`` holds the injector's tick lateness): the run is not evaluable when more than
+``realtime_max_late_share`` of its ticks were late by more than the recorded threshold (5 ms),
+or when its worst tick was more than ``realtime_max_lateness_s`` late. Defaults: 5 % of the
+ticks, and 0.1 s (1 % of the shortest sine period tested, 10 s: at most 3.6 degrees of phase
+on one sample; what the scores are sensitive to is the size of the delays, which the worst
+bounds, more than the number of ticks a few ms late). Stepped and in-process runs have no
+wall clock to keep and are not gated.
 """
 
 from dataclasses import asdict, dataclass, replace
@@ -37,6 +46,8 @@ class EvaluationSettings:
     reduction_step: float = 0.001
     fme_in_loop: bool = False
     performance_extension_decades: float = 1.0
+    realtime_max_late_share: float = 0.05
+    realtime_max_lateness_s: float = 0.1
 
     @property
     def applied_t_fme_s(self):
