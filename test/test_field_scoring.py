@@ -48,6 +48,15 @@ def combination_ramp(direction='up', short_1b=0.0, rate_hz=10.0):
     return t, f, p, sig.events['ramps']
 
 
+def signals_with_modes(t, f, p, ramps, direction='up'):
+    """Power, frequency and a well-behaved performance mode: on 10 s in ramps 1, 5 and 7."""
+    r = {x['ramp']: x for x in ramps}
+    modes = np.zeros_like(t, dtype=bool)
+    for n, delay in ((1, 0.75), (5, 0.5), (7, 1.0)):  # each beyond the 0.2 Hz threshold
+        modes[(t >= r[n]['start_s'] + delay) & (t < r[n]['start_s'] + delay + 10.0)] = True
+    return {'frequency': f, 'power_mw': p, f'performance_{direction}': modes}
+
+
 def ramp_meta(ramps, direction='up', fcr_n=None):
     return {'test': f'fcr-d-{direction}-ramp', 'kind': 'ramp', 'product': f'fcr-d-{direction}',
             'direction': direction, 'capacity_mw': D, 'edition': '2025',
@@ -65,7 +74,7 @@ def rows(result):
 def test_1b_without_fcr_n_capacity_is_a_row_marked_not_evaluable_with_a_note():
     # The issue: a combination-ramp file scored `passed: true` with no 1b row and no note.
     t, f, p, ramps = combination_ramp()
-    result = score_run(t, {'frequency': f, 'power_mw': p}, ramp_meta(ramps))
+    result = score_run(t, signals_with_modes(t, f, p, ramps), ramp_meta(ramps))
     q = rows(result)
     for n in (7, 8):
         row = q[('1b', f'dP_ss_ramp{n}')]
@@ -97,9 +106,10 @@ def test_1b_shortfall_is_reduced_by_k_red_ss_not_a_hard_fail(direction):
     # 7 % short in the combination holds only: (0.93 theo) >= 0.95 theo K needs
     # K <= 0.93/0.95 = 0.97894 -> 0.978 on the 0.001 grid (Requirement 1 itself passes).
     t, f, p, ramps = combination_ramp(direction, short_1b=0.07)
-    result = score_run(t, {'frequency': f, 'power_mw': p}, ramp_meta(ramps, direction, DN))
+    result = score_run(t, signals_with_modes(t, f, p, ramps, direction),
+                       ramp_meta(ramps, direction, DN))
     q = rows(result)
-    assert q[('1', 'dP_ss')].passed
+    assert q[('1', 'dP_ss')].passed and q[('13', 'mode_sequence')].passed
     assert not q[('1b', 'dP_ss_ramp7')].passed
     assert result.reduction['k_red_ss'] == pytest.approx(0.978, abs=1e-9)
     assert result.reduction['k_red_ss_1b'] == pytest.approx(0.978, abs=1e-9)
