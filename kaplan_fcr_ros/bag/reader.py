@@ -135,11 +135,12 @@ def check_run_metadata(meta, where='run/metadata'):
     windows = events.get('windows')
     if windows is not None:
         _need(isinstance(windows, dict), where, 'events.windows', windows,
-              'an object of name: [start_s, end_s]')
+              'an object of name: [start_s, end_s(, f_hz)]')
         for name, span in windows.items():
-            _need(isinstance(span, list) and len(span) == 2 and all(map(_is_number, span))
+            # Step runs record [start_s, end_s, f_hz] per hold (signals/sequences.py).
+            _need(isinstance(span, list) and len(span) in (2, 3) and all(map(_is_number, span))
                   and span[0] < span[1], where, f'events.windows.{name}', span,
-                  '[start_s, end_s] with start < end')
+                  '[start_s, end_s] or [start_s, end_s, f_hz] with start < end')
     ramps = events.get('ramps')
     if ramps is not None:
         _need(isinstance(ramps, list), where, 'events.ramps', ramps, 'a list of ramps')
