@@ -215,10 +215,10 @@ def test_check_governor_fails_an_inverted_slow_governor():
     governor = _governor(d, ns, 'load:=0.6', 'droop:=0.04', 'sign:=-1.0',
                          'feedback_time_s:=10.0')
     try:
-        check, _stats = _check(d, ns)
+        check, _stats = _check(d, ns, '--strict')
     finally:
         _stop(governor)
-    assert check.returncode == 1
+    assert check.returncode == 1  # --strict (exit-code convention): does not conform
     assert 'FAIL: wrong sign' in check.stdout
 
 
@@ -228,10 +228,10 @@ def test_check_governor_flags_a_droop_other_than_the_configured_one():
                                  '--ros-args', '-p', 'load:=0.6', '-p', 'droop:=0.08', '-r',
                                  f'__ns:=/{ns}'], env=env_for(d))
     try:
-        check, stats = _check(d, ns, '--droop', '0.04')
+        check, stats = _check(d, ns, '--droop', '0.04', '--strict')
     finally:
         _stop(governor)
-    assert check.returncode == 1
+    assert check.returncode == 1  # --strict (exit-code convention): does not conform
     # The example: a 2 s lag on (50 - f) / 50 / droop, so the measured droop is its 0.08.
     assert float(stats['static_droop_gv']) == pytest.approx(0.08, rel=0.01)
     assert 'FAIL: static droop' in check.stdout and 'configured 0.04' in check.stdout
