@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.reader import read_bag
-from ..errors import InputError
 from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..signals.catalog import parse_test
