@@ -103,6 +103,13 @@ def _replay_flow_std(output, clone):
     assert abs(float(match.group(1)) - 0.0527) <= 0.00005, match.group(0)
 
 
+def _bag_written(output, clone):
+    # README: `run` (and `launch`) writes the bag and names it; it opens with the MCAP reader.
+    match = re.search(r'(?m)^bag: (\S+)$', output)
+    assert match, 'no "bag: PATH" line'
+    check_bag_readable(clone / match.group(1))
+
+
 def _capacity_json(output, clone):
     # README: `unit capacity` prints {"capacity_mw": ...}; an FCR-D capacity is positive and
     # below the rated power (48 MW study unit).
@@ -158,7 +165,7 @@ FACTS = {
     'kaplan-fcr prequal --programme': r'(?m)^fcr-n\s+prequalified: (yes|no)',
     'kaplan-fcr prequal': _prequal_written,
     'kaplan-fcr run replay:': _replay_flow_std,
-    'kaplan-fcr run ': r'(?m)^bag: runs/',
+    'kaplan-fcr run ': _bag_written,
     'kaplan-fcr unit capacity': _capacity_json,
     'kaplan-fcr unit show >': None,
     'kaplan-fcr unit show': _unit_yaml,
@@ -169,7 +176,7 @@ FACTS = {
     # where it started (`restored: True`); the check says whether it conforms.
     'kaplan-fcr check-governor --namespace g1 --droop 0.04': _static_droop_4pc,
     'kaplan-fcr check-governor': r'(?m)^restored: True$',
-    'kaplan-fcr launch': r'(?m)^bag: runs/',
+    'kaplan-fcr launch': _bag_written,
 }
 
 
