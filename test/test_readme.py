@@ -284,6 +284,20 @@ def check_bag_readable(path):
     assert frequency and len(bag.topics[frequency[0]][1]) > 0, f'{path}: no fcr/frequency'
 
 
+def run_in_group(argv, cwd, env, where):
+    """subprocess.run in a process group of its own, the whole group killed on a timeout."""
+    proc = subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=LINE_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate()
+        raise AssertionError(f'{where}: still running after {LINE_TIMEOUT_S} s\n'
+                             f'{(stdout + stderr)[-3000:]}') from None
+    return subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr)
+
+
 class Session:
     def __init__(self, clone):
         self.clone = clone
@@ -338,8 +352,7 @@ class Session:
         env_file = self._scratch('.env')
         script = f'{text}\n__kfr_rc=$?\nenv -0 > {env_file}\nexit $__kfr_rc\n'
         started = time.monotonic()
-        done = subprocess.run(['bash', '-c', script], cwd=self.clone, env=self.env,
-                              capture_output=True, text=True, timeout=LINE_TIMEOUT_S)
+        done = run_in_group(['bash', '-c', script], self.clone, self.env, where)
         elapsed = time.monotonic() - started
         output = done.stdout + done.stderr
         expected = EXPECTED_CODE.get(command, 0)
@@ -420,8 +433,7 @@ class Session:
             output = self._bounded(where, [python, str(script)], bounded, code=0)
             assert re.search(r'(?m)^130 False ', output), f'{where}: printed\n{output[-3000:]}'
             return
-        done = subprocess.run([python, str(script)], cwd=self.clone, env=self.env,
-                              capture_output=True, text=True, timeout=LINE_TIMEOUT_S)
+        done = run_in_group([python, str(script)], self.clone, self.env, where)
         self.log.append(f'{where}: exit {done.returncode}')
         assert done.returncode == 0, f'{where}: exit {done.returncode}\n{done.stderr[-4000:]}'
 
