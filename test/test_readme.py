@@ -174,7 +174,7 @@ FACTS = {
     'kaplan-fcr identify': _identify_written,
     # README: with --droop one of the static droops is within 5 % of it; the governor is left
     # where it started (`restored: True`); the check says whether it conforms.
-    'kaplan-fcr check-governor --namespace g1 --droop 0.04': _static_droop_4pc,
+    'kaplan-fcr check-governor --namespace g2 --droop 0.04': _static_droop_4pc,
     'kaplan-fcr check-governor': r'(?m)^restored: True$',
     'kaplan-fcr launch': _bag_written,
 }
