@@ -178,8 +178,14 @@ def _add_test_options(p):
 
 
 def _settings(args):
+    from .errors import InputError
     from .evaluation.settings import EvaluationSettings
-    return EvaluationSettings().with_(t_fme_s=getattr(args, 't_fme', None))
+    in_loop = bool(getattr(args, 'fme_in_loop', False))
+    t_fme = getattr(args, 't_fme', None)
+    if in_loop and t_fme:
+        raise InputError(f'--fme-in-loop with --t-fme {t_fme:g}: the FME is either in the '
+                         'loop (no F_FME correction) or bypassed (T_FME applied), not both')
+    return EvaluationSettings().with_(t_fme_s=t_fme, fme_in_loop=in_loop or None)
 
 
 def status_of(test):
@@ -232,6 +238,9 @@ def _print_result(test):
     print(f'{test["test"]} ({test.get("source") or test.get("edition", "")}): {status}')
     for note in test.get('notes', []):
         print(f'  note: {note}')
+    fme = (test.get('assumptions') or {}).get('fme')
+    if fme:
+        print(f'  assumed: {fme["note"]}')
     if status == 'incomplete' and test.get('results'):
         print('  partial rows so far (no verdict can be drawn from them):')
     for r in test.get('results', []):
@@ -249,6 +258,16 @@ def _write_json(path, data):
     path = check_out_file(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(data, indent=1))
+
+
+def _edition_arg(text):
+    """A shipped edition name or an edition YAML file (argparse type)."""
+    if text in available_editions():
+        return text
+    if Path(text).suffix.lower() in ('.yaml', '.yml') and Path(text).is_file():
+        return text
+    raise argparse.ArgumentTypeError(f'{text!r}: expected one of '
+                                     f'{", ".join(available_editions())} or an edition YAML file')
 
 
 def _add_csv_options(p):
@@ -668,10 +687,15 @@ def build_parser():
                    help='write results.json (with summary) and report.html here (default '
                         'with --manifest: campaign/<name>)')
     p.add_argument('--json', metavar='FILE', help='write the results JSON here')
-    p.add_argument('--edition', default=None, choices=available_editions(),
-                   help="requirements edition (default: the bag's, or 2025)")
+    p.add_argument('--edition', default=None, type=_edition_arg, metavar='EDITION',
+                   help=f"requirements edition: {', '.join(available_editions())} or an "
+                        "edition YAML file (default: the bag's, or 2025)")
     p.add_argument('--t-fme', type=T_FME, default=None, metavar='S',
                    help='FME time constant multiplied into F(jw) (default 1 s; 0 = off)')
+    p.add_argument('--fme-in-loop', action='store_true',
+                   help='the test signal went through the frequency measurement equipment: '
+                        'no F_FME correction of sine results (field tests injecting at the '
+                        'FME input)')
     _add_csv_options(p)
     _add_strict(p)
     p.set_defaults(func=cmd_score)
