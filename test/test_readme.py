@@ -11,9 +11,9 @@ Each line must exit with the code the README documents (0 unless stated) and, wh
 one fact the README states about its output. `python` blocks run with the venv's python.
 
 ROS isolation (the only changes made to the text before it runs): every command gets
-`ROS_DOMAIN_ID` = KFR_TEST_DOMAIN_BASE + 30 and `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`
+`ROS_DOMAIN_ID` = KFR_TEST_DOMAIN_BASE + 70 and `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`
 (a block's own `export` still wins, as for a reader); an explicit domain id in an example
-(`domain_id=42`, `--domain-id N`) becomes base + 31, and an explicit namespace (`--namespace
+(`domain_id=42`, `--domain-id N`) becomes base + 71, and an explicit namespace (`--namespace
 g1`, `__ns:=/g1`, `namespace='g1'`) gets the prefix KFR_TEST_NS_PREFIX (default ``r_``), so
 parallel test sessions on one machine cannot see each other.
 
@@ -45,8 +45,8 @@ ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / 'README.md'
 
 BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
-README_DOMAIN = BASE_DOMAIN + 30       # ROS_DOMAIN_ID of every command
-EXPLICIT_DOMAIN = BASE_DOMAIN + 31     # replaces a domain id written in an example
+README_DOMAIN = BASE_DOMAIN + 70       # ROS_DOMAIN_ID of every command
+EXPLICIT_DOMAIN = BASE_DOMAIN + 71     # replaces a domain id written in an example
 NS_PREFIX = os.environ.get('KFR_TEST_NS_PREFIX', 'r_')
 
 LINE_TIMEOUT_S = 900        # a line that runs to completion (a full prequal on a loaded machine)

@@ -25,8 +25,10 @@ from kaplan_fcr_ros.sim.runner import SIGNALS
 from kaplan_fcr_ros.topics import SIGNAL_TOPICS
 
 ROOT = Path(__file__).resolve().parent.parent
-# Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base (each
-# session its own block of 30 ids), otherwise the pid picks one.
+# Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base,
+# otherwise the pid picks one (100-159). Offsets in use: 0-21 and 30-39 here, 40-49
+# test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder, 70-71
+# test_readme; base + 71 must stay <= 232, the highest domain id Fast DDS has ports for.
 BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 

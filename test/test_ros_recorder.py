@@ -1,7 +1,7 @@
 """
 The recorder never loses or misaligns samples silently (the recorder brief), on the real graph.
 
-Domain ids: offsets 0-9 of test_ros_graph's scheme (KFR_TEST_DOMAIN_BASE); namespaces k_rec*.
+Domain ids: offsets 65-67 of test_ros_graph's scheme (KFR_TEST_DOMAIN_BASE); namespaces k_rec*.
 Samples are discarded inside the recorder by its test-only ``drop_samples`` parameter (as if
 DDS had lost them on the way); everything after that is the production path: the stamp from
 the publication sequence number, the end-of-run count check, the ``recorder/report`` record,
@@ -41,7 +41,7 @@ def with_drops(monkeypatch, drops):
     monkeypatch.setattr(launcher, '_parameters', parameters)
 
 
-@pytest.mark.parametrize('layout,offset', [('single', 0), ('multi', 1)])
+@pytest.mark.parametrize('layout,offset', [('single', 65), ('multi', 66)])
 def test_lost_samples_make_the_launch_incomplete(tmp_path, monkeypatch, sine_request, layout,
                                                  offset):
     """
@@ -83,7 +83,7 @@ def test_lost_samples_make_the_launch_incomplete(tmp_path, monkeypatch, sine_req
 def test_clean_run_reports_complete(tmp_path, sine_request):
     """Control: nothing dropped, the report says complete and the launch is complete."""
     ns = 'k_rec_clean'
-    result = launcher.launch(sine_request, namespace=ns, domain_id=domain(2), out=tmp_path,
+    result = launcher.launch(sine_request, namespace=ns, domain_id=domain(67), out=tmp_path,
                              progress=False)
     assert result.returncode == 0, result.message
     report = result.metadata['recorder']
