@@ -18,8 +18,8 @@ from kaplan_fcr_ros.evaluation.recordings import RECORDER_REPORT, load_bag
 from kaplan_fcr_ros.evaluation.score import score_run
 from kaplan_fcr_ros.sim import make_request, simulate
 from kaplan_fcr_ros.sim.runner import SIGNALS
-from kaplan_fcr_ros.topics import BOOL, CLOCK_TOPIC, RUN_METADATA, SIGNAL_TOPICS, absolute, \
-    qos_profile
+from kaplan_fcr_ros.topics import BOOL, CLOCK_TOPIC, RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, \
+    absolute, qos_profile
 
 NS = 10_000_000  # one tick, ns
 
@@ -29,7 +29,7 @@ def run():
     return simulate(make_request('fcr-n-sine:10', 0.75, 0.04), progress=False)[0]
 
 
-def write_bag(path, run, keep=None, mode='stepped', stamps=None, report=None):
+def write_bag(path, run, keep=None, mode='stepped', stamps=None, report=None, status=None):
     """
     A bag of ``run`` as the recorder writes it: tick k stamped ``k * 10 ms`` (or ``stamps``
     for every topic); ``keep[signal]`` is the boolean mask of the ticks that topic holds.
@@ -56,6 +56,11 @@ def write_bag(path, run, keep=None, mode='stepped', stamps=None, report=None):
             own = stamps[:mask.sum()] if mode == 'realtime' else stamps[mask]
             for stamp, row in zip(own, batch[mask]):
                 bag.write(name, int(stamp), row.tobytes())
+        if status is not None:  # the injector's run/status notices, in order
+            name = absolute(RUN_STATUS.name)
+            bag.add_topic(name, RUN_STATUS.msgtype, qos_profile(RUN_STATUS))
+            for i, notice in enumerate(status):
+                bag.write(name, int(stamps[min(i, n - 1)]), cdr.encode_string(json.dumps(notice)))
         if report is not None:
             bag.add_topic('/' + RECORDER_REPORT, 'std_msgs/msg/String',
                           qos_profile(RUN_METADATA))

@@ -12,7 +12,7 @@ from ..bag.reader import read_bag
 from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..signals.catalog import parse_test
-from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER
+from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RUN_STATUS
 from .events import detect_ramp_events, detect_step_windows
 from .plausibility import apply_plausibility, frequency_flags
 from .series import NotEvaluable
@@ -101,9 +101,43 @@ def load_bag(path, plausibility=None):
         if not meta.get('timing'):
             meta['timing'] = timing_from_stamps(t_ns, meta.get('dt_s') or 0.01)
         t = np.arange(len(t_ns)) * (meta.get('dt_s') or 0.01)
+    incomplete = _incomplete_run(bag, meta, len(t))
+    if incomplete:
+        meta['incomplete'] = incomplete
+    if meta.get('mode') != 'field data':
+        # Recorded from our own simulated plant, not by a logger: there is no logger glitch to
+        # catch, and the live evaluator scores the same samples unchecked (its verdict and
+        # `score` of the bag must agree). Field data imported into a bag are checked.
+        return t, signals, meta, notes
     t, signals, _lines, more, meta['plausibility'] = apply_plausibility(
         t, signals, meta, plausibility)
     return t, signals, meta, notes + more
+
+
+def _incomplete_run(bag, meta, ticks_recorded):
+    """
+    Why a bag of the graph or the runner holds an incomplete run, or None.
+
+    A run ended by Ctrl-C, a crash or a failure leaves the injector's last ``run/status`` at
+    ``running`` or ``failed`` (a finished one says ``done`` with its tick count); a bag of
+    the in-process runner has no status and is complete unless its file was cut short.
+    Whatever the data that remain would score, an incomplete run is never a verdict.
+    """
+    if meta.get('mode') == 'field data':
+        return None
+    status = bag._json(RUN_STATUS.name)
+    if isinstance(status, dict):
+        state, ticks = status.get('state'), status.get('ticks')
+        of = f' of {ticks}' if isinstance(ticks, int) else ''
+        if state != 'done':
+            return (f'run incomplete: its last run/status is {state!r} ({ticks_recorded}{of} '
+                    'ticks recorded): an interrupted or failed run is not scored')
+        if isinstance(ticks, int) and ticks_recorded + 1 < ticks:
+            return (f'run incomplete: {ticks_recorded} of {ticks} ticks recorded')
+        return None
+    if bag.truncated:
+        return 'run incomplete: the bag ends early (cut short by a crash?)'
+    return None
 
 
 #: Topic of the recorder's end-of-run report in a bag (JSON; see ``ros/recorder.py``).

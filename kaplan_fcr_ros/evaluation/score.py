@@ -62,8 +62,10 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     edition = str(edition or meta.get('edition') or '2025')
     data = load_edition(edition)
     result = _base(meta, edition)
-    rejected = (meta.get('plausibility') or {}).get('not_evaluable')
-    if rejected:  # implausible samples found on loading (evaluation/plausibility.py)
+    # An interrupted or failed run found on loading (recordings.load_bag), or implausible
+    # samples (evaluation/plausibility.py): the data remaining are no verdict.
+    rejected = meta.get('incomplete') or (meta.get('plausibility') or {}).get('not_evaluable')
+    if rejected:
         result.evaluable = False
         result.notes.append(rejected)
         return result

@@ -25,9 +25,11 @@ from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, OPERATING_POINT, POWE
                       RUN_METADATA, RUN_STATUS, absolute)
 from .common import (LATCHED, PacedTicker, declare, declare_run, finished_future,
                      mark_done, operating_point, qos, run_request, spin_node, status)
-from .isolation import ClaimListener, duplicate_nodes, foreign_publishers
+from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
 
 LATE_S = 0.005
+#: Isolation checks a foreign writer may stay unnamed before the run fails without its name.
+NAMING_CHECKS = 4
 #: Graph checks (isolation) every this many supervision ticks of 0.1 s.
 GUARD_EVERY = 5
 #: A progress notice on run/status every 10 % of the ticks, or this often (wall clock).
@@ -67,6 +69,7 @@ class FcrInjector(Node):
             self.request, self.params['mode'], self.run_id))))
         self.claims = ClaimListener(self, self.run_id)
         self.supervised = 0
+        self.naming_grace = 0
         self.progress_decile = 0
         self.progress_at = None
         self.sent = 0
@@ -146,7 +149,12 @@ class FcrInjector(Node):
         self.supervised += 1
         if self.state in ('waiting', 'running') and self.supervised % GUARD_EVERY == 0:
             problems = self._isolation_problems()
-            if problems:
+            unnamed = any(UNKNOWN in p for p in problems)
+            if problems and unnamed and self.naming_grace < NAMING_CHECKS:
+                # A foreign writer is seen before its node's name: look again (the run fails
+                # all the same, but the message should name the node).
+                self.naming_grace += 1
+            elif problems:
                 self._fail('isolation: ' + '; '.join(problems) + ' (another run or a foreign '
                            'node in this namespace and domain; nothing of it is scored)')
                 return

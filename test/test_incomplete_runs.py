@@ -1,0 +1,84 @@
+"""
+A bag of an interrupted or failed run is never scored as a verdict, and bags of our own
+simulated plant are not put through the field-logger plausibility checks.
+
+Attacks on the merged product: (1) `kaplan-fcr launch fcr-n-sine:10`, Ctrl-C at 61 %, then
+`kaplan-fcr score` of its bag said "pass", exit 0, although the launcher had said
+incomplete; (2) `kaplan-fcr run fcr-d-up-ramp --load 0.3 --droop 0.08 --set
+governor.lfsm_droop=0.02` said FAIL live and `score` of its bag "not evaluable: implausible
+power 32.52 MW". The injector's last ``run/status`` tells a finished run (``done`` with its
+tick count) from one that is not (``running``, ``failed``; ros/injector.py). Bags are written
+as the recorder writes them (test_bag_alignment.write_bag) from the in-process fcr-n-sine:10
+run: 20 000 ticks, a pass (test_ros_graph: the graph equals the in-process run).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from kaplan_fcr_ros.cli import main
+from kaplan_fcr_ros.evaluation.recordings import load_bag
+from kaplan_fcr_ros.evaluation.score import score_run
+from kaplan_fcr_ros.sim import make_request, simulate
+from test_bag_alignment import run, write_bag  # noqa: F401  (run: the module's fixture)
+
+TICKS = 20_000
+RUNNING = {'state': 'running', 'ticks': TICKS}
+DONE = {'state': 'done', 'ticks': TICKS}
+
+
+def first(run, n):
+    return {s: np.arange(len(run.t)) < n for s in run.signals}
+
+
+def scored(path):
+    t, signals, meta, _notes = load_bag(path)
+    return score_run(t, signals, meta)
+
+
+def test_a_finished_run_with_its_status_scores_as_before(run, tmp_path):
+    # Control: the same data with a "done" status are the pass the run is.
+    result = scored(write_bag(tmp_path / 'done', run, status=[RUNNING, DONE]))
+    assert result.evaluable and result.passed is True
+
+
+@pytest.mark.parametrize('last', [RUNNING, {'state': 'failed', 'ticks': TICKS,
+                                            'reason': 'watchdog'}])
+def test_an_interrupted_or_failed_run_is_not_evaluable(run, tmp_path, last):
+    # 12 240 of 20 000 ticks (61 %, the attack's cut): more than enough sine periods remain
+    # for a fit, so only the status can tell.
+    path = write_bag(tmp_path / 'cut', run, keep=first(run, 12_240), status=[RUNNING, last])
+    result = scored(path)
+    assert not result.evaluable and result.passed is False
+    assert result.notes[-1] == (f"run incomplete: its last run/status is {last['state']!r} "
+                                '(12240 of 20000 ticks recorded): an interrupted or failed '
+                                'run is not scored')
+    js = tmp_path / 'r.json'
+    assert main(['score', str(path), '--json', str(js)]) == 3
+    assert main(['score', str(path), '--strict', '--json', str(js)]) == 3
+    (doc,) = json.loads(js.read_text())
+    assert doc['evaluable'] is False and doc['passed'] is False
+
+
+def test_done_with_ticks_missing_at_the_end_is_incomplete(run, tmp_path):
+    path = write_bag(tmp_path / 'short', run, keep=first(run, 19_000), status=[RUNNING, DONE])
+    result = scored(path)
+    assert not result.evaluable
+    assert result.notes[-1] == 'run incomplete: 19000 of 20000 ticks recorded'
+
+
+def test_simulated_bags_are_not_checked_as_field_logs(tmp_path):
+    # LFSM-U with 2 % droop adds far more than 3 x dP_theo below 49.5 Hz: the ramp reaches
+    # what the field plausibility band (median +- 3 dP_theo) calls implausible. Live and
+    # offline verdicts of our own plant must agree.
+    js = tmp_path / 'r.json'
+    code = main(['run', 'fcr-d-up-ramp', '--load', '0.3', '--droop', '0.08', '--set',
+                 'governor.lfsm_droop=0.02', '--out', str(tmp_path / 'runs'), '--json', str(js)])
+    (live,) = json.loads(js.read_text())
+    assert code == 0 and live['evaluable'] is True
+    (bag,) = (tmp_path / 'runs').iterdir()
+    assert main(['score', str(bag), '--json', str(js)]) == 0
+    (offline,) = json.loads(js.read_text())
+    assert offline['evaluable'] is True and offline['passed'] == live['passed']
+    assert offline['results'] == live['results']
