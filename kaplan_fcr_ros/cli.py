@@ -198,7 +198,17 @@ def status_of(test):
         return 'not evaluable'
     if test.get('passed') is None:
         return 'informational'
+    if test['passed'] and unchecked(test):
+        return 'partly evaluable'
     return 'pass' if test['passed'] else 'FAIL'
+
+
+def unchecked(test):
+    """Requirement rows of a results dict that the data could not check (``passed`` null
+    with a "not evaluable" note, e.g. 1b without the FCR-N capacity, 13 without the mode
+    signal), as ``'1b dP_ss_ramp7'`` strings."""
+    return [f'{r["requirement"]} {r["quantity"]}' for r in test.get('results', [])
+            if r.get('passed') is None and str(r.get('note') or '').startswith('not evaluable')]
 
 
 def with_status(test):
@@ -224,9 +234,13 @@ def incomplete_result(test, edition, reason, partial=None):
 
 def exit_code(tests, strict=False):
     """The convention for a list of result dicts: 3 when any is incomplete or not evaluable,
-    else 1 with ``strict`` when any failed, else 0."""
+    else 1 with ``strict`` when any failed, else 0. With ``strict``, a test that passes what
+    was checked but could not check every requirement (``partly evaluable``) is no pass for a
+    gate either: 3."""
     statuses = [status_of(t) for t in tests]
     if not statuses or any(s in ('incomplete', 'not evaluable') for s in statuses):
+        return EXIT_INCOMPLETE
+    if strict and 'partly evaluable' in statuses:
         return EXIT_INCOMPLETE
     if strict and 'FAIL' in statuses:
         return EXIT_FAILED
@@ -236,6 +250,8 @@ def exit_code(tests, strict=False):
 def _print_result(test):
     status = status_of(test)
     print(f'{test["test"]} ({test.get("source") or test.get("edition", "")}): {status}')
+    if status == 'partly evaluable':
+        print(f'  passes what was checked; not checked: {", ".join(unchecked(test))}')
     for note in test.get('notes', []):
         print(f'  note: {note}')
     fme = (test.get('assumptions') or {}).get('fme')

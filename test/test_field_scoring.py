@@ -438,3 +438,21 @@ def test_requirement_9_beyond_the_longest_period_follows_a_first_order_lag():
     assert margin(held_low) < 0 < margin(exact)
     assert q['performance_margin'].value == pytest.approx(margin(exact), abs=0.005)
     assert q['performance_margin'].passed
+
+
+def test_a_gate_never_passes_a_test_whose_1b_could_not_be_checked():
+    # Attack on the merged product: a combination-ramp CSV scored without --fcr-n-capacity
+    # printed "pass" and `score --strict` exited 0, though 1b was never checked. The verdict
+    # word says so, and --strict exits 3 (not evaluable: kaplan_fcr_ros/errors.py).
+    from kaplan_fcr_ros.cli import exit_code, status_of, with_status
+    t, f, p, ramps = combination_ramp()
+    result = score_run(t, signals_with_modes(t, f, p, ramps), ramp_meta(ramps))
+    doc = with_status(result.to_dict())
+    assert doc['passed'] is True  # every row that could be checked passes
+    assert status_of(doc) == 'partly evaluable' and doc['status'] == 'partly evaluable'
+    assert exit_code([doc]) == 0 and exit_code([doc], strict=True) == 3
+    # With the FCR-N capacity given, the same data are an ordinary pass for the gate.
+    checked = with_status(score_run(t, signals_with_modes(t, f, p, ramps),
+                                    ramp_meta(ramps, fcr_n=DN)).to_dict())
+    assert status_of(checked) in ('pass', 'FAIL')
+    assert exit_code([checked], strict=True) == (0 if checked['passed'] else 1)
