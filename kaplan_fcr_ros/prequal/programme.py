@@ -18,6 +18,7 @@ from ..bag.writer import write_run
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
+from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..sim.runner import make_request, simulate
@@ -294,15 +295,6 @@ class Progress:
         eta = (now - phase) / k * (total - k)
         self.say(f'{what} {k} of {total}, {_duration(now - self.started)} elapsed'
                  + (f', ETA {_duration(eta)}' if k < total else ''))
-
-
-def _duration(seconds):
-    seconds = max(0.0, float(seconds))
-    if seconds < 90:
-        return f'{seconds:.0f} s'
-    if seconds < 5400:
-        return f'{seconds / 60:.1f} min'
-    return f'{seconds / 3600:.1f} h'
 
 
 def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequal',

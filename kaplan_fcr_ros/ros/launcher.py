@@ -36,6 +36,7 @@ from pathlib import Path
 import yaml
 
 from .. import DT
+from ..progress import format_duration as _duration
 from ..topics import (EVALUATOR, GOVERNOR, INJECTOR, LAUNCHER_PREFIX, PLANT, RECORDER,
                       RUN_STATUS)
 from . import dds
@@ -164,17 +165,6 @@ class Progress:
         self.say(f'{self.test}: {sent}/{self.ticks} ticks ({100.0 * sent / self.ticks:.0f} %), '
                  f'{_duration(elapsed)} elapsed, {rate:.0f} ticks/s, ETA {_duration(eta)}')
         self.printed_at = now
-
-
-def _duration(seconds):
-    if seconds != seconds:
-        return '?'
-    seconds = max(0.0, float(seconds))
-    if seconds < 120:
-        return f'{seconds:.0f} s'
-    if seconds < 7200:
-        return f'{seconds / 60:.1f} min'
-    return f'{seconds / 3600:.1f} h'
 
 
 class _Watch:
