@@ -30,7 +30,8 @@ from kaplan_fcr_ros.evaluation.score import score_run
 from kaplan_fcr_ros.sim import make_request, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_ros_graph import domain, env_for  # noqa: E402
+# _no_leftover_processes (autouse) kills what a test put in _STARTED, as in test_ros_graph.
+from test_ros_graph import _STARTED, _no_leftover_processes, domain, env_for  # noqa: E402,F401
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The issue's case: under CPU load, 1 603 of 20 000 ticks more than 5 ms late, worst 1.3 s.
@@ -40,18 +41,6 @@ LATE = {'ticks': 20000, 'late_threshold_s': 0.005, 'start_delay_s': 0.01, 'late_
 # Measured on a loaded 2-core machine, single layout: 3.2 % of the ticks late, worst 17 ms.
 ON_TIME = dict(LATE, late_ticks=640, late_share=640 / 20000, lateness_max_s=0.017,
                lateness_p99_s=0.008)
-
-_STARTED = []
-
-
-@pytest.fixture(autouse=True)
-def _no_leftover_processes():
-    yield
-    while _STARTED:
-        proc = _STARTED.pop()
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.fixture(scope='module')
