@@ -8,11 +8,11 @@ shifting). Down-direction formulas mirror the up ones with ``dP -> -dP``.
 import numpy as np
 
 from .. import F_NOMINAL
-from ..signals.editions import product_band
+from ..signals.editions import product_band, reduction_range
 from .reduction import largest_factor
 from .results import Result, at_least, at_most, bounded
-from .series import (NotEvaluable, coverage_slack, integral, running_integral, value_at,
-                     window_mean)
+from .series import (NotEvaluable, coverage_slack, integral, meta_capacity, running_integral,
+                     value_at, window_mean)
 
 
 def _by_number(ramps):
@@ -315,3 +315,49 @@ def score_fcr_d_ramp(t, f, p, ramps, direction, capacity_mw, limits, settings,
 
 
 _ORDER = {'1': 0, '1b': 1, '2': 2, '3': 3, 'drop-back': 4, '4': 5, '12': 6, '13': 7}
+
+
+def score_ramp_run(result, t, f, p, signals, meta, settings, data, partial=False):
+    """
+    Score an FCR-D ramp run into ``result`` (the ramp kind's scorer, :mod:`kaplan_fcr_ros.kinds`):
+    :func:`score_fcr_d_ramp` with the run's events, capacities and performance-mode signal.
+    """
+    capacity = meta_capacity(meta)
+    events = meta.get('events') or {}
+    direction = meta.get('direction')
+    modes = signals.get(f'performance_{direction}')
+    op = meta.get('operating_point') or {}
+    k_min, k_max = reduction_range('fcr-d', data)
+    rows, info = score_fcr_d_ramp(
+        t, f, p, events['ramps'], direction, capacity, data['limits'], settings,
+        fcr_n_capacity_mw=meta.get('fcr_n_capacity_mw') or 0.0, modes=modes,
+        mode_shift_enabled=op.get('mode_shift', True), k_min=k_min, k_max=k_max,
+        partial=partial, band=product_band(f'fcr-d-{direction}', data))
+    if modes is None:
+        mode_signal_missing(rows, result, meta, direction)
+    result.results += rows
+    result.notes += info['notes']
+    result.notes += [f'pending: {x}' for x in info['pending']]
+    result.reduction = {'k_red_ss': info['k_red_ss'], 'k_red_dyn': info['k_red_dyn']}
+    if 'k_red_ss_1b' in info:
+        result.reduction['k_red_ss_1b'] = info['k_red_ss_1b']
+    result.info = info
+
+
+def mode_signal_missing(rows, result, meta, direction):
+    """
+    Requirement 13 without the performance-mode signal (optional in the plug-in contract,
+    optional in TSO CSV files): its row stays, not evaluable (``passed`` None), saying why.
+    """
+    if meta.get('mode') == 'field data':
+        what = f'the file has no PerfMode{direction.capitalize()} values'
+    else:
+        from ..topics import PERF_DOWN, PERF_UP
+        topic = PERF_UP.name if direction == 'up' else PERF_DOWN.name
+        what = f'the governor did not publish {topic} (optional)'
+    note = f'not evaluable: {what}'
+    for row in rows:
+        if row.requirement == '13':
+            row.value, row.passed, row.margin, row.note = None, None, None, note
+    if any(row.requirement == '13' for row in rows):
+        result.notes.append(f'Requirement 13 {note}; every other requirement scored')

@@ -11,9 +11,9 @@ import numpy as np
 from ..bag.reader import read_bag
 from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
+from ..kinds import kind_of
 from ..signals.catalog import parse_test
 from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RUN_STATUS
-from .events import detect_ramp_events, detect_step_windows
 from .plausibility import apply_plausibility, frequency_flags
 from .series import NotEvaluable
 
@@ -291,23 +291,16 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
                              f'give --test {name}:PERIOD or --period S')
         name = f'{name}:{period:g}'
     spec = parse_test(name)
-    if spec.kind == 'sine' and period_s:
+    periodic = kind_of(spec).periodic
+    if periodic and period_s:
         spec = parse_test(f'{spec.product}-sine:{period_s:g}')
-    if spec.kind == 'sine' and log.period_s and abs(spec.period_s - log.period_s) > 1e-6:
+    if periodic and log.period_s and abs(spec.period_s - log.period_s) > 1e-6:
         raise InputError(f'{log.path}: test {spec.name} has a period of {spec.period_s:g} s, '
                          f'but the file name or headers say {log.period_s:g} s')
     if capacity_mw is None:
         raise InputError(f'{log.path}: give --capacity MW (the unit\'s dP_theo for this test)')
-    f = signals['frequency']
     events = {'kind': spec.kind}
-    if spec.kind == 'step':
-        events['windows'] = {k: list(v) for k, v in detect_step_windows(t, f, edition).items()}
-    elif spec.kind == 'ramp':
-        events['ramps'] = detect_ramp_events(t, f, spec.direction, edition)
-    elif spec.kind == 'sine':
-        from ..signals.sequences import sine_periods
-        table = {row['period_s']: row for row in sine_periods(edition)}
-        events['stationary_periods'] = table.get(spec.period_s, {}).get('stationary', 5)
+    events.update(kind_of(spec).detect_events(t, signals['frequency'], spec, edition))
     return {'test': spec.name, 'kind': spec.kind, 'product': spec.product,
             'direction': spec.direction, 'period_s': spec.period_s or None,
             'edition': str(edition), 'capacity_mw': float(capacity_mw),

@@ -8,13 +8,13 @@ sine periods (one ``F(jw)``).
 
 import numpy as np
 
-from ..signals.editions import load_edition, product_band, reduction_range
-from .ramp import score_fcr_d_ramp
-from .results import Result, TestResult, at_most
+from ..kinds import KIND_RECORDS
+from ..signals.editions import load_edition, reduction_range
+from .ramp import mode_signal_missing
+from .results import TestResult
 from .settings import EvaluationSettings
-from .series import NotEvaluable, check_series
-from .sine import score_sine_set, sine_period
-from .steady import score_fcr_n_step
+from .series import NotEvaluable, check_series, meta_capacity
+from .sine import score_sine_set
 
 
 def _k_min(edition_data, product):
@@ -138,107 +138,27 @@ def timing_from_stamps(stamps_ns, dt=0.01, threshold_s=0.005):
             'lateness_max_s': float(late.max()), 'source': 'bag stamps'}
 
 
-def _capacity(meta):
-    capacity = meta.get('capacity_mw')
-    if capacity is None or not np.isfinite(capacity) or capacity <= 0:
-        raise NotEvaluable(f'capacity_mw: {capacity!r}, expected dP_theo > 0 MW '
-                           '(give --capacity for field data)')
-    return float(capacity)
+#: Kept for callers of the old private names (now in series.py and ramp.py).
+_capacity = meta_capacity
+_mode_signal_missing = mode_signal_missing
 
 
 def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
+    """Dispatch to the scorer of the run's kind (:mod:`kaplan_fcr_ros.kinds`)."""
     kind = meta.get('kind')
-    limits = data['limits']
-    events = meta.get('events') or {}
-    if kind == 'step':
-        capacity = _capacity(meta)
-        windows = {k: tuple(v) for k, v in events['windows'].items()}
-        rows, levels = score_fcr_n_step(t, p, windows, capacity, limits['fcr_n_step'], settings)
-        result.results += rows
-        from .reduction import largest_factor
-        k_min, k_max = _k_range(data, 'fcr-n')
-        k_ss = largest_factor(lambda k: all(r.passed for r in score_fcr_n_step(
-            t, p, windows, capacity, limits['fcr_n_step'], settings, k)[0]), k_min, k_max,
-            step=settings.reduction_step)
-        result.reduction = {'k_red_ss': k_ss}
-        result.info = {'levels': levels, 'windows': windows,
-                       'window_s': settings.steady_state_window_s}
-    elif kind == 'ramp':
-        capacity = _capacity(meta)
-        direction = meta.get('direction')
-        modes = signals.get(f'performance_{direction}')
-        op = meta.get('operating_point') or {}
-        k_min, k_max = _k_range(data, 'fcr-d')
-        rows, info = score_fcr_d_ramp(
-            t, f, p, events['ramps'], direction, capacity, limits, settings,
-            fcr_n_capacity_mw=meta.get('fcr_n_capacity_mw') or 0.0, modes=modes,
-            mode_shift_enabled=op.get('mode_shift', True), k_min=k_min, k_max=k_max,
-            partial=partial, band=product_band(f'fcr-d-{direction}', data))
-        if modes is None:
-            _mode_signal_missing(rows, result, meta, direction)
-        result.results += rows
-        result.notes += info['notes']
-        result.notes += [f'pending: {x}' for x in info['pending']]
-        result.reduction = {'k_red_ss': info['k_red_ss'], 'k_red_dyn': info['k_red_dyn']}
-        if 'k_red_ss_1b' in info:
-            result.reduction['k_red_ss_1b'] = info['k_red_ss_1b']
-        result.info = info
-    elif kind == 'sine':
-        capacity = _capacity(meta)
-        period = float(meta.get('period_s') or 0)
-        start = events.get('stationary_start_s')
-        if start is None:
-            stationary = events.get('stationary_periods', 5)
-            start = max(t[0], t[-1] + (t[1] - t[0]) - stationary * period)
-        row = sine_period(t, f, p, period, start, result.product, capacity,
-                          settings.applied_t_fme_s, product_band(result.product, data)[1])
-        result.sine = [row]
-        result.assumptions['fme'] = settings.fme_assumption()
-        lin = limits['linearity']['max_ratio']
-        r = at_most('10', 'linearity', row['linearity'], lin, '', lin)
-        r.passed = bool(row['linearity'] < lin)
-        result.results.append(r)
-        result.info = {'stationary_start_s': start}
-    elif kind == 'replay':
-        flow = signals.get('flow')
-        result.results.append(Result('normal-operation', 'power_std_mw', float(np.std(p)),
-                                     None, 'MW', None))
-        if flow is not None:
-            result.results.append(Result('normal-operation', 'flow_std_pu',
-                                         float(np.std(flow)), None, 'pu', None))
-        gv = signals.get('gv_position')
-        if gv is not None:
-            result.results.append(Result('normal-operation', 'gv_travel_pu',
-                                         float(np.sum(np.abs(np.diff(gv)))), None, 'pu', None))
-        result.info = {}
-    else:
+    record = KIND_RECORDS.get(kind) if isinstance(kind, str) else None
+    if record is None:
         raise NotEvaluable(f'test kind {kind!r}: expected step, ramp, sine or replay')
+    record.score(result, t, f, p, signals, meta, settings, data, partial)
 
 
-def _mode_signal_missing(rows, result, meta, direction):
-    """
-    Requirement 13 without the performance-mode signal (optional in the plug-in contract,
-    optional in TSO CSV files): its row stays, not evaluable (``passed`` None), saying why.
-    """
-    if meta.get('mode') == 'field data':
-        what = f'the file has no PerfMode{direction.capitalize()} values'
-    else:
-        from ..topics import PERF_DOWN, PERF_UP
-        topic = PERF_UP.name if direction == 'up' else PERF_DOWN.name
-        what = f'the governor did not publish {topic} (optional)'
-    note = f'not evaluable: {what}'
-    for row in rows:
-        if row.requirement == '13':
-            row.value, row.passed, row.margin, row.note = None, None, None, note
-    if any(row.requirement == '13' for row in rows):
-        result.notes.append(f'Requirement 13 {note}; every other requirement scored')
-
-
-def score_sine_group(items, settings=None, edition=None):
+def score_sine_group(items, settings=None, edition=None, singles=None):
     """
     Score a product's sine-test set into one result with ``F(jw)``.
 
     ``items``: list of ``(t, signals, meta)``, one per period, all of one product.
+    ``singles``: the periods' results of ``score_run`` with the same settings and edition,
+    when the caller has them already (a programme scores every run first); else computed.
     """
     settings = settings or EvaluationSettings()
     if not items:
@@ -250,10 +170,13 @@ def score_sine_group(items, settings=None, edition=None):
     result = _base(dict(meta0, test=f'{product}-sine'), edition)
     result.assumptions['fme'] = settings.fme_assumption()
     rows = []
-    for t, signals, meta in items:
+    if singles is not None and len(singles) != len(items):
+        raise ValueError(f'sine group: {len(singles)} results for {len(items)} periods')
+    for i, (t, signals, meta) in enumerate(items):
         if meta.get('product') != product:
             raise ValueError(f'sine group: mixes {product} and {meta.get("product")}')
-        single = score_run(t, signals, meta, settings, edition)
+        single = singles[i] if singles is not None else \
+            score_run(t, signals, meta, settings, edition)
         if not single.evaluable:
             result.notes += [f'{meta.get("period_s")} s: {n}' for n in single.notes]
             continue

@@ -48,13 +48,14 @@ def coverage_slack(t):
     return sample_interval(t) + 1e-6
 
 
-def window_mean(t, y, end_s, length_s):
+def window_mean(t, y, end_s, length_s, slack=None):
     """
     Mean of ``y`` over ``[end - length, end)``; NotEvaluable if the data do not cover it
-    (within one sample interval at either end, see :func:`coverage_slack`).
+    (within one sample interval at either end, see :func:`coverage_slack`; ``slack``: that
+    value when the caller already has it).
     """
     start = end_s - length_s
-    slack = coverage_slack(t)
+    slack = coverage_slack(t) if slack is None else slack
     if t[0] > start + slack or t[-1] < end_s - slack:
         raise NotEvaluable(f'window {start:.1f}-{end_s:.1f} s: data cover only '
                            f'{t[0]:.1f}-{t[-1]:.1f} s')
@@ -88,3 +89,12 @@ def running_integral(t, y, start_s, end_s):
     yy = np.concatenate([[np.interp(start_s, t, y)], y[inside]])
     steps = 0.5 * (yy[1:] + yy[:-1]) * np.diff(tt)
     return tt, np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def meta_capacity(meta):
+    """``dP_theo`` (MW) from a run's metadata; NotEvaluable when missing or not positive."""
+    capacity = meta.get('capacity_mw')
+    if capacity is None or not np.isfinite(capacity) or capacity <= 0:
+        raise NotEvaluable(f'capacity_mw: {capacity!r}, expected dP_theo > 0 MW '
+                           '(give --capacity for field data)')
+    return float(capacity)

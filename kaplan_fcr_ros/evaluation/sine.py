@@ -26,10 +26,10 @@ The worst period is reported wherever it lies.
 
 import numpy as np
 
-from ..signals.editions import full_band_hz
+from ..signals.editions import full_band_hz, product_band
 from .reduction import largest_factor
 from .results import Result, at_most
-from .series import NotEvaluable
+from .series import NotEvaluable, meta_capacity
 
 
 def fit_sine(t, y, period_s):
@@ -79,6 +79,30 @@ def sine_period(t, f, p, period_s, start_s, product, capacity_mw, t_fme_s=0.0, b
             'phase_deg': float(np.degrees(np.angle(F))), 'gain_normalized': float(abs(F)),
             'F': complex(F), 'linearity': float(residual / spread) if spread > 0 else np.inf,
             'periods_fitted': float(fitted_periods)}
+
+
+def score_sine_run(result, t, f, p, signals, meta, settings, data, partial=False):
+    """
+    Score one sine-test period into ``result`` (the sine kind's scorer,
+    :mod:`kaplan_fcr_ros.kinds`): the fit over its stationary part and Requirement 10 for this
+    period; the set of periods is scored together by ``score_sine_group``.
+    """
+    capacity = meta_capacity(meta)
+    events = meta.get('events') or {}
+    period = float(meta.get('period_s') or 0)
+    start = events.get('stationary_start_s')
+    if start is None:
+        stationary = events.get('stationary_periods', 5)
+        start = max(t[0], t[-1] + (t[1] - t[0]) - stationary * period)
+    row = sine_period(t, f, p, period, start, result.product, capacity,
+                      settings.applied_t_fme_s, product_band(result.product, data)[1])
+    result.sine = [row]
+    result.assumptions['fme'] = settings.fme_assumption()
+    lin = data['limits']['linearity']['max_ratio']
+    r = at_most('10', 'linearity', row['linearity'], lin, '', lin)
+    r.passed = bool(row['linearity'] < lin)
+    result.results.append(r)
+    result.info = {'stationary_start_s': start}
 
 
 def power_system(case, w):

@@ -18,6 +18,7 @@ from ..bag.writer import write_run
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
+from ..kinds import kind_of
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -100,7 +101,7 @@ def _check_entry(where, entry):
             spec = parse_test(name)
         except ValueError as exc:
             raise InputError(f'{where}: {exc}') from None
-        if spec.kind == 'replay':
+        if not kind_of(spec).prequalification:
             raise InputError(f'{where}: {name}: replay is not a prequalification test')
 
 
@@ -303,7 +304,8 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     Run, record, score and summarise a whole programme.
 
     Returns the results document (also written to ``out/results.json``); bags go to
-    ``out/bags/``.
+    ``out/bags/``. ``timing_s`` gives the wall time of each phase (``simulation``,
+    ``scoring``, ``bags``, ``summary``: summary and diagnosis) and the ``total``.
     """
     started = time.monotonic()
     settings = settings or EvaluationSettings()
@@ -320,6 +322,7 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     results = simulate([r for _e, r in pairs], progress=report.simulation if report.enabled
                        else False, label=f'{name}: {len(pairs)} runs')
     simulated = time.monotonic() - started
+    phase = time.monotonic()
     scored, jobs, by_group = [], [], {}
     for i, ((entry, request), result) in enumerate(zip(pairs, results)):
         report.count('scored runs:', i, len(pairs))
@@ -327,39 +330,49 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         score.programme_id = entry['id']
         path = bags / f'{entry["id"]}_{request.test.name.replace(":", "_")}'
         jobs.append((path, result, score.to_dict()))
-        if request.test.kind == 'sine':
+        if kind_of(request.test).grouped:
             by_group.setdefault(entry['id'], []).append(
-                (result.t, result.signals, result.metadata))
+                ((result.t, result.signals, result.metadata), score))
         scored.append((entry, request, result, score))
     sine_groups = []
     for gid, items in by_group.items():
-        group = score_sine_group(items, settings, edition)
+        group = score_sine_group([item for item, _s in items], settings, edition,
+                                 singles=[s for _item, s in items])
         group.programme_id = gid
         sine_groups.append(group)
+    scoring = time.monotonic() - phase
     report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
                f'elapsed; writing {len(jobs)} bags')
+    phase = time.monotonic()
     report.count('bags written:', 0, len(jobs))  # starts the phase's clock
     paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
+    writing = time.monotonic() - phase
     report.say(f'done in {_duration(time.monotonic() - started)}')
+    phase = time.monotonic()
+    single = [(e, r, res, s, p) for (e, r, res, s), p in zip(scored, paths)
+              if not kind_of(r.test).grouped]
     for group in sine_groups:
         group.bags = [p for (e, r, _res, _s), p in zip(scored, paths)
-                      if r.test.kind == 'sine' and e['id'] == group.programme_id]
-    tests = [s for _e, r, _res, s in scored if r.test.kind != 'sine']
-    summary = summarise(tests, sine_groups, edition)
+                      if kind_of(r.test).grouped and e['id'] == group.programme_id]
+    summary = summarise([s for _e, _r, _res, s, _p in single], sine_groups, edition)
     document = {
         'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
         'unit_source': unit.source, 'settings': settings.to_dict(),
-        'tests': [dict(s.to_dict(), id=s.programme_id, bag=p) for (_e, r, _res, s), p
-                  in zip(scored, paths) if r.test.kind != 'sine'] +
+        'tests': [dict(s.to_dict(), id=s.programme_id, bag=p) for _e, _r, _res, s, p
+                  in single] +
                  [dict(g.to_dict(), id=g.programme_id, bags=g.bags) for g in sine_groups],
         'summary': summary,
-        'timing_s': {'simulation': round(simulated, 1),
-                     'total': round(time.monotonic() - started, 1)},
+        'timing_s': {},  # filled in below, once the phases are done
     }
     from .diagnosis import diagnose
     document['diagnosis'] = diagnose(document, {
         s.programme_id: {'t': res.t, 'gv': res.signals.get('gv_position'), 'info': s.info}
-        for _e, r, res, s in scored if r.test.kind != 'sine'})
+        for _e, _r, res, s, _p in single})
+    summarised = time.monotonic() - phase
+    document['timing_s'] = {'simulation': round(simulated, 1),
+                            'total': round(time.monotonic() - started, 1),
+                            'scoring': round(scoring, 2), 'bags': round(writing, 2),
+                            'summary': round(summarised, 2)}
     out.mkdir(parents=True, exist_ok=True)
     (out / 'results.json').write_text(json.dumps(document, indent=1))
     return document, scored, sine_groups

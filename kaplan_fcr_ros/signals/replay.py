@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import DT
 from ..topics import FREQUENCY
-from .sequences import Signal
+from .signal import Signal
 
 
 def resample(t, f, max_gap_s=1.0, source='series'):

@@ -1,32 +1,19 @@
 """
 Test frequency sequences (docs/requirements.md) as small pure generators over edition data.
 
-Each generator returns a :class:`Signal`: the 100 Hz time base, the frequency and the event
-times the evaluation needs (hold windows, ramp starts and ends, sine timing).
+Each generator returns a :class:`~kaplan_fcr_ros.signals.signal.Signal` (defined in
+``signals/signal.py``, importable from here as before): the 100 Hz time base, the frequency and
+the event times the evaluation needs (hold windows, ramp starts and ends, sine timing). Which
+generator a test uses is in its kind's record (:mod:`kaplan_fcr_ros.kinds`).
 """
-
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from .. import DT, F_NOMINAL
 from .editions import load_edition
+from .signal import Signal
 
-
-@dataclass
-class Signal:
-    """A frequency sequence: ``t`` (s), ``f`` (Hz) and its ``events``. Unpacks as ``t, f``."""
-
-    t: np.ndarray
-    f: np.ndarray
-    events: dict = field(default_factory=dict)
-
-    def __iter__(self):
-        return iter((self.t, self.f))
-
-    @property
-    def duration_s(self):
-        return len(self.t) * DT
+__all__ = ['Signal', 'fcr_n_step', 'fcr_d_ramp', 'sine', 'sine_periods']
 
 
 def _time_base(duration_s):
@@ -113,17 +100,3 @@ def sine(product, period_s, edition='2025', periods=None):
                          'centre_hz': centre, 'amplitude_hz': amplitude, 'periods': total,
                          'stationary_periods': stationary,
                          'stationary_start_s': (total - stationary) * period_s})
-
-
-def build_signal(spec, edition='2025', endurance=False, combination=False):
-    """The signal of a :class:`~kaplan_fcr_ros.signals.catalog.TestSpec`."""
-    if spec.kind == 'step':
-        return fcr_n_step(edition, endurance)
-    if spec.kind == 'ramp':
-        return fcr_d_ramp(spec.direction, edition, endurance, combination)
-    if spec.kind == 'sine':
-        return sine(spec.product, spec.period_s, edition)
-    if spec.kind == 'replay':
-        from .replay import load_frequency
-        return load_frequency(spec.source)
-    raise ValueError(f'test kind {spec.kind!r}: expected step, ramp, sine or replay')

@@ -22,10 +22,10 @@ import numpy as np
 from .. import DT, __version__
 from ..model.governor import FcrGovernor
 from ..model.plant import KaplanPlant
+from ..kinds import build_signal, operating_point_for  # noqa: F401 (operating_point_for: API)
 from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
-from ..signals.sequences import build_signal
 from ..unit_config import UnitConfig
 
 #: Recorded signals per tick, in topic order (see kaplan_fcr_ros.topics.SIGNAL_TOPICS).
@@ -104,19 +104,6 @@ class RunResult:
 
     def __getitem__(self, name):
         return self.signals[name]
-
-
-def operating_point_for(test, load, droop, fcr_n_droop=None, unit=None):
-    """The operating point a test runs at (docs/requirements.md test rules)."""
-    unit = unit or UnitConfig.load()
-    mode_shift = unit.get('governor.mode_shift.enabled')
-    if test.kind in ('step', 'replay') or (test.kind == 'sine' and test.product == 'fcr-n'):
-        return OperatingPoint(load, fcr_n_droop=droop, mode_shift=False)
-    if test.kind == 'sine':  # FCR-D sine: the other product off, mode shifting blocked
-        return OperatingPoint(load, fcr_d_droop=droop, mode_shift=False)
-    # FCR-D ramps: LFSM on; FCR-N beside it for the combination tests.
-    return OperatingPoint(load, fcr_n_droop=fcr_n_droop or 0.0, fcr_d_droop=droop, lfsm=True,
-                          mode_shift=mode_shift)
 
 
 def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,

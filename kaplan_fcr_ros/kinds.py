@@ -1,0 +1,162 @@
+"""
+One record per test kind (``step``, ``ramp``, ``sine``, ``replay``): everything that differs
+between kinds, in one place instead of ``if test.kind == ...`` in every layer.
+
+A :class:`TestKind` holds
+
+* ``build_signal(spec, edition, endurance, combination)``: the frequency sequence (a
+  :class:`~kaplan_fcr_ros.signals.signal.Signal`);
+* ``operating_point(spec, load, droop, fcr_n_droop, mode_shift)``: the controllers a test
+  switches on (docs/requirements.md test rules);
+* ``score(result, t, f, p, signals, meta, settings, data, partial)``: fills a
+  :class:`~kaplan_fcr_ros.evaluation.results.TestResult` from one run;
+* ``detect_events(t, f, spec, edition)``: the sequence's event times found in recorded
+  frequency (field data carry none), as the ``events`` of ``run/metadata``;
+* ``figure(t, f, p, score)``: the report's figure of one run (None: the kind has no per-run
+  figure; sine sets are drawn together as Bode, Nyquist and disturbance plots);
+
+and flags: ``grouped`` (runs of one product are scored together, the sine periods into one
+``F(jw)``), ``periodic`` (the test name carries a period), ``combination`` (takes an FCR-N
+droop beside the tested product) and ``prequalification`` (may appear in a programme).
+
+Layering: this module sits above ``signals/``, ``evaluation/`` and ``model/`` and below
+``sim/``, ``prequal/`` and the CLI; it imports matplotlib only when a figure is drawn.
+"""
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+from .evaluation.events import detect_ramp_events, detect_step_windows
+from .evaluation.normal import score_replay_run
+from .evaluation.ramp import score_ramp_run
+from .evaluation.sine import score_sine_run
+from .evaluation.steady import score_step_run
+from .model.unit import OperatingPoint
+from .signals.catalog import KINDS
+from .signals.replay import load_frequency
+from .signals.sequences import fcr_d_ramp, fcr_n_step, sine, sine_periods
+
+
+@dataclass(frozen=True)
+class TestKind:
+    """What one kind of test needs from every layer (see the module docstring)."""
+
+    __test__ = False  # not a pytest class
+
+    name: str
+    build_signal: Callable
+    operating_point: Callable
+    score: Callable
+    detect_events: Callable
+    figure: Optional[Callable] = None
+    grouped: bool = False
+    periodic: bool = False
+    combination: bool = False
+    prequalification: bool = True
+
+
+# --- signal builders -------------------------------------------------------------------------
+
+def _step_signal(spec, edition, endurance=False, combination=False):
+    return fcr_n_step(edition, endurance)
+
+
+def _ramp_signal(spec, edition, endurance=False, combination=False):
+    return fcr_d_ramp(spec.direction, edition, endurance, combination)
+
+
+def _sine_signal(spec, edition, endurance=False, combination=False):
+    return sine(spec.product, spec.period_s, edition)
+
+
+def _replay_signal(spec, edition, endurance=False, combination=False):
+    return load_frequency(spec.source)
+
+
+# --- operating-point rules -------------------------------------------------------------------
+
+def _fcr_n_alone(spec, load, droop, fcr_n_droop=None, mode_shift=True):
+    """FCR-N step, FCR-N sine and replay: FCR-N alone at ``droop``."""
+    return OperatingPoint(load, fcr_n_droop=droop, mode_shift=False)
+
+
+def _sine_point(spec, load, droop, fcr_n_droop=None, mode_shift=True):
+    """Sines run the tested product alone; FCR-D sines with mode shifting blocked."""
+    if spec.product == 'fcr-n':
+        return _fcr_n_alone(spec, load, droop)
+    return OperatingPoint(load, fcr_d_droop=droop, mode_shift=False)
+
+
+def _ramp_point(spec, load, droop, fcr_n_droop=None, mode_shift=True):
+    """FCR-D ramps: LFSM on, the unit's mode shifting; FCR-N beside it for combination tests."""
+    return OperatingPoint(load, fcr_n_droop=fcr_n_droop or 0.0, fcr_d_droop=droop, lfsm=True,
+                          mode_shift=mode_shift)
+
+
+# --- event detectors (recorded frequency -> run/metadata events) -----------------------------
+
+def _step_events(t, f, spec, edition):
+    return {'windows': {k: list(v) for k, v in detect_step_windows(t, f, edition).items()}}
+
+
+def _ramp_events(t, f, spec, edition):
+    return {'ramps': detect_ramp_events(t, f, spec.direction, edition)}
+
+
+def _sine_events(t, f, spec, edition):
+    # The stationary part is the last periods of the file (the fit needs no event times).
+    table = {row['period_s']: row for row in sine_periods(edition)}
+    return {'stationary_periods': table.get(spec.period_s, {}).get('stationary', 5)}
+
+
+def _no_events(t, f, spec, edition):
+    return {}
+
+
+# --- figures (matplotlib imported on first use) ----------------------------------------------
+
+def _step_figure(t, f, p, score):
+    from .prequal.plots import step_figure
+    return step_figure(t, f, p, score)
+
+
+def _ramp_figure(t, f, p, score):
+    from .prequal.plots import ramp_figure
+    return ramp_figure(t, f, p, score)
+
+
+KIND_RECORDS = {
+    'step': TestKind('step', _step_signal, _fcr_n_alone, score_step_run, _step_events,
+                     _step_figure),
+    'ramp': TestKind('ramp', _ramp_signal, _ramp_point, score_ramp_run, _ramp_events,
+                     _ramp_figure, combination=True),
+    'sine': TestKind('sine', _sine_signal, _sine_point, score_sine_run, _sine_events,
+                     grouped=True, periodic=True),
+    'replay': TestKind('replay', _replay_signal, _fcr_n_alone, score_replay_run, _no_events,
+                       prequalification=False),
+}
+assert tuple(KIND_RECORDS) == KINDS, 'one record per kind of signals.catalog.KINDS'
+
+
+def kind_of(test):
+    """The record of a test: a TestSpec (or anything with ``.kind``) or a kind name."""
+    name = test if isinstance(test, str) else getattr(test, 'kind', None)
+    try:
+        return KIND_RECORDS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f'test kind {name!r}: expected {", ".join(KINDS[:-1])} or '
+                         f'{KINDS[-1]}') from None
+
+
+def build_signal(spec, edition='2025', endurance=False, combination=False):
+    """The signal of a :class:`~kaplan_fcr_ros.signals.catalog.TestSpec`."""
+    return kind_of(spec).build_signal(spec, edition, endurance, combination)
+
+
+def operating_point_for(test, load, droop, fcr_n_droop=None, unit=None):
+    """The operating point a test runs at (docs/requirements.md test rules)."""
+    if unit is None:
+        from .unit_config import UnitConfig
+        unit = UnitConfig.load()
+    return kind_of(test).operating_point(test, load, droop, fcr_n_droop,
+                                         unit.get('governor.mode_shift.enabled'))
