@@ -44,6 +44,7 @@ from ..evaluation.results import TestResult
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.series import NotEvaluable
 from ..evaluation.settings import EvaluationSettings
+from ..kinds import KIND_RECORDS, kind_of
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION
 
@@ -241,7 +242,7 @@ def operating_point(entry, log, spec, droop, fcr_n_droop):
         for name in ('GuideVane', 'ContSetP'):
             column = log.columns.get(name)
             if column is not None and np.isfinite(column).any():
-                if spec.kind == 'sine':
+                if kind_of(spec).periodic:  # a sine starts without a pre-test state
                     value, (a, b) = whole_periods_mean(log.t, column, spec.period_s, name,
                                                        log.path)
                     what = 'whole sine periods'
@@ -259,7 +260,8 @@ def operating_point(entry, log, spec, droop, fcr_n_droop):
         op.update(fcr_n_droop=droop, fcr_d_droop=0.0)
     else:
         op.update(fcr_d_droop=droop,
-                  fcr_n_droop=fcr_n_droop if spec.kind == 'ramp' and fcr_n_droop else 0.0)
+                  fcr_n_droop=fcr_n_droop if kind_of(spec).combination and fcr_n_droop
+                  else 0.0)
     return op, how
 
 
@@ -309,8 +311,8 @@ def resolve_capacity(entry, log, spec, unit=None, capacity=None, droop=None,
     if not cap > 0:
         raise InputError(f'{entry.where}: capacity {cap!r} MW, expected dP_theo > 0')
     n_cap = entry.fcr_n_capacity if entry.fcr_n_capacity is not None else fcr_n_capacity
-    if n_cap is None and spec.kind == 'ramp' and op.get('fcr_n_droop') and unit is not None \
-            and op['load_gv'] is not None:
+    if n_cap is None and kind_of(spec).combination and op.get('fcr_n_droop') \
+            and unit is not None and op['load_gv'] is not None:
         from ..model.unit import UnitModel
         n_cap = UnitModel(unit).capacity_mw('fcr-n', op['load_gv'], op['fcr_n_droop'])
         source['fcr_n_text'] = (f'FCR-N part computed from unit file {unit.source} at '
@@ -405,7 +407,8 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
             raise InputError(text if str(entry.file) in text or entry.where in text
                              else f'{entry.where}: {text}') from None
         item = (entry, t, signals, meta, notes, source)
-        if meta.get('kind') == 'sine' and not meta.get('not_evaluable'):
+        record = KIND_RECORDS.get(meta.get('kind'))
+        if record is not None and record.grouped and not meta.get('not_evaluable'):
             sines.setdefault(meta['product'], []).append(item)
         else:
             singles.append(item)

@@ -1,5 +1,12 @@
 """Report figures (matplotlib, Agg): time series with evaluation points, Bode, Nyquist and
-disturbance suppression. Every function returns a Figure; the caller saves it."""
+disturbance suppression. Every function returns a Figure; the caller saves it.
+
+The per-test figures are made for speed as well (a programme draws one per step and ramp
+test): the long series are decimated to the figure's pixel columns, keeping each column's
+minimum and maximum (the line drawn is the same at that resolution, extremes included), and
+their margins are fixed rather than computed by ``tight_layout`` (which draws every text once
+more to measure it).
+"""
 
 import matplotlib
 
@@ -12,13 +19,38 @@ from ..evaluation.sine import power_system  # noqa: E402
 from ..signals.editions import load_edition  # noqa: E402
 
 
+#: Resolution the figures are saved at (dots per inch).
+DPI = 110
+
+
+def decimate(t, y, columns):
+    """
+    ``(t, y)`` reduced to at most about ``2 * columns`` samples: per column of samples, its
+    minimum and its maximum in time order, plus the first and last sample. A series of at
+    most ``4 * columns`` samples is returned as it is.
+    """
+    t, y = np.asarray(t), np.asarray(y)
+    n = len(y)
+    if n <= 4 * columns:
+        return t, y
+    per = int(np.ceil(n / columns))
+    rows = int(np.ceil(n / per))
+    padded = np.concatenate([y, np.full(rows * per - n, y[-1])]).reshape(rows, per)
+    start = np.arange(rows) * per
+    idx = np.concatenate([start + np.argmin(padded, axis=1), start + np.argmax(padded, axis=1),
+                          [0, n - 1]])
+    idx = np.unique(np.minimum(idx, n - 1))
+    return t[idx], y[idx]
+
+
 def _series(ax, t, f, p, title):
-    ax.plot(t, p, color='tab:blue', lw=1.0, label='power')
+    columns = int(ax.figure.get_figwidth() * DPI)
+    ax.plot(*decimate(t, p, columns), color='tab:blue', lw=1.0, label='power')
     ax.set_ylabel('power (MW)', color='tab:blue')
     ax.set_xlabel('time (s)')
     ax.grid(alpha=0.3)
     twin = ax.twinx()
-    twin.plot(t, f, color='tab:red', lw=0.8, alpha=0.7, label='frequency')
+    twin.plot(*decimate(t, f, columns), color='tab:red', lw=0.8, alpha=0.7, label='frequency')
     twin.set_ylabel('frequency (Hz)', color='tab:red')
     ax.set_title(title, fontsize=10)
     return twin
@@ -40,7 +72,7 @@ def step_figure(t, f, p, score):
     windows = {k: (v[1] - length, v[1], levels[k]) for k, v in
                score.info.get('windows', {}).items() if k in levels}
     _windows(ax, windows)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.065, right=0.895, bottom=0.13, top=0.92)
     return fig
 
 
@@ -94,7 +126,8 @@ def ramp_figure(t, f, p, score):
     ax2.set_title('Activation, Requirements 2 and 3', fontsize=9)
     ax2.legend(fontsize=7)
     ax2.grid(alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.91, bottom=0.07, top=0.96, wspace=0.22,
+                        hspace=0.3)
     return fig
 
 
@@ -198,7 +231,7 @@ def disturbance_figure(groups, perf_limits):
 
 
 def save(fig, path):
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return path
 

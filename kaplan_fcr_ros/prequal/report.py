@@ -6,9 +6,12 @@ also written beside it for pasting into other reports.
 
 import base64
 import html
+import multiprocessing
 import re
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from ..kinds import kind_of
 from ..signals.editions import load_edition
 from . import plots
 
@@ -135,30 +138,62 @@ def _sine_table(test):
             '<th>|F| normalised</th><th>linearity</th></tr>' + rows + '</table>')
 
 
-def write_report(document, scored, sine_groups, out):
-    """Write ``out/report.html`` and ``out/report/*.png``; returns the HTML path."""
+_FIGURES = []
+
+
+def _draw(i):
+    figure, args, path = _FIGURES[i]
+    return str(plots.save(figure(*args), path))
+
+
+def draw_figures(jobs, workers=2):
+    """
+    Draw and save ``jobs`` (``(figure_function, args, path)``), in forked worker processes
+    when ``workers > 1`` and the platform forks (the data are shared, not copied); returns the
+    paths in the order of ``jobs``.
+    """
+    global _FIGURES
+    _FIGURES = list(jobs)
+    try:
+        if workers > 1 and len(_FIGURES) > 1 and \
+                'fork' in multiprocessing.get_all_start_methods():
+            ctx = multiprocessing.get_context('fork')
+            with ProcessPoolExecutor(min(workers, len(_FIGURES)), mp_context=ctx) as pool:
+                return list(pool.map(_draw, range(len(_FIGURES))))
+        return [_draw(i) for i in range(len(_FIGURES))]
+    finally:
+        _FIGURES = []
+
+
+def write_report(document, scored, sine_groups, out, workers=2):
+    """
+    Write ``out/report.html`` and ``out/report/*.png``; returns the HTML path. ``workers``:
+    processes drawing the figures (1: in this process).
+    """
     out = Path(out)
     figures = out / 'report'
     figures.mkdir(parents=True, exist_ok=True)
     limits = load_edition(document['edition'])['limits']
-    images = {}
+    jobs, ids = [], []
     for entry, request, result, score in scored:
-        if request.test.kind not in ('step', 'ramp') or not score.evaluable:
+        if not score.evaluable:
+            continue
+        figure = kind_of(request.test).figure
+        if figure is None:
             continue
         t, f, p = result
-        fig = (plots.step_figure if request.test.kind == 'step' else plots.ramp_figure)(
-            t, f, p, score)
         name = re.sub(r'[^A-Za-z0-9.:-]+', '_', f'test_{entry["id"]}_{request.test.name}') + '.png'
-        images[entry['id']] = plots.save(fig, figures / name)
-    sine_images = []
+        jobs.append((figure, (t, f, p, score), figures / name))
+        ids.append(entry['id'])
     if sine_groups:
-        sine_images = [
-            plots.save(plots.bode_figure(sine_groups), figures / 'bode.png'),
-            plots.save(plots.nyquist_figure(sine_groups, limits['stability']),
-                       figures / 'nyquist.png'),
-            plots.save(plots.disturbance_figure(sine_groups, limits['performance']),
-                       figures / 'disturbance.png'),
-        ]
+        jobs += [(plots.bode_figure, (sine_groups,), figures / 'bode.png'),
+                 (plots.nyquist_figure, (sine_groups, limits['stability']),
+                  figures / 'nyquist.png'),
+                 (plots.disturbance_figure, (sine_groups, limits['performance']),
+                  figures / 'disturbance.png')]
+    paths = draw_figures(jobs, workers)
+    images = dict(zip(ids, paths))
+    sine_images = paths[len(ids):]
     unit = (document.get('unit') or {}).get('unit')
     settings = document['settings']
     title = html.escape(unit['name'] if unit else document['programme'])
