@@ -115,3 +115,25 @@ def test_slow_unit_fails_stability_and_is_reported_failing():
                                 edition['power_system'], EvaluationSettings(t_fme_s=0), 0.9)
     q = {r.quantity: r for r in results}
     assert not q['stability_margin'].passed or not q['performance_margin'].passed
+
+
+def test_sine_group_from_given_period_results_equals_scoring_them_again():
+    # A programme scores every run first and hands the sine periods' results to the group
+    # (score_sine_group(singles=...)); the group must be what scoring them again gives.
+    from kaplan_fcr_ros.evaluation.score import score_run, score_sine_group
+    items = []
+    for period in (10, 25, 40, 90, 300):
+        F = 0.9 * np.exp(-1j * 2 * np.pi / period * 2.0)  # 2 s of delay
+        t, f, p = synthetic_period(period, F)
+        meta = {'test': f'fcr-n-sine:{period}', 'kind': 'sine', 'product': 'fcr-n',
+                'direction': 'both', 'period_s': period, 'capacity_mw': D, 'edition': '2025',
+                'events': {'stationary_periods': 5}}
+        items.append((t, {'frequency': f, 'power_mw': p}, meta))
+    settings = EvaluationSettings()
+    singles = [score_run(*item, settings, '2025') for item in items]
+    given = score_sine_group(items, settings, '2025', singles=singles).to_dict()
+    again = score_sine_group(items, settings, '2025').to_dict()
+    assert given == again
+    assert len(given['sine']) == 5 and given['reduction']['k_red_dyn'] is not None
+    with pytest.raises(ValueError, match='2 results for 5 periods'):
+        score_sine_group(items, settings, '2025', singles=singles[:2])

@@ -83,3 +83,22 @@ def test_ramp_events_found_and_wrong_sequence_rejected():
     from kaplan_fcr_ros.evaluation.series import NotEvaluable
     with pytest.raises(NotEvaluable, match='fcr-d-up-ramp'):
         detect_ramp_events(sig.t, sig.f, 'up')
+
+
+def test_reduction_search_on_averaged_levels_matches_rescoring_the_data():
+    # The K_red,ss search re-checks the limits on levels averaged once (steady.step_rows);
+    # it must give exactly the rows score_fcr_n_step gives when it averages the data again.
+    from kaplan_fcr_ros.evaluation.settings import EvaluationSettings
+    from kaplan_fcr_ros.evaluation.steady import score_fcr_n_step, step_rows
+    from kaplan_fcr_ros.signals.editions import edition_limits
+    t, signals, meta = step_data(0.93, 1.02)  # 7 % short up: passes only with K_red < 1
+    windows = {k: tuple(v) for k, v in meta['events']['windows'].items()}
+    limits, settings = edition_limits('2025')['fcr_n_step'], EvaluationSettings()
+    _rows, levels = score_fcr_n_step(t, signals['power_mw'], windows, D, limits, settings)
+    for k in (1.0, 0.99, 0.979, 0.95, 0.9):
+        again, _ = score_fcr_n_step(t, signals['power_mw'], windows, D, limits, settings, k)
+        fast, _ = step_rows(levels, D, limits, k)
+        assert [r.to_dict() for r in fast] == [r.to_dict() for r in again], k
+    # And the factor found: dP_ss,up = 0.93 D passes -5 % when 0.93 >= 0.95 k, k <= 0.97894.
+    result = score_run(t, signals, meta)
+    assert result.reduction['k_red_ss'] == pytest.approx(0.978, abs=1e-9)

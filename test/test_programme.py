@@ -4,10 +4,18 @@ picture the study found for its base tuning under the 2023 edition).
 """
 
 import json
+import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from kaplan_fcr_ros.cli import main
+
+#: results.json of this fixture's programme (study, 2023 edition, T_FME 0) written by the code
+#: before scoring and the report were made fast (main at 09c618a), with the run's own paths
+#: cut to their names and its timing left out: the faster code must give the same document.
+REFERENCE = Path(__file__).parent / 'data' / 'prequal_study_2023_results.json'
 
 
 @pytest.fixture(scope='module')
@@ -80,3 +88,65 @@ def test_bad_programme_entry_is_named(tmp_path, capsys):
     assert main(['prequal', '--programme', str(programme), '--out', str(tmp_path / 'o')]) == 2
     err = capsys.readouterr().err
     assert 'test 1: unknown key(s) drop' in err
+
+
+def _normalised(document):
+    doc = json.loads(json.dumps(document))
+    doc.pop('timing_s', None)
+    doc['unit_source'] = Path(doc['unit_source']).name
+    for test in doc['tests']:
+        if 'bag' in test:
+            test['bag'] = Path(test['bag']).name
+        if 'bags' in test:
+            test['bags'] = [Path(b).name for b in test['bags']]
+    return doc
+
+
+def _differences(a, b, where='', tol=1e-9):
+    """Where two JSON documents differ (numbers by more than ``tol``)."""
+    if isinstance(a, bool) or isinstance(b, bool) or not (
+            isinstance(a, (int, float)) and isinstance(b, (int, float))):
+        if type(a) is not type(b):
+            return [f'{where}: {a!r} != {b!r}']
+        if isinstance(a, dict):
+            out = [f'{where}/{k}: only in one' for k in set(a) ^ set(b)]
+            for k in sorted(set(a) & set(b)):
+                out += _differences(a[k], b[k], f'{where}/{k}', tol)
+            return out
+        if isinstance(a, list):
+            if len(a) != len(b):
+                return [f'{where}: {len(a)} items != {len(b)}']
+            return [d for i, (x, y) in enumerate(zip(a, b))
+                    for d in _differences(x, y, f'{where}[{i}]', tol)]
+        return [] if a == b else [f'{where}: {a!r} != {b!r}']
+    return [] if math.isclose(a, b, rel_tol=0, abs_tol=tol) else [f'{where}: {a!r} != {b!r}']
+
+
+def test_results_equal_those_before_scoring_and_report_were_made_fast(study):
+    _out, doc = study
+    reference = json.loads(REFERENCE.read_text())
+    assert _differences(_normalised(doc), reference) == []
+    assert _differences({'x': [1.0, 2.0]}, {'x': [1.0, 2.0 + 1e-6]}) == \
+        ['/x[1]: 2.0 != 2.000001']  # the comparison can fail
+    timing = doc['timing_s']  # every phase timed (bench/bench_programme.py prints them)
+    assert set(timing) == {'simulation', 'scoring', 'bags', 'summary', 'total'}
+    assert timing['total'] >= timing['simulation'] + timing['bags'] - 0.2
+
+
+def test_plotted_series_keep_every_pixel_columns_extremes():
+    from kaplan_fcr_ros.prequal.plots import decimate
+    rng = np.random.default_rng(7)
+    t = np.arange(165_000) * 0.01  # a 1650 s ramp test at 100 Hz
+    y = np.cumsum(rng.standard_normal(len(t)))
+    y[12_345] = 1e3  # a one-sample spike must survive
+    tt, yy = decimate(t, y, 1100)
+    assert len(tt) <= 2 * 1100 + 2 and np.all(np.diff(tt) > 0)
+    assert tt[0] == t[0] and tt[-1] == t[-1]
+    per = 150  # ceil(165000 / 1100) samples per column
+    for column in (0, 82, 500, 1099):
+        part = slice(column * per, (column + 1) * per)
+        inside = (tt >= t[part][0]) & (tt <= t[part][-1])
+        assert yy[inside].min() == y[part].min() and yy[inside].max() == y[part].max()
+    assert 1e3 in yy
+    short_t, short_y = decimate(t[:4000], y[:4000], 1100)
+    assert np.array_equal(short_t, t[:4000]) and np.array_equal(short_y, y[:4000])  # as is

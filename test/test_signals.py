@@ -96,3 +96,141 @@ def test_resample_rejects_gaps_nan_and_non_hz():
         resample(np.array([0.0, 0.1]), np.array([50.0, np.nan]))
     with pytest.raises(ValueError, match='outside 45-55 Hz'):
         resample(np.array([0.0, 0.1]), np.array([0.0, 0.1]))
+
+
+# --- one record per test kind (kaplan_fcr_ros/kinds.py) and the signals import graph ---------
+
+def test_every_kind_has_one_record_and_unknown_kinds_are_named():
+    from kaplan_fcr_ros.kinds import KIND_RECORDS, kind_of
+    from kaplan_fcr_ros.signals.catalog import KINDS
+    assert tuple(KIND_RECORDS) == KINDS == ('step', 'ramp', 'sine', 'replay')
+    assert kind_of(parse_test('fcr-n-sine:40')) is KIND_RECORDS['sine']
+    assert kind_of('ramp').combination and not kind_of('step').combination
+    assert [k for k, r in KIND_RECORDS.items() if r.grouped] == ['sine']
+    assert [k for k, r in KIND_RECORDS.items() if not r.prequalification] == ['replay']
+    assert [k for k, r in KIND_RECORDS.items() if r.figure] == ['step', 'ramp']
+    with pytest.raises(ValueError, match="test kind 'pulse': expected step, ramp, sine or "
+                                         "replay"):
+        kind_of('pulse')
+
+
+@pytest.mark.parametrize('name', ['fcr-n-step', 'fcr-d-up-ramp', 'fcr-d-down-ramp',
+                                  'fcr-n-sine:40', 'fcr-d-up-sine:25'])
+def test_kind_signal_builders_are_the_sequence_generators(name):
+    from kaplan_fcr_ros.kinds import build_signal
+    spec = parse_test(name)
+    expected = {'step': lambda: fcr_n_step('2023', True),
+                'ramp': lambda: fcr_d_ramp(spec.direction, '2023', True, True),
+                'sine': lambda: sine(spec.product, spec.period_s, '2023')}[spec.kind]()
+    got = build_signal(spec, '2023', endurance=True, combination=True)
+    assert np.array_equal(got.t, expected.t) and np.array_equal(got.f, expected.f)
+    assert got.events == expected.events
+
+
+@pytest.mark.parametrize('name,fcr_n,fcr_d,lfsm,mode_shift', [
+    # docs/requirements.md test rules: FCR-N step and sine run FCR-N alone; FCR-D sines FCR-D
+    # alone with mode shifting blocked; FCR-D ramps LFSM on, the unit's mode shifting (the
+    # study unit has it enabled) and FCR-N beside them when its droop is given; replay FCR-N.
+    ('fcr-n-step', 0.04, 0.0, False, False),
+    ('fcr-n-sine:40', 0.04, 0.0, False, False),
+    ('fcr-d-up-sine:40', 0.0, 0.04, False, False),
+    ('fcr-d-down-ramp', 0.02, 0.04, True, True),
+    ('replay:x.csv', 0.04, 0.0, False, False),
+])
+def test_operating_point_rules_per_kind(name, fcr_n, fcr_d, lfsm, mode_shift):
+    from kaplan_fcr_ros.kinds import operating_point_for
+    from kaplan_fcr_ros.sim.runner import operating_point_for as from_runner
+    from kaplan_fcr_ros.unit_config import UnitConfig
+    unit = UnitConfig.load()
+    assert unit.get('governor.mode_shift.enabled') is True
+    op = operating_point_for(parse_test(name), 0.6, 0.04, 0.02, unit)
+    assert (op.load_gv, op.fcr_n_droop, op.fcr_d_droop, op.lfsm, op.mode_shift) == \
+        (0.6, fcr_n, fcr_d, lfsm, mode_shift)
+    assert from_runner is operating_point_for  # the old import path still works
+
+
+def test_signal_moved_but_old_imports_work():
+    from kaplan_fcr_ros.kinds import build_signal
+    from kaplan_fcr_ros.signals import Signal as from_package
+    from kaplan_fcr_ros.signals import build_signal as old_build_signal
+    from kaplan_fcr_ros.signals.replay import Signal as from_replay
+    from kaplan_fcr_ros.signals.sequences import Signal as from_sequences
+    from kaplan_fcr_ros.signals.signal import Signal
+    assert from_package is from_sequences is from_replay is Signal
+    assert old_build_signal is build_signal
+    t, f = Signal(np.arange(3) * DT, np.full(3, 50.0))
+    assert len(t) == len(f) == 3
+
+
+def _import_graph():
+    """Module -> modules it imports (every import statement, also inside functions)."""
+    import ast
+    from pathlib import Path
+
+    import kaplan_fcr_ros
+    root = Path(kaplan_fcr_ros.__file__).parent
+    modules = {}
+    for path in root.rglob('*.py'):
+        parts = list(path.with_suffix('').relative_to(root.parent).parts)
+        modules['.'.join(parts[:-1] if parts[-1] == '__init__' else parts)] = path
+    edges = {}
+    for name, path in modules.items():
+        package = name if path.name == '__init__.py' else name.rpartition('.')[0]
+        edges[name] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ''
+                if node.level:
+                    up = package.split('.')[:len(package.split('.')) - node.level + 1]
+                    base = '.'.join(up + ([node.module] if node.module else []))
+                targets = [f'{base}.{a.name}' if f'{base}.{a.name}' in modules else base
+                           for a in node.names]
+            for target in targets:
+                while target and target not in modules:
+                    target = target.rpartition('.')[0]
+                if target and target not in (name, package):
+                    edges[name].add(target)
+    return edges
+
+
+def _cycles(edges):
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, found = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in edges[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while not component or v not in component:
+                component.add(stack.pop())
+            on.difference_update(component)
+            if len(component) > 1:
+                found.append(component)
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_cycle_through_signals_evaluation_kinds_or_prequal():
+    edges = _import_graph()
+    # The graph sees what it should: the lazy import in signals/__init__ and the kinds layer.
+    assert 'kaplan_fcr_ros.kinds' in edges['kaplan_fcr_ros.evaluation.score']
+    assert 'kaplan_fcr_ros.signals.signal' in edges['kaplan_fcr_ros.signals.replay']
+    assert _cycles({'a': {'b'}, 'b': {'a'}, 'c': {'a'}}) == [{'a', 'b'}]  # the finder works
+    mine = ('kaplan_fcr_ros.signals', 'kaplan_fcr_ros.evaluation', 'kaplan_fcr_ros.kinds',
+            'kaplan_fcr_ros.prequal')
+    bad = [sorted(c) for c in _cycles(edges) if any(m.startswith(mine) for m in c)]
+    assert bad == []  # signals.replay <-> signals.sequences was one (Signal now on its own)
