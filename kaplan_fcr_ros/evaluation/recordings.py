@@ -15,7 +15,6 @@ from ..kinds import kind_of
 from ..signals.catalog import parse_test
 from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RUN_STATUS
 from .plausibility import apply_plausibility, frequency_flags
-from .series import NotEvaluable
 
 #: Signals the scorers read, by the topic that carries them.
 SCORED_TOPICS = {'frequency': FREQUENCY.name, 'power_mw': POWER.name,
