@@ -27,6 +27,7 @@ from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..signals.sequences import build_signal
 from ..unit_config import UnitConfig
+from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order (see kaplan_fcr_ros.topics.SIGNAL_TOPICS).
 SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
@@ -228,36 +229,16 @@ def simulate(requests, progress=True, label='simulating', record=None):
         freq[lengths[i]:, i] = r.signal.f[-1]
     rec = {name: np.empty((steps, n)) if name in keep else _scratch(steps, n)
            for name in SIGNALS}
-    governor.reset(freq[0])
-    power_feedback = None  # tick 0 has no plant sample before it (as in the node graph)
     # ``progress`` may be a callable ``progress(done_steps, total_steps)`` (prequal's report).
     report = progress if callable(progress) else None
     bar = _Progress(steps, label, progress and report is None)
-    r_f, r_u, r_up, r_dn = (rec['frequency'], rec['gv_setpoint'], rec['performance_up'],
-                            rec['performance_down'])
-    r_gv, r_ra, r_p, r_q, r_h = (rec['gv_position'], rec['runner_angle'], rec['power_mw'],
-                                 rec['flow'], rec['head'])
-    rated = plant.rated_power_mw
-    for k in range(steps):
-        f = freq[k]
-        u = governor.step(f, power_feedback)
-        if k == 0:
-            plant.reset(u)  # steady state at the first setpoint, as kaplan_plant does
-        r_f[k] = f
-        r_u[k] = u
-        r_up[k] = governor.performance[:, 0]
-        r_dn[k] = governor.performance[:, 1]
-        r_gv[k] = plant.gv.measured
-        r_ra[k] = plant.runner.measured
-        power_feedback = plant.water.power()
-        r_p[k] = power_feedback * rated
-        r_q[k] = plant.water.flow
-        r_h[k] = plant.water.head()
-        plant.step(u)
-        if not k % 2000:
-            bar.update(k)
-            if report is not None:
-                report(k, steps)
+
+    def tick_progress(k):
+        bar.update(k)
+        if report is not None:
+            report(k, steps)
+
+    Lockstep(governor, plant).run(freq, rec, tick_progress)
     bar.close()
     if report is not None:
         report(steps, steps)
