@@ -155,9 +155,10 @@ def test_signal_moved_but_old_imports_work():
     from kaplan_fcr_ros.signals import build_signal as old_build_signal
     from kaplan_fcr_ros.signals.replay import Signal as from_replay
     from kaplan_fcr_ros.signals.sequences import Signal as from_sequences
+    from kaplan_fcr_ros.signals.sequences import build_signal as older_build_signal
     from kaplan_fcr_ros.signals.signal import Signal
     assert from_package is from_sequences is from_replay is Signal
-    assert old_build_signal is build_signal
+    assert old_build_signal is older_build_signal is build_signal
     t, f = Signal(np.arange(3) * DT, np.full(3, 50.0))
     assert len(t) == len(f) == 3
 
@@ -177,7 +178,15 @@ def _import_graph():
     for name, path in modules.items():
         package = name if path.name == '__init__.py' else name.rpartition('.')[0]
         edges[name] = set()
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        # A module-level __getattr__ resolving a moved name for old imports is no dependency
+        # of the module itself: its imports are left out (signals/__init__ and sequences have
+        # one for build_signal, now in kinds).
+        aliases = {id(n) for f in tree.body if isinstance(f, ast.FunctionDef) and
+                   f.name == '__getattr__' for n in ast.walk(f)}
+        for node in ast.walk(tree):
+            if id(node) in aliases:
+                continue
             targets = []
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
@@ -226,8 +235,9 @@ def _cycles(edges):
 
 def test_no_import_cycle_through_signals_evaluation_kinds_or_prequal():
     edges = _import_graph()
-    # The graph sees what it should: the lazy import in signals/__init__ and the kinds layer.
+    # The graph sees what it should: imports inside functions and the kinds layer.
     assert 'kaplan_fcr_ros.kinds' in edges['kaplan_fcr_ros.evaluation.score']
+    assert 'kaplan_fcr_ros.bag.reader' in edges['kaplan_fcr_ros.signals.replay']  # lazy one
     assert 'kaplan_fcr_ros.signals.signal' in edges['kaplan_fcr_ros.signals.replay']
     assert _cycles({'a': {'b'}, 'b': {'a'}, 'c': {'a'}}) == [{'a', 'b'}]  # the finder works
     mine = ('kaplan_fcr_ros.signals', 'kaplan_fcr_ros.evaluation', 'kaplan_fcr_ros.kinds',

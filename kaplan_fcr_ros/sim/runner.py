@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import DT, __version__
+from ..kinds import build_signal, operating_point_for  # noqa: F401 (both importable here)
 from ..model.governor import FcrGovernor
 from ..model.plant import KaplanPlant
-from ..kinds import build_signal, operating_point_for  # noqa: F401 (operating_point_for: API)
 from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
