@@ -15,26 +15,37 @@ CLOCK = 'rosgraph_msgs/msg/Clock'
 
 @dataclass(frozen=True)
 class Topic:
-    """A topic of the graph: relative name, message type, unit and durability."""
+    """
+    A topic of the graph: relative name, message type, unit and durability; a per-tick signal
+    topic also has its ``key``, the name of its signal in ``RunResult.signals``, the results
+    and :func:`~kaplan_fcr_ros.evaluation.recordings.load_bag` (``POWER.key == 'power_mw'``).
+    """
 
     name: str
     msgtype: str
     unit: str
     description: str
     latched: bool = False  # transient-local durability (late joiners and the bag get it)
+    key: str = None  # the signal's name in results and RunResult.signals; None: not a signal
 
 
 CLOCK_TOPIC = Topic('clock', CLOCK, 's', 'sim time, owned by the injector (/clock in the root '
                     'namespace)')
-FREQUENCY = Topic('fcr/frequency', FLOAT64, 'Hz', 'measured grid frequency (the FME output)')
-GV_SETPOINT = Topic('governor/gv_setpoint', FLOAT64, 'pu', 'guide-vane opening setpoint')
-PERF_UP = Topic('governor/performance_mode_up', BOOL, '', 'FCR-D up performance mode on')
-PERF_DOWN = Topic('governor/performance_mode_down', BOOL, '', 'FCR-D down performance mode on')
-GV_POSITION = Topic('plant/gv_position', FLOAT64, 'pu', 'measured guide-vane opening')
-RUNNER_ANGLE = Topic('plant/runner_angle', FLOAT64, 'pu', 'measured runner-blade angle')
-POWER = Topic('plant/power', FLOAT64, 'MW', 'active power')
-FLOW = Topic('plant/flow', FLOAT64, 'pu', 'water flow')
-HEAD = Topic('plant/head', FLOAT64, 'pu', 'head at the turbine')
+FREQUENCY = Topic('fcr/frequency', FLOAT64, 'Hz', 'measured grid frequency (the FME output)',
+                  key='frequency')
+GV_SETPOINT = Topic('governor/gv_setpoint', FLOAT64, 'pu', 'guide-vane opening setpoint',
+                    key='gv_setpoint')
+PERF_UP = Topic('governor/performance_mode_up', BOOL, '', 'FCR-D up performance mode on',
+                key='performance_up')
+PERF_DOWN = Topic('governor/performance_mode_down', BOOL, '', 'FCR-D down performance mode on',
+                  key='performance_down')
+GV_POSITION = Topic('plant/gv_position', FLOAT64, 'pu', 'measured guide-vane opening',
+                    key='gv_position')
+RUNNER_ANGLE = Topic('plant/runner_angle', FLOAT64, 'pu', 'measured runner-blade angle',
+                     key='runner_angle')
+POWER = Topic('plant/power', FLOAT64, 'MW', 'active power', key='power_mw')
+FLOW = Topic('plant/flow', FLOAT64, 'pu', 'water flow', key='flow')
+HEAD = Topic('plant/head', FLOAT64, 'pu', 'head at the turbine', key='head')
 RUN_METADATA = Topic('run/metadata', STRING, 'JSON', 'unit, test, edition, mode, version',
                      latched=True)
 RESULTS = Topic('evaluator/results', STRING, 'JSON', 'requirement results', latched=True)
@@ -49,6 +60,10 @@ RUN_CLAIM = Topic('run/claim', STRING, 'JSON', "the launcher's claim on the name
 #: The per-tick signal topics, in the order one tick publishes them.
 SIGNAL_TOPICS = (FREQUENCY, GV_SETPOINT, PERF_UP, PERF_DOWN, GV_POSITION, RUNNER_ANGLE,
                  POWER, FLOW, HEAD)
+#: The signal names of the per-tick topics, in topic order (``RunResult.signals`` keys).
+SIGNAL_KEYS = tuple(t.key for t in SIGNAL_TOPICS)
+#: The per-tick topic of each signal name.
+TOPIC_OF_SIGNAL = {t.key: t for t in SIGNAL_TOPICS}
 #: Every topic a run records.
 ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS, RUN_STATUS)
 #: Topics of the run that are not recorded (the operating point is in ``run/metadata`` too).

@@ -181,7 +181,7 @@ def test_writer_messages_are_byte_identical_to_the_mcap_library_writer(tmp_path)
         for k in range(3000):
             for seq_name, (name, msgtype) in enumerate(topics):
                 data = cdr.encode_float64(50 + 0.1 * np.sin(k / 50)) if seq_name == 0 else \
-                    cdr.encode_bool(k % 7 == 0)
+                    cdr.bool_batch([k % 7 == 0])[0].tobytes()
                 lib.add_message(ids[name], k * 10_000_000, data, k * 10_000_000, k)
                 ours.write(name, k * 10_000_000, data)
             if k % 1000 == 999:

@@ -2,8 +2,14 @@
 CDR (little-endian, XCDR1) encoding of the few message types the graph uses, in bulk.
 
 ``std_msgs/msg/Float64``: 4-byte encapsulation header + float64. ``std_msgs/msg/Bool``: header +
-one byte. ``std_msgs/msg/String``: header + uint32 length (with NUL) + bytes + NUL.
+one byte + three zero bytes (the serializer pads the message to 4 bytes: what rclpy publishes
+and the graph recorder stores; decoders also take the unpadded 5 bytes).
+``std_msgs/msg/String``: header + uint32 length (with NUL) + bytes + NUL.
 ``rosgraph_msgs/msg/Clock``: header + int32 sec + uint32 nanosec.
+
+The ``*_batch`` encoders return one message per row of a uint8 array (every message of these
+types has one size), the form :meth:`~kaplan_fcr_ros.bag.writer.BagWriter.write_columns`
+takes.
 """
 
 import struct
@@ -37,10 +43,11 @@ def float64_batch(values):
 
 
 def bool_batch(values):
-    """(n, 5) uint8 CDR messages of Bool."""
-    out = np.empty((len(values), 5), dtype=np.uint8)
+    """(n, 8) uint8 CDR messages of Bool, padded as rclpy serializes them."""
+    values = np.asarray(values, dtype=bool)
+    out = np.zeros((len(values), 8), dtype=np.uint8)
     out[:, :4] = np.frombuffer(HEADER, dtype=np.uint8)
-    out[:, 4] = np.asarray(values, dtype=bool)
+    out[:, 4] = values
     return out
 
 
@@ -56,12 +63,21 @@ def clock_batch(stamps_ns):
     return out
 
 
+#: The batch encoder of each fixed-size message type.
+BATCH_ENCODERS = {FLOAT64: float64_batch, BOOL: bool_batch, CLOCK: clock_batch}
+
+
+def encode_batch(msgtype, values):
+    """One CDR message per value of a Float64, Bool or Clock topic, as an (n, size) array."""
+    try:
+        return BATCH_ENCODERS[msgtype](values)
+    except KeyError:
+        raise ValueError(f'message type {msgtype!r}: no fixed-size encoding (expected one of '
+                         f'{", ".join(BATCH_ENCODERS)})') from None
+
+
 def encode_float64(value):
     return HEADER + struct.pack('<d', value)
-
-
-def encode_bool(value):
-    return HEADER + (b'\x01' if value else b'\x00')
 
 
 def encode_string(text):
@@ -69,15 +85,14 @@ def encode_string(text):
     return HEADER + struct.pack('<I', len(raw)) + raw
 
 
-def encode_clock(stamp_ns):
-    return HEADER + struct.pack('<iI', stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
-
-
 def _fixed(blobs, size, name):
     """Stack messages of one payload size; serializers may add trailing alignment padding."""
     raw = b''.join(blobs)
     if len(raw) == size * len(blobs):
         return np.frombuffer(raw, dtype=np.uint8).reshape(-1, size)
+    lengths = set(map(len, blobs))
+    if len(lengths) == 1 and min(lengths) >= size:  # all padded alike (Bool: 8 bytes)
+        return np.frombuffer(raw, dtype=np.uint8).reshape(len(blobs), -1)[:, :size]
     if any(len(b) < size for b in blobs):
         raise ValueError(f'{name} messages: expected at least {size} bytes each')
     return np.frombuffer(b''.join(bytes(b[:size]) for b in blobs),

@@ -40,6 +40,12 @@ _DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)  # libyaml when present:
 #: always agrees with the flushed ``.mcap`` file).
 METADATA_EVERY_S = 0.0
 MAGIC = b'\x89MCAP0\r\n'
+#: Uncompressed chunk size (bytes) and zstd level of every bag (bench/bench_bag.py measures
+#: the alternatives: larger chunks and higher levels gain little on these data).
+CHUNK_SIZE = 1 << 20
+ZSTD_LEVEL = 3
+#: write_columns flushes (chunks, summary, metadata.yaml to disk) when this much is pending.
+FLUSH_BYTES = 32 << 20
 _MESSAGE = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, log, publish
 _MESSAGE_HEAD = _MESSAGE.size - 9  # message fields before the data
 
@@ -58,12 +64,14 @@ class McapFile:
     Messages are written byte for byte as given.
     """
 
-    def __init__(self, stream, chunk_size=1 << 20, profile='ros2',
-                 library=f'kaplan_fcr_ros {__version__}', compression='zstd'):
+    def __init__(self, stream, chunk_size=CHUNK_SIZE, profile='ros2',
+                 library=f'kaplan_fcr_ros {__version__}', compression='zstd',
+                 compression_level=ZSTD_LEVEL):
         self._stream = stream
         self._chunk_size = chunk_size
         self._compression = compression
-        self._compressor = zstandard.ZstdCompressor() if compression == 'zstd' else None
+        self._compressor = zstandard.ZstdCompressor(level=compression_level) \
+            if compression == 'zstd' else None
         head = MAGIC + _record(Header(profile=profile, library=library))
         stream.write(head)
         self._data_end = len(head)  # where the summary of the flushed data starts
@@ -75,14 +83,19 @@ class McapFile:
         self._message_count = 0
         self._start = None
         self._end = None
-        self._pending = bytearray()  # closed chunks not yet on disk
+        self._pending = []  # closed chunks (their records) not yet on disk
+        self._pending_bytes = 0
         self._reset_chunk()
         self.finished = False
         self.flush()  # a valid (empty) MCAP file from the start
 
     def _reset_chunk(self):
         self._buf = bytearray()
-        self._index = {}  # channel id -> [log_time, offset, ...]
+        # channel id -> message index blocks of the open chunk, in file order: (m, 2) uint64
+        # arrays of (log_time, offset) from add_messages, and always last a flat list
+        # [log_time, offset, ...] that add_message extends
+        self._index = {}
+        self._open_counts = {}  # channel id -> messages in the open chunk
         self._chunk_start = None
         self._chunk_end = None
 
@@ -105,12 +118,14 @@ class McapFile:
         buf = self._buf
         index = self._index.get(channel_id)
         if index is None:
-            index = self._index[channel_id] = []
-        index += (log_time, len(buf))
+            index = self._index[channel_id] = [[]]
+            self._open_counts[channel_id] = 0
+        index[-1] += (log_time, len(buf))
         buf += _MESSAGE.pack(5, _MESSAGE_HEAD + len(data), channel_id, sequence, log_time,
                              publish_time)
         buf += data
         self._counts[channel_id] += 1
+        self._open_counts[channel_id] += 1
         if self._chunk_start is None:
             self._chunk_start = self._chunk_end = log_time
         elif log_time < self._chunk_start:
@@ -120,17 +135,82 @@ class McapFile:
         if len(buf) >= self._chunk_size:
             self._close_chunk()
 
+    def add_messages(self, channel_id, log_times, data, publish_times=None, sequences=0):
+        """
+        Append the messages of one channel at once to the open chunk: ``data`` an (m, size)
+        uint8 array (one message per row, all of one size), ``log_times`` (m,) ns,
+        ``publish_times`` (default: the log times), ``sequences`` (m,) or the first sequence
+        number of consecutive ones. The records are built in one numpy pass, the same bytes
+        :meth:`add_message` writes one by one. The chunk is not closed here (a caller writing
+        several channels over one time window closes it with :meth:`end_chunk`).
+        """
+        data = np.ascontiguousarray(data, dtype=np.uint8)
+        m, size = data.shape
+        if m == 0:
+            return
+        log_times = np.asarray(log_times, dtype='<u8')
+        publish_times = log_times if publish_times is None else \
+            np.asarray(publish_times, dtype='<u8')
+        if np.ndim(sequences) == 0:
+            sequences = np.arange(int(sequences), int(sequences) + m, dtype='<u4')
+        else:
+            sequences = np.asarray(sequences, dtype='<u4')
+        width = _MESSAGE.size + size
+        rec = np.empty((m, width), dtype=np.uint8)
+        rec[:, :11] = np.frombuffer(struct.pack('<BQH', Opcode.MESSAGE, _MESSAGE_HEAD + size,
+                                                channel_id), dtype=np.uint8)
+        rec[:, 11:15] = sequences.view(np.uint8).reshape(m, 4)
+        rec[:, 15:23] = log_times.view(np.uint8).reshape(m, 8)
+        rec[:, 23:31] = publish_times.view(np.uint8).reshape(m, 8)
+        rec[:, 31:] = data
+        buf = self._buf
+        block = np.empty((m, 2), dtype='<u8')
+        block[:, 0] = log_times
+        block[:, 1] = np.arange(len(buf), len(buf) + m * width, width, dtype='<u8')
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._index[channel_id] = []
+            self._open_counts[channel_id] = 0
+        elif index[-1]:
+            index[-1] = np.asarray(index[-1], dtype='<u8')
+        else:
+            index.pop()
+        index += (block, [])
+        buf += rec.data
+        self._counts[channel_id] += m
+        self._open_counts[channel_id] += m
+        first, last = int(log_times.min()), int(log_times.max())
+        if self._chunk_start is None:
+            self._chunk_start, self._chunk_end = first, last
+        else:
+            self._chunk_start = min(self._chunk_start, first)
+            self._chunk_end = max(self._chunk_end, last)
+
+    @property
+    def open_chunk_bytes(self):
+        """Uncompressed bytes in the open chunk."""
+        return len(self._buf)
+
+    @property
+    def pending_bytes(self):
+        """Bytes of closed chunks held in memory until the next flush."""
+        return self._pending_bytes
+
+    def end_chunk(self):
+        """Close the open chunk (compress it, index it); it is written at the next flush."""
+        self._close_chunk()
+
     def _close_chunk(self):
         if not self._index:
             return  # schemas and channels alone stay for the next chunk (and the summary)
-        raw = bytes(self._buf)
+        raw = self._buf  # a new buffer is started below: no copy needed
         if self._compressor is not None:
             data = self._compressor.compress(raw)
         else:
             data = raw
         compression = self._compression if self._compressor is not None else ''
         comp = compression.encode()
-        offset = self._data_end + len(self._pending)
+        offset = self._data_end + self._pending_bytes
         chunk = (struct.pack('<BQQQQI', Opcode.CHUNK, 8 * 3 + 4 + 4 + len(comp) + 8 + len(data),
                              self._chunk_start, self._chunk_end, len(raw), zlib.crc32(raw))
                  + struct.pack('<I', len(comp)) + comp + struct.pack('<Q', len(data)))
@@ -138,21 +218,24 @@ class McapFile:
         indexes = bytearray()
         offsets = {}
         index_start = offset + chunk_length
-        for cid, entries in self._index.items():
+        for cid, blocks in self._index.items():
             offsets[cid] = index_start + len(indexes)
-            pairs = struct.pack(f'<{len(entries)}Q', *entries)
+            if len(blocks) == 1:
+                pairs = struct.pack(f'<{len(blocks[0])}Q', *blocks[0])
+            else:
+                pairs = b''.join(np.asarray(b, dtype='<u8').tobytes() for b in blocks)
             indexes += struct.pack('<BQHI', Opcode.MESSAGE_INDEX, 2 + 4 + len(pairs), cid,
-                                   len(pairs)) + pairs
-        self._pending += chunk
-        self._pending += data
-        self._pending += indexes
+                                   len(pairs))
+            indexes += pairs
+        self._pending += (chunk, data, indexes)
+        self._pending_bytes += chunk_length + len(indexes)
         self._chunk_indexes += _record(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,
             chunk_start_offset=offset, chunk_length=chunk_length,
             message_index_offsets=offsets, message_index_length=len(indexes),
             compression=compression, compressed_size=len(data), uncompressed_size=len(raw)))
         self._chunk_count += 1
-        self._message_count += sum(len(e) // 2 for e in self._index.values())
+        self._message_count += sum(self._open_counts.values())
         if self._start is None or self._chunk_start < self._start:
             self._start = self._chunk_start
         if self._end is None or self._chunk_end > self._end:
@@ -199,8 +282,8 @@ class McapFile:
     @property
     def _flushed_counts(self):
         counts = dict(self._counts)
-        for cid, entries in self._index.items():  # still in the open chunk: not flushed
-            counts[cid] -= len(entries) // 2
+        for cid, n in self._open_counts.items():  # still in the open chunk: not flushed
+            counts[cid] -= n
         return counts
 
     def flush(self, io=None):
@@ -210,16 +293,20 @@ class McapFile:
         thread: the in-memory part stays here, ordered).
         """
         self._close_chunk()
-        summary_start = self._data_end + len(self._pending)
+        summary_start = self._data_end + self._pending_bytes
         tail = _record(DataEnd(data_section_crc=0))
-        blob = bytes(self._pending) + tail + self._summary(summary_start + len(tail))
+        pieces = self._pending + [tail + self._summary(summary_start + len(tail))]
         offset = self._data_end
         self._data_end = summary_start
-        self._pending = bytearray()
+        self._pending = []
+        self._pending_bytes = 0
 
         def write():
+            # the closed chunks, then the data end, summary and footer, in order at the end
+            # of the data on disk (over the previous summary)
             self._stream.seek(offset)
-            self._stream.write(blob)
+            for piece in pieces:
+                self._stream.write(piece)
             self._stream.truncate()
             self._stream.flush()
         if io is None:
@@ -245,14 +332,17 @@ class BagWriter:
         Uncompressed MCAP chunk size in bytes.
     """
 
-    def __init__(self, path, chunk_size=1 << 20, background=False):
+    def __init__(self, path, chunk_size=CHUNK_SIZE, background=False,
+                 compression_level=ZSTD_LEVEL):
         self.path = Path(path)
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise ValueError(f'bag {self.path}: already exists; choose a new --out directory')
         self.path.mkdir(parents=True, exist_ok=True)
         self.mcap_path = self.path / f'{self.path.name}_0.mcap'
         self._stream = open(self.mcap_path, 'wb')
-        self._writer = McapFile(self._stream, chunk_size=chunk_size)
+        self._chunk_size = chunk_size
+        self._writer = McapFile(self._stream, chunk_size=chunk_size,
+                                compression_level=compression_level)
         # background: a flush only builds the records; one thread writes the files, in order
         # (the recorder flushes every second on the executor that also paces real-time ticks).
         self._io = None
@@ -297,6 +387,55 @@ class BagWriter:
             self._first = stamp_ns
         if self._last is None or stamp_ns > self._last:
             self._last = stamp_ns
+
+    def write_columns(self, columns):
+        """
+        Write whole columns of fixed-size CDR messages at once (the in-process path).
+
+        ``columns`` is a list of ``(name, stamps, data)``: a registered topic, its stamps (ns,
+        non-decreasing) and its messages as an (n, size) uint8 array, one per stamp (the
+        ``cdr.*_batch`` encoders make them). Each topic's sequence numbers continue its count;
+        the publish time is the stamp. The same message records as :meth:`write` one by one,
+        cut into chunks by time: each chunk holds one time window of every column, topic by
+        topic within it (compresses better than interleaved ticks), about ``chunk_size``
+        bytes uncompressed. What is written is flushed whenever ``FLUSH_BYTES`` of closed chunks
+        have piled up, so a crash half-way leaves a valid bag of the windows written.
+        """
+        prepared = []
+        total = 0
+        for name, stamps, data in columns:
+            cid = self._channels[name][0]
+            stamps = np.asarray(stamps, dtype=np.int64)
+            data = np.ascontiguousarray(data, dtype=np.uint8)
+            if data.ndim != 2 or len(data) != len(stamps):
+                raise ValueError(f'topic {name}: {len(stamps)} stamps and data of shape '
+                                 f'{data.shape}; expected one row of message bytes per stamp')
+            if len(stamps) and (stamps[0] < 0 or np.any(np.diff(stamps) < 0)):
+                raise ValueError(f'topic {name}: stamps must be >= 0 and non-decreasing')
+            if len(stamps):
+                prepared.append((name, cid, stamps, data))
+                total += len(stamps) * (_MESSAGE.size + data.shape[1])
+        if not prepared:
+            return
+        longest = max(prepared, key=lambda c: len(c[2]))[2]
+        windows = max(1, math.ceil(total / self._chunk_size))
+        cuts = np.unique(longest[np.linspace(0, len(longest), windows + 1)[1:-1].astype(int)])
+        bounds = [np.concatenate(([0], np.searchsorted(stamps, cuts), [len(stamps)]))
+                  for _n, _c, stamps, _d in prepared]
+        writer = self._writer
+        for w in range(len(cuts) + 1):
+            for (name, cid, stamps, data), edge in zip(prepared, bounds):
+                a, b = edge[w], edge[w + 1]
+                if b > a:
+                    writer.add_messages(cid, stamps[a:b], data[a:b], sequences=self._counts[name])
+                    self._counts[name] += b - a
+            writer.end_chunk()
+            if writer.pending_bytes >= FLUSH_BYTES:
+                self.flush()
+        first = min(int(c[2][0]) for c in prepared)
+        last = max(int(c[2][-1]) for c in prepared)
+        self._first = first if self._first is None else min(self._first, first)
+        self._last = last if self._last is None else max(self._last, last)
 
     def flush(self):
         """
@@ -442,38 +581,27 @@ def write_run(path, result, namespace='', results=None):
     """
     Write a :class:`~kaplan_fcr_ros.sim.runner.RunResult` as a bag at ``path``.
 
-    Per tick ``k`` (stamp ``k * 10 ms``): ``/clock`` then every signal topic, in topic order.
-    ``run/metadata`` comes first at stamp 0; ``results`` (a JSON-serialisable object), if
-    given, is written on ``evaluator/results`` at the last stamp. Returns the bag path.
+    Tick ``k`` is stamped ``k * 10 ms`` on ``/clock`` and on every signal topic (the topic's
+    ``key`` names its signal in ``result.signals``), with sequence number ``k``: the message
+    bytes the graph recorder stores for the same run. ``run/metadata`` comes first at stamp
+    0; ``results`` (a JSON-serialisable object), if given, is written on
+    ``evaluator/results`` at the last stamp. The columns are written whole
+    (:meth:`BagWriter.write_columns`). Returns the bag path.
     """
-    from ..sim.runner import SIGNALS
+    from ..topics import CLOCK_TOPIC, RESULTS, RUN_METADATA
     steps = len(result.t)
     stamps = np.arange(steps, dtype=np.int64) * NS_PER_TICK
     with BagWriter(path) as bag:
-        from ..topics import CLOCK_TOPIC, RESULTS, RUN_METADATA
         meta_name = absolute(RUN_METADATA.name, namespace)
         bag.add_topic(meta_name, RUN_METADATA.msgtype, qos_profile(RUN_METADATA))
         bag.write(meta_name, 0, cdr.encode_string(json.dumps(result.metadata)))
-        columns = [(CLOCK_TOPIC, cdr.clock_batch(stamps))]
-        for topic, signal in zip(SIGNAL_TOPICS, SIGNALS):
-            values = result.signals[signal]
-            batch = cdr.bool_batch(values) if topic.msgtype == BOOL else \
-                cdr.float64_batch(values)
-            columns.append((topic, batch))
-        channels = []
-        for topic, batch in columns:
+        columns = []
+        for topic in (CLOCK_TOPIC,) + SIGNAL_TOPICS:
             name = absolute(topic.name, namespace)
-            cid = bag.add_topic(name, topic.msgtype, qos_profile(topic))
-            channels.append((name, cid, batch.tobytes(), batch.shape[1]))
-        add = bag._writer.add_message
-        for k in range(steps):
-            stamp = int(stamps[k])
-            for _name, cid, blob, width in channels:
-                add(cid, stamp, blob[k * width:(k + 1) * width], stamp, k)
-        for name, *_ in channels:
-            bag._counts[name] = steps
-        if steps:
-            bag._first, bag._last = 0, int(stamps[-1])
+            bag.add_topic(name, topic.msgtype, qos_profile(topic))
+            values = stamps if topic is CLOCK_TOPIC else result.signals[topic.key]
+            columns.append((name, stamps, cdr.encode_batch(topic.msgtype, values)))
+        bag.write_columns(columns)
         if results is not None:
             res_name = absolute(RESULTS.name, namespace)
             bag.add_topic(res_name, RESULTS.msgtype, qos_profile(RESULTS))

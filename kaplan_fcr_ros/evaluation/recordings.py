@@ -18,9 +18,8 @@ from .plausibility import apply_plausibility, frequency_flags
 from .series import NotEvaluable
 
 #: Signals the scorers read, by the topic that carries them.
-SCORED_TOPICS = {'frequency': FREQUENCY.name, 'power_mw': POWER.name,
-                 'performance_up': PERF_UP.name, 'performance_down': PERF_DOWN.name,
-                 'gv_position': GV_POSITION.name, 'flow': FLOW.name}
+SCORED_TOPICS = {t.key: t.name for t in (FREQUENCY, POWER, PERF_UP, PERF_DOWN, GV_POSITION,
+                                          FLOW)}
 
 
 def is_bag(path):
@@ -379,19 +378,18 @@ def import_csv(path, out, **csv_options):
     meta = dict(meta, import_notes=notes)
     meta.pop('plausibility', None)
     stamps = np.rint((t - t[0]) * 1e9).astype(np.int64)
-    topics = [(FREQUENCY, 'frequency'), (POWER, 'power_mw'), (GV_POSITION, 'gv_position'),
-              (PERF_UP, 'performance_up'), (PERF_DOWN, 'performance_down')]
+    topics = (FREQUENCY, POWER, GV_POSITION, PERF_UP, PERF_DOWN)
     with BagWriter(out) as bag:
         name = absolute(RUN_METADATA.name)
         bag.add_topic(name, RUN_METADATA.msgtype, qos_profile(RUN_METADATA))
         bag.write(name, 0, cdr.encode_string(json.dumps(meta)))
-        for topic, key in topics:
-            if key not in signals:
+        for topic in topics:
+            if topic.key not in signals:
                 continue
             name = absolute(topic.name)
             bag.add_topic(name, topic.msgtype, qos_profile(topic))
             batch = (cdr.bool_batch if topic.msgtype == BOOL else cdr.float64_batch)(
-                signals[key])
+                signals[topic.key])
             for stamp, row in zip(stamps, batch):
                 bag.write(name, int(stamp), row.tobytes())
     return Path(out)

@@ -25,7 +25,7 @@ from ..evaluation.recordings import OPTIONAL_SIGNALS
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
-from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
+from ..topics import (BOOL, FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
                       RUN_METADATA, RUN_STATUS)
 from .common import LATCHED, declare, qos, spin_node
 
@@ -51,13 +51,11 @@ class FcrEvaluatorNode(Node):
         self.settings = EvaluationSettings(t_fme_s=self.t_fme,
                                            realtime_max_late_share=max_share,
                                            realtime_max_lateness_s=max_late)
-        self.data = {k: [] for k in ('frequency', 'power_mw', 'performance_up',
-                                     'performance_down', 'flow', 'gv_position')}
-        for topic, key, kind in ((FREQUENCY, 'frequency', Float64), (POWER, 'power_mw', Float64),
-                                 (PERF_UP, 'performance_up', Bool),
-                                 (PERF_DOWN, 'performance_down', Bool),
-                                 (FLOW, 'flow', Float64), (GV_POSITION, 'gv_position', Float64)):
-            self.create_subscription(kind, topic.name, self._appender(key), qos(topic))
+        topics = (FREQUENCY, POWER, PERF_UP, PERF_DOWN, FLOW, GV_POSITION)
+        self.data = {t.key: [] for t in topics}
+        for topic in topics:
+            self.create_subscription(Bool if topic.msgtype == BOOL else Float64, topic.name,
+                                     self._appender(topic.key), qos(topic))
         self.create_subscription(String, RUN_METADATA.name, self._on_metadata, LATCHED)
         self.create_subscription(String, RUN_STATUS.name, self._on_status, LATCHED)
         self.results_pub = self.create_publisher(String, RESULTS.name, LATCHED)
@@ -72,7 +70,7 @@ class FcrEvaluatorNode(Node):
 
     def _appender(self, key):
         store = self.data[key]
-        if key == 'power_mw':
+        if key == POWER.key:
             def append(msg):
                 store.append(msg.data)
                 self._maybe_partial(len(store))
@@ -120,7 +118,7 @@ class FcrEvaluatorNode(Node):
         self.publish(partial=True)
 
     def _arrays(self):
-        n = min(len(self.data['frequency']), len(self.data['power_mw']))
+        n = min(len(self.data[FREQUENCY.key]), len(self.data[POWER.key]))
         signals = {}
         for key, values in self.data.items():
             if len(values) >= n:

@@ -23,9 +23,8 @@ class KaplanPlantNode(Node):
         from ..sim.runner import build_lanes
         self.params = declare_run(self)
         _gov, self.plant, _models = build_lanes([run_request(self.params)])
-        self.pubs = [(self.create_publisher(Float64, t.name, qos(t)), key) for t, key in (
-            (GV_POSITION, 'gv_position'), (RUNNER_ANGLE, 'runner_angle'), (FLOW, 'flow'),
-            (HEAD, 'head'), (POWER, 'power_mw'))]
+        self.pubs = [(self.create_publisher(Float64, t.name, qos(t)), t.key)
+                     for t in (GV_POSITION, RUNNER_ANGLE, FLOW, HEAD, POWER)]
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint,
                                  qos(GV_SETPOINT))
         self.setpoint = None

@@ -26,11 +26,12 @@ from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..signals.sequences import build_signal
+from ..topics import SIGNAL_KEYS
 from ..unit_config import UnitConfig
 
-#: Recorded signals per tick, in topic order (see kaplan_fcr_ros.topics.SIGNAL_TOPICS).
-SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
-           'runner_angle', 'power_mw', 'flow', 'head')
+#: Recorded signals per tick, in topic order: the ``key`` of each of
+#: kaplan_fcr_ros.topics.SIGNAL_TOPICS (the one place the names are written).
+SIGNALS = SIGNAL_KEYS
 
 
 @dataclass
