@@ -333,3 +333,39 @@ def test_the_launcher_repairs_the_bag_of_a_recorder_that_died_in_its_write(tmp_p
                                                       '/b_died/plant/power': 500}
     assert _metadata(tmp_path / 'torn')[0] == {'/b_died/run/metadata': 1,
                                                '/b_died/plant/power': 500}
+
+
+# -- the in-process writer stores what the graph recorder stores (issue 9, item 4) ----------
+def _message_records(bag_dir):
+    """Per topic: the (log time, sequence, publish time, CDR bytes) of every message."""
+    from kaplan_fcr_ros.bag.reader import _Collector, scan_mcap
+    collector = _Collector()
+    (mcap_file,) = Path(bag_dir).glob('*.mcap')
+    assert scan_mcap(mcap_file, collector)[0]
+    out = {}
+    for cid, (topic, *_rest) in collector.channels.items():
+        stamps, blobs, seqs, published = collector.messages[cid]
+        out[topic] = sorted(zip(stamps, seqs, published, blobs))
+    return out
+
+
+@pytest.mark.parametrize('layout,offset', [('single', 44), ('multi', 45)])
+def test_write_run_stores_the_message_bytes_the_graph_recorder_stores(tmp_path, sine_run,
+                                                                      layout, offset):
+    # The same run (fcr-n-sine:10, 20 000 ticks) recorded from the stepped graph and written
+    # in-process by write_run: on /clock and every signal topic the same messages, tick by
+    # tick: stamp, sequence number, publish time and CDR bytes (Bool: the 5 bytes the
+    # recorder receives, not the 8 of rclpy.serialize_message).
+    from kaplan_fcr_ros.ros.launcher import launch
+    from kaplan_fcr_ros.topics import CLOCK_TOPIC, SIGNAL_TOPICS
+    ns = f'b_same_{layout}'
+    result = launch(make_request('fcr-n-sine:10', 0.75, 0.04), layout=layout, namespace=ns,
+                    domain_id=domain(offset), out=tmp_path, progress=False)
+    assert result.returncode == 0 and result.complete, result.message
+    graph = _message_records(result.bag)
+    ours = _message_records(write_run(tmp_path / 'in_process', sine_run, namespace=ns))
+    for topic in (CLOCK_TOPIC,) + SIGNAL_TOPICS:
+        name = f'/{ns}/{topic.name}'
+        assert len(graph[name]) == len(ours[name]) == 20000, name
+        assert graph[name] == ours[name], name
+    assert {len(b) for *_r, b in ours[f'/{ns}/governor/performance_mode_up']} == {5}

@@ -2,8 +2,8 @@
 CDR (little-endian, XCDR1) encoding of the few message types the graph uses, in bulk.
 
 ``std_msgs/msg/Float64``: 4-byte encapsulation header + float64. ``std_msgs/msg/Bool``: header +
-one byte + three zero bytes (the serializer pads the message to 4 bytes: what rclpy publishes
-and the graph recorder stores; decoders also take the unpadded 5 bytes).
+one byte (5 bytes: what the graph recorder receives and stores; ``rclpy.serialize_message``
+pads it to 8, which the decoders take too).
 ``std_msgs/msg/String``: header + uint32 length (with NUL) + bytes + NUL.
 ``rosgraph_msgs/msg/Clock``: header + int32 sec + uint32 nanosec.
 
@@ -43,9 +43,9 @@ def float64_batch(values):
 
 
 def bool_batch(values):
-    """(n, 8) uint8 CDR messages of Bool, padded as rclpy serializes them."""
+    """(n, 5) uint8 CDR messages of Bool."""
     values = np.asarray(values, dtype=bool)
-    out = np.zeros((len(values), 8), dtype=np.uint8)
+    out = np.empty((len(values), 5), dtype=np.uint8)
     out[:, :4] = np.frombuffer(HEADER, dtype=np.uint8)
     out[:, 4] = values
     return out

@@ -18,6 +18,11 @@ compares each per-tick topic with the injector's tick count (``run/status`` ``ti
 topic short of ticks is logged as an error and written, with every gap, to the bag on
 ``recorder/report`` (JSON, ``complete`` false); the launcher then reports the run incomplete.
 ``drop_samples`` (test only) discards samples on arrival to exercise that path.
+
+Message bytes are stored as received, with one normalisation: a ``Bool`` arrives as 5 bytes
+from a publisher in the same process and as 8 (padded to 4-byte alignment) from another
+process; the padding is dropped, so every bag holds the 5-byte form that
+:func:`~kaplan_fcr_ros.bag.writer.write_run` and rosbags write, whatever the layout.
 """
 
 import json
@@ -161,6 +166,8 @@ class McapRecorderNode(Node):
             if self.realtime and per_tick:
                 self._tick_of(full, info)  # gaps are found in real time too
             self.last_stamp = max(self.last_stamp, stamp)
+            if msgtype == BOOL and len(raw) == 8 and raw[5:] == b'\x00\x00\x00':
+                raw = raw[:5]  # trailing CDR alignment padding (see the module docstring)
             self.bag.write(full, stamp, raw)
             self.counts[full] += 1
             if full.endswith(RUN_STATUS.name):
