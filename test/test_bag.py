@@ -438,3 +438,147 @@ def test_stale_metadata_yaml_of_a_whole_file_is_rewritten_by_recover_if_needed(t
     assert total == 1801 and duration == 899 * 10_000_000
     assert recover_if_needed(tmp_path / 'killed') is None  # consistent now
     assert recover_if_needed(tmp_path / 'b') is None  # a closed bag: nothing to do
+
+
+# -- bags written whole (issue 9, item 4) -----------------------------------------------------
+from kaplan_fcr_ros.bag import writer as bag_writer
+from kaplan_fcr_ros.bag.reader import _Collector, scan_mcap
+from kaplan_fcr_ros.topics import BOOL, CLOCK_TOPIC, SIGNAL_KEYS, TOPIC_OF_SIGNAL
+
+
+def _records(bag_dir):
+    """Per topic: (log time, bytes, sequence, publish time) of every message, file order."""
+    collector = _Collector()
+    (mcap_file,) = Path(bag_dir).glob('*.mcap')
+    assert scan_mcap(mcap_file, collector)[0]
+    return {topic: list(zip(*collector.messages[cid]))
+            for cid, (topic, *_r) in collector.channels.items()}
+
+
+def _columns(n, start=0):
+    """Three topics of n ticks: a Float64, a Bool and the clock."""
+    stamps = (start + np.arange(n, dtype=np.int64)) * 10_000_000
+    k = np.arange(start, start + n)
+    return [('/fcr/frequency', 'std_msgs/msg/Float64', stamps, 50 + 0.1 * np.sin(k / 50)),
+            ('/governor/performance_mode_up', BOOL, stamps, k % 7 == 0),
+            ('/clock', 'rosgraph_msgs/msg/Clock', stamps, stamps)]
+
+
+def test_write_columns_writes_the_records_of_writing_message_by_message(tmp_path):
+    # 30 000 ticks of three topics in two calls (sequence numbers continue), against the
+    # same messages written one by one: identical records per topic (sequence, log and
+    # publish time, bytes); chunks cut by time (no two overlap), each about chunk_size.
+    one, whole = BagWriter(tmp_path / 'one'), BagWriter(tmp_path / 'whole', chunk_size=200_000)
+    for start, n in ((0, 10_000), (10_000, 20_000)):
+        cols = _columns(n, start)
+        for name, msgtype, _s, _v in cols:
+            one.add_topic(name, msgtype)
+            whole.add_topic(name, msgtype)
+        encoded = [(name, stamps, cdr.encode_batch(msgtype, values))
+                   for name, msgtype, stamps, values in cols]
+        for k in range(n):
+            for name, stamps, data in encoded:
+                one.write(name, int(stamps[k]), data[k].tobytes())
+        whole.write_columns(encoded)
+    one.close()
+    whole.close()
+    mine = _records(tmp_path / 'whole')
+    assert mine == _records(tmp_path / 'one')
+    assert [r[2] for r in mine['/clock']] == list(range(30_000))
+    with open(next((tmp_path / 'whole').glob('*.mcap')), 'rb') as fh:
+        chunks = sorted(make_reader(fh).get_summary().chunk_indexes,
+                        key=lambda c: c.message_start_time)
+    # 43 + 36 + 43 = 122 bytes per tick: 1.22 MB in the first call, 7 windows of 174 kB,
+    # 2.44 MB in the second, 13 of 188 kB (at most chunk_size each, the fewest that fit)
+    assert len(chunks) == 7 + 13
+    assert all(a.message_end_time < b.message_start_time for a, b in zip(chunks, chunks[1:]))
+    assert all(170_000 < c.uncompressed_size < 200_000 for c in chunks)
+    counts = {'/fcr/frequency': 30_000, '/governor/performance_mode_up': 30_000,
+              '/clock': 30_000}
+    assert _standard_counts(tmp_path / 'whole') == (counts, counts)
+    assert _metadata_counts(tmp_path / 'whole') == (counts, 29_999 * 10_000_000, 90_000)
+
+
+def test_write_columns_refuses_stamps_that_go_back_and_mismatched_rows(tmp_path):
+    with BagWriter(tmp_path / 'b') as bag:
+        bag.add_topic('/plant/power', 'std_msgs/msg/Float64')
+        data = cdr.float64_batch([1.0, 2.0, 3.0])
+        with pytest.raises(ValueError, match='/plant/power: stamps must be >= 0 and '
+                                             'non-decreasing'):
+            bag.write_columns([('/plant/power', np.array([0, 20, 10]), data)])
+        with pytest.raises(ValueError, match=r'/plant/power: 2 stamps and data of shape '
+                                             r'\(3, 12\)'):
+            bag.write_columns([('/plant/power', np.array([0, 10]), data)])
+
+
+def test_a_bag_copied_while_write_columns_runs_is_valid_up_to_its_last_flush(tmp_path,
+                                                                               monkeypatch):
+    # write_columns flushes whenever FLUSH_BYTES of chunks are pending (here 100 kB, so
+    # several times in 10 000 ticks): a copy taken at any flush (what a crash of the
+    # in-process writer leaves) opens with rosbags and mcap, metadata.yaml agreeing.
+    monkeypatch.setattr(bag_writer, 'FLUSH_BYTES', 100_000)
+    copies = []
+    original = BagWriter.flush
+
+    def flush_and_copy(self):
+        original(self)
+        if not self._closed:
+            copy = tmp_path / f'copy{len(copies)}'
+            shutil.copytree(self.path, copy)
+            copies.append(copy)
+    monkeypatch.setattr(BagWriter, 'flush', flush_and_copy)
+    with BagWriter(tmp_path / 'live', chunk_size=50_000) as bag:
+        cols = _columns(10_000)
+        for name, msgtype, _s, _v in cols:
+            bag.add_topic(name, msgtype)
+        bag.write_columns([(name, stamps, cdr.encode_batch(msgtype, values))
+                           for name, msgtype, stamps, values in cols])
+    assert len(copies) >= 3
+    seen = []
+    for copy in copies:
+        by_rosbags, by_mcap = _standard_counts(copy)
+        counts, duration, total = _metadata_counts(copy)
+        assert by_rosbags == by_mcap == counts and len(set(counts.values())) == 1
+        n = counts['/clock']
+        assert duration == (n - 1) * 10_000_000 and total == 3 * n
+        seen.append(n)
+    assert seen == sorted(seen) and 0 < seen[0] and seen[-1] < 10_000
+
+
+def test_the_package_uses_no_private_api_of_the_mcap_library():
+    # Crash safety rests on our own chunk writer (McapFile), not on name-mangled internals
+    # of mcap.writer.Writer (issue 9: flush() used to call _Writer__finalize_chunk).
+    root = Path(__file__).resolve().parent.parent / 'kaplan_fcr_ros'
+    sources = list(root.rglob('*.py'))
+    assert len(sources) > 30
+    assert [p for p in sources if '_Writer__' in p.read_text()] == []
+
+
+def test_each_signal_topic_names_its_signal_once():
+    # Issue 9 item 6: the topic-to-signal mapping exists once, as Topic.key.
+    from kaplan_fcr_ros.evaluation.recordings import SCORED_TOPICS
+    from kaplan_fcr_ros.sim.runner import SIGNALS
+    from kaplan_fcr_ros.topics import FREQUENCY, POWER
+    assert POWER.key == 'power_mw' and FREQUENCY.key == 'frequency'
+    assert SIGNALS == SIGNAL_KEYS == tuple(t.key for t in SIGNAL_TOPICS)
+    assert len(set(SIGNAL_KEYS)) == 9 and CLOCK_TOPIC.key is None
+    assert all(TOPIC_OF_SIGNAL[key].name == name for key, name in SCORED_TOPICS.items())
+
+
+def test_write_run_puts_each_signal_on_its_topic(tmp_path):
+    # A run whose signals are all different (signal i = i + tick / 1000): every topic of the
+    # bag holds exactly the signal its key names.
+    n = 500
+    signals = {key: (i + np.arange(n) / 1000.0) if TOPIC_OF_SIGNAL[key].msgtype != BOOL
+               else (np.arange(n) % (i + 2) == 0) for i, key in enumerate(SIGNAL_KEYS)}
+    from kaplan_fcr_ros.sim.runner import RunResult
+    run = RunResult(np.arange(n) * 0.01, signals, {'test': 'fcr-n-step'})
+    bag = read_bag(bag_writer.write_run(tmp_path / 'b', run, namespace='ns',
+                                        results={'passed': True}))
+    for key in SIGNAL_KEYS:
+        stamps, values = bag.topics['/ns/' + TOPIC_OF_SIGNAL[key].name]
+        np.testing.assert_array_equal(stamps, np.arange(n) * 10_000_000)
+        np.testing.assert_array_equal(values, signals[key], err_msg=key)
+    np.testing.assert_array_equal(bag.topics['/ns/clock'][1], np.arange(n) * 10_000_000)
+    assert bag.metadata == {'test': 'fcr-n-step'} and bag.results == {'passed': True}
+    assert bag.topics['/ns/evaluator/results'][0][0] == (n - 1) * 10_000_000
