@@ -2,13 +2,17 @@
 Write rosbag2 bags with MCAP storage: a directory with ``metadata.yaml`` (rosbag2 format
 version 9) and one ``.mcap`` file with zstd-compressed chunks, ros2msg schemas and CDR data.
 
-The same writer serves the in-process runner (``write_run``, vectorised) and the ROS
-recorder (``BagWriter.write`` with CDR bytes as received).
+The same writer serves the in-process runner (``write_run``: whole columns of messages,
+``BagWriter.write_columns``, records built in numpy, no per-message Python) and the ROS
+recorder (``BagWriter.write`` with CDR bytes as received); both write the same message records
+(channel, sequence, log and publish time, bytes). Message indexes are the largest part of a
+bag (16 uncompressed bytes per message, three times the compressed chunks): the format needs
+them (rosbags counts a chunk's messages per topic from them), so they stay.
 
 Crash safety: the ``.mcap`` file is written by our own chunk writer (:class:`McapFile`, the
 record layout of the MCAP specification, records built with the mcap library's public record
 classes). Every ``flush`` closes the open chunk and writes it, its message indexes and a
-complete summary and footer in one write at the end of the data section, then rewrites
+complete summary and footer in one pass at the end of the data section, then rewrites
 ``metadata.yaml``; the next chunk overwrites that summary. So after a crash at any moment
 but the write itself the bag is a complete, valid MCAP file holding everything flushed, that
 rosbags and the mcap library open, with ``metadata.yaml`` agreeing with it;
@@ -588,26 +592,32 @@ def write_run(path, result, namespace='', results=None):
     ``evaluator/results`` at the last stamp. The columns are written whole
     (:meth:`BagWriter.write_columns`). Returns the bag path.
     """
+    with BagWriter(path) as bag:
+        _write_run_to(bag, result, namespace, results)
+    return Path(path)
+
+
+def _write_run_to(bag, result, namespace='', results=None):
+    """The messages of :func:`write_run` into an open :class:`BagWriter` (chunking and
+    compression as ``bag`` was opened with: bench/bench_bag.py compares them)."""
     from ..topics import CLOCK_TOPIC, RESULTS, RUN_METADATA
     steps = len(result.t)
     stamps = np.arange(steps, dtype=np.int64) * NS_PER_TICK
-    with BagWriter(path) as bag:
-        meta_name = absolute(RUN_METADATA.name, namespace)
-        bag.add_topic(meta_name, RUN_METADATA.msgtype, qos_profile(RUN_METADATA))
-        bag.write(meta_name, 0, cdr.encode_string(json.dumps(result.metadata)))
-        columns = []
-        for topic in (CLOCK_TOPIC,) + SIGNAL_TOPICS:
-            name = absolute(topic.name, namespace)
-            bag.add_topic(name, topic.msgtype, qos_profile(topic))
-            values = stamps if topic is CLOCK_TOPIC else result.signals[topic.key]
-            columns.append((name, stamps, cdr.encode_batch(topic.msgtype, values)))
-        bag.write_columns(columns)
-        if results is not None:
-            res_name = absolute(RESULTS.name, namespace)
-            bag.add_topic(res_name, RESULTS.msgtype, qos_profile(RESULTS))
-            bag.write(res_name, int(stamps[-1]) if steps else 0,
-                      cdr.encode_string(json.dumps(results)))
-    return Path(path)
+    meta_name = absolute(RUN_METADATA.name, namespace)
+    bag.add_topic(meta_name, RUN_METADATA.msgtype, qos_profile(RUN_METADATA))
+    bag.write(meta_name, 0, cdr.encode_string(json.dumps(result.metadata)))
+    columns = []
+    for topic in (CLOCK_TOPIC,) + SIGNAL_TOPICS:
+        name = absolute(topic.name, namespace)
+        bag.add_topic(name, topic.msgtype, qos_profile(topic))
+        values = stamps if topic is CLOCK_TOPIC else result.signals[topic.key]
+        columns.append((name, stamps, cdr.encode_batch(topic.msgtype, values)))
+    bag.write_columns(columns)
+    if results is not None:
+        res_name = absolute(RESULTS.name, namespace)
+        bag.add_topic(res_name, RESULTS.msgtype, qos_profile(RESULTS))
+        bag.write(res_name, int(stamps[-1]) if steps else 0,
+                  cdr.encode_string(json.dumps(results)))
 
 
 __all__ = ['BagWriter', 'McapFile', 'MetadataTemplate', 'write_run', 'bag_info', 'write_metadata',
