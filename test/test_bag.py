@@ -582,3 +582,66 @@ def test_write_run_puts_each_signal_on_its_topic(tmp_path):
     np.testing.assert_array_equal(bag.topics['/ns/clock'][1], np.arange(n) * 10_000_000)
     assert bag.metadata == {'test': 'fcr-n-step'} and bag.results == {'passed': True}
     assert bag.topics['/ns/evaluator/results'][0][0] == (n - 1) * 10_000_000
+
+
+def test_read_bag_takes_indexed_chunks_in_bulk_with_the_same_result(tmp_path, monkeypatch,
+                                                                    sine_bag):
+    # read_bag takes a chunk's messages in bulk from its message indexes (no per-message
+    # Python); bags of every writer read the same as record by record: the CLI's write_run
+    # bag (topic by topic per chunk), one written message by message (ticks interleaved, as
+    # the recorder writes) and one of the mcap library's Writer.
+    from mcap.writer import CompressionType, Writer
+
+    from kaplan_fcr_ros.bag import reader
+    one = _open_writer(tmp_path / 'one')
+    _write_ticks(one, 0, 3000)
+    one.close()
+    lib_bag = tmp_path / 'lib'
+    lib_bag.mkdir()
+    with open(lib_bag / 'lib_0.mcap', 'wb') as fh:
+        lib = Writer(fh, compression=CompressionType.ZSTD, chunk_size=20_000)
+        lib.start(profile='ros2')
+        schema = lib.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data\n')
+        channel = lib.register_channel('/plant/power', 'cdr', schema)
+        for k in range(5000):
+            lib.add_message(channel, k * 10_000_000, cdr.encode_float64(k), k * 10_000_000, k)
+        lib.finish()
+    bulk = reader._Collector.bulk
+    taken = []
+
+    def counting(self, raw, index):
+        others = bulk(self, raw, index)
+        taken.append(others is not None)
+        return others
+    for bag_dir in (sine_bag, tmp_path / 'one', lib_bag):
+        taken.clear()
+        monkeypatch.setattr(reader._Collector, 'bulk', counting)
+        fast = read_bag(bag_dir)
+        assert taken and all(taken), bag_dir  # every chunk in bulk
+        monkeypatch.setattr(reader._Collector, 'bulk', lambda self, raw, index: None)
+        slow = read_bag(bag_dir)
+        assert fast.types == slow.types and set(fast.topics) == set(slow.topics)
+        for name, (stamps, values) in slow.topics.items():
+            np.testing.assert_array_equal(fast.topics[name][0], stamps)
+            if isinstance(values, list):
+                assert fast.topics[name][1] == values
+            else:
+                np.testing.assert_array_equal(fast.topics[name][1], values)
+    np.testing.assert_array_equal(fast.series('plant/power')[1], np.arange(5000.0))
+
+
+def test_a_message_its_chunk_does_not_index_is_still_read(tmp_path):
+    # The bulk path trusts the message indexes only when they account for every record of
+    # the chunk: a message record the index leaves out (another writer's bug) sends the
+    # chunk the record-by-record way, and the message is read.
+    import struct as st
+    with BagWriter(tmp_path / 'b') as bag:
+        cid = bag.add_topic('/plant/power', 'std_msgs/msg/Float64')
+        stamps = np.arange(100, dtype=np.int64) * 10_000_000
+        bag._writer.add_messages(cid, stamps, cdr.float64_batch(np.arange(100.0)))
+        data = cdr.encode_float64(-1.0)
+        bag._writer._buf += st.pack('<BQHIQQ', 5, 22 + len(data), cid, 100, 10 ** 9, 10 ** 9)
+        bag._writer._buf += data  # a record with no message index entry
+        bag._counts['/plant/power'] = 101
+    _t, power = read_bag(tmp_path / 'b').series('plant/power')
+    np.testing.assert_array_equal(power, np.append(np.arange(100.0), -1.0))

@@ -86,7 +86,14 @@ def encode_string(text):
 
 
 def _fixed(blobs, size, name):
-    """Stack messages of one payload size; serializers may add trailing alignment padding."""
+    """
+    Stack messages of one payload size; serializers may add trailing alignment padding.
+    ``blobs``: a list of messages, or already an (n, width) uint8 array of them.
+    """
+    if isinstance(blobs, np.ndarray):
+        if blobs.ndim != 2 or blobs.shape[1] < size:
+            raise ValueError(f'{name} messages: expected at least {size} bytes each')
+        return blobs[:, :size]
     raw = b''.join(blobs)
     if len(raw) == size * len(blobs):
         return np.frombuffer(raw, dtype=np.uint8).reshape(-1, size)

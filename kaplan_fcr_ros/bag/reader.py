@@ -8,7 +8,10 @@ may not declare more than :data:`MAX_CHUNK_BYTES` decompressed, nor more than
 :data:`MAX_COMPRESSION_RATIO` times its compressed size, and its decompressed size and CRC must
 match what it declares; otherwise an :class:`~kaplan_fcr_ros.errors.InputError` names the
 file and the offset. ``run/metadata`` is validated (:func:`check_run_metadata`) where it is
-read. Float64, Bool, String and Clock topics are decoded in bulk.
+read. Float64, Bool, String and Clock topics are decoded in bulk, and a chunk whose message
+indexes account for every message record in it (every writer's here, and the mcap library's)
+is taken apart with numpy from those indexes, without per-message Python (a 1650 s, 1.65 M
+message bag: 5.3 s record by record, 0.7 s so, on a loaded machine).
 """
 
 import json
@@ -33,6 +36,7 @@ MAX_CHUNK_BYTES = 256 << 20
 MAX_COMPRESSION_RATIO = 1000
 #: Record opcodes (MCAP specification).
 HEADER, FOOTER, SCHEMA, CHANNEL, MESSAGE, CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+MESSAGE_INDEX = 0x07
 _RECORD = struct.Struct('<BQ')
 _MESSAGE = struct.Struct('<HIQQ')
 
@@ -254,16 +258,125 @@ def decompress_chunk(file, offset, buf, body, end):
     return raw
 
 
-class _Collector:
-    """Schemas, channels and messages of one or more files."""
+def _rows(arr, offsets, start, stop):
+    """``arr[o + start:o + stop]`` for every offset ``o`` (sorted, in bounds), as rows: a
+    strided view when the offsets are evenly spaced (records of one size, written topic by
+    topic or tick by tick), a gather otherwise."""
+    m = len(offsets)
+    step = int(offsets[1] - offsets[0]) if m > 1 else 0
+    if m > 1 and step >= stop and np.all(np.diff(offsets) == step):
+        first = int(offsets[0]) + start
+        return np.lib.stride_tricks.as_strided(arr[first:], shape=(m, stop - start),
+                                               strides=(step, 1), writeable=False)
+    return arr[offsets[:, None] + np.arange(start, stop)]
 
-    def __init__(self):
+
+class _Collector:
+    """
+    Schemas, channels and messages of one or more files.
+
+    With ``fast`` (read_bag), the messages of a chunk that its message indexes describe
+    completely are taken in bulk into ``blocks`` (numpy arrays, no per-message Python);
+    everything else, and every message without ``fast``, goes to ``messages``.
+    """
+
+    def __init__(self, fast=False):
         self.schemas = {}  # id -> (name, encoding, data)
         self.channels = {}  # id -> (topic, schema id, message encoding, metadata)
         self.messages = {}  # channel id -> ([log_time], [data], [sequence], [publish_time])
+        # channel id -> [(log_time (m,), data (m, width) uint8 or [bytes], sequence (m,),
+        # publish_time (m,))], the chunks taken in bulk
+        self.blocks = {}
         self.order = {}  # channel id -> [position in the file], when ``keep_order``
         self.keep_order = False
+        self.fast = fast
         self.count = 0
+
+    def stamps_and_data(self, cid):
+        """All messages of a channel: log times (int64) and their data, as one (n, width)
+        uint8 array when they all have one size (else a list of bytes)."""
+        stamps, blobs = self.messages.get(cid, ([], []))[:2]
+        parts = [(np.asarray(stamps, dtype=np.int64), blobs)] if stamps else []
+        parts += [(log.astype(np.int64), data) for log, data, _s, _p in self.blocks.get(cid, ())]
+        if not parts:
+            return np.empty(0, dtype=np.int64), []
+        stamps = np.concatenate([p[0] for p in parts])
+        arrays = []
+        for _log, data in parts:
+            if not isinstance(data, np.ndarray) and len(set(map(len, data))) == 1:
+                data = np.frombuffer(b''.join(data), dtype=np.uint8).reshape(len(data), -1)
+            arrays.append(data)
+        if all(isinstance(a, np.ndarray) for a in arrays) and \
+                len({a.shape[1] for a in arrays}) == 1:
+            return stamps, np.concatenate(arrays)
+        blobs = []
+        for _log, data in parts:
+            blobs += [bytes(row) for row in data] if isinstance(data, np.ndarray) else data
+        return stamps, blobs
+
+    def bulk(self, raw, index):
+        """
+        Take the messages of one decompressed chunk ``raw`` in bulk from its message
+        ``index`` ({channel id: offsets}). Returns the other records of the chunk (schemas,
+        channels) as ``(opcode, body, end)`` for :meth:`record`, or None (nothing taken)
+        unless the index describes every message record of the chunk and each is well formed
+        (then the caller parses the chunk record by record).
+        """
+        if not self.fast or self.keep_order or not index:
+            return None
+        arr = np.frombuffer(raw, dtype=np.uint8)
+        size = len(arr)
+        taken, spans = {}, []
+        for cid, offsets in index.items():
+            if not len(offsets):
+                return None
+            offsets = np.sort(offsets.astype(np.int64))
+            if offsets[0] < 0 or offsets[-1] + 31 > size:
+                return None
+            head = _rows(arr, offsets, 0, 31)
+            if np.any(head[:, 0] != MESSAGE):
+                return None
+            length = head[:, 1:9].copy().view('<u8')[:, 0]
+            if np.any(head[:, 9:11].copy().view('<u2')[:, 0] != cid) or np.any(length < 22) \
+                    or np.any(length > size):
+                return None
+            ends = offsets + 9 + length.astype(np.int64)
+            if ends[-1] > size or np.any(ends > size):
+                return None
+            seq = head[:, 11:15].copy().view('<u4')[:, 0]
+            log = head[:, 15:23].copy().view('<u8')[:, 0]
+            pub = head[:, 23:31].copy().view('<u8')[:, 0]
+            if np.all(length == length[0]):
+                data = _rows(arr, offsets, 31, 9 + int(length[0]))
+            else:
+                data = [bytes(raw[a + 31:b]) for a, b in zip(offsets.tolist(), ends.tolist())]
+            taken[cid] = (log, data, seq, pub)
+            spans.append((offsets, ends))
+        starts = np.concatenate([a for a, _b in spans])
+        ends = np.concatenate([b for _a, b in spans])
+        order = np.argsort(starts, kind='stable')
+        starts, ends = starts[order], ends[order]
+        if np.any(starts[1:] < ends[:-1]):
+            return None  # records overlap: not an index of this chunk
+        # What lies between the indexed messages must be whole records that are not messages
+        # (schemas, channels); any message there would be missed: parse it all the slow way.
+        edges = np.concatenate(([0], ends))
+        nexts = np.concatenate((starts, [size]))
+        open_ = nexts > edges
+        gaps = zip(edges[open_].tolist(), nexts[open_].tolist())
+        others = []
+        try:
+            for a, b in gaps:
+                for opcode, body, end in _records(raw, a, b):
+                    if opcode in (MESSAGE, 0):
+                        return None
+                    others.append((opcode, body, end))
+        except _Truncated:
+            return None
+        for cid, block in taken.items():
+            self.blocks.setdefault(cid, []).append(block)
+            self.count += len(block[0])
+        return others
 
     def record(self, file, opcode, buf, body, end, offset):
         try:
@@ -305,6 +418,26 @@ class _Collector:
                              f'{offset}: {exc}') from None
 
 
+def _message_indexes(buf, pos):
+    """The message index records right after a chunk (ending at ``pos``): {channel id:
+    offsets (uint64)}; what is cut off or malformed ends them (the chunk is then parsed
+    record by record)."""
+    index = {}
+    size = len(buf)
+    while pos + 9 <= size and buf[pos] == MESSAGE_INDEX:
+        (length,) = struct.unpack_from('<Q', buf, pos + 1)
+        body, end = pos + 9, pos + 9 + length
+        if length < 6 or end > size:
+            break
+        cid, n = struct.unpack_from('<HI', buf, body)
+        if n % 16 or 6 + n > length or cid in index:
+            return {}
+        pairs = np.frombuffer(buf, dtype='<u8', count=n // 8, offset=body + 6)
+        index[cid] = pairs[1::2]
+        pos = end
+    return index
+
+
 def scan_mcap(file, collector, lenient=False):
     """
     Read every record of one ``.mcap`` file into ``collector``.
@@ -333,6 +466,13 @@ def scan_mcap(file, collector, lenient=False):
                     if not lenient:
                         raise
                     return False, pos, str(exc).removeprefix(f'{file}: ')
+                others = collector.bulk(raw, _message_indexes(buf, end)) if collector.fast \
+                    else None
+                if others is not None:
+                    for inner, ibody, iend in others:  # schemas, channels
+                        collector.record(file, inner, raw, ibody, iend, offset)
+                    pos = end
+                    continue
                 try:
                     for inner, ibody, iend in _records(raw, 0, len(raw)):
                         if inner == 0:
@@ -374,7 +514,7 @@ def read_bag(path):
     """Read and decode a bag directory (or a single ``.mcap`` file)."""
     path = Path(path)
     bag = Bag(path)
-    collector = _Collector()
+    collector = _Collector(fast=True)
     for file in _mcap_files(path):
         complete, _end, reason = scan_mcap(file, collector, lenient=True)
         if not complete:
@@ -384,17 +524,18 @@ def read_bag(path):
                           stacklevel=2)
     for cid, (topic, schema_id, _enc, _meta) in collector.channels.items():
         msgtype = collector.schemas.get(schema_id, ('',))[0]
-        stamps, blobs = collector.messages[cid][:2]
-        stamps = np.asarray(stamps, dtype=np.int64)
+        stamps, blobs = collector.stamps_and_data(cid)
         try:
             if msgtype == FLOAT64:
-                values = cdr.decode_float64_batch(blobs) if blobs else np.empty(0)
+                values = cdr.decode_float64_batch(blobs) if len(blobs) else np.empty(0)
             elif msgtype == BOOL:
-                values = cdr.decode_bool_batch(blobs) if blobs else np.empty(0, dtype=bool)
+                values = cdr.decode_bool_batch(blobs) if len(blobs) else \
+                    np.empty(0, dtype=bool)
             elif msgtype == CLOCK:
-                values = cdr.decode_clock_batch(blobs) if blobs else np.empty(0, dtype=np.int64)
+                values = cdr.decode_clock_batch(blobs) if len(blobs) else \
+                    np.empty(0, dtype=np.int64)
             elif msgtype == STRING:
-                values = [cdr.decode_string(b) for b in blobs]
+                values = [cdr.decode_string(bytes(b)) for b in blobs]
             else:
                 continue
         except ValueError as exc:
