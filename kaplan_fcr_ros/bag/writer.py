@@ -191,11 +191,6 @@ class McapFile:
             self._chunk_end = max(self._chunk_end, last)
 
     @property
-    def open_chunk_bytes(self):
-        """Uncompressed bytes in the open chunk."""
-        return len(self._buf)
-
-    @property
     def pending_bytes(self):
         """Bytes of closed chunks held in memory until the next flush."""
         return self._pending_bytes

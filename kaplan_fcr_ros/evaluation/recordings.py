@@ -370,8 +370,8 @@ def import_csv(path, out, **csv_options):
 
     from ..bag import cdr
     from ..bag.writer import BagWriter
-    from ..topics import (BOOL, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER,
-                          RUN_METADATA, absolute, qos_profile)
+    from ..topics import (FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RUN_METADATA,
+                          absolute, qos_profile)
     t, signals, meta, notes = load_csv(path, **csv_options)
     if not meta['plausibility']['excluded']:  # flagged samples are judged again on scoring
         notes = [n for n in notes if not n.startswith('implausible:')]
@@ -383,13 +383,12 @@ def import_csv(path, out, **csv_options):
         name = absolute(RUN_METADATA.name)
         bag.add_topic(name, RUN_METADATA.msgtype, qos_profile(RUN_METADATA))
         bag.write(name, 0, cdr.encode_string(json.dumps(meta)))
+        columns = []
         for topic in topics:
             if topic.key not in signals:
                 continue
             name = absolute(topic.name)
             bag.add_topic(name, topic.msgtype, qos_profile(topic))
-            batch = (cdr.bool_batch if topic.msgtype == BOOL else cdr.float64_batch)(
-                signals[topic.key])
-            for stamp, row in zip(stamps, batch):
-                bag.write(name, int(stamp), row.tobytes())
+            columns.append((name, stamps, cdr.encode_batch(topic.msgtype, signals[topic.key])))
+        bag.write_columns(columns)  # the file's times increase (read_tso_csv checks)
     return Path(out)
