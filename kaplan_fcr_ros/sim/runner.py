@@ -26,12 +26,13 @@ from ..model.plant import KaplanPlant
 from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
+from ..topics import SIGNAL_KEYS
 from ..unit_config import UnitConfig
 from .stepper import Lockstep
 
-#: Recorded signals per tick, in topic order (see kaplan_fcr_ros.topics.SIGNAL_TOPICS).
-SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
-           'runner_angle', 'power_mw', 'flow', 'head')
+#: Recorded signals per tick, in topic order: the ``key`` of each of
+#: kaplan_fcr_ros.topics.SIGNAL_TOPICS (the one place the names are written).
+SIGNALS = SIGNAL_KEYS
 
 
 @dataclass
