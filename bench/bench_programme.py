@@ -48,9 +48,10 @@ def main(argv=None):
         phase = time.perf_counter()
         json.dumps(document, indent=1)  # as run_programme writes results.json
         results_json_s = time.perf_counter() - phase
-        phase = time.perf_counter()
+        phase, report_cpu = time.perf_counter(), _cpu()
         write_report(document, scored, groups, out, workers=args.workers)
         report_s = time.perf_counter() - phase
+        report_cpu = _cpu() - report_cpu
         if profile:
             profile.disable()
         total_s = time.perf_counter() - wall
@@ -70,7 +71,9 @@ def main(argv=None):
                            ('set-up, checks, writing results.json', rest),
                            ('report (figures and HTML)', report_s)):
         if seconds is not None:
-            print(f'  {label:<38} {seconds:7.2f} s')
+            print(f'  {label:<38} {seconds:7.2f} s'
+                  + (f' ({report_cpu:.2f} s CPU with workers)' if label.startswith('report')
+                     else ''))
     print(f'  {"total":<38} {total_s:7.2f} s wall, {cpu_s:.1f} s CPU (with workers)')
     print(f'  {"not simulation, not bags":<38} '
           f'{total_s - timing["simulation"] - timing.get("bags", 0.0):7.2f} s')
