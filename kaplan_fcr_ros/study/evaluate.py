@@ -42,7 +42,7 @@ def _g(value):
     return f'{float(value):g}'
 
 
-def test_labels(entries):
+def column_labels(entries):
     """Readable, unique column prefixes of programme entries (see the module docstring)."""
     labels = []
     for e in entries:
@@ -193,7 +193,7 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
     if t_fme is not None:
         settings = settings.with_(t_fme_s=float(t_fme))
     edition = str(edition)
-    labels = test_labels(entries)
+    labels = column_labels(entries)
     units = [unit.with_overrides(values) if values else unit for values in sets]
     if not units:
         return ([], []) if keep_results else []

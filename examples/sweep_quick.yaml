@@ -1,0 +1,11 @@
+# A small tuning grid to start a study from (README, "Studies"): 2 x 2 settings of the FCR-D
+# stability-mode PI (the study unit uses them for FCR-N too) on a short FCR-N sine set.
+# The study's own tuning grid is examples/sweep_tuning.yaml.
+name: quick
+edition: 2025
+t_fme: 1
+tests:
+  - {test: fcr-n-sine, initial_gv: 0.75, droop: 0.04, periods: [10, 40]}
+grid:
+  governor.stability.gain: [0.25, 0.5]
+  governor.stability.feedback_time_s: {from: 10, to: 31, points: 2}

@@ -1,0 +1,144 @@
+"""
+Run a study's chunks: in this process, in local worker processes, or on a Dask cluster.
+
+Every chunk is one call ``fn(*args, progress=...)`` of a module-level function; the result
+depends only on its arguments, so it does not matter what runs it or in what order chunks
+finish. :func:`run_tasks` yields each chunk's result as it finishes. Local workers are
+``concurrent.futures`` processes (spawned: nothing is inherited but the arguments) that report
+their progress in lane-steps through a queue; on a cluster (``tcp://HOST:PORT``, through
+``distributed.Client.submit`` and ``as_completed``) progress is counted per chunk. Dask is
+only imported for a cluster.
+"""
+
+import multiprocessing
+import os
+import queue
+import re
+import uuid
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+from ..errors import InputError
+
+SCHEDULER = re.compile(r'(tcp|tls)://[A-Za-z0-9.\-\[\]:]+:\d{1,5}')
+#: How long to wait for a Dask scheduler to answer (s).
+CONNECT_TIMEOUT_S = 15
+
+_QUEUE = None
+
+
+def default_workers():
+    """All cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def check_scheduler(address):
+    """A Dask scheduler address, ``tcp://HOST:PORT`` (or ``tls://``); InputError otherwise."""
+    if address is None:
+        return None
+    if not isinstance(address, str) or not SCHEDULER.fullmatch(address) or \
+            not 0 < int(address.rsplit(':', 1)[1]) < 65536:
+        raise InputError(f'--scheduler {str(address)[:80]!r}: expected a Dask scheduler '
+                         'address tcp://HOST:PORT')
+    return address
+
+
+def _init_worker(progress_queue):
+    global _QUEUE
+    _QUEUE = progress_queue
+
+
+def _pool_call(fn, key, args):
+    def report(done, total):
+        _QUEUE.put((key, done, total))
+    return fn(*args, progress=report)
+
+
+def run_tasks(fn, tasks, workers=1, scheduler=None, on_progress=None):
+    """
+    Call ``fn(*args, progress=...)`` for every ``(key, args)`` of ``tasks``.
+
+    Yields ``(key, result, error)`` as each finishes (``error`` an exception, ``result`` None,
+    when it raised). ``on_progress(key, done, total)`` is called with a chunk's progress when
+    it runs in this process or in a local worker. With ``scheduler`` the chunks go to that
+    Dask cluster; else ``workers`` processes (1: this process).
+    """
+    tasks = list(tasks)
+    if not tasks:
+        return
+    if scheduler is not None:
+        yield from _run_dask(fn, tasks, scheduler)
+    elif workers <= 1 or len(tasks) == 1:  # one chunk: no process to start
+        for key, args in tasks:
+            report = (lambda d, t, key=key: on_progress(key, d, t)) if on_progress else None
+            try:
+                result = fn(*args, progress=report)
+            except Exception as exc:  # reported per chunk; the others still run
+                yield key, None, exc
+            else:
+                yield key, result, None
+    else:
+        yield from _run_pool(fn, tasks, min(workers, len(tasks)), on_progress)
+
+
+def _run_pool(fn, tasks, workers, on_progress):
+    ctx = multiprocessing.get_context('spawn')
+    progress_queue = ctx.Queue()
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(progress_queue,))
+    try:
+        pending = {pool.submit(_pool_call, fn, key, args): key for key, args in tasks}
+        while pending:
+            finished, _rest = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+            _drain(progress_queue, on_progress)
+            for future in finished:
+                key = pending.pop(future)
+                error = future.exception()
+                yield key, None if error else future.result(), error
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        progress_queue.close()
+
+
+def _drain(progress_queue, on_progress):
+    while True:
+        try:
+            key, done, total = progress_queue.get_nowait()
+        except queue.Empty:
+            return
+        if on_progress is not None:
+            on_progress(key, done, total)
+
+
+def _run_dask(fn, tasks, scheduler):
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover - pinned in requirements.txt
+        raise InputError('--scheduler needs dask.distributed (pip install distributed)') \
+            from None
+    try:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise InputError(f'--scheduler {scheduler}: no Dask scheduler answered within '
+                         f'{CONNECT_TIMEOUT_S} s ({exc})') from None
+    token = uuid.uuid4().hex[:8]
+    futures = {}
+    try:
+        for key, args in tasks:
+            future = client.submit(fn, *args, progress=None, key=f'kaplan-fcr-{token}-{key}',
+                                   pure=False, retries=1)
+            futures[future.key] = (key, future)
+        for future in as_completed([f for _k, f in futures.values()], loop=client.loop):
+            key = futures[future.key][0]
+            try:
+                result = future.result()
+            except Exception as exc:
+                yield key, None, exc
+            else:
+                yield key, result, None
+            future.release()
+    finally:
+        client.cancel([f for _k, f in futures.values()])
+        client.close()
