@@ -3,7 +3,7 @@ Score a recorded run: from sampled signals and the run's metadata to a :class:`T
 
 One entry point for live runs, bags and imported field measurements: ``score_run`` for step,
 ramp and replay tests and for one sine period, ``score_sine_group`` for a product's set of
-sine periods (one ``F(jw)``; ``combine_sine_periods`` when the periods were scored one by one).
+sine periods (one ``F(jw)``).
 """
 
 import numpy as np
@@ -234,47 +234,31 @@ def _mode_signal_missing(rows, result, meta, direction):
         result.notes.append(f'Requirement 13 {note}; every other requirement scored')
 
 
-def score_sine_group(items, settings=None, edition=None):
+def score_sine_group(items, settings=None, edition=None, singles=None):
     """
     Score a product's sine-test set into one result with ``F(jw)``.
 
     ``items``: list of ``(t, signals, meta)``, one per period, all of one product.
+    ``singles``: the periods' results of ``score_run`` with the same settings and edition,
+    when the caller has them already (a programme scores every run first); else computed.
     """
     settings = settings or EvaluationSettings()
     if not items:
         raise ValueError('sine group: no periods given')
     meta0 = items[0][2]
     edition = str(edition or meta0.get('edition') or '2025')
-    product = meta0.get('product')
-    periods = []
-    for t, signals, meta in items:
-        if meta.get('product') != product:
-            raise ValueError(f'sine group: mixes {product} and {meta.get("product")}')
-        periods.append((meta, score_run(t, signals, meta, settings, edition)))
-    return combine_sine_periods(periods, settings, edition)
-
-
-def combine_sine_periods(periods, settings=None, edition=None):
-    """
-    Combine sine periods scored one by one (``score_run``) into the set's one result.
-
-    ``periods``: list of ``(meta, TestResult)``, one per period, all of one product. This is
-    the second half of :func:`score_sine_group`, for callers that score each period as soon
-    as it is simulated and keep only its result (the study sweeps: bounded memory).
-    """
-    settings = settings or EvaluationSettings()
-    if not periods:
-        raise ValueError('sine group: no periods given')
-    meta0 = periods[0][0]
-    edition = str(edition or meta0.get('edition') or '2025')
     data = load_edition(edition)
     product = meta0.get('product')
     result = _base(dict(meta0, test=f'{product}-sine'), edition)
     result.assumptions['fme'] = settings.fme_assumption()
     rows = []
-    for meta, single in periods:
+    if singles is not None and len(singles) != len(items):
+        raise ValueError(f'sine group: {len(singles)} results for {len(items)} periods')
+    for i, (t, signals, meta) in enumerate(items):
         if meta.get('product') != product:
             raise ValueError(f'sine group: mixes {product} and {meta.get("product")}')
+        single = singles[i] if singles is not None else \
+            score_run(t, signals, meta, settings, edition)
         if not single.evaluable:
             result.notes += [f'{meta.get("period_s")} s: {n}' for n in single.notes]
             continue

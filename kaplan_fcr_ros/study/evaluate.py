@@ -4,8 +4,8 @@ scored as ``prequal`` scores them, one table row per set.
 
 The scoring is the programme's own (:mod:`kaplan_fcr_ros.prequal.programme`): requests from
 ``build_requests``, ``score_run`` per run, the sine periods of an entry combined into one
-``F(jw)`` (``combine_sine_periods``, the second half of ``score_sine_group``), and
-``summarise`` per product. Each run is scored as soon as its batch is simulated and only its
+``F(jw)`` by ``score_sine_group`` (given the periods' results), and ``summarise`` per
+product. Each run is scored as soon as its batch is simulated and only its
 result is kept, so memory is bounded by one batch (``max_lane_steps``) whatever the number of
 sets.
 
@@ -23,7 +23,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from ..evaluation.score import combine_sine_periods, score_run
+from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..prequal.programme import build_requests, summarise
 from ..signals.editions import DEFAULT_EDITION
@@ -33,9 +33,10 @@ from .spec import check_tests
 #: Signals scoring needs: frequency and power; the performance modes for FCR-D ramps (13).
 SCORING_SIGNALS = ('frequency', 'power_mw')
 MODE_SIGNALS = ('performance_up', 'performance_down')
-#: Most lane-steps in one ``simulate`` call. Each recorded signal takes 8 bytes a lane-step,
-#: so a call holds about 4 x 8 x this many bytes at its peak (0.5 GB).
-MAX_LANE_STEPS = 16_000_000
+#: Most lane-steps in one ``simulate`` call. The call holds its frequency input and each
+#: recorded signal at 8 bytes a lane-step, and the lanes' copies of them at its end: about
+#: 5 x 8 x this many bytes at its peak for sine tests (0.3 GB), 7 x for ramps (0.45 GB).
+MAX_LANE_STEPS = 8_000_000
 
 
 def _g(value):
@@ -240,7 +241,10 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
         results = []
         for entry, lanes in zip(entries, per_entry):
             if entry['test'].endswith('-sine'):
-                group = combine_sine_periods(lanes, settings, edition)
+                # The periods were scored as they were simulated; only their metadata and
+                # results are kept (no signals): score_sine_group takes those results.
+                group = score_sine_group([(None, None, meta) for meta, _s in lanes], settings,
+                                         edition, singles=[single for _m, single in lanes])
                 group.info = {}
                 results.append(group)
             else:

@@ -262,7 +262,8 @@ class SweepProgress:
 
     def update(self, key, done, _total):
         self.partial[key] = done
-        self._report()
+        if done < self.weights.get(key, 0):  # a chunk's end is reported by chunk_done
+            self._report()
 
     def chunk_done(self, key):
         self.finished.add(key)
