@@ -174,13 +174,27 @@ def test_a_killed_sweep_resumes_without_redoing_finished_chunks(local, capfd):
     assert not (target / 'table.csv').exists()
     stat = first.stat()
     capfd.readouterr()
-    assert cli.main(['sweep', str(spec), '--out', str(target), '--workers', '1',
+    # Resumed on two local worker processes (one chunk each).
+    assert cli.main(['sweep', str(spec), '--out', str(target), '--workers', '2',
                      '--resume']) == 0
     err = capfd.readouterr().err
     assert '6 sets to run in 2 chunks' in err and '1 finished chunks kept' in err
+    assert '2 local worker process(es)' in err
     assert (first.stat().st_ino, first.stat().st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns)
     # Chunked differently, killed and resumed: the same table as the one-chunk sweep.
     assert (target / 'table.csv').read_bytes() == (out / 'table.csv').read_bytes()
+
+
+def test_record_writes_each_runs_bag_and_the_bags_score_to_the_row(tmp_path):
+    data = dict(GRID, grid={GAIN: [0.25]}, tests=[dict(TEST, periods=[10, 15])])
+    spec = _spec_file(tmp_path, data)
+    out = tmp_path / 'out'
+    assert cli.main(['sweep', str(spec), '--out', str(out), '--record']) == 0
+    row = read_table(out / 'table.csv')[0]
+    bags = sorted((out / 'bags' / 'set_000000').iterdir())
+    assert [b.name for b in bags] == ['1_fcr-n-sine_10', '1_fcr-n-sine_15']
+    items = [load_bag(b)[:3] for b in bags]
+    _assert_same_margins(row, score_sine_group(items, EvaluationSettings(t_fme_s=1.0), '2025'))
 
 
 def test_an_output_folder_in_use_needs_resume_and_the_same_spec(local, capsys):

@@ -257,6 +257,9 @@ class SweepProgress:
             self.sets[key] = stop - start
         total = sum(self.weights.values())
         sets = sum(self.sets.values())
+        if not chunks:
+            self.say(f'all {skipped} chunks finished before; writing the table')
+            return
         self.say(f'{sets} sets to run in {len(chunks)} chunks ({total / 1e6:.1f} M lane-steps) '
                  f'on {where}' + (f'; {skipped} finished chunks kept' if skipped else ''))
 
