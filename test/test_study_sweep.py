@@ -197,6 +197,37 @@ def test_record_writes_each_runs_bag_and_the_bags_score_to_the_row(tmp_path):
     _assert_same_margins(row, score_sine_group(items, EvaluationSettings(t_fme_s=1.0), '2025'))
 
 
+def test_a_failed_chunk_exits_3_keeps_the_others_and_resume_runs_it(tmp_path, monkeypatch,
+                                                                     capsys):
+    from kaplan_fcr_ros.study import sweep
+    data = dict(GRID, grid={GAIN: [0.25, 0.5, 0.75]}, tests=[dict(TEST, periods=[10])],
+                chunk_size=1)
+    spec = _spec_file(tmp_path, data)
+    out = tmp_path / 'out'
+    real = sweep.evaluate_chunk
+
+    def failing(*args, **kwargs):
+        if args[6] == 1:  # first_index: the second chunk
+            raise RuntimeError('worker lost')
+        if args[6] == 2:  # the third: finished before (its file is kept, not run again)
+            rows = [{'set': 2, GAIN: 0.75}]
+            return rows, None
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sweep, 'evaluate_chunk', failing)
+    assert cli.main(['sweep', str(spec), '--out', str(out), '--workers', '1']) == 3
+    assert 'chunk 1 failed: RuntimeError: worker lost' in capsys.readouterr().out
+    assert sorted(p.name for p in (out / 'chunks').iterdir()) == ['0000.csv', '0002.csv']
+    assert not (out / 'table.csv').exists()
+    monkeypatch.setattr(sweep, 'evaluate_chunk', real)
+    assert cli.main(['sweep', str(spec), '--out', str(out), '--workers', '1',
+                     '--resume']) == 0
+    rows = read_table(out / 'table.csv')
+    assert [r['set'] for r in rows] == [0, 1, 2]
+    assert rows[1]['fcr-n-sine.evaluable'] is not None  # run now
+    assert rows[2]['fcr-n-sine.evaluable'] is None  # the kept chunk's row, not run again
+
+
 def test_an_output_folder_in_use_needs_resume_and_the_same_spec(local, capsys):
     folder, spec, out = local
     assert cli.main(['sweep', str(spec), '--out', str(out)]) == EXIT_INPUT

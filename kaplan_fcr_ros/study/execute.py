@@ -56,20 +56,35 @@ def _pool_call(fn, key, args):
     return fn(*args, progress=report)
 
 
-def run_tasks(fn, tasks, workers=1, scheduler=None, on_progress=None):
+def connect(scheduler):
+    """A ``distributed.Client`` of the Dask scheduler at ``scheduler`` (InputError if none)."""
+    check_scheduler(scheduler)
+    try:
+        from distributed import Client
+    except ImportError:  # pragma: no cover - pinned in requirements.txt
+        raise InputError('--scheduler needs dask.distributed (pip install distributed)') \
+            from None
+    try:
+        return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise InputError(f'--scheduler {scheduler}: no Dask scheduler answered within '
+                         f'{CONNECT_TIMEOUT_S} s ({exc})') from None
+
+
+def run_tasks(fn, tasks, workers=1, client=None, on_progress=None):
     """
     Call ``fn(*args, progress=...)`` for every ``(key, args)`` of ``tasks``.
 
     Yields ``(key, result, error)`` as each finishes (``error`` an exception, ``result`` None,
     when it raised). ``on_progress(key, done, total)`` is called with a chunk's progress when
-    it runs in this process or in a local worker. With ``scheduler`` the chunks go to that
-    Dask cluster; else ``workers`` processes (1: this process).
+    it runs in this process or in a local worker. With ``client`` (see :func:`connect`) the
+    chunks go to its Dask cluster; else to ``workers`` local processes (1: this process).
     """
     tasks = list(tasks)
     if not tasks:
         return
-    if scheduler is not None:
-        yield from _run_dask(fn, tasks, scheduler)
+    if client is not None:
+        yield from _run_dask(fn, tasks, client)
     elif workers <= 1 or len(tasks) == 1:  # one chunk: no process to start
         for key, args in tasks:
             report = (lambda d, t, key=key: on_progress(key, d, t)) if on_progress else None
@@ -112,17 +127,8 @@ def _drain(progress_queue, on_progress):
             on_progress(key, done, total)
 
 
-def _run_dask(fn, tasks, scheduler):
-    try:
-        from distributed import Client, as_completed
-    except ImportError:  # pragma: no cover - pinned in requirements.txt
-        raise InputError('--scheduler needs dask.distributed (pip install distributed)') \
-            from None
-    try:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError) as exc:
-        raise InputError(f'--scheduler {scheduler}: no Dask scheduler answered within '
-                         f'{CONNECT_TIMEOUT_S} s ({exc})') from None
+def _run_dask(fn, tasks, client):
+    from distributed import as_completed
     token = uuid.uuid4().hex[:8]
     futures = {}
     try:
@@ -141,4 +147,3 @@ def _run_dask(fn, tasks, scheduler):
             future.release()
     finally:
         client.cancel([f for _k, f in futures.values()])
-        client.close()

@@ -27,7 +27,7 @@ from ..prequal.programme import build_requests
 from ..progress import format_duration
 from ..unit_config import field as unit_field
 from .evaluate import evaluate_sets
-from .execute import check_scheduler, default_workers, run_tasks
+from .execute import check_scheduler, connect, default_workers, run_tasks
 
 CHUNKS = 'chunks'
 TABLE = 'table.csv'
@@ -179,8 +179,10 @@ def write_table(out, spec):
             index = {c: i for i, c in enumerate(header)}
             cells = [[row[index[c]] if c in index else '' for c in order] for row in rows]
             w.writerows(cells)
-            passed += sum(row[index['passed']] == 'True' for row in rows)
-            not_evaluable += sum(row[index['evaluable']] == 'False' for row in rows)
+            passed += sum(r[order.index('passed')] == 'True' for r in cells) \
+                if 'passed' in order else 0
+            not_evaluable += sum(r[order.index('evaluable')] == 'False' for r in cells) \
+                if 'evaluable' in order else 0
             if writer is not None:
                 arrays = [pa.array([_typed(r[i], schema.field(c).type, pa) for r in cells],
                                    type=schema.field(c).type) for i, c in enumerate(order)]
@@ -289,36 +291,39 @@ class SweepProgress:
                  + ('' if final else f', ETA {format_duration(eta)}'))
 
 
-def _prepare_out(out, spec, resume):
-    """Check the output folder; on resume it must hold this very spec."""
-    out = Path(out)
+def _check_resume(out, spec, resume):
+    """Refuse an output folder in use (without ``resume``) or holding another spec."""
     for candidate in [out, *out.parents]:
         if candidate.exists():
             if not candidate.is_dir():
                 raise InputError(f'--out {out}: {"is" if candidate == out else "lies under"} '
                                  f'a file; expected a directory')
             break
-    resolved = spec.resolved()
     stored = out / 'spec.yaml'
-    if out.is_dir() and any(out.iterdir()):
-        if not resume:
-            raise InputError(f'--out {out}: already holds files; add --resume to finish the '
-                             'sweep it holds, or choose a new folder')
-        if not stored.is_file():
-            raise InputError(f'--out {out}: --resume, but it holds no spec.yaml of a sweep')
-        try:
-            before = yaml.safe_load(stored.read_text())
-        except yaml.YAMLError as exc:
-            raise InputError(f'{stored}: not readable ({exc})') from None
-        if before != resolved:
-            keys = [k for k in sorted(set(before or {}) | set(resolved), key=str)
-                    if (before or {}).get(k) != resolved.get(k)]
-            raise InputError(f'--resume: {stored} is another sweep (it differs in '
-                             f'{", ".join(map(str, keys))}); choose a new --out for this one')
-    (out / CHUNKS).mkdir(parents=True, exist_ok=True)
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    if not resume:
+        raise InputError(f'--out {out}: already holds files; add --resume to finish the '
+                         'sweep it holds, or choose a new folder')
     if not stored.is_file():
-        _write_atomic(stored, yaml.safe_dump(resolved, sort_keys=False))
-    return out
+        raise InputError(f'--out {out}: --resume, but it holds no spec.yaml of a sweep')
+    try:
+        before = yaml.safe_load(stored.read_text())
+    except yaml.YAMLError as exc:
+        raise InputError(f'{stored}: not readable ({exc})') from None
+    resolved = spec.resolved()
+    if before != resolved:
+        keys = [k for k in sorted(set(before or {}) | set(resolved), key=str)
+                if (before or {}).get(k) != resolved.get(k)]
+        raise InputError(f'--resume: {stored} is another sweep (it differs in '
+                         f'{", ".join(map(str, keys))}); choose a new --out for this one')
+
+
+def _prepare_out(out, spec):
+    (out / CHUNKS).mkdir(parents=True, exist_ok=True)
+    stored = out / 'spec.yaml'
+    if not stored.is_file():
+        _write_atomic(stored, yaml.safe_dump(spec.resolved(), sort_keys=False))
 
 
 def run_sweep(spec, out, workers=None, scheduler=None, resume=False, keep_results=False,
@@ -333,7 +338,20 @@ def run_sweep(spec, out, workers=None, scheduler=None, resume=False, keep_result
     workers = default_workers() if workers is None else int(workers)
     if workers < 1:
         raise InputError(f'--workers {workers}: expected at least 1')
-    out = _prepare_out(out, spec, resume)
+    out = Path(out)
+    _check_resume(out, spec, resume)
+    client = connect(scheduler) if scheduler else None  # before anything is written
+    try:
+        return _run(spec, out, workers, client, scheduler, keep_results, record, progress,
+                    stream, started)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run(spec, out, workers, client, scheduler, keep_results, record, progress, stream,
+         started):
+    _prepare_out(out, spec)
     chunks = spec.chunks()
     todo = [(k, a, b) for k, a, b in chunks if not _chunk_finished(chunk_path(out, k), a, b)]
     skipped = len(chunks) - len(todo)
@@ -352,7 +370,7 @@ def run_sweep(spec, out, workers=None, scheduler=None, resume=False, keep_result
     outcome = SweepOutcome(out, len(spec), len(chunks), skipped,
                            lane_steps=lane_steps * sum(b - a for _k, a, b in todo))
     width = max(6, len(str(len(spec) - 1)))
-    results = run_tasks(evaluate_chunk, tasks, workers, scheduler, report.update)
+    results = run_tasks(evaluate_chunk, tasks, workers, client, report.update)
     try:
         for key, result, error in results:
             if error is not None:
