@@ -14,7 +14,6 @@ Short periods (10 and 40 s, not the edition's ten) keep this file under a minute
 """
 
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -30,10 +29,10 @@ from kaplan_fcr_ros.errors import EXIT_INPUT, InputError
 from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_sine_group
 from kaplan_fcr_ros.evaluation.settings import EvaluationSettings
-from kaplan_fcr_ros.study.evaluate import evaluate_sets, column_labels
+from kaplan_fcr_ros.sim.runner import make_request, simulate
+from kaplan_fcr_ros.study.evaluate import column_labels
 from kaplan_fcr_ros.study.spec import load_spec, parse_spec
 from kaplan_fcr_ros.study.sweep import read_table
-from kaplan_fcr_ros.sim.runner import make_request, simulate
 from kaplan_fcr_ros.unit_config import UnitConfig, parse_set
 
 ROOT = Path(__file__).resolve().parent.parent
