@@ -362,7 +362,7 @@ def _run(spec, out, workers, client, scheduler, keep_results, record, progress, 
              f'{min(workers, len(todo)) or 1} local worker process(es)'
              if workers > 1 and len(todo) > 1 else 'this process')
     report.start(todo, lane_steps, where, skipped)
-    bags = str(out / 'bags') if record else None
+    bags = str((out / 'bags').resolve()) if record else None  # workers may run elsewhere
     if keep_results:
         (out / 'results').mkdir(exist_ok=True)
     tasks = [(k, (spec.unit, spec.sets(a, b), spec.tests, spec.edition, spec.t_fme,
