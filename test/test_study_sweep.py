@@ -153,19 +153,39 @@ def test_a_dask_scheduler_on_loopback_gives_the_identical_table(local):
     assert (folder / 'dask' / 'table.csv').read_bytes() == (out / 'table.csv').read_bytes()
 
 
+#: The sweep command with its chunk writer slowed down: the second chunk's file is cut short
+#: (a part written under a temporary name) and the process then waits to be killed, so the
+#: kill below always lands after the first chunk and before the others, however fast.
+KILLED_SWEEP = """
+import sys, time
+from kaplan_fcr_ros import cli
+from kaplan_fcr_ros.study import sweep
+real, calls = sweep.write_chunk, []
+def write_chunk(path, rows):
+    calls.append(path)
+    if len(calls) == 2:
+        path.with_name('.' + path.name + '.cut.tmp').write_text('set,governor.stab')
+        time.sleep(600)
+    real(path, rows)
+sweep.write_chunk = write_chunk
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
 def test_a_killed_sweep_resumes_without_redoing_finished_chunks(local, capfd):
     folder, _spec, out = local
     spec = _spec_file(folder, dict(GRID, chunk_size=3), 'chunked.yaml')  # 3 chunks of 3 sets
     target = folder / 'resumed'
-    proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'sweep', str(spec),
+    proc = subprocess.Popen([sys.executable, '-c', KILLED_SWEEP, 'sweep', str(spec),
                              '--out', str(target), '--workers', '1'],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     first = target / 'chunks' / '0000.csv'
+    cut = target / 'chunks' / '.0001.csv.cut.tmp'
     try:
-        deadline = time.monotonic() + 120
-        while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert first.exists(), 'the first chunk was not written'
+        deadline = time.monotonic() + 300
+        while not cut.exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert first.exists() and cut.exists(), 'the sweep did not get to its second chunk'
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.kill()

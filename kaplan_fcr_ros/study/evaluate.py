@@ -141,10 +141,10 @@ def _lane_request(template, entry, unit):
     return replace(template, unit=unit, op=op)
 
 
-def _batch_key(unit, length):
+def _batch_key(unit):
     # Lanes of one simulate call share the turbine characteristic and the head (sim.runner).
     return (str(unit.characteristic_path), unit.get('unit.head_m'),
-            unit.get('unit.nominal_head_m'), length)
+            unit.get('unit.nominal_head_m'))
 
 
 def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_results=False,
@@ -203,9 +203,11 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
     lane_entry = [position[id(e)] for e, _r in templates]
     ramps = [r.test.kind == 'ramp' for _e, r in templates]
     groups = {}
+    lengths = [len(r.signal.f) for _e, r in templates]
     for i, u in enumerate(units):
-        for j, (_e, r) in enumerate(templates):
-            groups.setdefault(_batch_key(u, len(r.signal.f)), []).append((i, j))
+        shared = _batch_key(u)
+        for j, length in enumerate(lengths):
+            groups.setdefault(shared + (length,), []).append((i, j))
     total = sum(key[3] * len(members) for key, members in groups.items())
     done = 0
     scored = [[None] * len(templates) for _u in units]
