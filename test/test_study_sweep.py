@@ -30,7 +30,7 @@ from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_sine_group
 from kaplan_fcr_ros.evaluation.settings import EvaluationSettings
 from kaplan_fcr_ros.sim.runner import make_request, simulate
-from kaplan_fcr_ros.study.evaluate import column_labels
+from kaplan_fcr_ros.study.evaluate import column_labels, evaluate_sets
 from kaplan_fcr_ros.study.spec import load_spec, parse_spec
 from kaplan_fcr_ros.study.sweep import read_table
 from kaplan_fcr_ros.unit_config import UnitConfig, parse_set
@@ -334,7 +334,20 @@ def test_a_normal_outside_the_allowed_range_needs_bounds():
         _sample_spec(sample)
 
 
-def test_test_labels_name_the_operating_point_of_single_tests():
+def test_rows_do_not_depend_on_how_the_lanes_are_split_into_calls():
+    """The memory bound (max_lane_steps) only changes how many lanes run per simulate call."""
+    tests = [dict(TEST, periods=[10, 15])]
+    sets = [{GAIN: 0.25}, {GAIN: 0.5}]
+    unit = UnitConfig.load()
+    together = evaluate_sets(unit, sets, tests, '2025', 1.0)
+    apart = evaluate_sets(unit, sets, tests, '2025', 1.0, max_lane_steps=1)  # a lane a call
+    assert together == apart
+    assert together[0]['fcr-n-sine.evaluable'] and together[1]['fcr-n-sine.evaluable']
+    assert together[0]['fcr-n-sine.stability_margin'] != \
+        together[1]['fcr-n-sine.stability_margin']
+
+
+def test_column_labels_name_the_operating_point_of_single_tests():
     entries = [{'id': '1', 'test': 'fcr-d-up-ramp', 'initial_gv': 0.45, 'droop': 0.04},
                {'id': '2', 'test': 'fcr-d-up-ramp', 'initial_gv': 0.45, 'droop': 0.08,
                 'fcr_n_droop': 0.04},
