@@ -14,6 +14,10 @@ import numpy as np
 
 from ._lanes import lanes
 
+#: The ``tanh`` of the step (a module attribute so that a test can swap in libm's ``tanh``,
+#: which the compiled core uses; numpy's SIMD ``tanh`` differs from it by at most 1 ulp).
+_tanh = np.tanh
+
 #: Smallest equivalent gate opening used in the water column (guard against G -> 0).
 G_MIN = 1e-4
 
@@ -56,6 +60,6 @@ class WaterColumn:
         """Advance one step; ``gate_in`` is the characteristic's output ``G`` (n,)."""
         g = self.gate
         q0 = self.flow / g
-        t = np.tanh(self.dt / (g * self.t_w))
+        t = _tanh(self.dt / (g * self.t_w))
         self.flow = g * (q0 + t) / (1.0 + q0 * t)
         self.gate = np.maximum(g + self.filter_gain * (gate_in - g), G_MIN)

@@ -27,11 +27,11 @@ from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..signals.sequences import build_signal
 from ..unit_config import UnitConfig
+from .stepper import SIGNALS as STEPPER_SIGNALS
 from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order (see kaplan_fcr_ros.topics.SIGNAL_TOPICS).
-SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
-           'runner_angle', 'power_mw', 'flow', 'head')
+SIGNALS = STEPPER_SIGNALS
 
 
 @dataclass
@@ -198,19 +198,15 @@ class _Progress:
             sys.stderr.write('\n')
 
 
-def _scratch(steps, n):
-    """A writable ``(steps, n)`` view of one row: every tick overwrites it (signals not kept)."""
-    return np.lib.stride_tricks.as_strided(np.empty(n), shape=(steps, n),
-                                           strides=(0, np.dtype(float).itemsize))
-
-
 def simulate(requests, progress=True, label='simulating', record=None):
     """
     Run one or more requests as lanes of one batch; returns a list of :class:`RunResult`.
 
     Deterministic: the same requests give bit-identical results, and a lane's result does
     not depend on which other lanes run beside it. ``record`` (names from ``SIGNALS``) keeps
-    only those signals in the results, which saves memory for many long lanes (default: all).
+    only those signals in the results; the others are not stored at all, which saves memory
+    for many long lanes (default: all). The whole run is one compiled loop per chunk of
+    ticks (sim/kernel.py); each lane runs to its own length.
     """
     if not isinstance(requests, (list, tuple)):
         requests = [requests]
@@ -220,15 +216,8 @@ def simulate(requests, progress=True, label='simulating', record=None):
         raise ValueError(f'record: unknown signal(s) {", ".join(unknown)} '
                          f'(expected some of {", ".join(SIGNALS)})')
     governor, plant, models = build_lanes(requests)
-    n = len(requests)
     lengths = [len(r.signal.f) for r in requests]
     steps = max(lengths)
-    freq = np.empty((steps, n))
-    for i, r in enumerate(requests):
-        freq[:lengths[i], i] = r.signal.f
-        freq[lengths[i]:, i] = r.signal.f[-1]
-    rec = {name: np.empty((steps, n)) if name in keep else _scratch(steps, n)
-           for name in SIGNALS}
     # ``progress`` may be a callable ``progress(done_steps, total_steps)`` (prequal's report).
     report = progress if callable(progress) else None
     bar = _Progress(steps, label, progress and report is None)
@@ -238,14 +227,16 @@ def simulate(requests, progress=True, label='simulating', record=None):
         if report is not None:
             report(k, steps)
 
-    Lockstep(governor, plant).run(freq, rec, tick_progress)
+    stored = [name for name in SIGNALS if name in keep]
+    buf, slot, starts = Lockstep(governor, plant).run_signals(
+        [r.signal.f for r in requests], stored, tick_progress)
     bar.close()
     if report is not None:
         report(steps, steps)
     results = []
     for i, (r, m) in enumerate(zip(requests, models)):
-        length = lengths[i]
-        signals = {name: rec[name][:length, i].copy() for name in keep}
+        length, a = lengths[i], int(starts[i])
+        signals = {name: buf[slot[SIGNALS.index(name)], a:a + length] for name in keep}
         for name in ('performance_up', 'performance_down'):
             if name in signals:
                 signals[name] = signals[name].astype(bool)
