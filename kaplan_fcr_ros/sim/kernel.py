@@ -30,7 +30,7 @@ read-only), so only the first run on a machine pays the compilation.
 import math
 
 import numpy as np
-from numba import njit
+import numba
 
 from .. import F_NOMINAL
 from ..model.characteristic import GRID
@@ -85,7 +85,7 @@ PI_GV_DELAY = 0
 PI_GV_DEPTH = 1
 PI_RU_DELAY = 2
 PI_RU_DEPTH = 3
-PI_GV_K = 4
+PI_GV_K = 4         # k % depth of the GV delay line
 PI_RU_K = 5
 PI_TICKS = 6
 NPI = 7
@@ -94,13 +94,26 @@ NPI = 7
 SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
            'runner_angle', 'power_mw', 'flow', 'head')
 
+
+
+def njit(**options):
+    """``numba.njit`` with ``cache=True`` where a cache directory is writable, else without."""
+    def wrap(fn):
+        try:
+            return numba.njit(**options)(fn)
+        except RuntimeError:  # no writable cache location (read-only install, no home)
+            options.pop('cache', None)
+            return numba.njit(**options)(fn)
+    return wrap
+
+
 _INV_F = 1.0 / F_NOMINAL
 _LAST = GRID - 1
 _NI = GRID - 2
 
 
 # -- governor -------------------------------------------------------------------------------
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def _band(f, c):
     """Per-unit error of controller ``c`` (same operations as model.governor.band_errors)."""
     d = F_NOMINAL - f
@@ -117,24 +130,23 @@ def _band(f, c):
     return d * _INV_F
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def _interp(x, cam, r, a, b):
     """``model.governor._interp_rows`` for one lane: ``x`` on row ``cam[r, a]`` -> ``cam[r, b]``."""
-    xp = cam[r, a]
-    fp = cam[r, b]
-    m = xp.shape[0]
+    m = cam.shape[2]
     idx = 0
-    while idx < m and xp[idx] < x:
+    while idx < m and cam[r, a, idx] < x:
         idx += 1
     idx = min(max(idx, 1), m - 1)
-    x0 = xp[idx - 1]
-    x1 = xp[idx]
+    x0 = cam[r, a, idx - 1]
+    x1 = cam[r, a, idx]
     den = x1 - x0 if x1 > x0 else 1.0
     w = min(max((x - x0) / den, 0.0), 1.0)
-    return fp[idx - 1] + w * (fp[idx] - fp[idx - 1])
+    y0 = cam[r, b, idx - 1]
+    return y0 + w * (cam[r, b, idx] - y0)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def _clip01(u):
     if u < 0.0:
         return 0.0
@@ -143,7 +155,7 @@ def _clip01(u):
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _map(i, dy, gf, gi, cam, r):
     u = gf[i, G_Y0] + dy
     fb = gi[i, GI_FEEDBACK]
@@ -154,13 +166,13 @@ def _map(i, dy, gf, gi, cam, r):
     return _clip01(u)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _beyond(f, threshold, direction):
     dev = (F_NOMINAL - f) * (1.0 if direction == 0 else -1.0)
     return dev >= threshold - 1e-9
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def gov_reset(i, f, gf, gi, cam):
     """Steady state at ``f`` (``FcrGovernor.reset``); returns the setpoint."""
     r = i if cam.shape[0] > 1 else 0
@@ -188,7 +200,7 @@ def gov_reset(i, f, gf, gi, cam):
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def gov_step(i, f, power_pu, has_power, gf, gi, cam):
     """One governor step (``FcrGovernor.step``); returns the setpoint."""
     r = i if cam.shape[0] > 1 else 0
@@ -245,7 +257,7 @@ def gov_step(i, f, power_pu, has_power, gf, gi, cam):
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def gov_lane_tick(i, f, power_mw, has_power, gf, gi, cam):
     """
     The governor's half of tick ``k`` for lane ``i``: settle at ``f`` on tick 0, then step
@@ -261,7 +273,7 @@ def gov_lane_tick(i, f, power_mw, has_power, gf, gi, cam):
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def governor_tick(f, power_mw, has_power, gf, gi, cam):
     """All lanes' governor tick: ``f`` and ``power_mw`` (n,); writes ``gf[:, G_SETPOINT]``."""
     for i in range(gf.shape[0]):
@@ -269,7 +281,7 @@ def governor_tick(f, power_mw, has_power, gf, gi, cam):
 
 
 # -- plant ----------------------------------------------------------------------------------
-@njit(cache=True, inline='always')
+@njit(cache=True, error_model='numpy', inline='always')
 def _cam(gv, comb):
     a = comb[0]
     for j in range(1, comb.shape[0]):
@@ -277,7 +289,7 @@ def _cam(gv, comb):
     return _clip01(a)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _gate(gv, alpha, head_ratio, tables):
     """``TurbineCharacteristic.power`` for one lane."""
     x = min(max(gv, 0.0), 1.0) * _LAST
@@ -298,14 +310,20 @@ def _gate(gv, alpha, head_ratio, tables):
     return max(mp_m * head_ratio + mp_p, 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _servo_step(i, setpoint, pf, pi, ring, par, pos, meas, col_delay, col_depth, col_k,
                 offset):
+    # The delay line of ``model.servo.Servo``: slot ``k % depth`` takes the setpoint, slot
+    # ``(k - delay) % depth`` is read; ``col_k`` holds ``k % depth`` (no division per step).
     depth = pi[i, col_depth]
-    k = pi[i, col_k]
-    ring[i, offset + k % depth] = setpoint
-    delayed = ring[i, offset + (k - pi[i, col_delay]) % depth]
-    pi[i, col_k] = k + 1
+    w = pi[i, col_k]
+    ring[i, offset + w] = setpoint
+    rd = w - pi[i, col_delay]
+    if rd < 0:
+        rd += depth
+    delayed = ring[i, offset + rd]
+    w += 1
+    pi[i, col_k] = 0 if w == depth else w
     position = pf[i, pos]
     error = delayed - position
     excess = abs(error) - pf[i, par + 2]
@@ -319,7 +337,7 @@ def _servo_step(i, setpoint, pf, pi, ring, par, pos, meas, col_delay, col_depth,
     return measured
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _servo_reset(i, position, pf, pi, ring, pos, meas, col_depth, col_k, offset):
     pf[i, pos] = position
     pf[i, meas] = position
@@ -328,7 +346,7 @@ def _servo_reset(i, position, pf, pi, ring, pos, meas, col_depth, col_k, offset)
     pi[i, col_k] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def plant_reset(i, u, pf, pi, ring, tables, comb):
     """Steady state at setpoint ``u`` (``KaplanPlant.reset``)."""
     _servo_reset(i, u, pf, pi, ring, P_GV_POS, P_GV_MEAS, PI_GV_DEPTH, PI_GV_K, 0)
@@ -339,7 +357,7 @@ def plant_reset(i, u, pf, pi, ring, tables, comb):
     pf[i, P_FLOW] = gate
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def plant_step(i, u, pf, pi, ring, tables, comb):
     """Advance one step with setpoint ``u`` (``KaplanPlant.step``)."""
     gv = _servo_step(i, u, pf, pi, ring, P_GV, P_GV_POS, P_GV_MEAS, PI_GV_DELAY, PI_GV_DEPTH,
@@ -354,7 +372,7 @@ def plant_step(i, u, pf, pi, ring, tables, comb):
     pf[i, P_GATE] = max(g + pf[i, P_FILTER] * (gate_in - g), G_MIN)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def plant_lane_tick(i, u, pf, pi, ring, tables, comb):
     """
     The plant's half of tick ``k`` for lane ``i``: settle at ``u`` on tick 0, take the
@@ -371,7 +389,7 @@ def plant_lane_tick(i, u, pf, pi, ring, tables, comb):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def plant_tick(u, pf, pi, ring, tables, comb, out):
     """All lanes' plant tick: setpoints ``u`` (n,); outputs into ``out`` (5, n)."""
     for i in range(pf.shape[0]):
@@ -384,7 +402,7 @@ def plant_tick(u, pf, pi, ring, tables, comb, out):
 
 
 # -- trajectory -----------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def run_lanes(k0, k1, freq, f_start, f_len, gf, gi, cam, pf, pi, ring, tables, comb,
               power_mw, rec, r_start, slot):
     """
