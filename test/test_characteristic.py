@@ -122,3 +122,18 @@ def test_npz_without_tables_is_named(tmp_path):
     np.savez(nan, M=m, P0=np.zeros((101, 101)))
     with pytest.raises(ValueError, match='table M holds NaN'):
         load_characteristic(nan, 33.0)
+
+
+def test_scalar_cam_power_is_bit_identical_to_the_array_path():
+    # One GV value takes a plain-float path (capacities for every run's metadata): it must
+    # give exactly the numbers of the vectorised path (np.polyval, clip, bilinear table).
+    model = UnitModel(UnitConfig.load())
+    ch = model.characteristic
+    rng = np.random.default_rng(7)
+    gv = np.concatenate([rng.uniform(-0.1, 1.1, 500), [0.0, 1.0, 0.45, 0.99]])
+    for head_ratio in (model.head_ratio, 0.8, 1.17):
+        coefficients = ch.combination_coefficients(head_ratio)
+        alpha = np.clip(np.polyval(coefficients, gv), 0.0, 1.0)
+        vector = ch.power(gv, alpha, head_ratio)
+        scalar = np.array([ch.cam_power(g, head_ratio, coefficients)[0] for g in gv])
+        assert np.array_equal(scalar, vector)

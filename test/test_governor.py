@@ -129,3 +129,21 @@ def test_tabulated_feedback_inverts_the_cam_curve():
 def test_zero_droop_on_active_controller_is_an_error():
     with pytest.raises(ValueError, match='droop of fcr_n'):
         governor(droop=(0.0, 0.04, 0.04, 0.04, 0.04))
+
+
+def test_governor_params_from_requests_match_the_operating_point():
+    # A combination ramp (docs/requirements.md test rules): FCR-N and FCR-D at their droops,
+    # LFSM at the FCR-D droop (lfsm_droop 0), mode shifting from the unit.
+    from kaplan_fcr_ros.model.governor import GovernorParams
+    from kaplan_fcr_ros.sim import make_request
+    from kaplan_fcr_ros.unit_config import UnitConfig
+    unit = UnitConfig.load().with_overrides({'governor.performance.gain': 0.4})
+    requests = [make_request('fcr-d-up-ramp', 0.45, 0.08, fcr_n_droop=0.04, unit=unit),
+                make_request('fcr-n-step', 0.6, 0.0133)]
+    p = GovernorParams.from_requests(requests)
+    np.testing.assert_array_equal(p.droop, [[0.04, 0.08, 0.08, 0.08, 0.08],
+                                            [0.0133, 0, 0, 0, 0]])
+    assert p.mode_shift == [True, False] and p.setpoint_gv == [0.45, 0.6]
+    assert p.performance_gain.tolist() == [0.4, 0.25]
+    g = FcrGovernor.from_params(p, 2, DT)
+    assert g.enabled.tolist() == [[True] * 5, [True, False, False, False, False]]

@@ -85,3 +85,17 @@ def test_per_lane_parameters_are_independent():
 def test_bad_time_constant_is_named():
     with pytest.raises(ValueError, match='time_constant_s'):
         servo(time_constant_s=0.0)
+
+
+def test_servo_params_are_read_from_the_unit_by_block_name():
+    # config/units/study_unit.yaml (docs/model.md servo table): runner delay 1.0 s, GV 0.2 s.
+    from kaplan_fcr_ros.model.servo import ServoParams
+    from kaplan_fcr_ros.unit_config import UnitConfig
+    unit = UnitConfig.load()
+    runner = ServoParams.from_unit(unit, 'runner_servo')
+    assert runner.delay_s.tolist() == [1.0] and runner.dead_band_pu.tolist() == [0.0065]
+    lanes = [unit, unit.with_overrides({'guide_vane_servo.delay_s': 0.35})]
+    gv = ServoParams.from_unit(lanes, 'guide_vane_servo')
+    s = Servo.from_params(gv, 2, DT)
+    assert s.delay.tolist() == [20, 35]
+    assert s.max_close.tolist() == [-0.05 * DT, -0.05 * DT]

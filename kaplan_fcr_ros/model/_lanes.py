@@ -11,3 +11,13 @@ def lanes(value, n, name):
     if arr.shape != (n,):
         raise ValueError(f'{name}: expected a scalar or {n} lane values, got shape {arr.shape}')
     return arr.copy()
+
+
+def units_of(units):
+    """A unit (anything with ``get(key)``) or a sequence of them, as a list (one per lane)."""
+    return [units] if hasattr(units, 'get') else list(units)
+
+
+def stack(units, key):
+    """The float value of dotted unit key ``key`` of each unit, as an (n,) array."""
+    return np.array([u.get(key) for u in units_of(units)], dtype=float)

@@ -99,8 +99,34 @@ class TurbineCharacteristic:
         coefficients = self.combination_coefficients(head_ratio) if coefficients is None \
             else coefficients
         gv = np.atleast_1d(np.asarray(gv, dtype=float))
+        if gv.shape == (1,) and np.ndim(head_ratio) == 0:
+            return np.array([self._cam_power_scalar(float(gv[0]), float(head_ratio),
+                                                    coefficients)])
         alpha = np.clip(np.polyval(coefficients, gv), 0.0, 1.0)
         return self.power(gv, alpha, head_ratio)
+
+    def _cam_power_scalar(self, gv, head_ratio, coefficients):
+        """``cam_power`` of one GV value in plain floats: the same IEEE operations in the same
+        order as the array path (``np.polyval`` from 0, clip, bilinear), without the numpy
+        call overhead (capacities are computed for every run's metadata)."""
+        a = 0.0
+        for c in coefficients:
+            a = a * gv + float(c)
+        alpha = min(max(a, 0.0), 1.0)
+        x = min(max(gv, 0.0), 1.0) * (GRID - 1)
+        y = alpha * (GRID - 1)
+        i = min(int(x), GRID - 2)
+        j = min(int(y), GRID - 2)
+        fx, fy = x - i, y - j
+        t = self._tables
+        base = i * GRID + j
+        out = []
+        for col in (0, 1):
+            c00, c01 = float(t[base, col]), float(t[base + 1, col])
+            c10, c11 = float(t[base + GRID, col]), float(t[base + GRID + 1, col])
+            top = c00 + (c01 - c00) * fy
+            out.append(top + (c10 + (c11 - c10) * fy - top) * fx)
+        return max(out[0] * head_ratio + out[1], 0.0)
 
     def save_npz(self, path):
         """Write the two tables to an NPZ file."""

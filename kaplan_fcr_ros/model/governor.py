@@ -33,10 +33,12 @@ Feedback variants (``feedback`` per lane):
   inverse of the steady-state cam power curve: ``Y* = P_cam^-1(P_cam(Y0) + sum y)``.
 """
 
+from dataclasses import dataclass, fields
+
 import numpy as np
 
 from .. import F_NOMINAL
-from ._lanes import lanes
+from ._lanes import lanes, stack, units_of
 
 CONTROLLERS = ('fcr_n', 'fcr_d_up', 'fcr_d_down', 'lfsm_u', 'lfsm_o')
 FEEDBACKS = ('guide_vane', 'active_power', 'tabulated_guide_vane')
@@ -63,6 +65,73 @@ def _interp_rows(x, xp, fp):
     y0, y1 = fp[rows, idx - 1], fp[rows, idx]
     w = np.clip((x - x0) / np.where(x1 > x0, x1 - x0, 1.0), 0.0, 1.0)
     return y0 + w * (y1 - y0)
+
+
+@dataclass(frozen=True)
+class GovernorParams:
+    """
+    The governor's per-lane parameters (the arguments of :class:`FcrGovernor` but ``n`` and
+    ``dt``): the operating point (``setpoint_gv``, ``droop``, ``enabled``, ``mode_shift``),
+    the unit file's ``governor.*`` keys and the cam power curve.
+    """
+
+    setpoint_gv: object
+    droop: object
+    enabled: object
+    stability_gain: object
+    stability_time_s: object
+    performance_gain: object
+    performance_time_s: object
+    mode_shift: object
+    threshold_hz: object
+    max_on_s: object
+    block_s: object
+    feedback: object
+    power_feedback_time_s: object
+    cam_gv: object
+    cam_power_pu: object
+
+    @classmethod
+    def from_unit(cls, units, setpoint_gv, droop, mode_shift, cam_gv, cam_power_pu):
+        """
+        From a unit (or one per lane) by key name, with the operating point given: load
+        setpoint(s), droops (n, 5) or (5,) in ``CONTROLLERS`` order (0 = off), whether mode
+        shifting is allowed, and the cam power curve.
+        """
+        units = units_of(units)
+        droop = np.asarray(droop, dtype=float)
+        return cls(
+            setpoint_gv=setpoint_gv, droop=droop, enabled=droop > 0,
+            stability_gain=stack(units, 'governor.stability.gain'),
+            stability_time_s=stack(units, 'governor.stability.feedback_time_s'),
+            performance_gain=stack(units, 'governor.performance.gain'),
+            performance_time_s=stack(units, 'governor.performance.feedback_time_s'),
+            mode_shift=mode_shift,
+            threshold_hz=stack(units, 'governor.mode_shift.threshold_hz'),
+            max_on_s=stack(units, 'governor.mode_shift.max_on_s'),
+            block_s=stack(units, 'governor.mode_shift.block_s'),
+            feedback=[u.get('governor.feedback') for u in units],
+            power_feedback_time_s=stack(units, 'governor.power_feedback_time_s'),
+            cam_gv=cam_gv, cam_power_pu=cam_power_pu)
+
+    @classmethod
+    def from_requests(cls, requests, models=None):
+        """
+        From run requests (``sim.runner.RunRequest``: ``unit`` and operating point ``op``),
+        one lane each; ``models`` are their ``UnitModel`` (built when not given). The cam
+        power curve is the first model's (the lanes of a batch share the characteristic).
+        """
+        requests = list(requests)
+        if models is None:
+            from .unit import UnitModel
+            models = [UnitModel(r.unit) for r in requests]
+        droops = np.array([m.controller_droops(r.op)[0] for r, m in zip(requests, models)])
+        return cls.from_unit([r.unit for r in requests], [r.op.load_gv for r in requests],
+                             droops, [r.op.mode_shift for r in requests], models[0].cam_gv,
+                             models[0].cam_power_pu)
+
+    def as_dict(self):
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 class FcrGovernor:
@@ -137,6 +206,11 @@ class FcrGovernor:
             raise ValueError('cam_power_pu: expected a non-decreasing cam power curve')
         self._uses_cam = bool(np.any(self.feedback > 0))
         self.reset(np.full(n, F_NOMINAL))
+
+    @classmethod
+    def from_params(cls, params, n, dt):
+        """A governor of ``n`` lanes from :class:`GovernorParams`."""
+        return cls(n, dt=dt, **params.as_dict())
 
     # -- state -------------------------------------------------------------------------
     def reset(self, frequency_hz):

@@ -6,13 +6,31 @@ Moore form: ``outputs()`` depends on state only; ``step(setpoint)`` advances the
 runner setpoint is the combination curve of the measured GV position.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ._lanes import lanes
-from .servo import Servo
-from .waterway import WaterColumn
+from ._lanes import lanes, stack
+from .servo import Servo, ServoParams
+from .waterway import WaterColumn, WaterwayParams
 
-OUTPUTS = ('gv_position', 'runner_angle', 'power_mw', 'flow', 'head')
+
+@dataclass(frozen=True)
+class PlantParams:
+    """The plant's per-lane parameters: rated power and one parameter object per block."""
+
+    rated_power_mw: object
+    guide_vane_servo: ServoParams
+    runner_servo: ServoParams
+    waterway: WaterwayParams
+
+    @classmethod
+    def from_unit(cls, units):
+        """From a unit (or one unit per lane), every block by its unit-file name."""
+        return cls(stack(units, 'unit.rated_power_mw'),
+                   ServoParams.from_unit(units, 'guide_vane_servo'),
+                   ServoParams.from_unit(units, 'runner_servo'),
+                   WaterwayParams.from_unit(units))
 
 
 class KaplanPlant:
@@ -45,8 +63,17 @@ class KaplanPlant:
         self.rated_power_mw = lanes(rated_power_mw, n, 'rated_power_mw')
         self.gv = Servo(n, dt=dt, **gv_servo)
         self.runner = Servo(n, dt=dt, **runner_servo)
-        self.water = WaterColumn(n, water_time_constant_s, compensation_time_constant_s, dt)
+        self.water = WaterColumn.from_params(
+            WaterwayParams(water_time_constant_s, compensation_time_constant_s), n, dt)
         self.reset(np.full(n, 0.6))
+
+    @classmethod
+    def from_params(cls, params, n, characteristic, head_ratio, combination, dt):
+        """A plant of ``n`` lanes from :class:`PlantParams` (characteristic shared)."""
+        return cls(n, characteristic, head_ratio, combination, params.rated_power_mw,
+                   params.guide_vane_servo.as_dict(), params.runner_servo.as_dict(),
+                   params.waterway.water_time_constant_s,
+                   params.waterway.compensation_time_constant_s, dt)
 
     def cam(self, gv):
         """Runner angle setpoint on the combination curve for GV opening ``gv``."""

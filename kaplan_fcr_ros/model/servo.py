@@ -12,9 +12,35 @@ error ``e_db``; when that exceeds the rate limit the step is ``RL * dt``. The pi
 kept in [0, 1].
 """
 
+from dataclasses import dataclass, fields
+
 import numpy as np
 
-from ._lanes import lanes
+from ._lanes import lanes, stack
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """
+    A servo's parameters, one value per lane ((n,) arrays or scalars), named as in the unit
+    file (``guide_vane_servo.*``, ``runner_servo.*``; docs/model.md, "Servos").
+    """
+
+    time_constant_s: object
+    delay_s: object
+    backlash_pu: object
+    dead_band_pu: object
+    rate_open_pu_s: object
+    rate_close_pu_s: object
+
+    @classmethod
+    def from_unit(cls, units, block):
+        """From a unit (or one unit per lane) by block name: ``'guide_vane_servo'`` or
+        ``'runner_servo'``."""
+        return cls(**{f.name: stack(units, f'{block}.{f.name}') for f in fields(cls)})
+
+    def as_dict(self):
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 class Servo:
@@ -52,6 +78,11 @@ class Servo:
         self._depth = int(self.delay.max()) + 1
         self._lane = np.arange(n)
         self.reset(np.zeros(n))
+
+    @classmethod
+    def from_params(cls, params, n, dt):
+        """A servo of ``n`` lanes from :class:`ServoParams`."""
+        return cls(n, dt=dt, **params.as_dict())
 
     def reset(self, position):
         """Steady state at ``position``: delay line full of it, backlash centred."""

@@ -62,6 +62,18 @@ class OperatingPoint:
                 'mode_shift': self.mode_shift}
 
 
+@lru_cache(maxsize=64)
+def _cam(characteristic, head_ratio):
+    """Combination polynomial and cam power curve of a characteristic at a head (read-only:
+    shared by every UnitModel at that head)."""
+    combination = characteristic.combination_coefficients(head_ratio)
+    cam_power = np.maximum.accumulate(characteristic.cam_power(AXIS, head_ratio, combination))
+    cam_gv = AXIS.copy()
+    for arr in (combination, cam_power, cam_gv):
+        arr.flags.writeable = False
+    return combination, cam_gv, cam_power
+
+
 class UnitModel:
     """A :class:`~kaplan_fcr_ros.unit_config.UnitConfig` with its characteristic loaded."""
 
@@ -70,11 +82,9 @@ class UnitModel:
         self.characteristic = _characteristic(str(config.characteristic_path),
                                               config.get('unit.nominal_head_m'))
         self.head_ratio = config.get('unit.head_m') / config.get('unit.nominal_head_m')
-        self.combination = self.characteristic.combination_coefficients(self.head_ratio)
+        self.combination, self.cam_gv, self.cam_power_pu = _cam(self.characteristic,
+                                                                self.head_ratio)
         self.rated_power_mw = config.get('unit.rated_power_mw')
-        cam = self.characteristic.cam_power(AXIS, self.head_ratio, self.combination)
-        self.cam_gv = AXIS.copy()
-        self.cam_power_pu = np.maximum.accumulate(cam)
 
     def cam_power_mw(self, gv):
         """Steady-state power (MW) along the cam at GV opening(s) ``gv``."""

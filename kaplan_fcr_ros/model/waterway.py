@@ -10,9 +10,11 @@ is a Riccati equation with solution ``q1 = (q0 + t)/(1 + q0 t)``, ``t = tanh(dt/
 This is stable for every ``T_W`` down to 0.01 s (where RK4 at 10 ms would not be).
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ._lanes import lanes
+from ._lanes import lanes, stack
 
 #: The ``tanh`` of the step (a module attribute so that a test can swap in libm's ``tanh``,
 #: which the compiled core uses; numpy's SIMD ``tanh`` differs from it by at most 1 ulp).
@@ -20,6 +22,20 @@ _tanh = np.tanh
 
 #: Smallest equivalent gate opening used in the water column (guard against G -> 0).
 G_MIN = 1e-4
+
+
+@dataclass(frozen=True)
+class WaterwayParams:
+    """The waterway's parameters per lane, named as in the unit file (``waterway.*``)."""
+
+    water_time_constant_s: object
+    compensation_time_constant_s: object = 0.0
+
+    @classmethod
+    def from_unit(cls, units):
+        """From a unit (or one unit per lane)."""
+        return cls(stack(units, 'waterway.water_time_constant_s'),
+                   stack(units, 'waterway.compensation_time_constant_s'))
 
 
 class WaterColumn:
@@ -40,6 +56,11 @@ class WaterColumn:
         t_c = lanes(compensation_time_constant_s, n, 'compensation_time_constant_s')
         self.filter_gain = np.where(t_c > 0, 1.0 - np.exp(-dt / np.maximum(t_c, 1e-12)), 1.0)
         self.reset(np.full(n, 0.5))
+
+    @classmethod
+    def from_params(cls, params, n, dt):
+        """A water column of ``n`` lanes from :class:`WaterwayParams`."""
+        return cls(n, params.water_time_constant_s, params.compensation_time_constant_s, dt)
 
     def reset(self, gate):
         """Steady state at equivalent opening ``gate``: ``Q = G``, filter settled."""

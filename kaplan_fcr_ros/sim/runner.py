@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import DT, __version__
-from ..model.governor import FcrGovernor
-from ..model.plant import KaplanPlant
+from ..model.governor import FcrGovernor, GovernorParams
+from ..model.plant import KaplanPlant, PlantParams
 from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -131,12 +131,12 @@ def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,
     return RunRequest(unit, test, op, signal, str(edition), endurance)
 
 
-def _stack(requests, key):
-    return np.array([r.unit.get(key) for r in requests], dtype=float)
-
-
 def build_lanes(requests):
-    """Build the batched governor and plant for ``requests`` (shared characteristic)."""
+    """
+    Build the batched governor and plant for ``requests`` (shared characteristic), each
+    block from its parameter object (:class:`~kaplan_fcr_ros.model.governor.GovernorParams`,
+    :class:`~kaplan_fcr_ros.model.plant.PlantParams`) read from the units by key name.
+    """
     models = [UnitModel(r.unit) for r in requests]
     first = models[0]
     for r, m in zip(requests, models):
@@ -145,32 +145,10 @@ def build_lanes(requests):
                              f' at head ratio {m.head_ratio:g}; all lanes of a batch must share '
                              f'{first.characteristic.source} at {first.head_ratio:g}')
     n = len(requests)
-    droops = np.array([m.controller_droops(r.op)[0] for r, m in zip(requests, models)])
-
-    def servo(prefix):
-        return {name: _stack(requests, f'{prefix}.{key}') for name, key in (
-            ('time_constant_s', 'time_constant_s'), ('delay_s', 'delay_s'),
-            ('backlash_pu', 'backlash_pu'), ('dead_band_pu', 'dead_band_pu'),
-            ('rate_open_pu_s', 'rate_open_pu_s'), ('rate_close_pu_s', 'rate_close_pu_s'))}
-
-    plant = KaplanPlant(
-        n, first.characteristic, first.head_ratio, first.combination,
-        _stack(requests, 'unit.rated_power_mw'), servo('guide_vane_servo'),
-        servo('runner_servo'), _stack(requests, 'waterway.water_time_constant_s'),
-        _stack(requests, 'waterway.compensation_time_constant_s'), DT)
-    governor = FcrGovernor(
-        n, [r.op.load_gv for r in requests], droops, droops > 0,
-        _stack(requests, 'governor.stability.gain'),
-        _stack(requests, 'governor.stability.feedback_time_s'),
-        _stack(requests, 'governor.performance.gain'),
-        _stack(requests, 'governor.performance.feedback_time_s'),
-        [r.op.mode_shift for r in requests],
-        _stack(requests, 'governor.mode_shift.threshold_hz'),
-        _stack(requests, 'governor.mode_shift.max_on_s'),
-        _stack(requests, 'governor.mode_shift.block_s'),
-        [r.unit.get('governor.feedback') for r in requests],
-        _stack(requests, 'governor.power_feedback_time_s'),
-        first.cam_gv, first.cam_power_pu, DT)
+    plant = KaplanPlant.from_params(PlantParams.from_unit([r.unit for r in requests]), n,
+                                    first.characteristic, first.head_ratio, first.combination,
+                                    DT)
+    governor = FcrGovernor.from_params(GovernorParams.from_requests(requests, models), n, DT)
     return governor, plant, models
 
 
