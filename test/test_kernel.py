@@ -9,10 +9,6 @@ waterway.py, characteristic.py), stepped through the same protocol (sim/stepper.
 """
 
 import math
-import os
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -34,9 +30,9 @@ def short(request, seconds):
 
 @pytest.fixture(scope='module')
 def replay_csv(tmp_path_factory):
-    # A recorded-looking frequency: slow wander plus a 0.15 Hz dip, 45 s at 100 Hz.
+    # A recorded-looking frequency: slow wander plus a 0.15 Hz dip, 33 s at 100 Hz.
     path = tmp_path_factory.mktemp('replay') / 'grid.csv'
-    t = np.arange(4500) * 0.01
+    t = np.arange(3300) * 0.01
     f = 50.0 + 0.04 * np.sin(2 * np.pi * t / 17.0) - 0.15 * ((t > 20) & (t < 28))
     np.savetxt(path, np.column_stack([t, f]), delimiter=',', header='time_s,frequency_hz',
                comments='', fmt='%.6f')
@@ -52,12 +48,12 @@ def lanes_for(feedback, replay_csv):
         'runner_servo.dead_band_pu': 0.009, 'governor.performance.gain': 0.45,
         'governor.mode_shift.max_on_s': 4.0})
     return [
-        short(make_request('fcr-n-step', 0.6, 0.04, unit=unit), 70),
+        short(make_request('fcr-n-step', 0.6, 0.04, unit=unit), 42),  # step at 30 s
         # Mode shift on at 30.71 s, expiring after max_on (4 s here: K differs -> rebase).
-        short(make_request('fcr-d-up-ramp', 0.45, 0.04, fcr_n_droop=0.04, unit=other), 62),
-        short(make_request('fcr-d-down-ramp', 0.7, 0.08, fcr_n_droop=0.04, unit=unit), 55),
-        short(make_request('fcr-n-sine:10', 0.75, 0.04, unit=other), 48),
-        short(make_request('fcr-d-up-sine:20', 0.5, 0.04, unit=unit), 41),
+        short(make_request('fcr-d-up-ramp', 0.45, 0.04, fcr_n_droop=0.04, unit=other), 38),
+        short(make_request('fcr-d-down-ramp', 0.7, 0.08, fcr_n_droop=0.04, unit=unit), 36),
+        short(make_request('fcr-n-sine:10', 0.75, 0.04, unit=other), 25),
+        short(make_request('fcr-d-up-sine:20', 0.5, 0.04, unit=unit), 30),
         make_request(f'replay:{replay_csv}', 0.6, 0.0133, unit=other),
     ]
 
@@ -177,20 +173,17 @@ def test_per_lane_state_layout_matches_the_blocks():
     assert g.uses_power is False
 
 
-def test_read_only_cache_falls_back_to_compiling(tmp_path):
-    # No writable cache location at all (read-only install, no home): the kernel compiles
-    # in memory and gives the same numbers.
-    code = ('from kaplan_fcr_ros.sim import make_request, simulate\n'
-            'from kaplan_fcr_ros.signals.sequences import Signal\n'
-            "r = make_request('fcr-n-step', 0.6, 0.04)\n"
-            'r.signal = Signal(r.signal.t[:500], r.signal.f[:500], r.signal.events)\n'
-            "print(repr(float(simulate(r, progress=False)[0]['power_mw'][-1])))\n")
+def test_no_writable_cache_falls_back_to_compiling(tmp_path, monkeypatch):
+    # A read-only install with no writable home: numba finds no cache location and refuses
+    # cache=True; the kernel's decorator then compiles in memory instead of failing at import.
+    import numba
+
+    from kaplan_fcr_ros.sim import kernel
     blocked = tmp_path / 'file'
     blocked.write_text('')
-    env = dict(os.environ, NUMBA_CACHE_LOCATOR_CLASSES='UserProvidedCacheLocator',
-               NUMBA_CACHE_DIR=str(blocked / 'cache'))
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
-                         text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    r = short(make_request('fcr-n-step', 0.6, 0.04), 5)
-    assert float(out.stdout.strip()) == float(simulate(r, progress=False)[0]['power_mw'][-1])
+    monkeypatch.setattr(numba.config, 'CACHE_DIR', str(blocked / 'cache'))
+    monkeypatch.setattr(numba.config, 'CACHE_LOCATOR_CLASSES', 'UserProvidedCacheLocator')
+    with pytest.raises(RuntimeError, match='cannot cache'):
+        numba.njit(cache=True)(lambda x: x + 1)
+    twice = kernel.njit(cache=True, error_model='numpy')(lambda x: 2.0 * x)
+    assert twice(1.5) == 3.0

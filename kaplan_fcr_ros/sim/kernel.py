@@ -155,7 +155,7 @@ def _clip01(u):
     return u
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _map(i, dy, gf, gi, cam, r):
     u = gf[i, G_Y0] + dy
     fb = gi[i, GI_FEEDBACK]
@@ -166,13 +166,13 @@ def _map(i, dy, gf, gi, cam, r):
     return _clip01(u)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _beyond(f, threshold, direction):
     dev = (F_NOMINAL - f) * (1.0 if direction == 0 else -1.0)
     return dev >= threshold - 1e-9
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def gov_reset(i, f, gf, gi, cam):
     """Steady state at ``f`` (``FcrGovernor.reset``); returns the setpoint."""
     r = i if cam.shape[0] > 1 else 0
@@ -200,7 +200,7 @@ def gov_reset(i, f, gf, gi, cam):
     return u
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def gov_step(i, f, power_pu, has_power, gf, gi, cam):
     """One governor step (``FcrGovernor.step``); returns the setpoint."""
     r = i if cam.shape[0] > 1 else 0
@@ -257,7 +257,7 @@ def gov_step(i, f, power_pu, has_power, gf, gi, cam):
     return u
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def gov_lane_tick(i, f, power_mw, has_power, gf, gi, cam):
     """
     The governor's half of tick ``k`` for lane ``i``: settle at ``f`` on tick 0, then step
@@ -289,7 +289,7 @@ def _cam(gv, comb):
     return _clip01(a)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _gate(gv, alpha, head_ratio, tables):
     """``TurbineCharacteristic.power`` for one lane."""
     x = min(max(gv, 0.0), 1.0) * _LAST
@@ -310,7 +310,7 @@ def _gate(gv, alpha, head_ratio, tables):
     return max(mp_m * head_ratio + mp_p, 0.0)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _servo_step(i, setpoint, pf, pi, ring, par, pos, meas, col_delay, col_depth, col_k,
                 offset):
     # The delay line of ``model.servo.Servo``: slot ``k % depth`` takes the setpoint, slot
@@ -337,7 +337,7 @@ def _servo_step(i, setpoint, pf, pi, ring, par, pos, meas, col_delay, col_depth,
     return measured
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def _servo_reset(i, position, pf, pi, ring, pos, meas, col_depth, col_k, offset):
     pf[i, pos] = position
     pf[i, meas] = position
@@ -346,7 +346,7 @@ def _servo_reset(i, position, pf, pi, ring, pos, meas, col_depth, col_k, offset)
     pi[i, col_k] = 0
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def plant_reset(i, u, pf, pi, ring, tables, comb):
     """Steady state at setpoint ``u`` (``KaplanPlant.reset``)."""
     _servo_reset(i, u, pf, pi, ring, P_GV_POS, P_GV_MEAS, PI_GV_DEPTH, PI_GV_K, 0)
@@ -357,7 +357,7 @@ def plant_reset(i, u, pf, pi, ring, tables, comb):
     pf[i, P_FLOW] = gate
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def plant_step(i, u, pf, pi, ring, tables, comb):
     """Advance one step with setpoint ``u`` (``KaplanPlant.step``)."""
     gv = _servo_step(i, u, pf, pi, ring, P_GV, P_GV_POS, P_GV_MEAS, PI_GV_DELAY, PI_GV_DEPTH,
@@ -372,7 +372,7 @@ def plant_step(i, u, pf, pi, ring, tables, comb):
     pf[i, P_GATE] = max(g + pf[i, P_FILTER] * (gate_in - g), G_MIN)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', inline='always')
 def plant_lane_tick(i, u, pf, pi, ring, tables, comb):
     """
     The plant's half of tick ``k`` for lane ``i``: settle at ``u`` on tick 0, take the
