@@ -8,7 +8,6 @@ waterway.py, characteristic.py), stepped through the same protocol (sim/stepper.
 ``compiled=False``).
 """
 
-import math
 import numpy as np
 import pytest
 
@@ -111,20 +110,18 @@ def test_graph_ticks_and_trajectory_are_bit_identical(feedback, replay_csv):
 def test_kernel_matches_numpy_blocks(feedback, replay_csv, monkeypatch):
     requests = lanes_for(feedback, replay_csv)
     compiled = simulate(requests, progress=False)
-    numpy_tanh = reference(requests)
-    # numpy's SIMD tanh (waterway step) and libm's tanh (the kernel) differ by <= 1 ulp for
-    # about a third of the arguments; all else is the same IEEE operations in the same order.
-    for result, ref in zip(compiled, numpy_tanh):
-        for name in SIGNALS:
-            np.testing.assert_allclose(result[name].astype(float), ref[name], rtol=1e-12,
-                                       atol=0, err_msg=name)
-    # With libm's tanh in the numpy block too, every signal is bit-identical.
-    monkeypatch.setattr(waterway, '_tanh', np.vectorize(math.tanh, otypes=[float]))
-    libm_tanh = reference(requests)
-    for request, result, ref in zip(requests, compiled, libm_tanh):
+    # The same IEEE operations in the same order, the C library's tanh in both: bit-identical.
+    for request, result, ref in zip(requests, compiled, reference(requests)):
         for name in SIGNALS:
             assert np.array_equal(result[name].astype(float), ref[name]), \
                 (request.test.name, name)
+    # numpy's SIMD tanh in the water column differs from libm's by <= 1 ulp for about a third
+    # of the arguments: the signals then stay within 1e-12 relative (measured: < 2e-14).
+    monkeypatch.setattr(waterway, '_tanh', np.tanh)
+    for result, ref in zip(compiled, reference(requests)):
+        for name in SIGNALS:
+            np.testing.assert_allclose(result[name].astype(float), ref[name], rtol=1e-12,
+                                       atol=0, err_msg=name)
 
 
 def test_lockstep_run_equals_ticks_and_continues():

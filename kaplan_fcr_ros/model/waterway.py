@@ -10,15 +10,25 @@ is a Riccati equation with solution ``q1 = (q0 + t)/(1 + q0 t)``, ``t = tanh(dt/
 This is stable for every ``T_W`` down to 0.01 s (where RK4 at 10 ms would not be).
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ._lanes import lanes, stack
 
-#: The ``tanh`` of the step (a module attribute so that a test can swap in libm's ``tanh``,
-#: which the compiled core uses; numpy's SIMD ``tanh`` differs from it by at most 1 ulp).
-_tanh = np.tanh
+
+
+def _tanh(x):
+    """
+    The C library's ``tanh`` per element, as the compiled core (sim/kernel.py) uses it.
+
+    numpy's own ``tanh`` is vectorised (SIMD) and differs from it by up to one unit in the
+    last place for about a third of the arguments, depending on how many lanes run; with the
+    C library's the numpy blocks and the compiled core compute identical numbers.
+    """
+    return np.fromiter(map(math.tanh, np.asarray(x, dtype=float).tolist()), float,
+                       count=np.size(x))
 
 #: Smallest equivalent gate opening used in the water column (guard against G -> 0).
 G_MIN = 1e-4
