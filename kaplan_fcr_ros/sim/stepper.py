@@ -38,7 +38,12 @@ _CHUNK_LANE_STEPS = 4_000_000
 
 
 class GovernorSide:
-    """The governor's half of the protocol, for ``n`` lanes of a governor block."""
+    """
+    The governor's half of the protocol, for ``n`` lanes of a governor block.
+
+    Compiled (the default), the block only supplies the parameters: the state lives in the
+    packed arrays ``gf``, ``gi`` and the block's own state is not advanced.
+    """
 
     def __init__(self, governor, rated_power_mw, compiled=True):
         self.governor = governor
@@ -94,7 +99,12 @@ class GovernorSide:
 
 
 class PlantSide:
-    """The plant's half of the protocol, for ``n`` lanes of a plant block."""
+    """
+    The plant's half of the protocol, for ``n`` lanes of a plant block.
+
+    Compiled (the default), the block only supplies the parameters: the state lives in the
+    packed arrays ``pf``, ``pi``, ``ring`` and the block's own state is not advanced.
+    """
 
     def __init__(self, plant, compiled=True):
         self.plant = plant
