@@ -9,8 +9,9 @@ its outputs of tick ``k`` (Moore form: from state only) and then advances with `
 Every run starts in steady state at its first frequency sample (docs/model.md, Simulation).
 
 Lanes may be different tests, operating points and unit parameters; they share one turbine
-characteristic and head. Shorter lanes hold their last frequency until the longest ends and
-are then cut back to their own length.
+characteristic and head. Lanes are independent, so each runs in the compiled core to its own
+length (the same numbers as holding its last frequency until the longest ends and cutting it
+back, which ``Lockstep.run`` over a padded ``(steps, n)`` trajectory does).
 """
 
 import sys
