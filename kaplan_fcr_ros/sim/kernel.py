@@ -35,6 +35,7 @@ import numba
 from .. import F_NOMINAL
 from ..model.characteristic import GRID
 from ..model.waterway import G_MIN
+from .stepper import SIGNALS as STEPPER_SIGNALS
 
 # -- governor layout ------------------------------------------------------------------------
 G_Y0 = 0            # load setpoint Y0
@@ -91,8 +92,7 @@ PI_TICKS = 6
 NPI = 7
 
 #: Order of the recorded signals in ``run_lanes`` (``slot`` is indexed by it).
-SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
-           'runner_angle', 'power_mw', 'flow', 'head')
+SIGNALS = STEPPER_SIGNALS
 
 
 

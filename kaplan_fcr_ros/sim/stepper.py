@@ -25,13 +25,18 @@ so their results are bit-identical. ``compiled=False`` steps the numpy blocks th
 
 import numpy as np
 
-from . import kernel as _k
-
 #: Plant outputs of one tick, in publishing order (``plant/power`` last).
 PLANT_OUTPUTS = ('gv_position', 'runner_angle', 'flow', 'head', 'power_mw')
 
-#: Everything a trajectory records per tick, in topic order (= ``runner.SIGNALS``).
-SIGNALS = _k.SIGNALS
+#: Everything a trajectory records per tick, in topic order (see topics.SIGNAL_TOPICS).
+SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
+           'runner_angle', 'power_mw', 'flow', 'head')
+
+
+def _kernel():
+    """The compiled core, imported on first use (numba's import takes a while)."""
+    from . import kernel
+    return kernel
 
 #: Lane-steps per compiled call of a trajectory between two progress reports.
 _CHUNK_LANE_STEPS = 4_000_000
@@ -52,6 +57,7 @@ class GovernorSide:
         self.compiled = bool(compiled)
         self._ticks = 0
         if self.compiled:
+            self._k = _k = _kernel()
             self.gf, self.gi, self.cam = _k.pack_governor(governor, self.rated_power_mw)
             self._no_power = np.zeros(governor.n)
 
@@ -65,7 +71,7 @@ class GovernorSide:
     @property
     def ticks(self):
         """Ticks answered so far."""
-        return int(self.gi[0, _k.GI_TICKS]) if self.compiled else self._ticks
+        return int(self.gi[0, self._k.GI_TICKS]) if self.compiled else self._ticks
 
     @property
     def uses_power(self):
@@ -78,6 +84,7 @@ class GovernorSide:
         in MW (ignored at tick 0). Returns ``(setpoint (n,), performance (n, 2))``.
         """
         if self.compiled:
+            _k = self._k
             f = np.ascontiguousarray(frequency_hz, dtype=float).reshape(-1)
             if power_mw is None:
                 _k.governor_tick(f, self._no_power, False, self.gf, self.gi, self.cam)
@@ -111,6 +118,7 @@ class PlantSide:
         self.compiled = bool(compiled)
         self._ticks = 0
         if self.compiled:
+            self._k = _k = _kernel()
             self.pf, self.pi, self.ring, self.tables, self.comb = _k.pack_plant(plant)
             self._out = np.empty((5, plant.n))
 
@@ -124,7 +132,7 @@ class PlantSide:
     @property
     def ticks(self):
         """Setpoints answered so far."""
-        return int(self.pi[0, _k.PI_TICKS]) if self.compiled else self._ticks
+        return int(self.pi[0, self._k.PI_TICKS]) if self.compiled else self._ticks
 
     def tick(self, setpoint):
         """
@@ -132,6 +140,7 @@ class PlantSide:
         tick ``k`` (dict of (n,) arrays, ``PLANT_OUTPUTS``), then advance with it.
         """
         if self.compiled:
+            _k = self._k
             u = np.ascontiguousarray(setpoint, dtype=float).reshape(-1)
             out = self._out
             _k.plant_tick(u, self.pf, self.pi, self.ring, self.tables, self.comb, out)
@@ -235,7 +244,7 @@ class Lockstep:
             if progress is not None:
                 progress(k)
             k1 = min(steps, k + chunk)
-            _k.run_lanes(k, k1, f_all, f_start, f_len, gov.gf, gov.gi, gov.cam, plant.pf,
+            _kernel().run_lanes(k, k1, f_all, f_start, f_len, gov.gf, gov.gi, gov.cam, plant.pf,
                          plant.pi, plant.ring, plant.tables, plant.comb, power, buf, r_start,
                          slot)
             k = k1
