@@ -234,11 +234,13 @@ def _mode_signal_missing(rows, result, meta, direction):
         result.notes.append(f'Requirement 13 {note}; every other requirement scored')
 
 
-def score_sine_group(items, settings=None, edition=None):
+def score_sine_group(items, settings=None, edition=None, singles=None):
     """
     Score a product's sine-test set into one result with ``F(jw)``.
 
     ``items``: list of ``(t, signals, meta)``, one per period, all of one product.
+    ``singles``: the periods' results of ``score_run`` with the same settings and edition,
+    when the caller has them already (a programme scores every run first); else computed.
     """
     settings = settings or EvaluationSettings()
     if not items:
@@ -250,10 +252,13 @@ def score_sine_group(items, settings=None, edition=None):
     result = _base(dict(meta0, test=f'{product}-sine'), edition)
     result.assumptions['fme'] = settings.fme_assumption()
     rows = []
-    for t, signals, meta in items:
+    if singles is not None and len(singles) != len(items):
+        raise ValueError(f'sine group: {len(singles)} results for {len(items)} periods')
+    for i, (t, signals, meta) in enumerate(items):
         if meta.get('product') != product:
             raise ValueError(f'sine group: mixes {product} and {meta.get("product")}')
-        single = score_run(t, signals, meta, settings, edition)
+        single = singles[i] if singles is not None else \
+            score_run(t, signals, meta, settings, edition)
         if not single.evaluable:
             result.notes += [f'{meta.get("period_s")} s: {n}' for n in single.notes]
             continue

@@ -91,8 +91,12 @@ PI_RU_K = 5
 PI_TICKS = 6
 NPI = 7
 
-#: Order of the recorded signals in ``run_lanes`` (``slot`` is indexed by it).
-SIGNALS = STEPPER_SIGNALS
+#: Order of the recorded signals in ``run_lanes`` (``slot`` is indexed by it; the kernel
+#: writes them in this order, so the topics' order is checked here).
+SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
+           'runner_angle', 'power_mw', 'flow', 'head')
+if STEPPER_SIGNALS != SIGNALS:
+    raise ImportError(f'sim.kernel records {SIGNALS}, the topics give {STEPPER_SIGNALS}')
 
 
 

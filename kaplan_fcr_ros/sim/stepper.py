@@ -25,12 +25,13 @@ so their results are bit-identical. ``compiled=False`` steps the numpy blocks th
 
 import numpy as np
 
+from ..topics import SIGNAL_KEYS
+
 #: Plant outputs of one tick, in publishing order (``plant/power`` last).
 PLANT_OUTPUTS = ('gv_position', 'runner_angle', 'flow', 'head', 'power_mw')
 
-#: Everything a trajectory records per tick, in topic order (see topics.SIGNAL_TOPICS).
-SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
-           'runner_angle', 'power_mw', 'flow', 'head')
+#: Everything a trajectory records per tick, in topic order (the keys of topics.SIGNAL_TOPICS).
+SIGNALS = SIGNAL_KEYS
 
 
 def _kernel():
