@@ -1,0 +1,1 @@
+"""Studies over many parameter sets: sweeps, sensitivity, pass probability, compare, tune."""

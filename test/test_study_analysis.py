@@ -1,0 +1,157 @@
+"""
+Study analyses (kaplan_fcr_ros.study.analysis): standardized regression coefficients, the
+Wilson interval of a pass probability, grid heat maps and the HTML report, on synthetic
+tables whose answers are known.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from kaplan_fcr_ros.study import analysis
+from kaplan_fcr_ros.study.analysis import (classify, grid_axes, grid_matrix, pass_probability,
+                                           read_table, sensitivity, standardized_regression,
+                                           wilson_interval, with_summary_columns, write_csv)
+
+KEYS = ('waterway.water_time_constant_s', 'guide_vane_servo.backlash_pu',
+        'guide_vane_servo.delay_s')
+
+
+def _linear_table(n=200, noise=0.0, seed=3):
+    """y = 2 + 3 T_W - 50 BL + 0 T_del (+ noise): SRC_j = c_j sd(x_j) / sd(y) exactly."""
+    rng = np.random.default_rng(seed)
+    x = np.column_stack([rng.uniform(0.01, 2.0, n), rng.uniform(0.0, 0.012, n),
+                         rng.uniform(0.0, 1.0, n)])
+    coef = np.array([3.0, -50.0, 0.0])
+    y = 2.0 + x @ coef + noise * rng.standard_normal(n)
+    rows = [dict(zip(KEYS, xi), **{'fcr-n-sine.stability_margin': yi}) for xi, yi in zip(x, y)]
+    return rows, x, y, coef
+
+
+def test_src_of_a_noise_free_linear_output_is_exact():
+    rows, x, y, coef = _linear_table()
+    expected = coef * x.std(axis=0, ddof=1) / y.std(ddof=1)  # definition of the SRC
+    src, r2 = standardized_regression(x, y)
+    np.testing.assert_allclose(src, expected, rtol=0, atol=1e-9)
+    assert r2 == pytest.approx(1.0, abs=1e-9)
+    records = sensitivity(rows)
+    assert [r['parameter'] for r in records] == list(KEYS)
+    np.testing.assert_allclose([r['src'] for r in records], expected, rtol=0, atol=1e-9)
+    assert all(r['output'] == 'fcr-n-sine.stability_margin' and r['n'] == 200 for r in records)
+
+
+def test_src_with_noise_keeps_order_and_r2_drops():
+    rows, x, y, coef = _linear_table(noise=0.3)
+    src, r2 = standardized_regression(x, y)
+    # The noise-free output has sd about 3 * 0.574 ~ 1.75 (T_W) and 50 * 0.0035 ~ 0.17 (BL);
+    # noise of sd 0.3 leaves R^2 about 1 - 0.09 / 3.2 ~ 0.97: clearly below 1, above 0.9.
+    assert 0.9 < r2 < 0.995
+    assert abs(src[0]) > abs(src[1]) > abs(src[2])
+    assert abs(src[2]) < 0.05
+
+
+def test_a_constant_parameter_gets_no_coefficient_and_a_constant_output_is_skipped():
+    rows, x, y, _ = _linear_table(n=50)
+    for row in rows:
+        row['runner_servo.delay_s'] = 1.0
+        row['fcr-n-step.dP_ss_up.margin'] = 0.07
+    src, r2 = standardized_regression(np.column_stack([x, np.ones(50)]), y)
+    assert math.isnan(src[3]) and r2 == pytest.approx(1.0, abs=1e-9)
+    outputs = {r['output'] for r in sensitivity(rows)}
+    assert outputs == {'fcr-n-sine.stability_margin'}
+
+
+def test_wilson_interval_matches_a_hand_computation():
+    # 8 of 10 at z = 1.96: p = 0.8, centre 0.8 + 3.8416/20, half-width
+    # 1.96 sqrt(0.016 + 3.8416/400), divided by 1 + 3.8416/10 -> 0.4902 .. 0.9433.
+    z = 1.96
+    p, low, high = wilson_interval(8, 10, z)
+    centre, half = 0.8 + z * z / 20, z * math.sqrt(0.8 * 0.2 / 10 + z * z / 400)
+    assert p == 0.8
+    assert low == pytest.approx((centre - half) / (1 + z * z / 10), abs=1e-12)
+    assert high == pytest.approx((centre + half) / (1 + z * z / 10), abs=1e-12)
+    assert (low, high) == pytest.approx((0.4902, 0.9433), abs=5e-5)
+
+
+@pytest.mark.parametrize('k, n, low, high', [
+    # Newcombe, Stat. Med. 17 (1998) 857-872, Table I, method 3 (Wilson score, no correction).
+    (81, 263, 0.2553, 0.3662), (15, 148, 0.0624, 0.1605), (0, 20, 0.0, 0.1611),
+    (1, 29, 0.0061, 0.1718)])
+def test_wilson_interval_reproduces_newcombes_table(k, n, low, high):
+    _, lo, hi = wilson_interval(k, n)
+    assert (lo, hi) == pytest.approx((low, high), abs=5e-5)
+
+
+def test_wilson_interval_refuses_impossible_counts():
+    with pytest.raises(ValueError, match='11 passes of 10'):
+        wilson_interval(11, 10)
+    with pytest.raises(ValueError):
+        wilson_interval(0, 0)
+
+
+def test_pass_probability_per_requirement_per_product_and_all():
+    # 10 sets: FCR-N Req 8 passes in 8, FCR-N Req 9 in 6 (the first 6), FCR-D up Req 2
+    # in all, one FCR-D up Req 13 blank (not evaluated: counts as not passed).
+    rows = []
+    for i in range(10):
+        rows.append({'governor.stability.gain': 0.1 * i,
+                     'fcr-n-sine.8.passed': i < 8, 'fcr-n-sine.9.passed': i < 6,
+                     'fcr-d-up-ramp_Y0.45_Ep0.04.2.passed': True,
+                     'fcr-d-up-ramp_Y0.45_Ep0.04.13.passed': math.nan if i == 9 else True})
+    got = {r['what']: r for r in pass_probability(rows)}
+    assert got['fcr-n-sine.8.passed']['passed'] == 8
+    assert got['fcr-n']['passed'] == 6          # both FCR-N requirements: sets 0..5
+    assert got['fcr-d-up']['passed'] == 9       # set 9's Req 13 was not evaluated
+    assert got['all']['passed'] == 6
+    assert (got['fcr-n']['low'], got['fcr-n']['high']) == pytest.approx(
+        wilson_interval(6, 10)[1:], abs=1e-12)
+    assert 'fcr-d-down' not in got
+
+
+def test_classify_and_summary_columns():
+    rows = [{'governor.stability.gain': 0.25, 'fcr-n-sine.stability_margin': -0.02,
+             'fcr-n-sine.8.passed': True, 'fcr-n-step.dP_ss_up': 9.9,
+             'fcr-n-step.dP_ss_up.margin': 0.07, 'note': 'x'}]
+    kinds = classify(rows)
+    assert kinds == {'parameters': ['governor.stability.gain'],
+                     'margins': ['fcr-n-sine.stability_margin', 'fcr-n-step.dP_ss_up.margin'],
+                     'passes': ['fcr-n-sine.8.passed'], 'quantities': ['fcr-n-step.dP_ss_up']}
+    row = with_summary_columns(rows)[0]
+    assert row['min_margin'] == -0.02 and row['all.passed'] is True
+
+
+def _grid_rows():
+    """3 x 4 grid: margin = K - T/50 (zero on the line T = 50 K)."""
+    rows = []
+    for k in (0.2, 0.5, 0.8):
+        for t in (2.0, 18.0, 34.0, 50.0):
+            m = k - t / 50
+            rows.append({'governor.stability.gain': k, 'governor.stability.feedback_time_s': t,
+                         'fcr-n-sine.stability_margin': m, 'fcr-n-sine.8.passed': m >= 0})
+    return rows
+
+
+def test_grid_axes_and_matrix_recover_the_grid():
+    rows = _grid_rows()
+    assert grid_axes(rows) == ['governor.stability.gain', 'governor.stability.feedback_time_s']
+    assert grid_axes(rows[:-1]) == []  # not a full grid
+    xs, ys, z = grid_matrix(rows, 'governor.stability.feedback_time_s',
+                            'governor.stability.gain', 'fcr-n-sine.stability_margin')
+    assert list(xs) == [2.0, 18.0, 34.0, 50.0] and list(ys) == [0.2, 0.5, 0.8]
+    assert z[1, 2] == pytest.approx(0.5 - 34 / 50, abs=1e-12)
+
+
+def test_grid_maps_and_report_are_written(tmp_path):
+    from kaplan_fcr_ros.study.report import write_study_report
+    rows = _grid_rows()
+    write_csv(tmp_path / 'table.csv', rows)
+    back = read_table(tmp_path / 'table.csv')
+    assert back[5] == rows[5]  # floats written with repr() read back exactly
+    maps = analysis.grid_maps(back, tmp_path / 'maps')
+    assert [name for name, _ in maps] == ['fcr-n-sine.stability_margin', 'min_margin']
+    assert all(p.stat().st_size > 5000 for _, p in maps)
+    report = write_study_report(tmp_path)
+    text = report.read_text()
+    assert 'governor.stability.gain' in text and text.count('<img') == 2
+    assert 'pass probability' not in text.lower()  # a grid is not a distribution
