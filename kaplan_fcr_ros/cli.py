@@ -492,6 +492,43 @@ def prequal_exit_code(document, strict=False):
     return EXIT_OK
 
 
+def cmd_compare(args):
+    from .study.compare import compare_cases, format_table, resolve_case
+    cases = [resolve_case(c) for c in args.cases]  # bad cases are input errors up front
+    out = Path(args.out) if args.out else unique_dir('compare', _slug('_'.join(
+        label for label, _u in cases)))
+    check_out_dir(out)
+    result = compare_cases([label for label, _u in cases], args.programme, args.edition,
+                           _settings(args), out, units=[u for _l, u in cases])
+    print(format_table(result['rows'], result['labels']))
+    for path in result['files']:
+        print(f'wrote {path}')
+    return EXIT_OK
+
+
+def cmd_tune(args):
+    from .study.tune import parse_parameters, tune
+    parameters = parse_parameters(args.parameters)
+    unit = _unit(args)
+    out = Path(args.out) if args.out else unique_dir('tune', _slug(unit.get('unit.name')))
+    check_out_dir(out)
+    document = tune(unit, args.programme, parameters, args.edition, _settings(args), out,
+                    seed=args.seed, maxiter=args.maxiter, popsize=args.popsize)
+    for p in document['parameters']:
+        print(f'{p["key"]:<40} {p["start"]:>10.4g} -> {p["tuned"]:<10.4g} '
+              f'(bounds {p["low"]:g}..{p["high"]:g})')
+    margins = document['smallest_margin']
+    print(f'smallest margin: start {margins["start"]:+.4f}, tuned {margins["tuned"]:+.4f}; '
+          f'{document["optimizer"]["evaluations"]} sets in {document["wall_time_s"]:.0f} s')
+    if document['lost_requirements']:
+        print('tuned fails what the start passes: ' + ', '.join(
+            f'{p} {r}' for p, r in document['lost_requirements']))
+    print(document['table'])
+    print(f'tuned unit: {document["tuned_unit"]}')
+    print(f'comparison: {out / "compare.html"}')
+    return EXIT_OK
+
+
 def cmd_identify(args):
     from .identify import identify
     unit = _unit(args)
@@ -732,6 +769,34 @@ def build_parser():
                         'compares them with this prediction')
     _add_strict(p, 'exit 1 when a product does not prequalify')
     p.set_defaults(func=cmd_prequal)
+
+    p = sub.add_parser('compare', help='run tuning cases side by side (margins per requirement)')
+    p.add_argument('cases', nargs='+', metavar='CASE',
+                   help='a shipped case (base, t1, t2, t3: the study\'s tunings) or a unit file')
+    p.add_argument('--programme', default=None, metavar='FILE',
+                   help='programme YAML (default config/programmes/study.yaml)')
+    p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.add_argument('--out', default=None, metavar='DIR',
+                   help='output folder (default compare/<cases>)')
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser('tune', help='optimise governor settings for the largest smallest margin')
+    p.add_argument('--unit', default=None, metavar='FILE', help='starting unit (default study)')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
+    p.add_argument('--programme', default=None, metavar='FILE',
+                   help='programme YAML (default config/programmes/study.yaml)')
+    p.add_argument('--parameters', default=None, metavar='KEY[=LOW:HIGH],...',
+                   help='unit keys to tune (default: K and T_feedback of both governor modes)')
+    p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.add_argument('--out', default=None, metavar='DIR', help='output folder (default tune/<unit>)')
+    p.add_argument('--seed', type=integer(0, 2**32 - 1), default=1)
+    p.add_argument('--maxiter', type=integer(1, 10000), default=10, metavar='N',
+                   help='generations of differential evolution (default 10)')
+    p.add_argument('--popsize', type=integer(2, 1000), default=6, metavar='N',
+                   help='sets per generation per parameter (default 6)')
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser('identify', help='fit unit parameters to recorded tests (bags, CSVs)')
     p.add_argument('paths', nargs='*', metavar='PATH',

@@ -298,13 +298,14 @@ class Progress:
 
 
 def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequal',
-                  settings=None, workers=2, progress=True):
+                  settings=None, workers=2, progress=True, bags=True):
     """
     Run, record, score and summarise a whole programme.
 
     Returns the results document (also written to ``out/results.json``); bags go to
-    ``out/bags/``.
+    ``out/bags/`` (none with ``bags=False``: each test's ``bag`` is then None).
     """
+    write_bags = bags
     started = time.monotonic()
     settings = settings or EvaluationSettings()
     unit = unit or UnitConfig.load()
@@ -337,9 +338,11 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         group.programme_id = gid
         sine_groups.append(group)
     report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
-               f'elapsed; writing {len(jobs)} bags')
-    report.count('bags written:', 0, len(jobs))  # starts the phase's clock
-    paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
+               f'elapsed' + (f'; writing {len(jobs)} bags' if write_bags else ''))
+    paths = [None] * len(jobs)
+    if write_bags:
+        report.count('bags written:', 0, len(jobs))  # starts the phase's clock
+        paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
     report.say(f'done in {_duration(time.monotonic() - started)}')
     for group in sine_groups:
         group.bags = [p for (e, r, _res, _s), p in zip(scored, paths)
