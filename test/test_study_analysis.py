@@ -25,7 +25,7 @@ def _linear_table(n=200, noise=0.0, seed=3):
                          rng.uniform(0.0, 1.0, n)])
     coef = np.array([3.0, -50.0, 0.0])
     y = 2.0 + x @ coef + noise * rng.standard_normal(n)
-    rows = [dict(zip(KEYS, xi), **{'fcr-n-sine.stability_margin': yi}) for xi, yi in zip(x, y)]
+    rows = [dict(zip(KEYS, xi), **{'fcr-n-sine.stability_margin.margin': yi}) for xi, yi in zip(x, y)]
     return rows, x, y, coef
 
 
@@ -38,7 +38,7 @@ def test_src_of_a_noise_free_linear_output_is_exact():
     records = sensitivity(rows)
     assert [r['parameter'] for r in records] == list(KEYS)
     np.testing.assert_allclose([r['src'] for r in records], expected, rtol=0, atol=1e-9)
-    assert all(r['output'] == 'fcr-n-sine.stability_margin' and r['n'] == 200 for r in records)
+    assert all(r['output'] == 'fcr-n-sine.stability_margin.margin' and r['n'] == 200 for r in records)
 
 
 def test_src_with_noise_keeps_order_and_r2_drops():
@@ -55,11 +55,12 @@ def test_a_constant_parameter_gets_no_coefficient_and_a_constant_output_is_skipp
     rows, x, y, _ = _linear_table(n=50)
     for row in rows:
         row['runner_servo.delay_s'] = 1.0
-        row['fcr-n-step.dP_ss_up.margin'] = 0.07
+        row['fcr-n-step_Y0.6_Ep0.0133.dP_ss_up.margin'] = 0.07
     src, r2 = standardized_regression(np.column_stack([x, np.ones(50)]), y)
     assert math.isnan(src[3]) and r2 == pytest.approx(1.0, abs=1e-9)
     outputs = {r['output'] for r in sensitivity(rows)}
-    assert outputs == {'fcr-n-sine.stability_margin'}
+    assert outputs == {'fcr-n-sine.stability_margin.margin'}
+    assert sensitivity(rows, outputs=['fcr-n-step_Y0.6_Ep0.0133.dP_ss_up.margin']) == []
 
 
 def test_wilson_interval_matches_a_hand_computation():
@@ -91,34 +92,58 @@ def test_wilson_interval_refuses_impossible_counts():
 
 
 def test_pass_probability_per_requirement_per_product_and_all():
-    # 10 sets: FCR-N Req 8 passes in 8, FCR-N Req 9 in 6 (the first 6), FCR-D up Req 2
-    # in all, one FCR-D up Req 13 blank (not evaluated: counts as not passed).
+    # 10 sets: FCR-N Req 8 passes in 8, FCR-N Req 9 in 6 (the first 6), FCR-D up Req 2 in
+    # all, one FCR-D up Req 13 blank (not evaluated: counts as not passed), the FCR-D down
+    # sine set's Req 8 (it counts for both FCR-D products, as prequal's summary counts it)
+    # fails in set 0; FCR-N prequalifies in 9 (a reduction factor may grant what fails).
     rows = []
     for i in range(10):
-        rows.append({'governor.stability.gain': 0.1 * i,
-                     'fcr-n-sine.8.passed': i < 8, 'fcr-n-sine.9.passed': i < 6,
-                     'fcr-d-up-ramp_Y0.45_Ep0.04.2.passed': True,
-                     'fcr-d-up-ramp_Y0.45_Ep0.04.13.passed': math.nan if i == 9 else True})
+        rows.append({'set': i, 'governor.stability.gain': 0.1 * i,
+                     'fcr-n-sine.R8.passed': i < 8, 'fcr-n-sine.R9.passed': i < 6,
+                     'fcr-d-up-ramp_Y0.45_Ep0.04.R2.passed': True,
+                     'fcr-d-up-ramp_Y0.45_Ep0.04.R13.passed': math.nan if i == 9 else True,
+                     'fcr-d-down-sine.R8.passed': i > 0, 'fcr-n.prequalified': i < 9,
+                     'fcr-n-sine.passed': i < 6, 'fcr-n-sine.evaluable': True})
     got = {r['what']: r for r in pass_probability(rows)}
-    assert got['fcr-n-sine.8.passed']['passed'] == 8
+    assert set(got) == {'fcr-n-sine.R8.passed', 'fcr-n-sine.R9.passed',
+                        'fcr-d-up-ramp_Y0.45_Ep0.04.R2.passed',
+                        'fcr-d-up-ramp_Y0.45_Ep0.04.R13.passed', 'fcr-d-down-sine.R8.passed',
+                        'fcr-n', 'fcr-n.prequalified', 'fcr-d-up', 'fcr-d-down', 'all'}
+    assert got['fcr-n-sine.R8.passed']['passed'] == 8
     assert got['fcr-n']['passed'] == 6          # both FCR-N requirements: sets 0..5
-    assert got['fcr-d-up']['passed'] == 9       # set 9's Req 13 was not evaluated
-    assert got['all']['passed'] == 6
+    assert got['fcr-n.prequalified']['passed'] == 9
+    assert got['fcr-d-up']['passed'] == 8       # set 0 (sine Req 8), set 9 (Req 13 blank)
+    assert got['fcr-d-down']['passed'] == 9
+    assert got['all']['passed'] == 5            # sets 1..5
     assert (got['fcr-n']['low'], got['fcr-n']['high']) == pytest.approx(
         wilson_interval(6, 10)[1:], abs=1e-12)
-    assert 'fcr-d-down' not in got
+    rows[0]['passed'] = True  # the engine's own verdict of the set is used when present
+    assert {r['what']: r for r in pass_probability(rows)}['all']['passed'] == 1
 
 
 def test_classify_and_summary_columns():
-    rows = [{'governor.stability.gain': 0.25, 'fcr-n-sine.stability_margin': -0.02,
-             'fcr-n-sine.8.passed': True, 'fcr-n-step.dP_ss_up': 9.9,
-             'fcr-n-step.dP_ss_up.margin': 0.07, 'note': 'x'}]
-    kinds = classify(rows)
-    assert kinds == {'parameters': ['governor.stability.gain'],
-                     'margins': ['fcr-n-sine.stability_margin', 'fcr-n-step.dP_ss_up.margin'],
-                     'passes': ['fcr-n-sine.8.passed'], 'quantities': ['fcr-n-step.dP_ss_up']}
-    row = with_summary_columns(rows)[0]
-    assert row['min_margin'] == -0.02 and row['all.passed'] is True
+    rows = [{'set': 0, 'governor.stability.gain': 0.25, 'passed': False, 'evaluable': True,
+             'min_margin': -0.02, 'min_margin_at': 'fcr-n-sine.stability_margin.margin',
+             'fcr-n.prequalified': True, 'fcr-n.k_red_dyn': 0.915,
+             'fcr-n-sine.passed': False, 'fcr-n-sine.evaluable': True,
+             'fcr-n-sine.stability_margin': 0.41, 'fcr-n-sine.stability_margin.margin': -0.02,
+             'fcr-n-sine.R8.passed': True, 'fcr-n-step_Y0.6_Ep0.0133.dP_ss_up': 9.9,
+             'fcr-n-step_Y0.6_Ep0.0133.dP_ss_up.margin': 0.07,
+             'fcr-n-step_Y0.6_Ep0.0133.R1.passed': False}]
+    assert classify(rows) == {
+        'parameters': ['governor.stability.gain'],
+        'margins': ['fcr-n-sine.stability_margin.margin',
+                    'fcr-n-step_Y0.6_Ep0.0133.dP_ss_up.margin'],
+        'passes': ['fcr-n-sine.R8.passed', 'fcr-n-step_Y0.6_Ep0.0133.R1.passed'],
+        'tests': ['fcr-n-sine.passed'], 'products': ['fcr-n.prequalified'],
+        'quantities': ['fcr-n.k_red_dyn', 'fcr-n-sine.stability_margin',
+                       'fcr-n-step_Y0.6_Ep0.0133.dP_ss_up']}
+    row = with_summary_columns([{k: v for k, v in rows[0].items()
+                                 if k not in ('min_margin', 'passed')}])[0]
+    assert row['min_margin'] == -0.02 and row['passed'] is False
+    assert analysis.pass_column_for('fcr-n-step_Y0.6_Ep0.0133.R1.dP_ss_up.margin',
+                                    classify(rows)['passes']) == \
+        'fcr-n-step_Y0.6_Ep0.0133.R1.passed'
 
 
 def _grid_rows():
@@ -128,7 +153,7 @@ def _grid_rows():
         for t in (2.0, 18.0, 34.0, 50.0):
             m = k - t / 50
             rows.append({'governor.stability.gain': k, 'governor.stability.feedback_time_s': t,
-                         'fcr-n-sine.stability_margin': m, 'fcr-n-sine.8.passed': m >= 0})
+                         'fcr-n-sine.stability_margin.margin': m, 'fcr-n-sine.R8.passed': m >= 0})
     return rows
 
 
@@ -137,7 +162,7 @@ def test_grid_axes_and_matrix_recover_the_grid():
     assert grid_axes(rows) == ['governor.stability.gain', 'governor.stability.feedback_time_s']
     assert grid_axes(rows[:-1]) == []  # not a full grid
     xs, ys, z = grid_matrix(rows, 'governor.stability.feedback_time_s',
-                            'governor.stability.gain', 'fcr-n-sine.stability_margin')
+                            'governor.stability.gain', 'fcr-n-sine.stability_margin.margin')
     assert list(xs) == [2.0, 18.0, 34.0, 50.0] and list(ys) == [0.2, 0.5, 0.8]
     assert z[1, 2] == pytest.approx(0.5 - 34 / 50, abs=1e-12)
 
@@ -149,7 +174,12 @@ def test_grid_maps_and_report_are_written(tmp_path):
     back = read_table(tmp_path / 'table.csv')
     assert back[5] == rows[5]  # floats written with repr() read back exactly
     maps = analysis.grid_maps(back, tmp_path / 'maps')
-    assert [name for name, _ in maps] == ['fcr-n-sine.stability_margin', 'min_margin']
+    assert [name for name, _ in maps] == ['fcr-n-sine.stability_margin.margin', 'min_margin']
+    # min_margin of a set is its smallest margin, passed whether every requirement passed.
+    summary = analysis.with_summary_columns(back)
+    assert [r['min_margin'] for r in summary] == [r['fcr-n-sine.stability_margin.margin']
+                                                  for r in rows]
+    assert [r['passed'] for r in summary] == [r['fcr-n-sine.R8.passed'] for r in rows]
     assert all(p.stat().st_size > 5000 for _, p in maps)
     report = write_study_report(tmp_path)
     text = report.read_text()

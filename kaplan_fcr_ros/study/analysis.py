@@ -4,14 +4,14 @@ standardized regression coefficients over a sample, and pass probabilities with 
 interval.
 
 A table is a list of rows (dicts, column name -> value), as :func:`read_table` returns from
-``table.csv`` or the study engine returns directly. Columns are told apart by name
-(:func:`classify`): parameters are the dotted unit keys (``governor.stability.gain``), margins
-end in ``margin``, pass/fail columns in ``passed``; every other numeric column is a
-quantity. Nothing here imports rclpy.
+``table.csv`` or the study engine (:func:`kaplan_fcr_ros.study.evaluate.evaluate_sets`)
+returns directly. Columns are told apart by name (:func:`classify`). Nothing here imports
+rclpy.
 """
 
 import csv
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +21,15 @@ from ..unit_config import field
 
 #: Two-sided 95 % normal quantile, for the Wilson interval (Wilson 1927; Agresti & Coull 1998).
 Z_95 = 1.959963984540054
-#: Column of the smallest margin of a set over every margin column (derived here).
+#: Column of the smallest margin of a set over its requirements' margins.
 MIN_MARGIN = 'min_margin'
-#: Column telling whether a set passed every requirement (derived here).
-ALL_PASSED = 'all.passed'
+#: Column telling whether a set passed every requirement.
+ALL_PASSED = 'passed'
+#: A requirement's verdict in a test: ``LABEL.R8.passed``, ``LABEL.R1b.passed``,
+#: ``LABEL.drop-back.passed``.
+REQUIREMENT_PASS = re.compile(r'\.(R[0-9][0-9A-Za-z]*|drop-back)\.passed$')
+#: Columns that are neither parameters nor outputs.
+NOT_OUTPUTS = ('set', 'min_margin_at')
 
 
 # ---------------------------------------------------------------------------------- the table
@@ -86,24 +91,33 @@ def is_parameter(name):
 
 def classify(rows):
     """
-    Sort a table's columns: ``{'parameters', 'margins', 'passes', 'quantities'}``, each a list
-    of column names in table order.
+    Sort a table's columns (the study engine's names, kaplan_fcr_ros.study.evaluate): a dict
+    of lists of column names in table order.
 
-    Parameters are dotted unit keys that vary or not; margins end in ``margin`` (the results'
-    normalised signed margins, positive passes); passes end in ``passed`` (True / False, blank
-    where not evaluated); quantities are the other columns holding numbers.
+    ``parameters``: dotted unit keys. ``margins``: ``LABEL.QUANTITY.margin``, the results'
+    normalised signed margins (positive passes). ``passes``: a requirement's verdict per test,
+    ``LABEL.R8.passed`` (``drop-back`` unnumbered; True / False, blank where not evaluated).
+    ``tests``: ``LABEL.passed``. ``products``: ``PRODUCT.prequalified``. ``quantities``: every
+    other column holding numbers (values, reduction factors, capacities), except ``set``.
+    ``min_margin`` and ``passed`` (every requirement of the set) are the set's summary.
     """
     columns = list(dict.fromkeys(k for row in rows for k in row))
-    out = {'parameters': [], 'margins': [], 'passes': [], 'quantities': []}
+    out = {'parameters': [], 'margins': [], 'passes': [], 'tests': [], 'products': [],
+           'quantities': []}
     for name in columns:
         if is_parameter(name):
             out['parameters'].append(name)
-        elif name.endswith('passed'):
-            if name != ALL_PASSED:
-                out['passes'].append(name)
-        elif name.endswith('margin'):
-            if name != MIN_MARGIN:
-                out['margins'].append(name)
+        elif name in (MIN_MARGIN, ALL_PASSED) or name in NOT_OUTPUTS or \
+                name.endswith('evaluable'):
+            continue
+        elif REQUIREMENT_PASS.search(name):
+            out['passes'].append(name)
+        elif name.endswith('.prequalified'):
+            out['products'].append(name)
+        elif name.endswith('.passed'):
+            out['tests'].append(name)
+        elif name.endswith('.margin'):
+            out['margins'].append(name)
         elif any(_is_number(row.get(name)) for row in rows):
             out['quantities'].append(name)
     return out
@@ -121,22 +135,24 @@ def column(rows, name):
                     dtype=float)
 
 
-def with_summary_columns(rows, margins=None, passes=None):
+def with_summary_columns(rows):
     """
-    Rows with ``min_margin`` (the smallest margin of the set; NaN when one is missing) and
-    ``all.passed`` (every pass column True; False when any is False or not evaluated).
+    Rows with ``min_margin`` (the smallest margin of the set) and ``passed`` (every
+    requirement of the set passed), computed from the margin and pass columns where the
+    table does not have them already.
     """
     kinds = classify(rows)
-    margins = kinds['margins'] if margins is None else margins
-    passes = kinds['passes'] if passes is None else passes
     out = []
     for row in rows:
-        values = [row.get(m) for m in margins]
-        smallest = (min(float(v) for v in values) if values and all(map(_is_number, values))
-                    else math.nan)
-        flags = [row.get(p) for p in passes]
-        out.append(dict(row, **{MIN_MARGIN: smallest,
-                                ALL_PASSED: bool(flags) and all(f is True for f in flags)}))
+        extra = {}
+        if not _is_number(row.get(MIN_MARGIN)):
+            values = [row.get(m) for m in kinds['margins']]
+            extra[MIN_MARGIN] = (min(float(v) for v in values)
+                                 if values and all(map(_is_number, values)) else math.nan)
+        if not isinstance(row.get(ALL_PASSED), bool):
+            flags = [row.get(p) for p in kinds['passes']]
+            extra[ALL_PASSED] = bool(flags) and all(f is True for f in flags)
+        out.append(dict(row, **extra))
     return out
 
 
@@ -197,7 +213,9 @@ def sensitivity(rows, parameters=None, outputs=None):
     """
     kinds = classify(rows)
     parameters = kinds['parameters'] if parameters is None else parameters
-    outputs = kinds['margins'] + kinds['quantities'] if outputs is None else outputs
+    if outputs is None:
+        outputs = [MIN_MARGIN] if any(MIN_MARGIN in row for row in rows) else []
+        outputs += kinds['margins'] + kinds['quantities']
     x = np.column_stack([column(rows, p) for p in parameters]) if parameters else None
     out = []
     if x is None:
@@ -235,51 +253,58 @@ def wilson_interval(passed, n, z=Z_95):
     return p, max(0.0, (centre - half) / scale), min(1.0, (centre + half) / scale)
 
 
-def product_of(name):
-    """The product a pass column belongs to (``fcr-n``, ``fcr-d-up``, ``fcr-d-down``) or ''."""
+def products_of(name):
+    """
+    The products a column counts for, from its test label: ``('fcr-n',)``,
+    ``('fcr-d-up',)``...; an FCR-D sine set counts for both FCR-D products (as
+    ``prequal.programme.summarise`` counts it); ``()`` for a column of no test.
+    """
     head = name.split('.', 1)[0]
+    if head.startswith('fcr-d') and '-sine' in head:
+        return ('fcr-d-up', 'fcr-d-down')
     for product in ('fcr-d-up', 'fcr-d-down', 'fcr-n'):
         if head.startswith(product):
-            return product
-    if head.startswith('fcr-d'):
-        return 'fcr-d'
-    return ''
+            return (product,)
+    return ()
 
 
-def pass_probability(rows, passes=None, z=Z_95):
+def pass_probability(rows, z=Z_95):
     """
-    Pass probability with a Wilson interval of each pass column, of each product (every pass
-    column of that product's tests True) and of all requirements together.
+    Pass probability with a Wilson interval (95 % by default): of each requirement in each
+    test (``LABEL.R8.passed``), of each product (every requirement of its tests passed:
+    ``fcr-n``; prequalified: ``fcr-n.prequalified``, which a reduction factor may still
+    grant) and of all requirements together (``passed``).
 
     Returns rows ``{what, passed, n, probability, low, high}``. A set where a requirement was
     not evaluated (blank) counts as not passed: a study cannot claim what it did not check.
-    FCR-D sine columns (``fcr-d-sine`` or ``fcr-d-up-sine`` ...) count for the product they
-    name; columns naming FCR-D in general count for both directions.
     """
-    passes = classify(rows)['passes'] if passes is None else passes
+    kinds = classify(rows)
+    passes = kinds['passes']
     n = len(rows)
     if not n or not passes:
         return []
-    flags = {p: np.array([row.get(p) is True for row in rows]) for p in passes}
+    flag = {c: np.array([row.get(c) is True for row in rows])
+            for c in passes + kinds['products']}
     out = []
 
     def add(what, mask):
-        k = int(mask.sum())
+        k = int(np.count_nonzero(mask))
         p, low, high = wilson_interval(k, n, z)
         out.append({'what': what, 'passed': k, 'n': n, 'probability': p, 'low': low,
                     'high': high})
 
     for name in passes:
-        add(name, flags[name])
-    products = {}
-    for name in passes:
-        products.setdefault(product_of(name), []).append(name)
-    generic = products.pop('fcr-d', [])
+        add(name, flag[name])
     for product in ('fcr-n', 'fcr-d-up', 'fcr-d-down'):
-        names = products.get(product, []) + (generic if product != 'fcr-n' else [])
-        if products.get(product):
-            add(product, np.all([flags[c] for c in names], axis=0))
-    add('all', np.all([flags[c] for c in passes], axis=0))
+        names = [c for c in passes if product in products_of(c)]
+        if names:
+            add(product, np.all([flag[c] for c in names], axis=0))
+        if f'{product}.prequalified' in flag:
+            add(f'{product}.prequalified', flag[f'{product}.prequalified'])
+    if any(isinstance(row.get(ALL_PASSED), bool) for row in rows):
+        add('all', np.array([row.get(ALL_PASSED) is True for row in rows]))
+    else:
+        add('all', np.all([flag[c] for c in passes], axis=0))
     return out
 
 
@@ -358,14 +383,15 @@ def heat_map(rows, x_key, y_key, name, passed=None, title=None):
 
 
 def pass_column_for(margin, passes):
-    """The pass column that belongs to a margin column (same prefix), or None."""
-    stem = margin[:-len('margin')].rstrip('._')
-    candidates = [p for p in passes if p[:-len('passed')].rstrip('._') == stem]
-    if candidates:
-        return candidates[0]
-    head = stem.rsplit('.', 1)[0]
-    candidates = [p for p in passes if p[:-len('passed')].rstrip('._') == head]
-    return candidates[0] if candidates else None
+    """
+    The pass column of a margin column when its name tells the requirement
+    (``LABEL.R8.QUANTITY.margin`` -> ``LABEL.R8.passed``), else None.
+    """
+    match = re.search(r'^(.*)\.(R[0-9][0-9A-Za-z]*|drop-back)\.[^.]*\.margin$', margin)
+    if match:
+        name = f'{match.group(1)}.{match.group(2)}.passed'
+        return name if name in passes else None
+    return None
 
 
 def grid_maps(rows, out_dir, axes=None):

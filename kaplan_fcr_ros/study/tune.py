@@ -40,10 +40,6 @@ DEFAULT_BOUNDS = {
 }
 LOST_PENALTY = 1.0
 UNSCORED_OBJECTIVE = 10.0
-#: Lanes per batched simulation (memory: about lanes x steps x 4 signals x 8 bytes).
-MAX_LANES = 256
-#: Signals the scoring reads (evaluation/score.py): frequency, power and the FCR-D modes.
-SCORED_SIGNALS = ('frequency', 'power_mw', 'performance_up', 'performance_down')
 
 
 def parse_parameters(text):
@@ -87,40 +83,12 @@ def parse_parameters(text):
 def _score_sets(unit, sets, entries, edition, settings):
     """
     Results documents (``tests``, ``summary``) of a programme's ``entries`` for every override
-    set, without bags: every run of a chunk of sets as one lane of one batched simulation,
-    scored with the functions ``prequal`` uses.
+    set, without bags: the study engine's :func:`~kaplan_fcr_ros.study.evaluate.evaluate_sets`
+    (every run of every set as lanes of batched simulations, scored as ``prequal`` scores).
     """
-    from ..evaluation.score import score_run, score_sine_group
-    from ..prequal.programme import build_requests, summarise
-    from ..sim.runner import simulate
-
-    per_set = max(1, len(build_requests(entries, unit, edition)))
-    chunk = max(1, MAX_LANES // per_set)
-    documents = []
-    for first in range(0, len(sets), chunk):
-        pairs = [(i, entry, request) for i, overrides in enumerate(sets[first:first + chunk])
-                 for entry, request in build_requests(entries, unit.with_overrides(overrides),
-                                                      edition)]
-        results = simulate([r for _i, _e, r in pairs], progress=False, record=SCORED_SIGNALS)
-        tests = {i: [] for i in range(min(chunk, len(sets) - first))}
-        sines = {i: {} for i in tests}
-        for (i, entry, request), result in zip(pairs, results):
-            if request.test.kind == 'sine':
-                sines[i].setdefault(entry['id'], []).append(
-                    (result.t, result.signals, result.metadata))
-                continue
-            score = score_run(result.t, result.signals, result.metadata, settings, edition)
-            score.programme_id = entry['id']
-            tests[i].append(score)
-        for i in tests:
-            groups = []
-            for gid, items in sines[i].items():
-                group = score_sine_group(items, settings, edition)
-                group.programme_id = gid
-                groups.append(group)
-            documents.append({
-                'tests': [dict(s.to_dict(), id=s.programme_id) for s in tests[i] + groups],
-                'summary': summarise(tests[i], groups, edition)})
+    from .evaluate import evaluate_sets
+    _rows, documents = evaluate_sets(unit, sets, entries, edition, keep_results=True,
+                                     settings=settings)
     return documents
 
 
