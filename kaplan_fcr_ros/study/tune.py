@@ -145,7 +145,12 @@ def tune(unit, programme=None, parameters=None, edition=None, settings=None, out
     def evaluate(x):
         x = np.atleast_2d(np.asarray(x, dtype=float).T).T  # (parameters, sets)
         sets = [dict(zip(keys, map(float, x[:, j]))) for j in range(x.shape[1])]
-        documents = _score_sets(unit, sets, entries, edition, settings)
+        known = {tuple(start): start_doc}  # x0 (the start) is scored once, not twice
+        todo = list({tuple(s.values()): s for s in sets
+                     if tuple(s.values()) not in known}.values())
+        for s, d in zip(todo, _score_sets(unit, todo, entries, edition, settings)):
+            known[tuple(s.values())] = d
+        documents = [known[tuple(s.values())] for s in sets]
         values = np.array([objective(d, start_passes) for d in documents])
         for overrides, document, value in zip(sets, documents, values):
             history.append(dict(overrides, evaluation=len(history) + 1,
