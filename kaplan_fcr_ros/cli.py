@@ -819,7 +819,8 @@ def build_parser():
                    help='unit keys to tune (default: K and T_feedback of both governor modes)')
     p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
     p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
-    p.add_argument('--out', default=None, metavar='DIR', help='output folder (default tune/<unit>)')
+    p.add_argument('--out', default=None, metavar='DIR',
+                   help='output folder (default tune/<unit>)')
     p.add_argument('--seed', type=integer(0, 2**32 - 1), default=1)
     p.add_argument('--maxiter', type=integer(1, 10000), default=10, metavar='N',
                    help='generations of differential evolution (default 10)')

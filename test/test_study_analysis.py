@@ -25,7 +25,8 @@ def _linear_table(n=200, noise=0.0, seed=3):
                          rng.uniform(0.0, 1.0, n)])
     coef = np.array([3.0, -50.0, 0.0])
     y = 2.0 + x @ coef + noise * rng.standard_normal(n)
-    rows = [dict(zip(KEYS, xi), **{'fcr-n-sine.stability_margin.margin': yi}) for xi, yi in zip(x, y)]
+    rows = [dict(zip(KEYS, xi), **{'fcr-n-sine.stability_margin.margin': yi})
+            for xi, yi in zip(x, y)]
     return rows, x, y, coef
 
 
@@ -38,7 +39,8 @@ def test_src_of_a_noise_free_linear_output_is_exact():
     records = sensitivity(rows)
     assert [r['parameter'] for r in records] == list(KEYS)
     np.testing.assert_allclose([r['src'] for r in records], expected, rtol=0, atol=1e-9)
-    assert all(r['output'] == 'fcr-n-sine.stability_margin.margin' and r['n'] == 200 for r in records)
+    assert all(r['output'] == 'fcr-n-sine.stability_margin.margin' and r['n'] == 200
+               for r in records)
 
 
 def test_src_with_noise_keeps_order_and_r2_drops():
@@ -185,3 +187,32 @@ def test_grid_maps_and_report_are_written(tmp_path):
     text = report.read_text()
     assert 'governor.stability.gain' in text and text.count('<img') == 2
     assert 'pass probability' not in text.lower()  # a grid is not a distribution
+
+
+def test_a_real_grid_table_is_classified_and_mapped(tmp_path):
+    # A 2 x 2 grid of the study engine (evaluate_sets) on the FCR-N sine set (10 s, 25 s).
+    from kaplan_fcr_ros.study.evaluate import evaluate_sets
+    from kaplan_fcr_ros.study.report import write_study_report
+    from kaplan_fcr_ros.unit_config import UnitConfig
+    sets = [{'governor.stability.gain': k, 'governor.stability.feedback_time_s': t}
+            for k in (0.25, 0.5) for t in (10.0, 31.0)]
+    tests = [{'test': 'fcr-n-sine', 'initial_gv': 0.75, 'droop': 0.04, 'periods': [10, 25]}]
+    rows = evaluate_sets(UnitConfig.load(), sets, tests, '2023', 0.0)
+    kinds = classify(rows)
+    assert kinds['parameters'] == list(sets[0])
+    assert kinds['passes'] == ['fcr-n-sine.R8.passed', 'fcr-n-sine.R9.passed',
+                               'fcr-n-sine.R10.passed']
+    assert kinds['products'] == ['fcr-n.prequalified']  # an FCR-N test only
+    assert 'fcr-n-sine.stability_margin.margin' in kinds['margins']
+    xs, ys, z = grid_matrix(rows, 'governor.stability.feedback_time_s',
+                            'governor.stability.gain', 'fcr-n-sine.stability_margin.margin')
+    assert list(xs) == [10.0, 31.0] and list(ys) == [0.25, 0.5]
+    for row in rows:  # each cell is its set's margin, exactly
+        i = list(ys).index(row['governor.stability.gain'])
+        j = list(xs).index(row['governor.stability.feedback_time_s'])
+        assert z[i, j] == row['fcr-n-sine.stability_margin.margin']
+    write_csv(tmp_path / 'table.csv', rows)
+    report = write_study_report(tmp_path, spec={'grid': {}, 'edition': '2023', 't_fme': 0})
+    maps = sorted(p.name for p in (tmp_path / 'maps').glob('*.png'))
+    assert len(maps) == len(kinds['margins']) + 1 and 'map_min_margin.png' in maps
+    assert report.read_text().count('<img') == len(maps)

@@ -79,7 +79,8 @@ def analyse(out_dir, rows=None, spec=None):
     made['sensitivity'] = records
     made['files'].append(analysis.write_csv(out_dir / 'sensitivity.csv', records,
                                             ['output', 'parameter', 'src', 'r2', 'n']))
-    margins = [r for r in records if r['output'].endswith('margin')]
+    margins = [r for r in records if r['output'].endswith('.margin') or
+               r['output'] == analysis.MIN_MARGIN]
     figure = analysis.sensitivity_map(margins or records, out_dir / 'sensitivity.png')
     if figure:
         made['files'].append(figure)
