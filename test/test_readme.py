@@ -160,6 +160,17 @@ def _static_droop_4pc(output, clone):
     assert re.search(r'(?m)^restored: True$', output) and 'governor conforms' in output
 
 
+def _tuned_reproduced(output, clone):
+    # README, "Comparing tunings and tuning the governor": prequal --unit of the tuned unit
+    # file gives the margins tune reported for it (the same 6-decimal results rows).
+    def margins(path):
+        doc = json.loads(path.read_text())
+        return {(t['id'], r['requirement'], r['quantity']): r['margin'] for t in doc['tests']
+                for r in t['results'] if r['passed'] is not None}
+    assert margins(clone / 'prequal' / 'tuned' / 'results.json') == \
+        margins(clone / 'tune' / 'short' / 'cases' / 'tuned' / 'results.json')
+
+
 FACTS = {
     # README: the summary says per product whether the unit prequalifies.
     'kaplan-fcr prequal --programme': r'(?m)^fcr-n\s+prequalified: (yes|no)',
@@ -177,6 +188,11 @@ FACTS = {
     'kaplan-fcr check-governor --namespace g2 --droop 0.04': _static_droop_4pc,
     'kaplan-fcr check-governor': r'(?m)^restored: True$',
     'kaplan-fcr launch': _bag_written,
+    # README: compare prints one column per case and the smallest margin of each; tune says
+    # both smallest margins; the tuned unit file reproduces them through prequal.
+    'kaplan-fcr compare': r'(?m)^all\s+smallest margin(\s+[-+]\d\.\d{3}( F)?){4}\s*$',
+    'kaplan-fcr tune': r'smallest margin: start [-+]\d\.\d{4}, tuned [-+]\d\.\d{4}',
+    'kaplan-fcr prequal --unit tune/short/tuned_unit.yaml': _tuned_reproduced,
 }
 
 
