@@ -59,6 +59,13 @@ def test_shipped_cases_hold_the_studys_tunings(case, k, t_stab, t_perf, t_servo)
     assert unit.get('guide_vane_servo.delay_s') == 0.2
 
 
+def test_a_case_may_be_a_unit_file(tmp_path):
+    path = tmp_path / 'my_tuning.yaml'
+    path.write_text('governor:\n  stability: {gain: 0.4}\n')
+    label, unit = resolve_case(str(path))
+    assert label == 'my_tuning' and unit.get('governor.stability.gain') == 0.4
+
+
 def test_compare_rejects_an_unknown_case(capsys):
     assert main(['compare', 'base', 't9']) == 2
     assert "case 't9'" in capsys.readouterr().err
