@@ -30,7 +30,7 @@ from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_sine_group
 from kaplan_fcr_ros.evaluation.settings import EvaluationSettings
 from kaplan_fcr_ros.sim.runner import make_request, simulate
-from kaplan_fcr_ros.study.evaluate import column_labels
+from kaplan_fcr_ros.study.evaluate import column_labels, evaluate_sets
 from kaplan_fcr_ros.study.spec import load_spec, parse_spec
 from kaplan_fcr_ros.study.sweep import read_table
 from kaplan_fcr_ros.unit_config import UnitConfig, parse_set
@@ -153,19 +153,39 @@ def test_a_dask_scheduler_on_loopback_gives_the_identical_table(local):
     assert (folder / 'dask' / 'table.csv').read_bytes() == (out / 'table.csv').read_bytes()
 
 
+#: The sweep command with its chunk writer slowed down: the second chunk's file is cut short
+#: (a part written under a temporary name) and the process then waits to be killed, so the
+#: kill below always lands after the first chunk and before the others, however fast.
+KILLED_SWEEP = """
+import sys, time
+from kaplan_fcr_ros import cli
+from kaplan_fcr_ros.study import sweep
+real, calls = sweep.write_chunk, []
+def write_chunk(path, rows):
+    calls.append(path)
+    if len(calls) == 2:
+        path.with_name('.' + path.name + '.cut.tmp').write_text('set,governor.stab')
+        time.sleep(600)
+    real(path, rows)
+sweep.write_chunk = write_chunk
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
 def test_a_killed_sweep_resumes_without_redoing_finished_chunks(local, capfd):
     folder, _spec, out = local
     spec = _spec_file(folder, dict(GRID, chunk_size=3), 'chunked.yaml')  # 3 chunks of 3 sets
     target = folder / 'resumed'
-    proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'sweep', str(spec),
+    proc = subprocess.Popen([sys.executable, '-c', KILLED_SWEEP, 'sweep', str(spec),
                              '--out', str(target), '--workers', '1'],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     first = target / 'chunks' / '0000.csv'
+    cut = target / 'chunks' / '.0001.csv.cut.tmp'
     try:
-        deadline = time.monotonic() + 120
-        while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert first.exists(), 'the first chunk was not written'
+        deadline = time.monotonic() + 300
+        while not cut.exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert first.exists() and cut.exists(), 'the sweep did not get to its second chunk'
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.kill()
@@ -314,7 +334,20 @@ def test_a_normal_outside_the_allowed_range_needs_bounds():
         _sample_spec(sample)
 
 
-def test_test_labels_name_the_operating_point_of_single_tests():
+def test_rows_do_not_depend_on_how_the_lanes_are_split_into_calls():
+    """The memory bound (max_lane_steps) only changes how many lanes run per simulate call."""
+    tests = [dict(TEST, periods=[10, 15])]
+    sets = [{GAIN: 0.25}, {GAIN: 0.5}]
+    unit = UnitConfig.load()
+    together = evaluate_sets(unit, sets, tests, '2025', 1.0)
+    apart = evaluate_sets(unit, sets, tests, '2025', 1.0, max_lane_steps=1)  # a lane a call
+    assert together == apart
+    assert together[0]['fcr-n-sine.evaluable'] and together[1]['fcr-n-sine.evaluable']
+    assert together[0]['fcr-n-sine.stability_margin'] != \
+        together[1]['fcr-n-sine.stability_margin']
+
+
+def test_column_labels_name_the_operating_point_of_single_tests():
     entries = [{'id': '1', 'test': 'fcr-d-up-ramp', 'initial_gv': 0.45, 'droop': 0.04},
                {'id': '2', 'test': 'fcr-d-up-ramp', 'initial_gv': 0.45, 'droop': 0.08,
                 'fcr_n_droop': 0.04},
