@@ -20,6 +20,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INPUT, EXIT_OK, InputError
+from .paths import unique_dir  # noqa: F401  (kaplan_fcr_ros.cli.unique_dir, as before)
 from .signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S
 from .signals.editions import DEFAULT_EDITION, available_editions
 from .unit_config import UnitConfig, parse_set
@@ -140,29 +141,31 @@ def _slug(text):
     return re.sub(r'[^A-Za-z0-9.]+', '_', text).strip('_')
 
 
-def unique_dir(parent, name):
-    """A path ``parent/name`` that does not exist yet (``_2``, ``_3``... appended if needed)."""
-    parent = Path(parent)
-    candidate = parent / name
-    i = 2
-    while candidate.exists():
-        candidate = parent / f'{name}_{i}'
-        i += 1
-    return candidate
-
-
 def bag_name(unit, test, op):
-    droop = op.fcr_n_droop if test.product == 'fcr-n' and test.kind != 'ramp' else op.fcr_d_droop
+    from .sim.spec import tested_droop
+    droop = tested_droop(test, op)
     name = f'{unit.get("unit.name")}_{test.name if test.kind != "replay" else "replay"}'
     return _slug(f'{name}_Y{op.load_gv:g}_Ep{droop:g}')
 
 
+#: Test options and their defaults when no ``--spec`` is given (``None`` in argparse, so that
+#: an option given beside ``--spec`` can be refused).
+TEST_DEFAULTS = {'load': 0.6, 'droop': 0.04, 'edition': DEFAULT_EDITION}
+
+
 def _add_test_options(p):
-    p.add_argument('test', help='fcr-n-step, fcr-d-up-ramp, fcr-d-down-ramp, fcr-n-sine:PERIOD, '
-                                'fcr-d-up-sine:PERIOD, fcr-d-down-sine:PERIOD or replay:PATH')
-    p.add_argument('--load', type=LOAD, default=0.6, metavar='Y0',
+    p.add_argument('test', nargs='?', default=None,
+                   help='fcr-n-step, fcr-d-up-ramp, fcr-d-down-ramp, fcr-n-sine:PERIOD, '
+                        'fcr-d-up-sine:PERIOD, fcr-d-down-sine:PERIOD or replay:PATH (or '
+                        '--spec)')
+    p.add_argument('--spec', default=None, metavar='FILE|BAG',
+                   help='the whole run from a run spec JSON or a recorded bag (re-run it '
+                        'exactly); only --set and --stop may change it')
+    p.add_argument('--stop', type=SECONDS, default=None, metavar='S',
+                   help='cut the test signal after S seconds of sim time (a short run)')
+    p.add_argument('--load', type=LOAD, default=None, metavar='Y0',
                    help='load setpoint as GV opening (pu), default 0.6')
-    p.add_argument('--droop', type=DROOP, default=0.04, metavar='EP',
+    p.add_argument('--droop', type=DROOP, default=None, metavar='EP',
                    help="the tested product's droop in pu (0.04 = 4 %%), default 0.04")
     p.add_argument('--fcr-n-droop', type=DROOP, default=None, metavar='EP',
                    help='enable FCR-N beside FCR-D at this droop (the combination tests)')
@@ -171,10 +174,44 @@ def _add_test_options(p):
     p.add_argument('--unit', default=None, metavar='FILE', help='unit YAML (default: study unit)')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                    help='override a dotted unit key, e.g. waterway.water_time_constant_s=0.8')
-    p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions(),
+    p.add_argument('--edition', default=None, choices=available_editions(),
                    help=f'requirements edition (default {DEFAULT_EDITION})')
     p.add_argument('--out', default='runs', metavar='DIR', help='where bags go (default runs/)')
     _add_strict(p)
+
+
+def _request(args):
+    """
+    The run ``run`` / ``launch`` are asked for: a test with its options, or ``--spec`` (a
+    spec JSON or a bag: the recorded run, with ``--set`` and ``--stop`` applied). Fills in
+    the options' defaults and the edition on ``args``.
+    """
+    from .sim.runner import make_request
+    if args.spec is None:
+        if args.test is None:
+            raise InputError('name a test (e.g. fcr-n-step) or give --spec FILE|BAG')
+        for key, value in TEST_DEFAULTS.items():
+            if getattr(args, key) is None:
+                setattr(args, key, value)
+        return make_request(args.test, args.load, args.droop, args.fcr_n_droop, _unit(args),
+                            args.edition, args.endurance, stop_s=args.stop)
+    from .sim.spec import RunSpec
+    given = [name for name, value in (
+        ('TEST', args.test), ('--load', args.load), ('--droop', args.droop),
+        ('--fcr-n-droop', args.fcr_n_droop), ('--endurance', args.endurance or None),
+        ('--unit', args.unit), ('--edition', args.edition)) if value is not None]
+    if given:
+        raise InputError(f'--spec {args.spec} gives the whole run; {", ".join(given)} cannot '
+                         'change it (only --set and --stop can)')
+    spec = RunSpec.load(args.spec)
+    if args.set:
+        unit = spec.unit_config().with_overrides(parse_set(args.set))
+        spec = spec.with_(unit=unit.to_dict(), characteristic=str(unit.characteristic_path))
+    if args.stop is not None:
+        spec = spec.with_(options={'stop_s': args.stop})
+    request = spec.to_request()
+    args.edition = request.edition
+    return request
 
 
 def _settings(args):
@@ -325,11 +362,10 @@ def cmd_run(args):
         return cmd_launch(args)
     from .bag.writer import write_run
     from .evaluation.score import score_run
-    from .sim.runner import make_request, simulate
+    from .sim.runner import simulate
     _check_run_args(args)
-    unit = _unit(args)
-    request = make_request(args.test, args.load, args.droop, args.fcr_n_droop, unit,
-                           args.edition, args.endurance)
+    request = _request(args)
+    unit = request.unit
     started = time.monotonic()
     path = None
     try:
@@ -545,15 +581,13 @@ def cmd_bag_recover(args):
 
 def cmd_launch(args):
     from .ros.launcher import launch
-    from .sim.runner import make_request
     _check_run_args(args)
-    unit = _unit(args)
-    request = make_request(args.test, args.load, args.droop, args.fcr_n_droop, unit,
-                           args.edition, args.endurance)
+    request = _request(args)
+    unit = request.unit
     result = launch(request, mode=args.mode, layout=args.layout, governor=args.governor,
                     namespace=args.namespace, domain_id=args.domain_id, out=args.out,
                     bag_name='ros_' + bag_name(unit, request.test, request.op),
-                    unit_file=args.unit or '', overrides=args.set, watchdog_s=args.watchdog,
+                    watchdog_s=args.watchdog,
                     start_timeout_s=args.start_timeout,
                     t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
                     network_interface=args.network_interface)

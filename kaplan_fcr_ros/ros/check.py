@@ -2,11 +2,11 @@
 ``kaplan-fcr check-governor``: a conformance sequence against whatever governor is on the
 graph (built-in or a user's node).
 
-The checker plays injector and plant (the shipped study unit, so governors that use power
-feedback see realistic values): it sends frequency in lockstep, one message at a time, and
-reports what is wrong: no answer, more or fewer than one setpoint per frequency message, NaN,
-setpoints outside [0, 1], a response of the wrong sign, a static droop other than the one
-configured.
+The checker plays injector and plant (the shipped study unit on the lockstep stepper's plant
+side, sim/stepper.PlantSide, so governors that use power feedback see realistic values): it
+sends frequency in lockstep, one message at a time, and reports what is wrong: no answer,
+more or fewer than one setpoint per frequency message, NaN, setpoints outside [0, 1], a
+response of the wrong sign, a static droop other than the one configured.
 
 The sequence (sim time, 10 ms per message):
 
@@ -66,7 +66,9 @@ class GovernorCheck(Node):
     def __init__(self, context, namespace=''):
         super().__init__('governor_check', namespace=namespace, context=context)
         from ..sim.runner import build_lanes, make_request
-        _gov, self.plant, (model,) = build_lanes([make_request('fcr-n-sine:10', 0.6, 0.04)])
+        from ..sim.stepper import PlantSide
+        _gov, plant, (model,) = build_lanes([make_request('fcr-n-sine:10', 0.6, 0.04)])
+        self.plant = PlantSide(plant)  # the lockstep's plant side, as simulate() runs it
         self.rated = model.rated_power_mw
         self.freq_pub = self.create_publisher(Float64, FREQUENCY.name, qos(FREQUENCY))
         self.power_pub = self.create_publisher(Float64, POWER.name, qos(POWER))
@@ -88,6 +90,7 @@ class _Lockstep:
     def __init__(self, node, executor, answer_timeout_s):
         self.node, self.executor, self.answer_timeout_s = node, executor, answer_timeout_s
         self.f, self.u, self.p = [], [], []
+        self.applied = 0.5  # the setpoint the plant follows: the last finite one, in [0, 1]
 
     def tick(self, fk):
         node, k = self.node, len(self.u)
@@ -98,14 +101,12 @@ class _Lockstep:
         if len(node.answers) <= k:
             raise _NoAnswer(k)
         u = node.answers[k]
-        if k == 0:
-            node.plant.reset(np.array([u if math.isfinite(u) else 0.5]))
-        out = node.plant.outputs()
+        if math.isfinite(u):
+            self.applied = min(max(u, 0.0), 1.0)  # NaN or inf: the plant holds the last one
+        out = node.plant.tick(np.array([self.applied]))
         power = float(out['power_mw'][0])
         node.gv_pub.publish(Float64(data=float(out['gv_position'][0])))
         node.power_pub.publish(Float64(data=power))
-        if math.isfinite(u):
-            node.plant.step(np.array([min(max(u, 0.0), 1.0)]))
         self.f.append(float(fk))
         self.u.append(u)
         self.p.append(power)

@@ -14,7 +14,6 @@ from ..topics import SIGNAL_QOS_DEPTH
 from ..unit_config import UnitConfig, parse_set
 
 
-
 def qos(topic):
     """The rclpy QoS of a topic (reliable; transient local for latched topics)."""
     if getattr(topic, 'latched', False):
@@ -35,7 +34,12 @@ _TYPES = {str: ParameterType.PARAMETER_STRING, float: ParameterType.PARAMETER_DO
           list: ParameterType.PARAMETER_STRING_ARRAY}
 
 #: Run parameters shared by the injector, governor, plant and evaluator: (default, unit, text).
+#: ``run_spec`` (a RunSpec as JSON, or the path of a spec file or bag) describes the whole run
+#: and is what the launcher sets; the flat ones below it are for a node started by hand or by
+#: launch/kaplan_fcr.launch.py and are ignored when ``run_spec`` is given.
 RUN_PARAMETERS = {
+    'run_spec': ('', '', 'the whole run: RunSpec JSON, or a spec file / bag path ("" = the '
+                         'parameters below)'),
     'test': ('fcr-d-up-ramp', '', 'test name, e.g. fcr-n-sine:40 or replay:PATH'),
     'load': (0.6, 'pu', 'load setpoint Y0 as GV opening'),
     'droop': (0.04, 'pu', "the tested product's droop (0.04 = 4 %)"),
@@ -46,6 +50,7 @@ RUN_PARAMETERS = {
     'unit_overrides': (['none'], '', 'KEY=VALUE overrides of unit keys ("none" = no override)'),
     'mode': ('stepped', '', 'stepped (lockstep, sim time) or realtime'),
 }
+MODES = ('stepped', 'realtime')
 
 
 def declare(node, name, default, unit='', text=''):
@@ -60,28 +65,32 @@ def declare_run(node):
     return {name: declare(node, name, *spec) for name, spec in RUN_PARAMETERS.items()}
 
 
-def run_request(params):
-    """The :class:`~kaplan_fcr_ros.sim.runner.RunRequest` the run parameters describe."""
+def run_spec(params):
+    """
+    The :class:`~kaplan_fcr_ros.sim.spec.RunSpec` of a node's run parameters: ``run_spec``
+    whole when given, else built from the flat parameters (``make_request``, as
+    ``kaplan-fcr run`` builds it). Its ``mode`` is the run's mode (stepped or realtime).
+    """
+    from ..sim.spec import RunSpec, load_spec
+    if str(params.get('run_spec') or '').strip():
+        spec = load_spec(params['run_spec'])
+        if spec.mode not in MODES:  # a spec of an in-process run: run it as the node says
+            spec = spec.with_(mode=params.get('mode') or 'stepped')
+        return spec
     from ..sim.runner import make_request
     unit = UnitConfig.load(params['unit_file'] or None)
     overrides = [o for o in params['unit_overrides'] if o and o != 'none']
     if overrides:
         unit = unit.with_overrides(parse_set(overrides))
-    return make_request(params['test'], params['load'], params['droop'],
-                        params['fcr_n_droop'] or None, unit, params['edition'],
-                        params['endurance'])
+    request = make_request(params['test'], params['load'], params['droop'],
+                           params['fcr_n_droop'] or None, unit, params['edition'],
+                           params['endurance'])
+    return RunSpec.from_request(request, mode=params['mode'])
 
 
-def run_parameters(request, mode='stepped', unit_file='', overrides=()):
-    """The run parameters (as a dict) for a request (the launcher's side of ``run_request``)."""
-    return {'test': request.test.name, 'load': float(request.op.load_gv),
-            'droop': float(request.op.fcr_n_droop if request.test.product == 'fcr-n'
-                           and request.test.kind != 'ramp' else request.op.fcr_d_droop),
-            'fcr_n_droop': float(request.op.fcr_n_droop if request.test.kind == 'ramp'
-                                 else 0.0),
-            'endurance': bool(request.endurance), 'edition': str(request.edition),
-            'unit_file': str(unit_file or ''), 'unit_overrides': list(overrides) or ['none'],
-            'mode': mode}
+def run_request(params):
+    """The :class:`~kaplan_fcr_ros.sim.runner.RunRequest` the run parameters describe."""
+    return run_spec(params).to_request()
 
 
 def operating_point(request, mode='stepped', run_id=''):
@@ -91,6 +100,7 @@ def operating_point(request, mode='stepped', run_id=''):
     shifting, the edition. Droops are in pu (0.04 = 4 %); ``null`` = the product is off.
     """
     from ..model.unit import F_NOMINAL, UnitModel
+    from ..sim.spec import tested_droop
     op, test, unit = request.op, request.test, request.unit
     model = UnitModel(unit)
     lfsm = model.lfsm_droop(op) if op.lfsm else None
@@ -102,7 +112,7 @@ def operating_point(request, mode='stepped', run_id=''):
         'direction': test.direction, 'period_s': test.period_s or None,
         'edition': str(request.edition), 'endurance': bool(request.endurance), 'mode': mode,
         'load_gv': float(op.load_gv), 'initial_gv': float(op.load_gv),
-        'droop': run_parameters(request)['droop'],
+        'droop': tested_droop(test, op),
         'droops': {'fcr-n': op.fcr_n_droop or None, 'fcr-d-up': fcr_d, 'fcr-d-down': fcr_d,
                    'lfsm-o': lfsm, 'lfsm-u': lfsm},
         'fcr_n': op.fcr_n_droop > 0, 'fcr_d': op.fcr_d_droop > 0, 'lfsm': bool(op.lfsm),

@@ -24,7 +24,7 @@ from .. import DT
 from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, OPERATING_POINT, POWER,
                       RUN_METADATA, RUN_STATUS, absolute)
 from .common import (LATCHED, PacedTicker, declare, declare_run, finished_future,
-                     mark_done, operating_point, qos, run_request, spin_node, status)
+                     mark_done, operating_point, qos, run_spec, spin_node, status)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
 
 LATE_S = 0.005
@@ -53,20 +53,22 @@ class FcrInjector(Node):
         self.governor_kind = declare(self, 'governor', '', '',
                                      'builtin, external or "" (unknown): who may publish the '
                                      'governor topics')
-        self.request = run_request(self.params)
+        self.spec = run_spec(self.params)
+        self.mode = self.spec.mode
+        self.request = self.spec.to_request()
         self.frequency = np.asarray(self.request.signal.f, dtype=float)
-        self.realtime = self.params['mode'] == 'realtime'
+        self.realtime = self.mode == 'realtime'
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC.name, qos(CLOCK_TOPIC))
         self.freq_pub = self.create_publisher(Float64, FREQUENCY.name, qos(FREQUENCY))
         self.meta_pub = self.create_publisher(String, RUN_METADATA.name, LATCHED)
         self.status_pub = self.create_publisher(String, RUN_STATUS.name, LATCHED)
         self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
-        self.metadata = self.request.metadata(mode=self.params['mode'])
+        self.metadata = self.request.metadata(mode=self.mode)
         # The operating point, offered to the governor before the first tick (latched).
         self.op_pub = self.create_publisher(String, OPERATING_POINT.name, qos(OPERATING_POINT))
         self.op_pub.publish(String(data=json.dumps(operating_point(
-            self.request, self.params['mode'], self.run_id))))
+            self.request, self.mode, self.run_id))))
         self.claims = ClaimListener(self, self.run_id)
         self.supervised = 0
         self.naming_grace = 0

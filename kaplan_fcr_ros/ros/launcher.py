@@ -40,7 +40,8 @@ from ..progress import format_duration as _duration
 from ..topics import (EVALUATOR, GOVERNOR, INJECTOR, LAUNCHER_PREFIX, PLANT, RECORDER,
                       RUN_STATUS)
 from . import dds
-from .common import PARENT_ENV, Stop, localhost_only, run_parameters
+from ..paths import unique_dir
+from .common import PARENT_ENV, Stop, localhost_only
 
 NODES = ((INJECTOR, 'injector'), (GOVERNOR, 'governor'), (PLANT, 'plant'),
          (EVALUATOR, 'evaluator'), (RECORDER, 'recorder'))
@@ -70,10 +71,10 @@ class LaunchResult:
     run_id: str = ''
 
 
-def _parameters(request, mode, unit_file, overrides, bag, watchdog_s, start_timeout_s,
-                t_fme_s):
-    """Every node's parameters for one run (each node reads the ones it declares)."""
-    params = run_parameters(request, mode, unit_file, overrides)
+def _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s):
+    """Every node's parameters for one run (each node reads the ones it declares): the run
+    itself is the one ``run_spec`` (JSON here; the multi layout hands its processes a file)."""
+    params = {'run_spec': spec.to_json(), 'mode': mode}
     params.update({'bag_path': str(bag), 'watchdog_s': float(watchdog_s),
                    'start_timeout_s': float(start_timeout_s), 't_fme_s': float(t_fme_s),
                    'expected_frequency_subscribers': 3})
@@ -214,7 +215,10 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
            watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0, network_interface='loopback',
            progress=True, claim_wait_s=CLAIM_WAIT_S):
     """
-    Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`) on the node graph.
+    Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`, or a
+    :class:`~kaplan_fcr_ros.sim.spec.RunSpec`) on the node graph. Every node is handed the
+    run's spec whole (its unit as given, also one built in memory); ``unit_file`` and
+    ``overrides`` are accepted for compatibility and not needed (the spec holds the unit).
 
     ``network_interface``: ``'loopback'`` (default: every DDS socket on 127.0.0.1), an IPv4
     address of this machine (that interface too, for a governor on another machine) or
@@ -230,12 +234,14 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     if domain_id is not None and not 0 <= int(domain_id) <= 232:
         raise ValueError(f'--domain-id {domain_id}: expected 0 to 232')
     interface = dds.check_interface(network_interface)
-    from ..cli import unique_dir
+    from ..sim.spec import RunSpec
+    if isinstance(request, RunSpec):
+        request = request.to_request()
+    spec = RunSpec.from_request(request, mode=mode)
     bag = unique_dir(out, bag_name or f'ros_{request.test.name.replace(":", "_")}')
     Path(out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
-    params = _parameters(request, mode, unit_file, overrides, bag, watchdog_s,
-                         start_timeout_s, t_fme_s)
+    params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
     params.update({'run_id': run_id, 'governor': governor})
     # Discovery is per pair of processes: the injector seeing every peer does not mean that
     # the governor and the plant (or recorder) see each other yet, and a setpoint sent
@@ -338,6 +344,9 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
             return 1, watch.claim.refusal(problems)
         watch.claim.publish()
         logs.mkdir(parents=True, exist_ok=True)
+        spec_file = logs / 'run_spec.json'
+        spec_file.write_text(params['run_spec'])
+        params = dict(params, run_spec=str(spec_file.resolve()))
         params_file = logs / 'params.yaml'
         params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}))
         shown.announce()

@@ -1,10 +1,12 @@
 """
 kaplan_plant: the servo, turbine and waterway model.
 
-Stepped mode: each ``governor/gv_setpoint`` is answered with one sample of every output
-(Moore form: the outputs of the current state), then the state advances with that setpoint;
-the first setpoint sets the steady state. Real-time mode: a 100 Hz timer publishes and
-advances with the latest setpoint held. ``plant/power`` is published last in each tick.
+Each tick is one tick of the lockstep stepper's plant side (sim/stepper.PlantSide), the code
+``simulate()`` runs: stepped mode answers each ``governor/gv_setpoint`` with one sample of every
+output (Moore form: the outputs of the current state), then the state advances with that
+setpoint; the first setpoint sets the steady state. Real-time mode: a 100 Hz timer ticks with
+the latest setpoint held. Outputs are published in ``PLANT_OUTPUTS`` order, ``plant/power``
+last in each tick.
 """
 
 import numpy as np
@@ -13,7 +15,11 @@ from std_msgs.msg import Float64
 
 from .. import DT
 from ..topics import FLOW, GV_POSITION, GV_SETPOINT, HEAD, POWER, RUNNER_ANGLE
-from .common import PacedTicker, declare_run, qos, run_request, spin_node
+from .common import PacedTicker, declare_run, qos, run_spec, spin_node
+
+#: The topic of each plant output.
+OUTPUT_TOPICS = {'gv_position': GV_POSITION, 'runner_angle': RUNNER_ANGLE, 'flow': FLOW,
+                 'head': HEAD, 'power_mw': POWER}
 
 
 class KaplanPlantNode(Node):
@@ -21,33 +27,36 @@ class KaplanPlantNode(Node):
         super().__init__('kaplan_plant', namespace=namespace, context=context,
                          parameter_overrides=parameter_overrides or [])
         from ..sim.runner import build_lanes
+        from ..sim.stepper import PLANT_OUTPUTS, PlantSide
         self.params = declare_run(self)
-        _gov, self.plant, _models = build_lanes([run_request(self.params)])
-        self.pubs = [(self.create_publisher(Float64, t.name, qos(t)), key) for t, key in (
-            (GV_POSITION, 'gv_position'), (RUNNER_ANGLE, 'runner_angle'), (FLOW, 'flow'),
-            (HEAD, 'head'), (POWER, 'power_mw'))]
+        self.spec = run_spec(self.params)
+        _gov, plant, _models = build_lanes([self.spec.to_request(signal=False)])
+        self.side = PlantSide(plant)
+        self.pubs = [(self.create_publisher(Float64, OUTPUT_TOPICS[key].name,
+                                            qos(OUTPUT_TOPICS[key])), key)
+                     for key in PLANT_OUTPUTS]
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint,
                                  qos(GV_SETPOINT))
         self.setpoint = None
-        self.ticks = 0
-        if self.params['mode'] == 'realtime':
+        self.realtime = self.spec.mode == 'realtime'
+        if self.realtime:
             self.ticker = PacedTicker(self, DT, lambda _k, _late: self._tick())
+
+    @property
+    def ticks(self):
+        return self.side.ticks
 
     def _on_setpoint(self, msg):
         self.setpoint = np.array([msg.data])
-        if self.params['mode'] != 'realtime':
+        if not self.realtime:
             self._tick()
 
     def _tick(self):
         if self.setpoint is None:
             return
-        if self.ticks == 0:
-            self.plant.reset(self.setpoint)
-        outputs = self.plant.outputs()
+        outputs = self.side.tick(self.setpoint)
         for pub, key in self.pubs:
             pub.publish(Float64(data=float(outputs[key][0])))
-        self.plant.step(self.setpoint)
-        self.ticks += 1
 
 
 def main(args=None):

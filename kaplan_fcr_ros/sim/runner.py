@@ -27,6 +27,7 @@ from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..signals.sequences import build_signal
 from ..unit_config import UnitConfig
+from .spec import cut_signal, tested_droop
 from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order (see kaplan_fcr_ros.topics.SIGNAL_TOPICS).
@@ -44,11 +45,13 @@ class RunRequest:
     signal: object  # Signal
     edition: str = DEFAULT_EDITION
     endurance: bool = False
+    #: Run options (sim/spec.py OPTIONS, e.g. ``stop_s``); recorded in the metadata when set.
+    options: dict = field(default_factory=dict)
 
     def capacity_mw(self, model=None):
         """``|dP_theo|`` of the tested product (MW); for replay, of FCR-N."""
         model = model or UnitModel(self.unit)
-        droop = self.op.fcr_n_droop if self.test.product == 'fcr-n' else self.op.fcr_d_droop
+        droop = tested_droop(self.test, self.op)
         return model.capacity_mw(self.test.product, self.op.load_gv, droop,
                                  self.op.fcr_n_droop if self.test.product != 'fcr-n' else 0.0)
 
@@ -57,7 +60,7 @@ class RunRequest:
         model = model or UnitModel(self.unit)
         fcr_n_capacity = (model.capacity_mw('fcr-n', self.op.load_gv, self.op.fcr_n_droop)
                           if self.op.fcr_n_droop > 0 else None)
-        return {
+        meta = {
             'software': {'name': 'kaplan_fcr_ros', 'version': __version__},
             'test': self.test.name,
             'kind': self.test.kind,
@@ -77,6 +80,9 @@ class RunRequest:
             'dt_s': DT,
             'events': _jsonable(self.signal.events),
         }
+        if self.options:
+            meta['options'] = _jsonable(dict(self.options))
+        return meta
 
 
 def _jsonable(value):
@@ -121,14 +127,19 @@ def operating_point_for(test, load, droop, fcr_n_droop=None, unit=None):
 
 
 def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,
-                 edition=DEFAULT_EDITION, endurance=False):
-    """Build a :class:`RunRequest` from command-line style arguments."""
+                 edition=DEFAULT_EDITION, endurance=False, stop_s=None):
+    """Build a :class:`RunRequest` from command-line style arguments (``stop_s``: cut the
+    signal after that many seconds, recorded as the run option ``stop_s``)."""
     test = parse_test(test) if isinstance(test, str) else test
     unit = unit or UnitConfig.load()
     load_edition(edition)
     op = operating_point_for(test, load, droop, fcr_n_droop, unit)
     signal = build_signal(test, edition, endurance, combination=op.fcr_n_droop > 0)
-    return RunRequest(unit, test, op, signal, str(edition), endurance)
+    options = {}
+    if stop_s is not None:
+        signal = cut_signal(signal, stop_s)
+        options['stop_s'] = float(stop_s)
+    return RunRequest(unit, test, op, signal, str(edition), endurance, options)
 
 
 def _stack(requests, key):
