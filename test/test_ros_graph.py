@@ -23,12 +23,14 @@ from kaplan_fcr_ros.ros.launcher import launch
 from kaplan_fcr_ros.sim import make_request, simulate
 from kaplan_fcr_ros.sim.runner import SIGNALS
 from kaplan_fcr_ros.topics import SIGNAL_TOPICS
+from kaplan_fcr_ros.unit_config import UnitConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 # Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base,
-# otherwise the pid picks one (100-159). Offsets in use: 0-21 and 30-39 here, 40-49
-# test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder, 70-71
-# test_readme; base + 71 must stay <= 232, the highest domain id Fast DDS has ports for.
+# otherwise the pid picks one (100-159). Offsets in use: 0-25 and 30-39 here (22-25: the
+# issue 9 equivalence tests, each reusing its domain run after run in its own namespace),
+# 40-49 test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder,
+# 70-71 test_readme; base + 71 must stay <= 232, the highest domain id Fast DDS has ports for.
 BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
@@ -536,3 +538,117 @@ def test_a_stopped_plant_in_real_time_is_named(tmp_path):
     assert failure.startswith('launch failed: watchdog: kaplan_plant published nothing on '
                               '/g_rtstop/plant/power for')
     assert f'kaplan_plant (pid {plant[0]}) is stopped' in failure
+
+
+# -- issue 9: one stepper, one RunSpec: graph == in-process bit for bit for every variant ----
+
+#: The governor's feedback variants (unit key governor.feedback), each with the waterway's
+#: compensation filter on (docs/model.md; 0 s turns it off).
+FEEDBACKS = ('guide_vane', 'active_power', 'tabulated_guide_vane')
+#: Every test kind, cut short (stop_s) past its first event: the FCR-N step and the first two
+#: FCR-D ramps start at 30 s (signals/sequences.py), the sines move from the first tick.
+KINDS = {
+    'fcr-n-step': dict(load=0.6, droop=0.0133, stop_s=33),
+    'fcr-d-ramp': dict(test='fcr-d-up-ramp', load=0.5, droop=0.08, fcr_n_droop=0.04,
+                       stop_s=34),
+    'fcr-n-sine': dict(test='fcr-n-sine:10', load=0.75, droop=0.04, stop_s=15),
+    'fcr-d-sine': dict(test='fcr-d-down-sine:5', load=0.6, droop=0.04, stop_s=15),
+    'replay': dict(load=0.6, droop=0.0133),
+}
+
+
+def variant_request(kind, feedback, tmp_path):
+    """A short request of ``kind`` on an in-memory unit with ``feedback``."""
+    unit = UnitConfig.load().with_overrides({'governor.feedback': feedback,
+                                             'waterway.compensation_time_constant_s': 1.2})
+    options = dict(KINDS[kind])
+    test = options.pop('test', kind)
+    if kind == 'replay':
+        csv = tmp_path / 'freq.csv'
+        t = np.arange(0, 15, 0.1)
+        np.savetxt(csv, np.column_stack([t, 50 - 0.15 * np.sin(t / 2)]), delimiter=',')
+        test = f'replay:{csv}'
+    return make_request(test, options.pop('load'), options.pop('droop'),
+                        options.pop('fcr_n_droop', None), unit, stop_s=options.pop('stop_s',
+                                                                                  None))
+
+
+def assert_graph_equals_in_process(result, request, namespace):
+    """Every recorded signal of the graph's bag == simulate() of the request, bit for bit,
+    and the evaluator's final result == score_run of the in-process run (the README's
+    "exactly the numbers of kaplan-fcr run (same samples, same scores)")."""
+    assert result.returncode == 0, result.message
+    assert result.complete is True
+    expected = simulate(request, progress=False)[0]
+    _bag, recorded = signals_of(result.bag, namespace)
+    ticks = len(request.signal.f)
+    for key, (stamps, values) in recorded.items():
+        assert len(values) == ticks, key
+        np.testing.assert_array_equal(stamps, np.arange(ticks) * 10_000_000)
+        assert np.array_equal(values.astype(float), expected[key].astype(float)), (
+            f'{key}: largest difference '
+            f'{np.max(np.abs(values.astype(float) - expected[key].astype(float))):.3g}')
+    score = score_run(expected.t, expected.signals, expected.metadata).to_dict()
+    assert result.results['results'] == score['results']
+    assert result.results['evaluable'] == score['evaluable']
+    assert result.metadata['unit'] == request.unit.to_dict()
+    assert result.metadata['operating_point'] == request.op.to_dict()
+    return expected
+
+
+@pytest.mark.parametrize('feedback', FEEDBACKS)
+@pytest.mark.parametrize('kind', list(KINDS))
+def test_single_process_graph_equals_in_process_for_every_variant(tmp_path, kind, feedback):
+    request = variant_request(kind, feedback, tmp_path)
+    ns = f'v_{kind.replace("-", "_")}_{feedback}'
+    result = launch(request, layout='single', namespace=ns, domain_id=domain(22),
+                    out=tmp_path, progress=False, claim_wait_s=0.3)
+    assert_graph_equals_in_process(result, request, ns)
+
+
+#: One process per node: each kind once, the feedback variants in turn (every kind and every
+#: variant covered; the single-process test above runs every pair).
+MULTI = [(kind, FEEDBACKS[i % 3]) for i, kind in enumerate(
+    ('fcr-d-ramp', 'fcr-n-step', 'replay', 'fcr-n-sine', 'fcr-d-sine'))]
+
+
+@pytest.mark.parametrize('kind,feedback', MULTI)
+def test_multi_process_graph_equals_in_process_for_every_variant(tmp_path, kind, feedback):
+    request = variant_request(kind, feedback, tmp_path)
+    ns = f'm_{kind.replace("-", "_")}_{feedback}'
+    result = launch(request, layout='multi', namespace=ns, domain_id=domain(23),
+                    out=tmp_path, progress=False, claim_wait_s=0.3)
+    assert_graph_equals_in_process(result, request, ns)
+    # The nodes were handed the run whole, as a spec file.
+    from kaplan_fcr_ros.sim.spec import RunSpec
+    spec = RunSpec.load(Path(str(result.bag) + '_logs') / 'run_spec.json')
+    assert spec == RunSpec.from_request(request, mode='stepped')
+
+
+def test_launch_runs_the_in_memory_unit_it_is_given(tmp_path):
+    # Before: launch() flattened the request into parameters and every node rebuilt the
+    # study unit from them: this request ran with the study unit's 1.0 s water time constant.
+    unit = UnitConfig.load().with_overrides({'waterway.water_time_constant_s': 0.8})
+    request = make_request('fcr-n-step', 0.6, 0.0133, unit=unit, stop_s=36)
+    result = launch(request, namespace='g_memory', domain_id=domain(24), out=tmp_path,
+                    progress=False, claim_wait_s=0.3)
+    expected = assert_graph_equals_in_process(result, request, 'g_memory')
+    assert result.metadata['unit']['waterway']['water_time_constant_s'] == 0.8
+    study = simulate(make_request('fcr-n-step', 0.6, 0.0133, stop_s=36), progress=False)[0]
+    # The water time constant shows in the power after the 30 s step: the two units differ.
+    assert np.max(np.abs(study['power_mw'] - expected['power_mw'])) > 1e-3
+
+
+def test_a_graph_bag_reruns_in_process_bit_for_bit(tmp_path):
+    # kaplan-fcr run --spec BAG on a bag the graph recorded: the same samples in a new bag.
+    from kaplan_fcr_ros.cli import main
+    request = variant_request('fcr-d-sine', 'active_power', tmp_path)
+    result = launch(request, namespace='g_rerun', domain_id=domain(25), out=tmp_path / 'ros',
+                    progress=False, claim_wait_s=0.3)
+    assert result.returncode == 0, result.message
+    assert main(['run', '--spec', str(result.bag), '--out', str(tmp_path / 'again')]) in (0, 3)
+    (again,) = (tmp_path / 'again').iterdir()
+    _bag, graph = signals_of(result.bag, 'g_rerun')
+    _bag, rerun = signals_of(again)
+    for key in SIGNALS:
+        np.testing.assert_array_equal(rerun[key][1], graph[key][1], err_msg=key)

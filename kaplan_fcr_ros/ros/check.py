@@ -55,13 +55,6 @@ RESTORE_ABS_PU = 1e-5
 DROOP_TOLERANCE = 0.05
 
 
-def conformance_sequence():
-    """The sequence with every hold at its minimum (what a fast governor gets), in Hz."""
-    parts = [START, (HOLD_MIN_S, HOLDS[0], HOLDS[0]), (HOLD_MIN_S, HOLDS[1], HOLDS[1]),
-             *FCR_D_PART, (RESTORE_MIN_S, 50.0, 50.0)]
-    return np.concatenate([np.linspace(a, b, int(round(d / DT))) for d, a, b in parts])
-
-
 class GovernorCheck(Node):
     def __init__(self, context, namespace=''):
         super().__init__('governor_check', namespace=namespace, context=context)

@@ -88,11 +88,6 @@ def run_spec(params):
     return RunSpec.from_request(request, mode=params['mode'])
 
 
-def run_request(params):
-    """The :class:`~kaplan_fcr_ros.sim.runner.RunRequest` the run parameters describe."""
-    return run_spec(params).to_request()
-
-
 def operating_point(request, mode='stepped', run_id=''):
     """
     What a governor needs to configure itself for a run (``run/operating_point``, JSON):
