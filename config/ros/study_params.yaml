@@ -3,6 +3,7 @@
 # `kaplan-fcr launch` writes an equivalent file for every run it starts.
 /**:
   ros__parameters:
+    run_spec: ''                 # the whole run (RunSpec JSON or a spec file / bag); '' = below
     test: fcr-d-up-ramp          # or fcr-n-step, fcr-n-sine:40, replay:/path/to/bag ...
     load: 0.45                   # pu GV opening
     droop: 0.04                  # pu, the tested product's
