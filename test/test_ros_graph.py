@@ -27,7 +27,7 @@ from kaplan_fcr_ros.unit_config import UnitConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 # Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base,
-# otherwise the pid picks one (100-159). Offsets in use: 0-25 and 30-39 here (22-25: the
+# otherwise the pid picks one (100-159). Offsets in use: 0-26 and 30-39 here (22-26: the
 # issue 9 equivalence tests, each reusing its domain run after run in its own namespace),
 # 40-49 test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder,
 # 70-71 test_readme; base + 71 must stay <= 232, the highest domain id Fast DDS has ports for.
@@ -652,3 +652,39 @@ def test_a_graph_bag_reruns_in_process_bit_for_bit(tmp_path):
     _bag, rerun = signals_of(again)
     for key in SIGNALS:
         np.testing.assert_array_equal(rerun[key][1], graph[key][1], err_msg=key)
+
+
+def test_nodes_take_the_spec_whole_or_build_it_from_the_flat_parameters():
+    # A node started by hand (ros2 run, launch/kaplan_fcr.launch.py) gets the flat
+    # parameters of config/ros/study_params.yaml and builds the run as make_request does;
+    # the launcher's run_spec wins over them.
+    import rclpy
+    from rclpy.parameter import Parameter
+    from kaplan_fcr_ros.ros.governor import FcrGovernorNode
+    from kaplan_fcr_ros.ros.injector import FcrInjector
+    from kaplan_fcr_ros.ros.plant import KaplanPlantNode
+    from kaplan_fcr_ros.sim.spec import RunSpec
+    flat = [Parameter('test', value='fcr-n-sine:40'), Parameter('load', value=0.75),
+            Parameter('unit_overrides', value=['governor.feedback=active_power'])]
+    unit = UnitConfig.load().with_overrides({'governor.feedback': 'active_power'})
+    by_hand = RunSpec.from_request(make_request('fcr-n-sine:40', 0.75, 0.04, unit=unit),
+                                   mode='stepped')
+    whole = RunSpec.from_request(make_request('fcr-d-up-ramp', 0.45, 0.08, 0.04,
+                                              stop_s=20), mode='stepped')
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain(26))
+    nodes = []
+    try:
+        for params, expected in ((flat, by_hand),
+                                 (flat + [Parameter('run_spec', value=whole.to_json())], whole)):
+            for cls in (FcrGovernorNode, KaplanPlantNode, FcrInjector):
+                node = cls(context, namespace='g_params', parameter_overrides=params)
+                nodes.append(node)
+                assert node.spec == expected, cls.__name__
+            assert nodes[-3].uses_power is (expected is by_hand)  # active-power feedback
+            np.testing.assert_array_equal(nodes[-1].frequency, expected.signal().f)
+        assert len(nodes[-1].frequency) == 2000  # the spec's stop_s of 20 s
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=context)

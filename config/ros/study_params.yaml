@@ -1,6 +1,6 @@
 # ROS 2 parameters of the node graph for the study unit (ros2 run / ros2 launch on a full ROS
 # install: `--ros-args --params-file config/ros/study_params.yaml`). Keyed by node name;
-# `kaplan-fcr launch` writes an equivalent file for every run it starts.
+# `kaplan-fcr launch` hands every node the whole run in `run_spec` instead.
 /**:
   ros__parameters:
     run_spec: ''                 # the whole run (RunSpec JSON or a spec file / bag); '' = below
