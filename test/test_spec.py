@@ -76,6 +76,11 @@ def test_rerunning_a_bag_gives_bit_identical_signals(tmp_path):
     (first,) = out.iterdir()
     assert main(['run', '--spec', str(first), '--out', str(out)]) == 3
     second = out / (first.name + '_2')
+    # --spec is the whole run: other test options are refused before anything runs (exit 2).
+    assert main(['run', '--spec', str(first), '--load', '0.5', '--out', str(out)]) == 2
+    assert main(['run', '--spec', str(first), 'fcr-n-step', '--out', str(out)]) == 2
+    assert main(['run', '--out', str(out)]) == 2  # neither a test nor --spec
+    assert sorted(p.name for p in out.iterdir()) == [first.name, second.name]
     a, b = read_bag(first), read_bag(second)
     for topic in SIGNAL_TOPICS:
         va, vb = a.series(topic)[1], b.series(topic)[1]

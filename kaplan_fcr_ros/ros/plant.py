@@ -42,10 +42,6 @@ class KaplanPlantNode(Node):
         if self.realtime:
             self.ticker = PacedTicker(self, DT, lambda _k, _late: self._tick())
 
-    @property
-    def ticks(self):
-        return self.side.ticks
-
     def _on_setpoint(self, msg):
         self.setpoint = np.array([msg.data])
         if not self.realtime:
