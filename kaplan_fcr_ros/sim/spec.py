@@ -184,7 +184,11 @@ class RunSpec:
         if unknown:
             raise InputError(f'run spec: operating_point has unknown key(s) '
                              f'{", ".join(unknown)} (expected {", ".join(keys)})')
-        return OperatingPoint(**self.operating_point)
+        try:
+            return OperatingPoint(**self.operating_point)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f'run spec: operating_point {self.operating_point!r}: {exc}') \
+                from None
 
     @property
     def droop(self):
