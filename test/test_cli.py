@@ -226,6 +226,12 @@ BOMB = ''.join(f'{c}: &{c} [{", ".join(["*" + p] * 9 if p else ["lol"] * 9)}]\n'
     (['unit', 'capacity', '--product', 'fcr-n', '--load', 'nan', '--droop', '0.04'],
      "argument --load: 'nan'"),
     (['prequal', '--workers', '0'], 'argument --workers: 0'),
+    (['run'], 'name a test (e.g. fcr-n-step) or give --spec FILE|BAG'),
+    (['launch'], 'name a test (e.g. fcr-n-step) or give --spec FILE|BAG'),
+    (['run', '--spec', 'missing.json'], '--spec missing.json: no such file or bag'),
+    (['launch', '--spec', 'missing'], '--spec missing: no such file or bag'),
+    (['run', 'fcr-n-step', '--stop', '0'], "argument --stop: '0'"),
+    (['run', 'fcr-n-step', '--stop', 'inf'], "argument --stop: 'inf'"),
 ])
 def test_bad_options_are_one_line_exit_2(args, expected, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -348,3 +354,39 @@ def test_check_governor_follows_the_convention(monkeypatch, capsys):
         monkeypatch.setattr(check, 'check_governor', lambda *a, _r=answers[name], **kw: _r)
         assert (main(['check-governor']), main(['check-governor', '--strict'])) == expected
     assert 'FAIL: setpoint falls' in capsys.readouterr().out
+
+
+def test_launch_spec_hands_the_recorded_run_to_the_launcher(tmp_path, monkeypatch, capsys):
+    # `launch --spec FILE` runs the spec's request on the graph (here a fake launcher that
+    # records what it was given); a spec that is not JSON, or options beside it, exit 2.
+    from kaplan_fcr_ros.ros import launcher
+    from kaplan_fcr_ros.sim import make_request
+    from kaplan_fcr_ros.sim.spec import RunSpec
+    from kaplan_fcr_ros.unit_config import UnitConfig
+    unit = UnitConfig.load().with_overrides({'waterway.water_time_constant_s': 0.8})
+    spec = RunSpec.from_request(make_request('fcr-d-up-ramp', 0.45, 0.08, 0.04, unit=unit))
+    path = tmp_path / 'spec.json'
+    path.write_text(spec.to_json())
+    given = []
+    final = dict(PARTIAL_PASS, partial=False)
+
+    def fake(request, out='runs', **_kwargs):
+        given.append(request)
+        result = launcher.LaunchResult(Path(out) / 'bag', 0, '', results=final, status={},
+                                       metadata={})
+        result.complete = True
+        return result
+    monkeypatch.setattr(launcher, 'launch', fake)
+    assert main(['launch', '--spec', str(path), '--stop', '20', '--out', str(tmp_path)]) == 0
+    (request,) = given
+    assert RunSpec.from_request(request) == spec.with_(options={'stop_s': 20.0})
+    assert request.unit.get('waterway.water_time_constant_s') == 0.8
+    assert len(request.signal.f) == 2000
+    capsys.readouterr()
+    assert main(['launch', '--spec', str(path), '--droop', '0.04',
+                 '--out', str(tmp_path)]) == EXIT_INPUT
+    assert '--droop cannot change it' in capsys.readouterr().err
+    path.write_text('{"unit": ')
+    assert main(['run', '--spec', str(path), '--out', str(tmp_path)]) == EXIT_INPUT
+    assert 'not valid JSON' in capsys.readouterr().err
+    assert len(given) == 1
