@@ -627,7 +627,7 @@ def test_multi_process_graph_equals_in_process_for_every_variant(tmp_path, kind,
 
 def test_launch_runs_the_in_memory_unit_it_is_given(tmp_path):
     # Before: launch() flattened the request into parameters and every node rebuilt the
-    # study unit from them: this request ran with the study unit's 1.0 s water time constant.
+    # study unit from them: this request ran with the study unit's 1.2 s water time constant.
     unit = UnitConfig.load().with_overrides({'waterway.water_time_constant_s': 0.8})
     request = make_request('fcr-n-step', 0.6, 0.0133, unit=unit, stop_s=36)
     result = launch(request, namespace='g_memory', domain_id=domain(24), out=tmp_path,
