@@ -688,3 +688,15 @@ def test_nodes_take_the_spec_whole_or_build_it_from_the_flat_parameters():
         for node in nodes:
             node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_launch_refuses_a_signal_its_spec_does_not_give(tmp_path):
+    # The nodes rebuild the signal from the spec: a request whose signal was edited by hand
+    # would run something else on the graph, silently. Refused before any node starts.
+    from dataclasses import replace
+    from kaplan_fcr_ros.errors import InputError
+    request = make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=5)
+    edited = replace(request, signal=replace(request.signal, f=request.signal.f + 0.01))
+    with pytest.raises(InputError, match="the request's signal"):
+        launch(edited, namespace='g_edit', domain_id=domain(26), out=tmp_path, progress=False)
+    assert not any(tmp_path.iterdir())  # nothing started, nothing recorded

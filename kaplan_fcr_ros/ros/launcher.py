@@ -238,6 +238,7 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     if isinstance(request, RunSpec):
         request = request.to_request()
     spec = RunSpec.from_request(request, mode=mode)
+    _check_signal(request, spec)
     bag = unique_dir(out, bag_name or f'ros_{request.test.name.replace(":", "_")}')
     Path(out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
@@ -262,6 +263,22 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
             code, message = _run_multi(params, governor, namespace, domain_id, bag, run_id,
                                        info, shown, claim_wait_s)
     return _finish(bag, code, message, time.monotonic() - started, run_id)
+
+
+def _check_signal(request, spec):
+    """The nodes rebuild the signal from the spec: refuse a request whose signal is not the
+    one its test and options give (one edited by hand would silently not be what runs)."""
+    import numpy as np
+
+    from ..errors import InputError
+    built = spec.signal().f
+    given = np.asarray(request.signal.f, dtype=float)
+    if built.shape != given.shape or not np.array_equal(built, given):
+        raise InputError(
+            f'launch: the request\'s signal ({len(given)} ticks) is not the one {spec.test} '
+            f'gives ({len(built)} ticks{", options " + str(spec.options) if spec.options else ""}'
+            '); the graph runs what a RunSpec describes: make the request with make_request '
+            '(stop_s to cut it) or replay the frequency (replay:PATH)')
 
 
 def _run_single(params, governor, namespace, domain_id, run_id, info, shown, claim_wait_s):
