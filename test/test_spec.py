@@ -92,6 +92,9 @@ def test_rerunning_a_bag_gives_bit_identical_signals(tmp_path):
     spec_file = tmp_path / 'spec.json'
     spec_file.write_text(RunSpec.from_bag(first).to_json(indent=1))
     assert RunSpec.load(spec_file) == RunSpec.from_bag(first)
+    meta_file = tmp_path / 'metadata.json'  # a run/metadata record is a spec too
+    meta_file.write_text(json.dumps(a.metadata))
+    assert RunSpec.load(meta_file) == RunSpec.from_bag(first)
     # An option cuts a recorded run shorter.
     changed = RunSpec.from_bag(first).with_(options={'stop_s': 10})
     assert changed.to_request().signal.f.shape == (1000,)

@@ -130,11 +130,11 @@ class RunSpec:
             raise InputError(f'{where}: not valid JSON ({exc})') from None
         if not isinstance(data, dict):
             raise InputError(f'{where}: {type(data).__name__}, expected a JSON object')
-        if data.get('schema', SCHEMA) != SCHEMA:
-            raise InputError(f'{where}: schema {data.get("schema")!r}, expected {SCHEMA}')
-        if 'unit' not in data or 'test' not in data:
+        if 'schema' not in data:
             # A run/metadata record (e.g. copied out of a bag) is a spec too.
             return cls.from_metadata(data, where)
+        if data['schema'] != SCHEMA:
+            raise InputError(f'{where}: schema {data["schema"]!r}, expected {SCHEMA}')
         data = dict(data)
         data.pop('schema', None)
         unknown = sorted(set(data) - set(cls.__dataclass_fields__))
