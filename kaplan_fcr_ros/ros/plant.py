@@ -14,12 +14,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from .. import DT
-from ..topics import FLOW, GV_POSITION, GV_SETPOINT, HEAD, POWER, RUNNER_ANGLE
+from ..topics import GV_SETPOINT, TOPIC_OF_SIGNAL
 from .common import PacedTicker, declare_run, qos, run_spec, spin_node
-
-#: The topic of each plant output.
-OUTPUT_TOPICS = {'gv_position': GV_POSITION, 'runner_angle': RUNNER_ANGLE, 'flow': FLOW,
-                 'head': HEAD, 'power_mw': POWER}
 
 
 class KaplanPlantNode(Node):
@@ -32,8 +28,9 @@ class KaplanPlantNode(Node):
         self.spec = run_spec(self.params)
         _gov, plant, _models = build_lanes([self.spec.to_request(signal=False)])
         self.side = PlantSide(plant)
-        self.pubs = [(self.create_publisher(Float64, OUTPUT_TOPICS[key].name,
-                                            qos(OUTPUT_TOPICS[key])), key)
+        # PLANT_OUTPUTS order, plant/power last; each output on its topic (Topic.key).
+        self.pubs = [(self.create_publisher(Float64, TOPIC_OF_SIGNAL[key].name,
+                                            qos(TOPIC_OF_SIGNAL[key])), key)
                      for key in PLANT_OUTPUTS]
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint,
                                  qos(GV_SETPOINT))
