@@ -299,14 +299,16 @@ class Progress:
 
 
 def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequal',
-                  settings=None, workers=2, progress=True):
+                  settings=None, workers=2, progress=True, bags=True):
     """
     Run, record, score and summarise a whole programme.
 
     Returns the results document (also written to ``out/results.json``); bags go to
-    ``out/bags/``. ``timing_s`` gives the wall time of each phase (``simulation``,
-    ``scoring``, ``bags``, ``summary``: summary and diagnosis) and the ``total``.
+    ``out/bags/`` (none with ``bags=False``: each test's ``bag`` is then None).
+    ``timing_s`` gives the wall time of each phase (``simulation``, ``scoring``, ``bags``,
+    ``summary``: summary and diagnosis) and the ``total``.
     """
+    write_bags = bags
     started = time.monotonic()
     settings = settings or EvaluationSettings()
     unit = unit or UnitConfig.load()
@@ -342,10 +344,12 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         sine_groups.append(group)
     scoring = time.monotonic() - phase
     report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
-               f'elapsed; writing {len(jobs)} bags')
+               f'elapsed' + (f'; writing {len(jobs)} bags' if write_bags else ''))
     phase = time.monotonic()
-    report.count('bags written:', 0, len(jobs))  # starts the phase's clock
-    paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
+    paths = [None] * len(jobs)
+    if write_bags:
+        report.count('bags written:', 0, len(jobs))  # starts the phase's clock
+        paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
     writing = time.monotonic() - phase
     report.say(f'done in {_duration(time.monotonic() - started)}')
     phase = time.monotonic()
