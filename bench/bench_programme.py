@@ -59,8 +59,8 @@ def main(argv=None):
         bag_mb = sum(f.stat().st_size for f in (out / 'bags').rglob('*') if f.is_file()) / 1e6
     timing = document['timing_s']
     runs = len(scored)
-    rest = programme_s - sum(timing.get(k, 0.0) for k in ('simulation', 'scoring', 'bags',
-                                                          'summary'))
+    rest = max(0.0, programme_s - sum(timing.get(k, 0.0) for k in (  # (rounded phases)
+        'simulation', 'scoring', 'bags', 'summary')))
     print(f'programme {document["programme"]!r}: {runs} runs, edition {args.edition}, '
           f'{args.workers} worker(s)')
     for label, seconds in (('simulation', timing['simulation']),
