@@ -237,15 +237,18 @@ class Progress:
     ETA at most every ``every_s`` seconds (simulation steps, scored runs, bags written).
 
     The up-front figure uses costs measured with the study programme on the shared 2-core
-    development machine (32 lanes, 246 000 steps: 43 s simulating, 214 s scoring and writing
-    bags, 257 s in all); a faster machine finishes sooner. The ETAs use the rates measured
-    during the run.
+    development machine with the compiled core (32 runs, 2.69 M lane-steps, 26 930 simulated
+    seconds: 1.8 s simulating, 4.8 s scoring and writing 578 MB of bags, 8.3 s for the
+    report; 15 s in all); a faster machine finishes sooner. The first run on a machine adds
+    the one-off compilation of the model. The ETAs use the rates measured during the run.
     """
 
-    #: Wall time of one 10 ms step of a batch: fixed part and part per lane (s).
-    STEP_COST_S = (4.0e-5, 4.0e-6)
+    #: Wall time of one lane-step of the compiled core, set-up included (s).
+    STEP_COST_S = 7.0e-7
     #: Scoring and writing one run's bag, per simulated second (s).
-    RUN_COST_S = 8.0e-3
+    RUN_COST_S = 2.0e-4
+    #: The report's figures of one run (s).
+    FIGURE_COST_S = 0.25
 
     def __init__(self, name, stream=None, every_s=10.0, enabled=True):
         self.name, self.every_s, self.enabled = name, every_s, enabled
@@ -263,9 +266,9 @@ class Progress:
         lanes = len(requests)
         steps = max(len(r.signal.f) for r in requests)
         sim_s = sum(len(r.signal.f) for r in requests) * 0.01
-        fixed, per_lane = self.STEP_COST_S
-        expected = steps * (fixed + per_lane * lanes) + sim_s * self.RUN_COST_S
-        self.say(f'{lanes} runs ({sim_s / 3600:.1f} h simulated as one batch of {steps} '
+        expected = (sim_s * 100 * self.STEP_COST_S + sim_s * self.RUN_COST_S
+                    + lanes * self.FIGURE_COST_S)
+        self.say(f'{lanes} runs ({sim_s / 3600:.1f} h simulated, the longest {steps} '
                  f'steps); expected wall time about {_duration(expected)}')
         return expected
 
