@@ -44,6 +44,7 @@ def _refused_block(t, f, modes, spans, sign, threshold):
     modes = np.asarray(modes, dtype=bool)
     beyond = sign * (F_NOMINAL - np.asarray(f)) >= threshold
     events = np.flatnonzero(beyond[1:] & ~beyond[:-1]) + 1
+    inside = np.flatnonzero(~beyond)  # where each run beyond the threshold ends
     longest = 0.0
     offs = [off for _on, off in spans if off is not None]
     for off in offs:
@@ -53,9 +54,8 @@ def _refused_block(t, f, modes, spans, sign, threshold):
             if not off < t[i] < until:
                 continue
             # Refused: the mode stays off while the deviation is beyond the threshold.
-            j = i
-            while j < len(t) and beyond[j]:
-                j += 1
+            k = np.searchsorted(inside, i)
+            j = int(inside[k]) if k < len(inside) else len(t)
             if not modes[i:j].any():
                 longest = max(longest, float(t[i] - off))
     return longest
