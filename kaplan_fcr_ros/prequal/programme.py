@@ -115,16 +115,25 @@ def load_programme(path=None):
                          '"tests"')
     if 'name' in data and not isinstance(data['name'], (str, int)):
         raise InputError(f'programme {path}: name is {_short(data["name"])}, expected a word')
-    entries, seen = [], {}
-    for i, entry in enumerate(data['tests']):
-        where = f'programme {path}, test {i + 1}'
-        _check_entry(where, entry)
+    return str(data.get('name', path.stem)), check_entries(data['tests'], f'programme {path}')
+
+
+def check_entries(entries, where):
+    """
+    Check every programme entry of the list ``entries`` (errors name ``where`` and the test's
+    number) and that ids are unique; returns copies with ``id`` set (``1``, ``2``... where
+    none is given).
+    """
+    out, seen = [], {}
+    for i, entry in enumerate(entries):
+        here = f'{where}, test {i + 1}'
+        _check_entry(here, entry)
         ident = str(entry.get('id', i + 1))
         if ident in seen:
-            raise InputError(f'{where}: id {ident} is already used by test {seen[ident]}')
+            raise InputError(f'{here}: id {ident} is already used by test {seen[ident]}')
         seen[ident] = i + 1
-        entries.append(dict(entry, id=ident))
-    return str(data.get('name', path.stem)), entries
+        out.append(dict(entry, id=ident))
+    return out
 
 
 def build_requests(entries, unit, edition):

@@ -44,7 +44,7 @@ import numpy as np
 from .. import __version__, safe_yaml
 from ..errors import InputError
 from ..evaluation.settings import EvaluationSettings
-from ..prequal.programme import _check_entry, load_programme
+from ..prequal.programme import check_entries, load_programme
 from ..signals.editions import DEFAULT_EDITION, available_editions
 from ..unit_config import UnitConfig, field
 
@@ -112,16 +112,7 @@ def check_tests(entries, where='tests'):
     if not isinstance(entries, list) or not entries:
         raise InputError(f'{where}: expected a non-empty list of programme entries (test, '
                          f'initial_gv, droop, ...), got {_short(entries)}')
-    out, seen = [], {}
-    for i, entry in enumerate(entries):
-        here = f'{where}, test {i + 1}'
-        _check_entry(here, entry)
-        ident = str(entry.get('id', i + 1))
-        if ident in seen:
-            raise InputError(f'{here}: id {ident} is already used by test {seen[ident]}')
-        seen[ident] = i + 1
-        out.append(dict(entry, id=ident))
-    return out
+    return check_entries(entries, where)
 
 
 def lanes_per_set(entries):
