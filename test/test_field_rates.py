@@ -44,24 +44,18 @@ RATES = [5, 10, 25, 100]
 DT0 = 0.01
 
 
-def _run(tmp, *args):
-    out, js = tmp / 'runs', tmp / 'run.json'
-    assert main(['run', *args, '--out', str(out), '--json', str(js)]) == 0
-    (bag,) = [p for p in out.iterdir() if p.is_dir()]
-    return bag, json.loads(js.read_text())[0]
+# `kaplan-fcr run ... --out DIR --json FILE`, each run once per session (conftest.py cli_run):
+# (bag, the run's own results). The tests only read the bags.
+
+@pytest.fixture
+def step(cli_run):
+    return cli_run('fcr-n-step', '--load', '0.6', '--droop', '0.0133')
 
 
-@pytest.fixture(scope='module')
-def step(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp('step'), 'fcr-n-step', '--load', '0.6',
-                '--droop', '0.0133')
-
-
-@pytest.fixture(scope='module')
-def ramp(tmp_path_factory):
+@pytest.fixture
+def ramp(cli_run):
     # With FCR-N beside FCR-D: combination ramps 7 and 8 (Requirement 1b).
-    return _run(tmp_path_factory.mktemp('ramp'), 'fcr-d-up-ramp', '--load', '0.45',
-                '--droop', '0.08', '--fcr-n-droop', '0.04')
+    return cli_run('fcr-d-up-ramp', '--load', '0.45', '--droop', '0.08', '--fcr-n-droop', '0.04')
 
 
 def _values(result):

@@ -21,11 +21,17 @@ from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_run
 from kaplan_fcr_ros.sim import make_request, simulate
-from test_bag_alignment import run, write_bag  # noqa: F401  (run: the module's fixture)
+from test_bag_alignment import write_bag
 
 TICKS = 20_000
 RUNNING = {'state': 'running', 'ticks': TICKS}
 DONE = {'state': 'done', 'ticks': TICKS}
+
+
+@pytest.fixture
+def run(sine10_run):
+    """The in-process fcr-n-sine:10 run at Y0 = 0.75, 4 % (conftest.py: simulated once)."""
+    return sine10_run
 
 
 def first(run, n):

@@ -127,12 +127,12 @@ def test_prequal_progress_reports_counts_and_eta_while_simulating():
 
 # --- export-csv: names by test and operating point, never overwritten, never outside --out
 
-@pytest.fixture(scope='module')
-def two_loads(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp('loads')
-    for load in ('0.7', '0.75'):
-        assert main(['run', 'fcr-n-sine:10', '--load', load, '--out', str(tmp)]) == EXIT_OK
-    return sorted(p for p in tmp.iterdir() if p.is_dir())
+@pytest.fixture
+def two_loads(cli_run):
+    # The bags of `kaplan-fcr run fcr-n-sine:10 --load 0.7` and `--load 0.75` (each run once
+    # per session, conftest.py; read only here).
+    bags = [cli_run('fcr-n-sine:10', '--load', load)[0] for load in ('0.7', '0.75')]
+    return sorted(bags, key=lambda p: p.name)
 
 
 def test_export_of_two_bags_of_one_test_keeps_both(tmp_path, two_loads, capsys):

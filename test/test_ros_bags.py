@@ -27,7 +27,6 @@ from kaplan_fcr_ros.bag.writer import write_run
 from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_run
-from kaplan_fcr_ros.sim import make_request, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # _no_leftover_processes (autouse) kills what a test put in _STARTED, as in test_ros_graph.
@@ -43,9 +42,10 @@ ON_TIME = dict(LATE, late_ticks=640, late_share=640 / 20000, lateness_max_s=0.01
                lateness_p99_s=0.008)
 
 
-@pytest.fixture(scope='module')
-def sine_run():
-    return simulate(make_request('fcr-n-sine:10', 0.75, 0.04), progress=False)[0]
+@pytest.fixture
+def sine_run(sine10_run):
+    """simulate(make_request('fcr-n-sine:10', 0.75, 0.04)): once per session (conftest.py)."""
+    return sine10_run
 
 
 # -- the real-time gate: the live evaluator and `score` ------------------------------------

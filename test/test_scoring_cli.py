@@ -1,18 +1,11 @@
 """Scoring recorded data: offline equals online, TSO CSV round trip, sine sets, bad input."""
 
 import json
+import shutil
 
 import pytest
 
 from kaplan_fcr_ros.cli import main
-
-
-def run(tmp_path, *args):
-    out = tmp_path / 'runs'
-    js = tmp_path / f'run_{len(list(tmp_path.iterdir()))}.json'
-    assert main(['run', *args, '--out', str(out), '--json', str(js)]) == 0
-    bags = sorted(p for p in out.iterdir() if p.is_dir())
-    return bags[-1], json.loads(js.read_text())[0]
 
 
 def score(tmp_path, *args):
@@ -25,10 +18,11 @@ def values(result):
     return {(r['requirement'], r['quantity']): r['value'] for r in result['results']}
 
 
-@pytest.fixture(scope='module')
-def ramp(tmp_path_factory):
-    return run(tmp_path_factory.mktemp('ramp'), 'fcr-d-up-ramp', '--load', '0.45',
-               '--droop', '0.08')
+@pytest.fixture
+def ramp(cli_run):
+    # `kaplan-fcr run fcr-d-up-ramp --load 0.45 --droop 0.08`, run once per session
+    # (conftest.py); the tests only read its bag.
+    return cli_run('fcr-d-up-ramp', '--load', '0.45', '--droop', '0.08')
 
 
 def test_scoring_a_bag_offline_gives_the_runs_numbers(tmp_path, ramp):
@@ -64,9 +58,12 @@ def test_tso_csv_round_trip_scores_within_resolution(tmp_path, ramp):
     assert values(direct) == got
 
 
-def test_sine_set_in_a_folder_scores_into_one_response(tmp_path):
+def test_sine_set_in_a_folder_scores_into_one_response(tmp_path, cli_run):
+    # The three runs of `kaplan-fcr run fcr-n-sine:P --load 0.75` (the session's, conftest.py)
+    # copied into one folder, as `run --out` puts them.
     for period in ('10', '15', '25'):
-        run(tmp_path, f'fcr-n-sine:{period}', '--load', '0.75')
+        bag, _online = cli_run(f'fcr-n-sine:{period}', '--load', '0.75')
+        shutil.copytree(bag, tmp_path / 'runs' / bag.name)
     code, results = score(tmp_path, str(tmp_path / 'runs'), '--t-fme', '0')
     assert code == 0
     (group,) = results
