@@ -19,12 +19,14 @@ Test-only environment (nothing here changes what a user runs):
 
 - ``KFR_TEST_DOMAIN_BASE``: base of the ROS domain ids of the ROS tests (test_ros_graph.py,
   domain()); give every parallel session its own base.
-- ``KFR_TEST_CLAIM_WAIT_S``: how long the launches of the ROS tests listen for another graph
-  in their namespace before they claim it (``launch(..., claim_wait_s=...)``, the launcher's
-  own option; ``CLAIM_WAIT_S``, 2 s, is the default for users). The tests give every launch
-  its own domain id and namespace, so nothing else can be there and the listening is pure
-  waiting; 0.3 s by default here (``claim_wait()``). The test of the refusal itself
-  (test_ros_graph) keeps the full wait.
+- ``KFR_TEST_CLAIM_WAIT_S``: how long a test's launch listens for another graph in its
+  namespace before it claims it (0.3 s here; 2 s, ``ros/launcher.CLAIM_WAIT_S``, for users).
+  Every test launch has a domain id and namespace of its own, so nothing else can be there
+  and the listening is pure waiting. In-process launches pass ``claim_wait_s=claim_wait()``
+  (the launcher's own option); CLI subprocesses get ``claim_env()`` in their environment,
+  which the launcher reads at import (only this variable name, meant for the suite). Tests
+  of the refusal itself (test_ros_graph: a second graph in a namespace) use neither and keep
+  the full wait. Not set in ``os.environ``: a test opts in.
 """
 
 import copy
@@ -40,6 +42,11 @@ CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S', '0.3'))
 def claim_wait():
     """``claim_wait_s`` for a test's ``launch()``: no other graph shares its domain."""
     return CLAIM_WAIT_S
+
+
+def claim_env():
+    """The environment entry that gives a launching subprocess the same short claim wait."""
+    return {'KFR_TEST_CLAIM_WAIT_S': str(CLAIM_WAIT_S)}
 
 
 @pytest.fixture(scope='session')

@@ -17,12 +17,18 @@ ROS isolation (the only changes made to the text before it runs): every command 
 g1`, `__ns:=/g1`, `namespace='g1'`) gets the prefix KFR_TEST_NS_PREFIX (default ``r_``), so
 parallel test sessions on one machine cannot see each other.
 
+The environment also gets KFR_TEST_CLAIM_WAIT_S (test/conftest.py): a launch listens 0.3 s
+instead of 2 s for another graph in its namespace before it claims it, as nothing else shares
+the domain above.
+
 Not run: the two `make` commands at the top (`make demo`, `make test`): they are what CI runs,
 and `make test` would run this test again. Run for a bounded time (BOUNDED below, with the
 reason each): started exactly as written, checked to start correctly (its up-front expected
-wall time line on stderr), then interrupted with SIGINT like Ctrl-C: the documented exit code
-of an interrupted run is 3, and what it recorded is readable (the bag opens with the `mcap`
-reader and our reader without a warning; a programme's `results.json` says `incomplete`).
+wall time line on stderr), left to work (a launch until its bag holds RECORDED_TICKS frequency
+samples, a programme WORK_S after it said it starts simulating), then interrupted with SIGINT
+like Ctrl-C: the documented exit code of an interrupted run is 3, and what it recorded is
+readable (the bag opens with the `mcap` reader and our reader without a warning; a
+programme's `results.json` says `incomplete`).
 
 The blocks depend on each other (a command scores what an earlier one wrote), so run this file
 as a whole: ``.venv/bin/python -m pytest -q test/test_readme.py`` (several minutes).
@@ -40,6 +46,9 @@ import warnings
 from pathlib import Path
 
 import pytest
+import yaml
+
+from conftest import claim_env
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / 'README.md'
@@ -52,6 +61,8 @@ NS_PREFIX = os.environ.get('KFR_TEST_NS_PREFIX', 'r_')
 LINE_TIMEOUT_S = 900        # a line that runs to completion (a full prequal on a loaded machine)
 START_TIMEOUT_S = 180       # a bounded line must say its expected wall time within this
 INTERRUPT_TIMEOUT_S = 120   # and end this long after SIGINT
+RECORDED_TICKS = 100        # a bounded launch is interrupted once its bag holds this many
+WORK_S = 1.0                # a bounded programme this long after its expected-wall-time line
 
 # Lines not run at all (matched as the start of the command), with the reason.
 NOT_RUN = {
@@ -284,6 +295,17 @@ def check_bag_readable(path):
     assert frequency and len(bag.topics[frequency[0]][1]) > 0, f'{path}: no fcr/frequency'
 
 
+def recorded_ticks(bag):
+    """fcr/frequency samples a bag being recorded holds (its metadata.yaml, kept current)."""
+    try:
+        info = yaml.safe_load((bag / 'metadata.yaml').read_text())
+        topics = info['rosbag2_bagfile_information']['topics_with_message_count']
+        return max([int(t['message_count']) for t in topics
+                    if t['topic_metadata']['name'].endswith('/fcr/frequency')] or [0])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+        return 0
+
+
 def run_in_group(argv, cwd, env, where):
     """subprocess.run in a process group of its own, the whole group killed on a timeout."""
     proc = subprocess.Popen(argv, cwd=cwd, env=env, stdout=subprocess.PIPE,
@@ -309,6 +331,7 @@ class Session:
             'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
             'PYTHONUNBUFFERED': '1',
             'PWD': str(clone),
+            **claim_env(),
         })
         self.background = []
         self.counter = 0
@@ -395,7 +418,11 @@ class Session:
                     f'{where}: no expected-wall-time line within {START_TIMEOUT_S} s:\n'
                     f'{err_log.read_text()[-3000:]}')
                 time.sleep(0.2)
-            time.sleep(8.0)  # let it work for a while (ticks recorded, runs simulated)
+            # let it work: ticks recorded (a launch), runs being simulated (a programme)
+            if started_pattern == LAUNCH_START:
+                self._wait_for_ticks(where, bags_before, proc, err_log)
+            else:
+                time.sleep(WORK_S)
             assert proc.poll() is None, (
                 f'{where}: ended early (exit {proc.returncode}):\n{err_log.read_text()[-3000:]}')
             os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the group
@@ -419,6 +446,19 @@ class Session:
             assert document.get('status') == 'incomplete' or document.get('complete') is False, (
                 f'{where}: {path} does not say it is incomplete')
         return output
+
+    def _wait_for_ticks(self, where, bags_before, proc, err_log):
+        """Until a new bag's metadata.yaml counts RECORDED_TICKS fcr/frequency samples."""
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while max([recorded_ticks(b) for b in self._bags() - bags_before] or [0]) < \
+                RECORDED_TICKS:
+            assert proc.poll() is None, (
+                f'{where}: ended (exit {proc.returncode}) before it recorded '
+                f'{RECORDED_TICKS} ticks:\n{err_log.read_text()[-3000:]}')
+            assert time.monotonic() < deadline, (
+                f'{where}: fewer than {RECORDED_TICKS} ticks recorded within '
+                f'{START_TIMEOUT_S} s:\n{err_log.read_text()[-3000:]}')
+            time.sleep(0.3)
 
     # -- one python block --------------------------------------------------------------------
     def run_python(self, number, body):

@@ -31,6 +31,7 @@ from kaplan_fcr_ros.evaluation.score import score_run
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # _no_leftover_processes (autouse) kills what a test put in _STARTED, as in test_ros_graph.
 from test_ros_graph import _STARTED, _no_leftover_processes, domain, env_for  # noqa: E402,F401
+from conftest import claim_env  # noqa: E402  (a short claim wait: own domain per launch)
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The issue's case: under CPU load, 1 603 of 20 000 ticks more than 5 ms late, worst 1.3 s.
@@ -173,8 +174,8 @@ def test_realtime_run_under_cpu_load_is_not_evaluable_live_and_offline(tmp_path)
     t = np.arange(0, 6, 0.1)
     np.savetxt(csv, np.column_stack([t, 50 + 0.05 * np.sin(t)]), delimiter=',')
     proc = subprocess.run([sys.executable, '-c', _LOADED_LAUNCH, str(csv), str(tmp_path),
-                           str(domain(41))], env=env_for(domain(41)), capture_output=True,
-                          text=True, timeout=180, cwd=ROOT)
+                           str(domain(41))], env=dict(env_for(domain(41)), **claim_env()),
+                          capture_output=True, text=True, timeout=180, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = json.loads(proc.stdout.strip().splitlines()[-1])
     assert run['code'] == 0
@@ -221,7 +222,7 @@ def _metadata(bag_dir):
 
 def _launch_cli(args, domain_id):
     proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', *args],
-                            env=env_for(domain_id), stdout=subprocess.PIPE,
+                            env=dict(env_for(domain_id), **claim_env()), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)
     _STARTED.append(proc)
     return proc

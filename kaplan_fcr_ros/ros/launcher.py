@@ -49,7 +49,9 @@ NODES = ((INJECTOR, 'injector'), (GOVERNOR, 'governor'), (PLANT, 'plant'),
 #: on a 2-core machine with other load; the progress lines then give the measured rate).
 STEPPED_TICKS_PER_S = {'single': 800.0, 'multi': 400.0}
 #: How long the launcher listens for another graph in the namespace before it claims it.
-CLAIM_WAIT_S = 2.0
+#: KFR_TEST_CLAIM_WAIT_S replaces it for the test suite only, whose runs each have a ROS
+#: domain of their own (test/conftest.py); users pass ``launch(..., claim_wait_s=...)``.
+CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S') or 2.0)
 #: Wait after the graph is complete before the first tick (s): one process, several processes.
 SETTLE_S = {'single': 0.5, 'multi': 2.0}
 
