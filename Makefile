@@ -20,8 +20,9 @@ $(STAMP): requirements.txt setup.py setup.cfg
 demo: $(STAMP)
 	$(BIN)/kaplan-fcr prequal
 
+# --durations: the slowest tests are listed at the end, so a slow new test shows at once.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q test
+	$(BIN)/python -m pytest -q --durations=15 test
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_engine.py

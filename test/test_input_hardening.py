@@ -86,12 +86,24 @@ def test_study_programme_still_loads():
     assert sum(len(e.get('periods', [0])) for e in entries) == 32
 
 
-def test_prequal_progress_and_strict_exit(tmp_path, capsys):
+def test_prequal_progress_and_strict_exit(tmp_path, capsys, monkeypatch):
     # The study programme's test 32 (FCR-D up combination ramp at Y0 0.70): it fails
     # Requirements 4 and 1b, which have no reduction factor (its results.json), so the product
     # does not prequalify: 0 without --strict and 1 with it.
+    import kaplan_fcr_ros.prequal.programme as prog
     path = programme(tmp_path, 'name: one\ntests: [{id: 32, test: fcr-d-up-ramp, '
                                'initial_gv: 0.70, droop: 0.08, fcr_n_droop: 0.04}]\n')
+    # The --strict call below gets the programme result of this first call (the same
+    # programme, unit and edition: the same numbers) instead of simulating the 1 650 s ramp
+    # again; what it tests is the CLI's gate on that result.
+    ran = []
+    original = prog.run_programme
+
+    def once(*args, **kwargs):
+        if not ran:
+            ran.append(original(*args, **kwargs))
+        return ran[0]
+    monkeypatch.setattr(prog, 'run_programme', once)
     assert main(['prequal', '--programme', str(path), '--out', str(tmp_path / 'a')]) == EXIT_OK
     captured = capsys.readouterr()
     err = captured.err.splitlines()
@@ -104,6 +116,7 @@ def test_prequal_progress_and_strict_exit(tmp_path, capsys):
     assert doc['summary']['fcr-d-up']['prequalified'] is False
     assert main(['prequal', '--programme', str(path), '--strict',
                  '--out', str(tmp_path / 'b')]) == EXIT_FAILED
+    assert len(ran) == 1  # the programme ran once
 
 
 def test_prequal_progress_reports_counts_and_eta_while_simulating():
