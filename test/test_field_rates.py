@@ -29,6 +29,7 @@ C = max |d2P/dt2|, TV = total variation sum |dP|, A = max |P - mean P|):
   deviation at switch-on moves with the ramp-1 rate over that time, plus 0.0005 Hz rounding.
 """
 
+import functools
 import json
 
 import numpy as np
@@ -62,11 +63,24 @@ def _values(result):
     return {(r['requirement'], r['quantity']): r['value'] for r in result['results']}
 
 
+@functools.lru_cache(maxsize=None)
+def _loaded(bag):
+    """load_bag(bag), read once per bag (the session's bags: nothing writes them; callers
+    do not change what it returns)."""
+    return load_bag(bag)
+
+
+@functools.lru_cache(maxsize=None)
+def slope_of(bag):
+    """Slope(bag), computed once per bag (17 tests ask for the same two)."""
+    return Slope(bag)
+
+
 class Slope:
     """Derivatives, variation and spread of the 100 Hz original's power over intervals."""
 
     def __init__(self, bag):
-        t, signals, meta, _ = load_bag(bag)
+        t, signals, meta, _ = _loaded(bag)
         self.t, self.p, self.meta = t, signals['power_mw'], meta
         self.dp = np.abs(np.gradient(self.p, t))
         self.d2p = np.abs(np.gradient(np.gradient(self.p, t), t))
@@ -191,7 +205,7 @@ def _export_and_score(tmp_path, bag, rate, *score_args):
 @pytest.mark.parametrize('rate', RATES)
 def test_exported_step_file_scores_as_the_original(tmp_path, step, rate):
     bag, online = step
-    slope = Slope(bag)
+    slope = slope_of(bag)
     code, got, _ = _export_and_score(tmp_path, bag, rate, '--capacity',
                                      repr(online['capacity_mw']))
     assert code == 0
@@ -201,7 +215,7 @@ def test_exported_step_file_scores_as_the_original(tmp_path, step, rate):
 @pytest.mark.parametrize('rate', RATES)
 def test_exported_ramp_file_scores_as_the_original(tmp_path, ramp, rate):
     bag, online = ramp
-    slope = Slope(bag)
+    slope = slope_of(bag)
     fcr_n = slope.meta['fcr_n_capacity_mw']
     code, got, _ = _export_and_score(tmp_path, bag, rate, '--capacity',
                                      repr(online['capacity_mw']), '--fcr-n-capacity',
@@ -216,7 +230,7 @@ def test_export_at_10_hz_round_trips_through_score_and_import(tmp_path, ramp):
     # The issue's report: `export-csv --rate 10` of our own bag gave a file `score` rejected
     # ("data cover only 0.0-1649.9 s"). Now it scores, directly and through import-csv.
     bag, online = ramp
-    fcr_n = Slope(bag).meta['fcr_n_capacity_mw']
+    fcr_n = slope_of(bag).meta['fcr_n_capacity_mw']
     args = ['--capacity', repr(online['capacity_mw']), '--fcr-n-capacity', repr(fcr_n)]
     code, direct, csv = _export_and_score(tmp_path, bag, 10, *args)
     assert code == 0 and direct['evaluable'], direct['notes']
@@ -229,11 +243,11 @@ def test_export_at_10_hz_round_trips_through_score_and_import(tmp_path, ramp):
 
 
 def _decimate(bag, rate, offset=1):
-    t, signals, meta, _ = load_bag(bag)
+    t, signals, meta, _ = _loaded(bag)
     step = int(round(100 / rate))
     idx = slice(offset, None, step)
-    t = t[idx]
-    signals = {k: v[idx] for k, v in signals.items()}
+    t = t[idx].copy()  # copies: the loaded arrays are shared (_loaded)
+    signals = {k: v[idx].copy() for k, v in signals.items()}
     meta = dict(meta)
     f = signals['frequency']
     if meta['kind'] == 'step':
@@ -248,7 +262,7 @@ def _decimate(bag, rate, offset=1):
 @pytest.mark.parametrize('rate', RATES)
 def test_directly_decimated_data_score_as_the_original(step, ramp, rate):
     for (bag, online), tolerances in ((step, step_tolerances), (ramp, ramp_tolerances)):
-        slope = Slope(bag)
+        slope = slope_of(bag)
         t, signals, meta = _decimate(bag, rate)
         got = score_run(t, signals, meta).to_dict()
         _compare(online, got, tolerances(slope, 1.0 / rate, 0.0), f'{meta["test"]} {rate} Hz')
