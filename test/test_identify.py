@@ -222,7 +222,20 @@ def test_comparison_aggregates_both_sides_alike():
     assert only_measured['agree'] is None and only_measured['predicted_passed'] is None
 
 
-def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_path, capsys):
+def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_path, capsys,
+                                                                            monkeypatch):
+    import kaplan_fcr_ros.prequal.programme as prog
+    # The second prequal (with --measured) gets the programme result of the first (the same
+    # programme and unit: the same numbers; runs are bit-identical, test_runner) instead of
+    # simulating it again; what it tests is the comparison and its report.
+    ran = []
+    original = prog.run_programme
+
+    def once(*args, **kwargs):
+        if not ran:
+            ran.append(original(*args, **kwargs))
+        return ran[0]
+    monkeypatch.setattr(prog, 'run_programme', once)
     programme = tmp_path / 'p.yaml'
     programme.write_text('name: tiny\ntests:\n  - {test: fcr-n-sine, initial_gv: 0.6, '
                          'droop: 0.04, periods: [10, 15]}\n')
@@ -246,6 +259,7 @@ def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_
     assert c['compared'] > 0 and c['agree'] == c['compared'] and c['differ'] == []
     assert 'Fitted model against the measured results' in (out / 'report.html').read_text()
     assert f'agree on {c["agree"]} of {c["compared"]}' in capsys.readouterr().out
+    assert len(ran) == 1  # the programme ran once
 
 
 def test_a_campaign_manifest_gives_each_log_its_droop_and_load(tmp_path, field_logs):
