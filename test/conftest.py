@@ -32,8 +32,16 @@ Test-only environment (nothing here changes what a user runs):
 import copy
 import json
 import os
+import signal
 
 import pytest
+
+# A session started in the background of a non-interactive shell (`cmd &`, nohup, some CI
+# runners) inherits SIGINT ignored, and so would every process the tests start: the tests
+# that interrupt a run with SIGINT like Ctrl-C (test_readme's bounded lines, test_cli_exit)
+# would then see it run on to the end. Restore the default, as an interactive shell has it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 #: Listening time of a test launch before it claims its namespace (see the docstring).
 CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S', '0.3'))
