@@ -27,11 +27,12 @@ from kaplan_fcr_ros.bag.writer import write_run
 from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_run
+from kaplan_fcr_ros.sim import make_request
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # _no_leftover_processes (autouse) kills what a test put in _STARTED, as in test_ros_graph.
 from test_ros_graph import _STARTED, _no_leftover_processes, domain, env_for  # noqa: E402,F401
-from conftest import claim_env  # noqa: E402  (a short claim wait: own domain per launch)
+from conftest import claim_env, claim_wait  # noqa: E402  (short claim wait: own domains)
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The issue's case: under CPU load, 1 603 of 20 000 ticks more than 5 ms late, worst 1.3 s.
@@ -361,7 +362,8 @@ def test_write_run_stores_the_message_bytes_the_graph_recorder_stores(tmp_path, 
     from kaplan_fcr_ros.topics import CLOCK_TOPIC, SIGNAL_TOPICS
     ns = f'b_same_{layout}'
     result = launch(make_request('fcr-n-sine:10', 0.75, 0.04), layout=layout, namespace=ns,
-                    domain_id=domain(offset), out=tmp_path, progress=False)
+                    domain_id=domain(offset), out=tmp_path, progress=False,
+                    claim_wait_s=claim_wait())
     assert result.returncode == 0 and result.complete, result.message
     graph = _message_records(result.bag)
     ours = _message_records(write_run(tmp_path / 'in_process', sine_run, namespace=ns))
