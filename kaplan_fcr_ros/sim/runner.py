@@ -9,8 +9,9 @@ its outputs of tick ``k`` (Moore form: from state only) and then advances with `
 Every run starts in steady state at its first frequency sample (docs/model.md, Simulation).
 
 Lanes may be different tests, operating points and unit parameters; they share one turbine
-characteristic and head. Shorter lanes hold their last frequency until the longest ends and
-are then cut back to their own length.
+characteristic and head. Lanes are independent, so each runs in the compiled core to its own
+length (the same numbers as holding its last frequency until the longest ends and cutting it
+back, which ``Lockstep.run`` over a padded ``(steps, n)`` trajectory does).
 """
 
 import sys
@@ -20,14 +21,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import DT, __version__
-from ..model.governor import FcrGovernor
-from ..model.plant import KaplanPlant
+from ..model.governor import FcrGovernor, GovernorParams
+from ..model.plant import KaplanPlant, PlantParams
 from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..signals.sequences import build_signal
 from ..topics import SIGNAL_KEYS
 from ..unit_config import UnitConfig
+from .spec import cut_signal, tested_droop
 from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order: the ``key`` of each of
@@ -45,11 +47,13 @@ class RunRequest:
     signal: object  # Signal
     edition: str = DEFAULT_EDITION
     endurance: bool = False
+    #: Run options (sim/spec.py OPTIONS, e.g. ``stop_s``); recorded in the metadata when set.
+    options: dict = field(default_factory=dict)
 
     def capacity_mw(self, model=None):
         """``|dP_theo|`` of the tested product (MW); for replay, of FCR-N."""
         model = model or UnitModel(self.unit)
-        droop = self.op.fcr_n_droop if self.test.product == 'fcr-n' else self.op.fcr_d_droop
+        droop = tested_droop(self.test, self.op)
         return model.capacity_mw(self.test.product, self.op.load_gv, droop,
                                  self.op.fcr_n_droop if self.test.product != 'fcr-n' else 0.0)
 
@@ -58,7 +62,7 @@ class RunRequest:
         model = model or UnitModel(self.unit)
         fcr_n_capacity = (model.capacity_mw('fcr-n', self.op.load_gv, self.op.fcr_n_droop)
                           if self.op.fcr_n_droop > 0 else None)
-        return {
+        meta = {
             'software': {'name': 'kaplan_fcr_ros', 'version': __version__},
             'test': self.test.name,
             'kind': self.test.kind,
@@ -78,6 +82,9 @@ class RunRequest:
             'dt_s': DT,
             'events': _jsonable(self.signal.events),
         }
+        if self.options:
+            meta['options'] = _jsonable(dict(self.options))
+        return meta
 
 
 def _jsonable(value):
@@ -122,22 +129,27 @@ def operating_point_for(test, load, droop, fcr_n_droop=None, unit=None):
 
 
 def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,
-                 edition=DEFAULT_EDITION, endurance=False):
-    """Build a :class:`RunRequest` from command-line style arguments."""
+                 edition=DEFAULT_EDITION, endurance=False, stop_s=None):
+    """Build a :class:`RunRequest` from command-line style arguments (``stop_s``: cut the
+    signal after that many seconds, recorded as the run option ``stop_s``)."""
     test = parse_test(test) if isinstance(test, str) else test
     unit = unit or UnitConfig.load()
     load_edition(edition)
     op = operating_point_for(test, load, droop, fcr_n_droop, unit)
     signal = build_signal(test, edition, endurance, combination=op.fcr_n_droop > 0)
-    return RunRequest(unit, test, op, signal, str(edition), endurance)
-
-
-def _stack(requests, key):
-    return np.array([r.unit.get(key) for r in requests], dtype=float)
+    options = {}
+    if stop_s is not None:
+        signal = cut_signal(signal, stop_s)
+        options['stop_s'] = float(stop_s)
+    return RunRequest(unit, test, op, signal, str(edition), endurance, options)
 
 
 def build_lanes(requests):
-    """Build the batched governor and plant for ``requests`` (shared characteristic)."""
+    """
+    Build the batched governor and plant for ``requests`` (shared characteristic), each
+    block from its parameter object (:class:`~kaplan_fcr_ros.model.governor.GovernorParams`,
+    :class:`~kaplan_fcr_ros.model.plant.PlantParams`) read from the units by key name.
+    """
     models = [UnitModel(r.unit) for r in requests]
     first = models[0]
     for r, m in zip(requests, models):
@@ -146,32 +158,10 @@ def build_lanes(requests):
                              f' at head ratio {m.head_ratio:g}; all lanes of a batch must share '
                              f'{first.characteristic.source} at {first.head_ratio:g}')
     n = len(requests)
-    droops = np.array([m.controller_droops(r.op)[0] for r, m in zip(requests, models)])
-
-    def servo(prefix):
-        return {name: _stack(requests, f'{prefix}.{key}') for name, key in (
-            ('time_constant_s', 'time_constant_s'), ('delay_s', 'delay_s'),
-            ('backlash_pu', 'backlash_pu'), ('dead_band_pu', 'dead_band_pu'),
-            ('rate_open_pu_s', 'rate_open_pu_s'), ('rate_close_pu_s', 'rate_close_pu_s'))}
-
-    plant = KaplanPlant(
-        n, first.characteristic, first.head_ratio, first.combination,
-        _stack(requests, 'unit.rated_power_mw'), servo('guide_vane_servo'),
-        servo('runner_servo'), _stack(requests, 'waterway.water_time_constant_s'),
-        _stack(requests, 'waterway.compensation_time_constant_s'), DT)
-    governor = FcrGovernor(
-        n, [r.op.load_gv for r in requests], droops, droops > 0,
-        _stack(requests, 'governor.stability.gain'),
-        _stack(requests, 'governor.stability.feedback_time_s'),
-        _stack(requests, 'governor.performance.gain'),
-        _stack(requests, 'governor.performance.feedback_time_s'),
-        [r.op.mode_shift for r in requests],
-        _stack(requests, 'governor.mode_shift.threshold_hz'),
-        _stack(requests, 'governor.mode_shift.max_on_s'),
-        _stack(requests, 'governor.mode_shift.block_s'),
-        [r.unit.get('governor.feedback') for r in requests],
-        _stack(requests, 'governor.power_feedback_time_s'),
-        first.cam_gv, first.cam_power_pu, DT)
+    plant = KaplanPlant.from_params(PlantParams.from_unit([r.unit for r in requests]), n,
+                                    first.characteristic, first.head_ratio, first.combination,
+                                    DT)
+    governor = FcrGovernor.from_params(GovernorParams.from_requests(requests, models), n, DT)
     return governor, plant, models
 
 
@@ -199,19 +189,15 @@ class _Progress:
             sys.stderr.write('\n')
 
 
-def _scratch(steps, n):
-    """A writable ``(steps, n)`` view of one row: every tick overwrites it (signals not kept)."""
-    return np.lib.stride_tricks.as_strided(np.empty(n), shape=(steps, n),
-                                           strides=(0, np.dtype(float).itemsize))
-
-
 def simulate(requests, progress=True, label='simulating', record=None):
     """
     Run one or more requests as lanes of one batch; returns a list of :class:`RunResult`.
 
     Deterministic: the same requests give bit-identical results, and a lane's result does
     not depend on which other lanes run beside it. ``record`` (names from ``SIGNALS``) keeps
-    only those signals in the results, which saves memory for many long lanes (default: all).
+    only those signals in the results; the others are not stored at all, which saves memory
+    for many long lanes (default: all). The whole run is one compiled loop per chunk of
+    ticks (sim/kernel.py); each lane runs to its own length.
     """
     if not isinstance(requests, (list, tuple)):
         requests = [requests]
@@ -221,15 +207,8 @@ def simulate(requests, progress=True, label='simulating', record=None):
         raise ValueError(f'record: unknown signal(s) {", ".join(unknown)} '
                          f'(expected some of {", ".join(SIGNALS)})')
     governor, plant, models = build_lanes(requests)
-    n = len(requests)
     lengths = [len(r.signal.f) for r in requests]
     steps = max(lengths)
-    freq = np.empty((steps, n))
-    for i, r in enumerate(requests):
-        freq[:lengths[i], i] = r.signal.f
-        freq[lengths[i]:, i] = r.signal.f[-1]
-    rec = {name: np.empty((steps, n)) if name in keep else _scratch(steps, n)
-           for name in SIGNALS}
     # ``progress`` may be a callable ``progress(done_steps, total_steps)`` (prequal's report).
     report = progress if callable(progress) else None
     bar = _Progress(steps, label, progress and report is None)
@@ -239,14 +218,16 @@ def simulate(requests, progress=True, label='simulating', record=None):
         if report is not None:
             report(k, steps)
 
-    Lockstep(governor, plant).run(freq, rec, tick_progress)
+    stored = [name for name in SIGNALS if name in keep]
+    buf, slot, starts = Lockstep(governor, plant).run_signals(
+        [r.signal.f for r in requests], stored, tick_progress)
     bar.close()
     if report is not None:
         report(steps, steps)
     results = []
     for i, (r, m) in enumerate(zip(requests, models)):
-        length = lengths[i]
-        signals = {name: rec[name][:length, i].copy() for name in keep}
+        length, a = lengths[i], int(starts[i])
+        signals = {name: buf[slot[SIGNALS.index(name)], a:a + length] for name in keep}
         for name in ('performance_up', 'performance_down'):
             if name in signals:
                 signals[name] = signals[name].astype(bool)
