@@ -352,23 +352,30 @@ def _message_records(bag_dir):
 
 
 @pytest.mark.parametrize('layout,offset', [('single', 44), ('multi', 45)])
-def test_write_run_stores_the_message_bytes_the_graph_recorder_stores(tmp_path, sine_run,
-                                                                      layout, offset):
-    # The same run (fcr-n-sine:10, 20 000 ticks) recorded from the stepped graph and written
-    # in-process by write_run: on /clock and every signal topic the same messages, tick by
-    # tick: stamp, sequence number, publish time and CDR bytes (Bool: the 5 bytes the
-    # recorder receives, not the 8 of rclpy.serialize_message).
+def test_write_run_stores_the_message_bytes_the_graph_recorder_stores(tmp_path, layout, offset):
+    # The same run recorded from the stepped graph and written in-process by write_run: on
+    # /clock and every signal topic the same messages, tick by tick: stamp, sequence number,
+    # publish time and CDR bytes (Bool: the 5 bytes the recorder receives, not the 8 of
+    # rclpy.serialize_message). The run is a 30 s replay of a 50 Hz +- 50 mHz sine (3 001
+    # ticks; the graph equals the in-process run for every test kind, test_ros_graph): what is
+    # compared is how each side encodes and stamps a tick, not the test signal, and the
+    # 20 000 ticks of fcr-n-sine:10 cost 25-50 s a launch on the graph.
     from kaplan_fcr_ros.ros.launcher import launch
+    from kaplan_fcr_ros.sim import simulate
     from kaplan_fcr_ros.topics import CLOCK_TOPIC, SIGNAL_TOPICS
+    csv = tmp_path / 'freq.csv'
+    t = np.arange(301) * 0.1
+    np.savetxt(csv, np.column_stack([t, 50 + 0.05 * np.sin(t)]), delimiter=',')
+    request = make_request(f'replay:{csv}', 0.75, 0.04)
     ns = f'b_same_{layout}'
-    result = launch(make_request('fcr-n-sine:10', 0.75, 0.04), layout=layout, namespace=ns,
-                    domain_id=domain(offset), out=tmp_path, progress=False,
-                    claim_wait_s=claim_wait())
+    result = launch(request, layout=layout, namespace=ns, domain_id=domain(offset),
+                    out=tmp_path, progress=False, claim_wait_s=claim_wait())
     assert result.returncode == 0 and result.complete, result.message
     graph = _message_records(result.bag)
-    ours = _message_records(write_run(tmp_path / 'in_process', sine_run, namespace=ns))
+    run = simulate(request, progress=False)[0]
+    ours = _message_records(write_run(tmp_path / 'in_process', run, namespace=ns))
     for topic in (CLOCK_TOPIC,) + SIGNAL_TOPICS:
         name = f'/{ns}/{topic.name}'
-        assert len(graph[name]) == len(ours[name]) == 20000, name
+        assert len(graph[name]) == len(ours[name]) == 3001, name
         assert graph[name] == ours[name], name
     assert {len(b) for *_r, b in ours[f'/{ns}/governor/performance_mode_up']} == {5}
