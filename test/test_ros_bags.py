@@ -27,11 +27,12 @@ from kaplan_fcr_ros.bag.writer import write_run
 from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_run
-from kaplan_fcr_ros.sim import make_request, simulate
+from kaplan_fcr_ros.sim import make_request
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # _no_leftover_processes (autouse) kills what a test put in _STARTED, as in test_ros_graph.
 from test_ros_graph import _STARTED, _no_leftover_processes, domain, env_for  # noqa: E402,F401
+from conftest import claim_env, claim_wait  # noqa: E402  (short claim wait: own domains)
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The issue's case: under CPU load, 1 603 of 20 000 ticks more than 5 ms late, worst 1.3 s.
@@ -43,9 +44,10 @@ ON_TIME = dict(LATE, late_ticks=640, late_share=640 / 20000, lateness_max_s=0.01
                lateness_p99_s=0.008)
 
 
-@pytest.fixture(scope='module')
-def sine_run():
-    return simulate(make_request('fcr-n-sine:10', 0.75, 0.04), progress=False)[0]
+@pytest.fixture
+def sine_run(sine10_run):
+    """simulate(make_request('fcr-n-sine:10', 0.75, 0.04)): once per session (conftest.py)."""
+    return sine10_run
 
 
 # -- the real-time gate: the live evaluator and `score` ------------------------------------
@@ -173,8 +175,8 @@ def test_realtime_run_under_cpu_load_is_not_evaluable_live_and_offline(tmp_path)
     t = np.arange(0, 6, 0.1)
     np.savetxt(csv, np.column_stack([t, 50 + 0.05 * np.sin(t)]), delimiter=',')
     proc = subprocess.run([sys.executable, '-c', _LOADED_LAUNCH, str(csv), str(tmp_path),
-                           str(domain(41))], env=env_for(domain(41)), capture_output=True,
-                          text=True, timeout=180, cwd=ROOT)
+                           str(domain(41))], env=dict(env_for(domain(41)), **claim_env()),
+                          capture_output=True, text=True, timeout=180, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = json.loads(proc.stdout.strip().splitlines()[-1])
     assert run['code'] == 0
@@ -221,7 +223,7 @@ def _metadata(bag_dir):
 
 def _launch_cli(args, domain_id):
     proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', *args],
-                            env=env_for(domain_id), stdout=subprocess.PIPE,
+                            env=dict(env_for(domain_id), **claim_env()), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)
     _STARTED.append(proc)
     return proc
@@ -350,22 +352,30 @@ def _message_records(bag_dir):
 
 
 @pytest.mark.parametrize('layout,offset', [('single', 44), ('multi', 45)])
-def test_write_run_stores_the_message_bytes_the_graph_recorder_stores(tmp_path, sine_run,
-                                                                      layout, offset):
-    # The same run (fcr-n-sine:10, 20 000 ticks) recorded from the stepped graph and written
-    # in-process by write_run: on /clock and every signal topic the same messages, tick by
-    # tick: stamp, sequence number, publish time and CDR bytes (Bool: the 5 bytes the
-    # recorder receives, not the 8 of rclpy.serialize_message).
+def test_write_run_stores_the_message_bytes_the_graph_recorder_stores(tmp_path, layout, offset):
+    # The same run recorded from the stepped graph and written in-process by write_run: on
+    # /clock and every signal topic the same messages, tick by tick: stamp, sequence number,
+    # publish time and CDR bytes (Bool: the 5 bytes the recorder receives, not the 8 of
+    # rclpy.serialize_message). The run is a 30 s replay of a 50 Hz +- 50 mHz sine (3 001
+    # ticks; the graph equals the in-process run for every test kind, test_ros_graph): what is
+    # compared is how each side encodes and stamps a tick, not the test signal, and the
+    # 20 000 ticks of fcr-n-sine:10 cost 25-50 s a launch on the graph.
     from kaplan_fcr_ros.ros.launcher import launch
+    from kaplan_fcr_ros.sim import simulate
     from kaplan_fcr_ros.topics import CLOCK_TOPIC, SIGNAL_TOPICS
+    csv = tmp_path / 'freq.csv'
+    t = np.arange(301) * 0.1
+    np.savetxt(csv, np.column_stack([t, 50 + 0.05 * np.sin(t)]), delimiter=',')
+    request = make_request(f'replay:{csv}', 0.75, 0.04)
     ns = f'b_same_{layout}'
-    result = launch(make_request('fcr-n-sine:10', 0.75, 0.04), layout=layout, namespace=ns,
-                    domain_id=domain(offset), out=tmp_path, progress=False)
+    result = launch(request, layout=layout, namespace=ns, domain_id=domain(offset),
+                    out=tmp_path, progress=False, claim_wait_s=claim_wait())
     assert result.returncode == 0 and result.complete, result.message
     graph = _message_records(result.bag)
-    ours = _message_records(write_run(tmp_path / 'in_process', sine_run, namespace=ns))
+    run = simulate(request, progress=False)[0]
+    ours = _message_records(write_run(tmp_path / 'in_process', run, namespace=ns))
     for topic in (CLOCK_TOPIC,) + SIGNAL_TOPICS:
         name = f'/{ns}/{topic.name}'
-        assert len(graph[name]) == len(ours[name]) == 20000, name
+        assert len(graph[name]) == len(ours[name]) == 3001, name
         assert graph[name] == ours[name], name
     assert {len(b) for *_r, b in ours[f'/{ns}/governor/performance_mode_up']} == {5}
