@@ -27,8 +27,9 @@ from kaplan_fcr_ros.unit_config import UnitConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 # Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base,
-# otherwise the pid picks one (100-159). Offsets in use: 0-26 and 30-39 here (22-26: the
-# issue 9 equivalence tests, each reusing its domain run after run in its own namespace),
+# otherwise the pid picks one (100-159). Offsets in use: 0-27 and 30-39 here (22-26: the
+# issue 9 equivalence tests, each reusing its domain run after run in its own namespace;
+# 27: node processes import the launcher's package),
 # 40-49 test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder,
 # 70-71 test_readme; base + 71 must stay <= 232, the highest domain id Fast DDS has ports for.
 BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
@@ -700,3 +701,20 @@ def test_launch_refuses_a_signal_its_spec_does_not_give(tmp_path):
     with pytest.raises(InputError, match="the request's signal"):
         launch(edited, namespace='g_edit', domain_id=domain(26), out=tmp_path, progress=False)
     assert not any(tmp_path.iterdir())  # nothing started, nothing recorded
+
+
+def test_node_processes_run_the_launchers_package_not_a_copy_in_the_current_folder(
+        tmp_path, monkeypatch):
+    # Before: node processes started as `python -m kaplan_fcr_ros.ros.X` in the caller's
+    # folder imported a package lying there (a clone, an older copy) instead of the
+    # launcher's, and compiled it anew (a cold clone's governor missed the tick-0 watchdog).
+    # Here the folder holds a copy that cannot be imported: the run must not notice it.
+    decoy = tmp_path / 'kaplan_fcr_ros'
+    decoy.mkdir()
+    (decoy / '__init__.py').write_text("raise ImportError('the copy in the current folder')\n")
+    monkeypatch.chdir(tmp_path)
+    request = make_request('fcr-n-step', 0.6, 0.0133, stop_s=5)
+    result = launch(request, layout='multi', namespace='g_decoy', domain_id=domain(27),
+                    out=tmp_path / 'out', progress=False, claim_wait_s=0.3)
+    assert result.returncode == 0, result.message
+    assert_graph_equals_in_process(result, request, 'g_decoy')

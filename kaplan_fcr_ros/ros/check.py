@@ -61,7 +61,7 @@ class GovernorCheck(Node):
         from ..sim.runner import build_lanes, make_request
         from ..sim.stepper import PlantSide
         _gov, plant, (model,) = build_lanes([make_request('fcr-n-sine:10', 0.6, 0.04)])
-        self.plant = PlantSide(plant)  # the lockstep's plant side, as simulate() runs it
+        self.plant = PlantSide(plant).warm()  # the lockstep's plant side, as simulate() runs it
         self.rated = model.rated_power_mw
         self.freq_pub = self.create_publisher(Float64, FREQUENCY.name, qos(FREQUENCY))
         self.power_pub = self.create_publisher(Float64, POWER.name, qos(POWER))

@@ -28,7 +28,7 @@ class FcrGovernorNode(Node):
         self.params = declare_run(self)
         self.spec = run_spec(self.params)
         governor, _plant, (model,) = build_lanes([self.spec.to_request(signal=False)])
-        self.side = GovernorSide(governor, np.array([model.rated_power_mw]))
+        self.side = GovernorSide(governor, np.array([model.rated_power_mw])).warm()
         self.uses_power = self.side.uses_power
         self.stepped = self.spec.mode != 'realtime'
         self.setpoint_pub = self.create_publisher(Float64, GV_SETPOINT.name, qos(GV_SETPOINT))

@@ -348,6 +348,12 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
     env[PARENT_ENV] = str(os.getpid())  # the nodes die with this process (ParentWatch)
+    # The nodes run the launcher's own copy of the package, not one that happens to lie in
+    # the current folder (``python -m`` would put the folder first on the path; ``-P`` does
+    # not): a clone or an older copy there would run other code, and compile it anew.
+    package_root = str(Path(__file__).resolve().parents[2])
+    env['PYTHONPATH'] = os.pathsep.join(
+        [package_root] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
     children = {}
     stop = Stop()
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -372,7 +378,7 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         for name, module in NODES:
             if name == GOVERNOR and governor == 'external':
                 continue
-            cmd = [sys.executable, '-m', f'kaplan_fcr_ros.ros.{module}', '--ros-args',
+            cmd = [sys.executable, '-P', '-m', f'kaplan_fcr_ros.ros.{module}', '--ros-args',
                    '--params-file', str(params_file)]
             if namespace.strip('/'):
                 cmd += ['-r', f'__ns:=/{namespace.strip("/")}']

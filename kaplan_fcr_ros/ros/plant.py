@@ -27,7 +27,7 @@ class KaplanPlantNode(Node):
         self.params = declare_run(self)
         self.spec = run_spec(self.params)
         _gov, plant, _models = build_lanes([self.spec.to_request(signal=False)])
-        self.side = PlantSide(plant)
+        self.side = PlantSide(plant).warm()
         # PLANT_OUTPUTS order, plant/power last; each output on its topic (Topic.key).
         self.pubs = [(self.create_publisher(Float64, TOPIC_OF_SIGNAL[key].name,
                                             qos(TOPIC_OF_SIGNAL[key])), key)

@@ -74,6 +74,17 @@ class GovernorSide:
         """Ticks answered so far."""
         return int(self.gi[0, self._k.GI_TICKS]) if self.compiled else self._ticks
 
+    def warm(self):
+        """
+        Load (or, on a machine's first use, compile) the compiled tick now, on scratch copies
+        of the state, so that a node's first tick answers within its watchdog.
+        """
+        if self.compiled:
+            f = np.full(self.governor.n, 50.0)
+            self._k.governor_tick(f, self._no_power, False, self.gf.copy(), self.gi.copy(),
+                                  self.cam)
+        return self
+
     @property
     def uses_power(self):
         """Whether any lane needs the plant's power (active-power feedback)."""
@@ -129,6 +140,14 @@ class PlantSide:
         from .runner import build_lanes
         _governor, plant, _models = build_lanes(list(requests))
         return cls(plant, compiled)
+
+    def warm(self):
+        """Load (or compile) the compiled tick now, on scratch copies of the state."""
+        if self.compiled:
+            u = np.full(self.plant.n, 0.5)
+            self._k.plant_tick(u, self.pf.copy(), self.pi.copy(), self.ring.copy(),
+                               self.tables, self.comb, np.empty_like(self._out))
+        return self
 
     @property
     def ticks(self):
