@@ -156,6 +156,12 @@ _LOADED_LAUNCH = textwrap.dedent('''
     from kaplan_fcr_ros.sim import make_request
     csv, out, domain_id = sys.argv[1:4]
     request = make_request('replay:' + csv, 0.6, 0.04)
+    # Load the compiled model and the node modules first: under the load below every switch
+    # of the interpreter lock takes 50 ms, and importing them then took minutes.
+    from kaplan_fcr_ros.sim.warm import main as warm
+    warm()
+    import kaplan_fcr_ros.ros.governor, kaplan_fcr_ros.ros.plant, kaplan_fcr_ros.ros.injector
+    import kaplan_fcr_ros.ros.evaluator, kaplan_fcr_ros.ros.recorder
     # Artificial load: a thread that holds the interpreter lock for 50 ms at a time, so the
     # executor's tick callbacks run late (a slow governor on the shared executor does this).
     sys.setswitchinterval(0.05)
@@ -190,7 +196,7 @@ def test_realtime_run_under_cpu_load_is_not_evaluable_live_and_offline(tmp_path)
     main(['score', run['bag'], '--json', str(out)])
     (offline,) = json.loads(out.read_text())
     for key in ('evaluable', 'passed', 'timing'):
-        assert offline[key] == live[key], key
+        assert offline.get(key) == live[key], (key, offline['notes'])
     assert live['notes'][0] in offline['notes']  # (offline adds notes on sample counts)
 
 
