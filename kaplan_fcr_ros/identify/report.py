@@ -17,6 +17,7 @@ from .. import DT, __version__
 from ..evaluation.sine import sine_period
 from ..model.unit import UnitModel
 from ..signals.sequences import sine_periods
+from ..sim.spec import tested_capacity_mw
 
 CSS = """
 body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px;color:#222;
@@ -35,13 +36,6 @@ def fitted_unit(base, values):
     return unit
 
 
-def _capacity(model, log):
-    op = log.op
-    droop = op.fcr_n_droop if log.test.product == 'fcr-n' else op.fcr_d_droop
-    return model.capacity_mw(log.test.product, op.load_gv, droop,
-                             op.fcr_n_droop if log.test.product != 'fcr-n' else 0.0)
-
-
 def sine_responses(logs, simulated, model):
     """
     Per sine log: ``F`` of the measured and of the simulated power (same fit window, same
@@ -56,7 +50,7 @@ def sine_responses(logs, simulated, model):
         stationary = table.get(period, {}).get('stationary', 5)
         length = log.t[-1] + (log.t[1] - log.t[0])
         start = max(0.0, length - stationary * period)
-        capacity = _capacity(model, log)
+        capacity = tested_capacity_mw(model, log.test, log.op)
         tf, ff = log.frequency_raw
         f_at = np.interp(log.t, tf, ff)
         p_sim = np.interp(log.t, log.signal.t, power)

@@ -29,7 +29,7 @@ from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..topics import SIGNAL_KEYS
 from ..unit_config import UnitConfig
-from .spec import cut_signal, tested_droop
+from .spec import cut_signal, tested_capacity_mw
 from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order: the ``key`` of each of
@@ -52,10 +52,7 @@ class RunRequest:
 
     def capacity_mw(self, model=None):
         """``|dP_theo|`` of the tested product (MW); for replay, of FCR-N."""
-        model = model or UnitModel(self.unit)
-        droop = tested_droop(self.test, self.op)
-        return model.capacity_mw(self.test.product, self.op.load_gv, droop,
-                                 self.op.fcr_n_droop if self.test.product != 'fcr-n' else 0.0)
+        return tested_capacity_mw(model or UnitModel(self.unit), self.test, self.op)
 
     def metadata(self, model=None, mode='in-process'):
         """The run's ``run/metadata`` record (JSON-serialisable; deterministic)."""

@@ -32,6 +32,12 @@ def tested_droop(test, op):
     return float(op.fcr_n_droop if test.product == 'fcr-n' else op.fcr_d_droop)
 
 
+def tested_capacity_mw(model, test, op):
+    """``|dP_theo|`` of the tested product (MW) at ``op`` (for replay, of FCR-N)."""
+    return model.capacity_mw(test.product, op.load_gv, tested_droop(test, op),
+                             op.fcr_n_droop if test.product != 'fcr-n' else 0.0)
+
+
 @dataclass
 class RunSpec:
     """Everything that determines a run (JSON-serialisable, deterministic)."""
