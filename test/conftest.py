@@ -57,6 +57,57 @@ def claim_env():
     return {'KFR_TEST_CLAIM_WAIT_S': str(CLAIM_WAIT_S)}
 
 
+
+def message_counts(bag_dir):
+    """Messages per topic of a bag as rosbags' AnyReader (every message deserialized) and the
+    mcap library's ROS 2 decoder count them: ``(by_rosbags, by_mcap)``, topics with any."""
+    from pathlib import Path
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([Path(bag_dir)], default_typestore=get_typestore(Stores.ROS2_KILTED)) \
+            as reader:
+        by_rosbags = {}
+        for conn, _stamp, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            by_rosbags[conn.topic] = by_rosbags.get(conn.topic, 0) + 1
+    (mcap_file,) = Path(bag_dir).glob('*.mcap')
+    by_mcap = {}
+    with open(mcap_file, 'rb') as fh:
+        for _s, channel, _m, _d in make_reader(
+                fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            by_mcap[channel.topic] = by_mcap.get(channel.topic, 0) + 1
+    return by_rosbags, by_mcap
+
+
+def metadata_counts(bag_dir):
+    """From a bag's metadata.yaml: ``(messages per topic with any, duration ns, total)``."""
+    from pathlib import Path
+
+    import yaml
+    info = yaml.safe_load((Path(bag_dir) / 'metadata.yaml').read_text())
+    info = info['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count'] if t['message_count']}
+    return counts, info['duration']['nanoseconds'], info['message_count']
+
+
+def reuse_first_result(monkeypatch, module, name):
+    """Patch ``module.name`` so that every call after the first returns the first call's
+    result (for a test whose second call must see the same numbers, not recompute them).
+    Returns the list of results computed (one once it was called)."""
+    ran = []
+    original = getattr(module, name)
+
+    def once(*args, **kwargs):
+        if not ran:
+            ran.append(original(*args, **kwargs))
+        return ran[0]
+    monkeypatch.setattr(module, name, once)
+    return ran
+
 @pytest.fixture(scope='session')
 def _sine10_shared():
     from kaplan_fcr_ros.sim import make_request, simulate

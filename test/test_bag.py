@@ -93,38 +93,11 @@ import time
 import warnings
 import zlib
 
-import yaml
-
 from kaplan_fcr_ros.bag import cdr
 from kaplan_fcr_ros.bag.writer import BagWriter
 from kaplan_fcr_ros.errors import InputError
 
-TYPESTORE = get_typestore(Stores.ROS2_KILTED)
-
-
-def _standard_counts(bag_dir):
-    """Per-topic message counts as rosbags and as the mcap library (with the ROS 2 decoder)
-    read them; both raise on a bag they cannot open."""
-    with AnyReader([Path(bag_dir)], default_typestore=TYPESTORE) as reader:
-        by_rosbags = {}
-        for conn, _stamp, raw in reader.messages():
-            reader.deserialize(raw, conn.msgtype)
-            by_rosbags[conn.topic] = by_rosbags.get(conn.topic, 0) + 1
-    (mcap_file,) = Path(bag_dir).glob('*.mcap')
-    by_mcap = {}
-    with open(mcap_file, 'rb') as fh:
-        for _s, channel, _m, _d in make_reader(
-                fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            by_mcap[channel.topic] = by_mcap.get(channel.topic, 0) + 1
-    return by_rosbags, by_mcap
-
-
-def _metadata_counts(bag_dir):
-    info = yaml.safe_load((Path(bag_dir) / 'metadata.yaml').read_text())
-    info = info['rosbag2_bagfile_information']
-    counts = {t['topic_metadata']['name']: t['message_count']
-              for t in info['topics_with_message_count'] if t['message_count']}
-    return counts, info['duration']['nanoseconds'], info['message_count']
+from conftest import message_counts, metadata_counts  # noqa: E402
 
 
 def _write_ticks(writer, start, stop):
@@ -153,9 +126,9 @@ def test_bag_left_by_a_crash_after_a_flush_opens_with_standard_tools(tmp_path):
     shutil.copytree(tmp_path / 'live', tmp_path / 'crashed')
     writer.close()
     expected = {'/run/metadata': 1, '/fcr/frequency': 1500, '/plant/power': 1500}
-    by_rosbags, by_mcap = _standard_counts(tmp_path / 'crashed')
+    by_rosbags, by_mcap = message_counts(tmp_path / 'crashed')
     assert by_rosbags == expected and by_mcap == expected
-    counts, duration, total = _metadata_counts(tmp_path / 'crashed')
+    counts, duration, total = metadata_counts(tmp_path / 'crashed')
     assert counts == expected and total == 3001
     assert duration == 1499 * 10_000_000  # first stamp 0, last 14.99 s
     bag = read_bag(tmp_path / 'crashed')
@@ -236,16 +209,16 @@ def _torn_copies(tmp_path):
 def test_recover_bag_makes_a_torn_bag_valid_and_consistent(tmp_path, where, ticks):
     bag = _torn_copies(tmp_path)[where]
     with pytest.raises(Exception):  # what standard tools said before (issue 7)
-        _standard_counts(bag)
+        message_counts(bag)
     from kaplan_fcr_ros.bag.recover import recover_bag
     report = recover_bag(bag)
     assert report.repaired == ['cut_0.mcap'] and (bag / 'cut_0.mcap.torn').exists()
     # At most the data of the write in progress (one flush: 10 s here, 1 s in the recorder)
     # are lost; every complete chunk is kept.
     expected = {'/run/metadata': 1, '/fcr/frequency': ticks, '/plant/power': ticks}
-    by_rosbags, by_mcap = _standard_counts(bag)
+    by_rosbags, by_mcap = message_counts(bag)
     assert by_rosbags == expected and by_mcap == expected
-    counts, duration, total = _metadata_counts(bag)
+    counts, duration, total = metadata_counts(bag)
     assert counts == expected and total == 2 * ticks + 1
     assert duration == (ticks - 1) * 10_000_000
     recovered = read_bag(bag)
@@ -255,18 +228,25 @@ def test_recover_bag_makes_a_torn_bag_valid_and_consistent(tmp_path, where, tick
     assert recover_bag(bag).describe().endswith('intact, nothing to do')  # idempotent
 
 
+def _library_power_writer(fh):
+    """The mcap library's writer (as earlier versions recorded) with 5000 /plant/power
+    samples written to ``fh`` in 20 kB zstd chunks, not finished."""
+    from mcap.writer import CompressionType, Writer
+    lib = Writer(fh, compression=CompressionType.ZSTD, chunk_size=20_000)
+    lib.start(profile='ros2')
+    schema = lib.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data\n')
+    channel = lib.register_channel('/plant/power', 'cdr', schema)
+    for k in range(5000):
+        lib.add_message(channel, k * 10_000_000, cdr.encode_float64(k), k * 10_000_000, k)
+    return lib
+
+
 def test_recover_bag_repairs_a_bag_cut_inside_a_chunk_by_an_mcap_library_writer(tmp_path):
     # Bags recorded by earlier versions (the mcap library's writer) cut by a crash.
-    from mcap.writer import CompressionType, Writer
     bag = tmp_path / 'old'
     bag.mkdir()
     with open(bag / 'old_0.mcap', 'wb') as fh:
-        lib = Writer(fh, compression=CompressionType.ZSTD, chunk_size=20_000)
-        lib.start(profile='ros2')
-        schema = lib.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data\n')
-        channel = lib.register_channel('/plant/power', 'cdr', schema)
-        for k in range(5000):
-            lib.add_message(channel, k * 10_000_000, cdr.encode_float64(k), k * 10_000_000, k)
+        lib = _library_power_writer(fh)
         fh.flush()
         cut = fh.tell() - 100  # inside the last complete chunk written
     data = (bag / 'old_0.mcap').read_bytes()[:cut]
@@ -276,10 +256,10 @@ def test_recover_bag_repairs_a_bag_cut_inside_a_chunk_by_an_mcap_library_writer(
         warnings.simplefilter('ignore')
         kept = read_bag(bag).series('plant/power')[1]
     recover_bag(bag)
-    by_rosbags, by_mcap = _standard_counts(bag)
+    by_rosbags, by_mcap = message_counts(bag)
     assert by_rosbags == by_mcap == {'/plant/power': len(kept)}
     assert 4000 < len(kept) < 5000  # the complete chunks; the one cut is lost
-    assert _metadata_counts(bag)[0] == {'/plant/power': len(kept)}
+    assert metadata_counts(bag)[0] == {'/plant/power': len(kept)}
 
 
 def test_bag_recover_command(tmp_path, capsys):
@@ -430,10 +410,10 @@ def test_stale_metadata_yaml_of_a_whole_file_is_rewritten_by_recover_if_needed(t
     writer.close()
     (tmp_path / 'killed' / 'metadata.yaml').write_text(stale.replace('b_0.mcap', 'killed_0.mcap'))
     (tmp_path / 'killed' / 'b_0.mcap').rename(tmp_path / 'killed' / 'killed_0.mcap')
-    assert _metadata_counts(tmp_path / 'killed')[0]['/plant/power'] == 400
+    assert metadata_counts(tmp_path / 'killed')[0]['/plant/power'] == 400
     report = recover_if_needed(tmp_path / 'killed')
     assert report.metadata_rewritten and not report.repaired
-    counts, duration, total = _metadata_counts(tmp_path / 'killed')
+    counts, duration, total = metadata_counts(tmp_path / 'killed')
     assert counts == {'/run/metadata': 1, '/fcr/frequency': 900, '/plant/power': 900}
     assert total == 1801 and duration == 899 * 10_000_000
     assert recover_if_needed(tmp_path / 'killed') is None  # consistent now
@@ -495,8 +475,8 @@ def test_write_columns_writes_the_records_of_writing_message_by_message(tmp_path
     assert all(170_000 < c.uncompressed_size < 200_000 for c in chunks)
     counts = {'/fcr/frequency': 30_000, '/governor/performance_mode_up': 30_000,
               '/clock': 30_000}
-    assert _standard_counts(tmp_path / 'whole') == (counts, counts)
-    assert _metadata_counts(tmp_path / 'whole') == (counts, 29_999 * 10_000_000, 90_000)
+    assert message_counts(tmp_path / 'whole') == (counts, counts)
+    assert metadata_counts(tmp_path / 'whole') == (counts, 29_999 * 10_000_000, 90_000)
 
 
 def test_write_columns_refuses_stamps_that_go_back_and_mismatched_rows(tmp_path):
@@ -536,8 +516,8 @@ def test_a_bag_copied_while_write_columns_runs_is_valid_up_to_its_last_flush(tmp
     assert len(copies) >= 3
     seen = []
     for copy in copies:
-        by_rosbags, by_mcap = _standard_counts(copy)
-        counts, duration, total = _metadata_counts(copy)
+        by_rosbags, by_mcap = message_counts(copy)
+        counts, duration, total = metadata_counts(copy)
         assert by_rosbags == by_mcap == counts and len(set(counts.values())) == 1
         n = counts['/clock']
         assert duration == (n - 1) * 10_000_000 and total == 3 * n
@@ -590,8 +570,6 @@ def test_read_bag_takes_indexed_chunks_in_bulk_with_the_same_result(tmp_path, mo
     # Python); bags of every writer read the same as record by record: the CLI's write_run
     # bag (topic by topic per chunk), one written message by message (ticks interleaved, as
     # the recorder writes) and one of the mcap library's Writer.
-    from mcap.writer import CompressionType, Writer
-
     from kaplan_fcr_ros.bag import reader
     one = _open_writer(tmp_path / 'one')
     _write_ticks(one, 0, 3000)
@@ -599,12 +577,7 @@ def test_read_bag_takes_indexed_chunks_in_bulk_with_the_same_result(tmp_path, mo
     lib_bag = tmp_path / 'lib'
     lib_bag.mkdir()
     with open(lib_bag / 'lib_0.mcap', 'wb') as fh:
-        lib = Writer(fh, compression=CompressionType.ZSTD, chunk_size=20_000)
-        lib.start(profile='ros2')
-        schema = lib.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data\n')
-        channel = lib.register_channel('/plant/power', 'cdr', schema)
-        for k in range(5000):
-            lib.add_message(channel, k * 10_000_000, cdr.encode_float64(k), k * 10_000_000, k)
+        lib = _library_power_writer(fh)
         lib.finish()
     bulk = reader._Collector.bulk
     taken = []

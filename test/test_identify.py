@@ -25,6 +25,8 @@ from kaplan_fcr_ros.signals.sequences import sine as sine_signal
 from kaplan_fcr_ros.sim.runner import make_request, simulate
 from kaplan_fcr_ros.unit_config import UnitConfig
 
+from conftest import reuse_first_result
+
 BASE = UnitConfig.load()
 #: The unit the logs are generated with (the fit starts from BASE, the study unit).
 TRUTH = {'guide_vane_servo.time_constant_s': 0.6, 'guide_vane_servo.delay_s': 0.3,
@@ -228,14 +230,7 @@ def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_
     # The second prequal (with --measured) gets the programme result of the first (the same
     # programme and unit: the same numbers; runs are bit-identical, test_runner) instead of
     # simulating it again; what it tests is the comparison and its report.
-    ran = []
-    original = prog.run_programme
-
-    def once(*args, **kwargs):
-        if not ran:
-            ran.append(original(*args, **kwargs))
-        return ran[0]
-    monkeypatch.setattr(prog, 'run_programme', once)
+    ran = reuse_first_result(monkeypatch, prog, 'run_programme')
     programme = tmp_path / 'p.yaml'
     programme.write_text('name: tiny\ntests:\n  - {test: fcr-n-sine, initial_gv: 0.6, '
                          'droop: 0.04, periods: [10, 15]}\n')

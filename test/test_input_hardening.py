@@ -19,6 +19,8 @@ from kaplan_fcr_ros.errors import EXIT_FAILED, EXIT_INPUT, EXIT_OK, InputError
 from kaplan_fcr_ros.prequal.programme import load_programme
 from kaplan_fcr_ros.unit_config import SCHEMA, UnitConfig, parse_set
 
+from conftest import reuse_first_result
+
 
 def programme(tmp_path, text):
     path = tmp_path / 'p.yaml'
@@ -96,14 +98,7 @@ def test_prequal_progress_and_strict_exit(tmp_path, capsys, monkeypatch):
     # The --strict call below gets the programme result of this first call (the same
     # programme, unit and edition: the same numbers) instead of simulating the 1 650 s ramp
     # again; what it tests is the CLI's gate on that result.
-    ran = []
-    original = prog.run_programme
-
-    def once(*args, **kwargs):
-        if not ran:
-            ran.append(original(*args, **kwargs))
-        return ran[0]
-    monkeypatch.setattr(prog, 'run_programme', once)
+    ran = reuse_first_result(monkeypatch, prog, 'run_programme')
     assert main(['prequal', '--programme', str(path), '--out', str(tmp_path / 'a')]) == EXIT_OK
     captured = capsys.readouterr()
     err = captured.err.splitlines()

@@ -17,10 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
-from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore
 
 from kaplan_fcr_ros.bag.reader import read_bag
 from kaplan_fcr_ros.bag.writer import write_run
@@ -32,7 +28,8 @@ from kaplan_fcr_ros.sim import make_request
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # _no_leftover_processes (autouse) kills what a test put in _STARTED, as in test_ros_graph.
 from test_ros_graph import _STARTED, _no_leftover_processes, domain, env_for  # noqa: E402,F401
-from conftest import claim_env, claim_wait  # noqa: E402  (short claim wait: own domains)
+# conftest: a short claim wait (own domains) and the bag counting helpers.
+from conftest import claim_env, claim_wait, message_counts, metadata_counts  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The issue's case: under CPU load, 1 603 of 20 000 ticks more than 5 ms late, worst 1.3 s.
@@ -201,30 +198,6 @@ def test_realtime_run_under_cpu_load_is_not_evaluable_live_and_offline(tmp_path)
 
 
 # -- bags after SIGKILL --------------------------------------------------------------------
-TYPESTORE = get_typestore(Stores.ROS2_KILTED)
-
-
-def _standard_counts(bag_dir):
-    with AnyReader([Path(bag_dir)], default_typestore=TYPESTORE) as reader:
-        by_rosbags = {c.topic: 0 for c in reader.connections}
-        for conn, _stamp, raw in reader.messages():
-            reader.deserialize(raw, conn.msgtype)
-            by_rosbags[conn.topic] += 1
-    (mcap_file,) = Path(bag_dir).glob('*.mcap')
-    by_mcap = {}
-    with open(mcap_file, 'rb') as fh:
-        for _s, channel, _m, _d in make_reader(
-                fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            by_mcap[channel.topic] = by_mcap.get(channel.topic, 0) + 1
-    return {k: v for k, v in by_rosbags.items() if v}, by_mcap
-
-
-def _metadata(bag_dir):
-    info = yaml.safe_load((Path(bag_dir) / 'metadata.yaml').read_text())
-    info = info['rosbag2_bagfile_information']
-    counts = {t['topic_metadata']['name']: t['message_count']
-              for t in info['topics_with_message_count'] if t['message_count']}
-    return counts, info['duration']['nanoseconds']
 
 
 def _launch_cli(args, domain_id):
@@ -250,7 +223,7 @@ def _ticks_running(bag_dir, at_least, seconds=60):
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         try:
-            counts, _d = _metadata(bag_dir)
+            counts, _d, _n = metadata_counts(bag_dir)
         except (OSError, TypeError, KeyError, yaml.YAMLError):
             counts = {}
         if any(k.endswith('/plant/power') and v >= at_least for k, v in counts.items()):
@@ -260,8 +233,8 @@ def _ticks_running(bag_dir, at_least, seconds=60):
 
 
 def _assert_consistent_and_recent(bag_dir, killed_at_wall):
-    by_rosbags, by_mcap = _standard_counts(bag_dir)
-    counts, duration = _metadata(bag_dir)
+    by_rosbags, by_mcap = message_counts(bag_dir)
+    counts, duration, _n = metadata_counts(bag_dir)
     assert by_rosbags == by_mcap == counts  # metadata.yaml agrees with the file
     bag = read_bag(bag_dir)
     assert not bag.truncated
@@ -315,7 +288,7 @@ def test_sigkill_of_the_launcher_single_layout_leaves_a_bag_every_tool_opens(tmp
     copy = tmp_path / 'copy'
     shutil.copytree(bag_dir, copy)
     assert main(['bag', 'recover', str(copy)]) == 0
-    assert _metadata(copy)[0] == counts
+    assert metadata_counts(copy)[0] == counts
 
 
 def test_the_launcher_repairs_the_bag_of_a_recorder_that_died_in_its_write(tmp_path):
@@ -337,9 +310,9 @@ def test_the_launcher_repairs_the_bag_of_a_recorder_that_died_in_its_write(tmp_p
     mcap_file.write_bytes(mcap_file.read_bytes()[:-30])
     result = _finish(tmp_path / 'torn', 1, 'mcap_recorder exited with code -9', 1.0)
     assert result.metadata == {'test': 'x'}
-    assert _standard_counts(tmp_path / 'torn')[1] == {'/b_died/run/metadata': 1,
+    assert message_counts(tmp_path / 'torn')[1] == {'/b_died/run/metadata': 1,
                                                       '/b_died/plant/power': 500}
-    assert _metadata(tmp_path / 'torn')[0] == {'/b_died/run/metadata': 1,
+    assert metadata_counts(tmp_path / 'torn')[0] == {'/b_died/run/metadata': 1,
                                                '/b_died/plant/power': 500}
 
 
