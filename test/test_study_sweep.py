@@ -14,6 +14,7 @@ Short periods (10 and 40 s, not the edition's ten) keep this file under a minute
 """
 
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -369,3 +370,51 @@ def test_shipped_sweep_specs_load():
     for path in sorted((ROOT / 'examples').glob('sweep_*.yaml')):
         spec = load_spec(path)
         assert len(spec) >= 1, path
+
+
+def _children(pid):
+    out = subprocess.run(['ps', '-o', 'pid=', '--ppid', str(pid)], capture_output=True,
+                         text=True).stdout
+    return [int(x) for x in out.split()]
+
+
+def _cmdline(pid):
+    try:
+        return Path(f'/proc/{pid}/cmdline').read_bytes().decode(errors='replace')
+    except OSError:
+        return ''  # gone meanwhile
+
+
+def _alive(pid):
+    try:
+        with open(f'/proc/{pid}/stat') as fh:
+            return fh.read().split()[2] != 'Z'
+    except OSError:
+        return False
+
+
+def test_killing_a_sweep_leaves_no_worker_processes(tmp_path):
+    # Before: SIGKILL of `kaplan-fcr sweep --workers 2` left both worker processes (and the
+    # resource tracker) running as orphans until they had finished their chunks.
+    proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'sweep',
+                             str(ROOT / 'examples' / 'sweep_tuning.yaml'), '--out',
+                             str(tmp_path / 'killed'), '--workers', '2'],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        workers = []
+        while time.monotonic() < deadline and len(workers) < 2:
+            time.sleep(0.2)
+            workers = [p for p in _children(proc.pid) if 'spawn_main' in _cmdline(p)]
+        assert len(workers) == 2, 'the sweep did not start its two workers'
+        children = _children(proc.pid)
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and any(_alive(p) for p in children):
+        time.sleep(0.2)
+    left = [p for p in children if _alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f'processes of the killed sweep still running: {left}'

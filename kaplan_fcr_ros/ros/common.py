@@ -11,6 +11,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from ..signals.editions import DEFAULT_EDITION
 from ..topics import SIGNAL_QOS_DEPTH
+from ..procs import die_with_parent
 from ..unit_config import UnitConfig, parse_set
 
 
@@ -148,7 +149,6 @@ class Stop:
 
 #: Environment variable carrying the launcher's pid to the node processes it starts.
 PARENT_ENV = 'KFR_LAUNCHER_PID'
-PR_SET_PDEATHSIG = 1
 
 
 class ParentWatch:
@@ -164,12 +164,7 @@ class ParentWatch:
         self.parent = int(value) if value.isdigit() else None
         if self.parent is None:
             return
-        try:
-            import ctypes
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-        except (OSError, AttributeError):
-            pass  # not Linux: the parent watch below still ends the node
+        die_with_parent(signal.SIGTERM)  # not Linux: the parent watch below still ends it
 
     def gone(self):
         return self.parent is not None and os.getppid() != self.parent

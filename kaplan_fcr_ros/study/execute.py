@@ -14,10 +14,12 @@ import multiprocessing
 import os
 import queue
 import re
+import signal
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 from ..errors import InputError
+from ..procs import die_with_parent
 
 SCHEDULER = re.compile(r'(tcp|tls)://[A-Za-z0-9.\-\[\]:]+:\d{1,5}')
 #: How long to wait for a Dask scheduler to answer (s).
@@ -45,9 +47,10 @@ def check_scheduler(address):
     return address
 
 
-def _init_worker(progress_queue):
+def _init_worker(progress_queue, parent):
     global _QUEUE
     _QUEUE = progress_queue
+    die_with_parent(signal.SIGTERM, parent)  # no orphan workers when the sweep is killed
 
 
 def _pool_call(fn, key, args):
@@ -102,7 +105,7 @@ def _run_pool(fn, tasks, workers, on_progress):
     ctx = multiprocessing.get_context('spawn')
     progress_queue = ctx.Queue()
     pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                               initargs=(progress_queue,))
+                               initargs=(progress_queue, os.getpid()))
     try:
         pending = {pool.submit(_pool_call, fn, key, args): key for key, args in tasks}
         while pending:
