@@ -307,8 +307,10 @@ def test_a_second_graph_in_the_same_namespace_is_refused_and_bags_never_mix(tmp_
     # The issue's case: two `launch fcr-n-sine:10 --namespace same` on one domain, the second
     # with --load 0.5. Before: both exited 0 and bag A held 13 144 frequency samples and
     # both runs' metadata.
+    # fcr-n-sine:90 (7 periods of 90 s, 63 000 ticks): long enough on the compiled core for
+    # the launcher's progress lines (at most one per 5 s), which sine:10 no longer was.
     d = domain(30)
-    common = ['fcr-n-sine:10', '--domain-id', str(d), '--namespace', 'g_same']
+    common = ['fcr-n-sine:90', '--domain-id', str(d), '--namespace', 'g_same']
     first = _launch_cli(common + ['--out', str(tmp_path / 'A')], d)
     bag_a = _wait_for_bag(tmp_path / 'A')
     assert bag_a is not None, 'the first run did not start'
@@ -322,9 +324,9 @@ def test_a_second_graph_in_the_same_namespace_is_refused_and_bags_never_mix(tmp_
     assert 'another run claims it: run ' in err2 and str(bag_a) in err2  # and its bag
     assert first.returncode == 0, err1
     bag = read_bag(bag_a)
-    # fcr-n-sine:10 is 20 periods of 10 s: exactly 20 000 ticks, one sample each, one run.
+    # Exactly 63 000 ticks, one sample each, one run.
     for topic in ('fcr/frequency', 'plant/power', 'governor/gv_setpoint'):
-        assert len(bag.series(topic)[1]) == 20000, topic
+        assert len(bag.series(topic)[1]) == 63000, topic
     _t, metas = bag.topics[bag.find_topic('run/metadata')]
     loads = {json.loads(m)['operating_point']['load_gv'] for m in metas}
     assert loads == {0.6}  # only the first run's metadata (default load 0.6)
@@ -332,7 +334,7 @@ def test_a_second_graph_in_the_same_namespace_is_refused_and_bags_never_mix(tmp_
     assert not [p for p in (tmp_path / 'B').glob('ros_*') if (p / 'metadata.yaml').exists()]
     # Progress of the first, long enough run: wall time up front, then counts and an ETA.
     assert 'expected wall time about' in err1
-    assert '/20000 ticks (' in err1 and 'ETA' in err1
+    assert '/63000 ticks (' in err1 and 'ETA' in err1
 
 
 def test_a_foreign_publisher_during_the_run_fails_it_naming_the_publisher(tmp_path):
