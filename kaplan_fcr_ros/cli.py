@@ -375,7 +375,9 @@ def cmd_run(args):
         path = unique_dir(args.out, bag_name(unit, request.test, request.op))
         write_run(path, result, results=score)
     except KeyboardInterrupt:
-        where = f'; the bag {path} may be cut short' if path is not None else ''
+        # write_run finishes a bag it has begun (or removes it on a second Ctrl-C)
+        where = f'; the bag {path} is written whole' if path is not None and path.exists() \
+            else ''
         return _incomplete(args, request.test.name, args.edition, 'interrupted' + where)
     elapsed = time.monotonic() - started
     print(f'{request.test.name}: {result.t[-1] + 0.01:.0f} s simulated in {elapsed:.1f} s, '
@@ -500,7 +502,14 @@ def cmd_prequal(args):
                  'edition': str(args.edition), 'tests': [], 'summary': {}}, indent=1))
         print('kaplan-fcr: prequal: incomplete (interrupted)', file=sys.stderr)
         return EXIT_INCOMPLETE
-    report = write_report(document, scored, groups, out)
+    try:
+        report = write_report(document, scored, groups, out)
+    except KeyboardInterrupt:
+        print(f'prequal: report interrupted; {out / "results.json"} is complete, the report '
+              f'in {out / "report"} is not')
+        print('kaplan-fcr: prequal: incomplete (interrupted while drawing the report)',
+              file=sys.stderr)
+        return EXIT_INCOMPLETE
     if getattr(args, 'measured', None):
         from .identify.compare import add_to_report
         comparison = add_to_report(out, document, args.measured)

@@ -1,7 +1,12 @@
-"""Child processes that end with their parent, also when the parent is killed (SIGKILL)."""
+"""Child processes that end with their parent (also when it is killed with SIGKILL), and
+Ctrl-C that lets the file being written be finished."""
 
+import contextlib
+import multiprocessing
 import os
 import signal
+import threading
+from concurrent.futures import ProcessPoolExecutor
 
 PR_SET_PDEATHSIG = 1
 
@@ -22,3 +27,66 @@ def die_with_parent(sig=signal.SIGTERM, parent=None):
     if parent is not None and os.getppid() != parent:
         os.kill(os.getpid(), sig)
     return done
+
+
+
+def _quiet_worker(parent):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(signal.SIGTERM, parent)
+
+
+def forked_map(fn, count, workers=2):
+    """
+    Yield ``fn(0)``, ``fn(1)``, ... ``fn(count - 1)`` in order, computed by ``workers``
+    forked processes (they share the parent's memory: put the data in a module global before)
+    or, where the platform does not fork or ``workers`` is 1, in this process.
+
+    Ctrl-C (SIGINT to the process group, as a terminal sends it) reaches only the parent: the
+    workers ignore it and finish the task they are on, no new task begins, and then
+    KeyboardInterrupt is raised here. Every file a task writes is therefore whole. The workers
+    are forked with SIGINT blocked, so that a Ctrl-C arriving during the fork is neither taken
+    by a worker nor lost in the parent (Python's at-fork hooks swallow an exception raised in
+    them). The workers end with the parent, also when it is killed.
+    """
+    if workers <= 1 or count <= 1 or 'fork' not in multiprocessing.get_all_start_methods():
+        for i in range(count):
+            yield fn(i)
+        return
+    pool = ProcessPoolExecutor(min(workers, count), mp_context=multiprocessing.get_context(
+        'fork'), initializer=_quiet_worker, initargs=(os.getpid(),))
+    try:
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            results = pool.map(fn, range(count))  # with fork, the first task forks every worker
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a held Ctrl-C is raised here
+        yield from results
+    except BaseException:  # Ctrl-C, or the caller stopped early: running tasks finish
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+@contextlib.contextmanager
+def interrupt_deferred():
+    """
+    Hold a Ctrl-C (SIGINT) that arrives inside the block until the block is done, then raise
+    KeyboardInterrupt; a second Ctrl-C raises at once. Only in the main thread and when Python's
+    own SIGINT handler is installed; elsewhere the block runs as it is.
+    """
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield
+        return
+    held = []
+
+    def hold(_sig, _frame):
+        if held:
+            raise KeyboardInterrupt
+        held.append(True)
+    signal.signal(signal.SIGINT, hold)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if held:
+        raise KeyboardInterrupt

@@ -21,6 +21,8 @@ rosbags and the mcap library open, with ``metadata.yaml`` agreeing with it;
 
 import json
 import math
+import os
+import shutil
 import struct
 import time
 import zlib
@@ -35,6 +37,7 @@ from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Schema, Statisti
                           SummaryOffset)
 
 from .. import __version__
+from ..procs import interrupt_deferred
 from ..topics import ALL_TOPICS, BOOL, CLOCK, FLOAT64, SIGNAL_TOPICS, absolute, qos_profile
 from . import cdr
 
@@ -329,15 +332,18 @@ class BagWriter:
         Bag directory to create (must not exist, or be an empty directory).
     chunk_size : int
         Uncompressed MCAP chunk size in bytes.
+    name : str, optional
+        The bag's name, which names its file ``<name>_0.mcap`` (default: the directory's
+        name; :func:`write_run` writes under a temporary directory and renames it).
     """
 
     def __init__(self, path, chunk_size=CHUNK_SIZE, background=False,
-                 compression_level=ZSTD_LEVEL):
+                 compression_level=ZSTD_LEVEL, name=None):
         self.path = Path(path)
         if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
             raise ValueError(f'bag {self.path}: already exists; choose a new --out directory')
         self.path.mkdir(parents=True, exist_ok=True)
-        self.mcap_path = self.path / f'{self.path.name}_0.mcap'
+        self.mcap_path = self.path / f'{name or self.path.name}_0.mcap'
         self._stream = open(self.mcap_path, 'wb')
         self._chunk_size = chunk_size
         self._writer = McapFile(self._stream, chunk_size=chunk_size,
@@ -587,9 +593,22 @@ def write_run(path, result, namespace='', results=None):
     ``evaluator/results`` at the last stamp. The columns are written whole
     (:meth:`BagWriter.write_columns`). Returns the bag path.
     """
-    with BagWriter(path) as bag:
-        _write_run_to(bag, result, namespace, results)
-    return Path(path)
+    path = Path(path)
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise ValueError(f'bag {path}: already exists; choose a new --out directory')
+    # The bag is written under a hidden name and renamed when it is whole: a bag at ``path``
+    # is always complete. Ctrl-C waits for the bag to be finished (a second one stops at
+    # once); an error or a second Ctrl-C removes the part written.
+    staging = path.parent / f'.{path.name}.writing-{os.getpid()}'
+    with interrupt_deferred():
+        try:
+            with BagWriter(staging, name=path.name) as bag:
+                _write_run_to(bag, result, namespace, results)
+            os.replace(staging, path)  # onto an empty directory too (POSIX rename)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+    return path
 
 
 def _write_run_to(bag, result, namespace='', results=None):

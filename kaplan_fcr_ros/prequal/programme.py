@@ -6,11 +6,9 @@ and direction with reduction factors and prequalified capacity.
 
 import json
 import math
-import multiprocessing
 import re
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from .. import safe_yaml
@@ -19,6 +17,7 @@ from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
 from ..kinds import kind_of
+from ..procs import forked_map
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -160,7 +159,8 @@ def _write(i):
 
 def _write_bags(jobs, workers, done=None):
     """
-    Write bags, in parallel worker processes (forked, sharing the results) when possible;
+    Write bags, in parallel forked worker processes sharing the results when possible
+    (Ctrl-C lets the bags being written finish: :func:`~kaplan_fcr_ros.procs.forked_map`);
     ``done(k, total)`` is called as bags are written.
     """
     global _TO_WRITE
@@ -168,15 +168,8 @@ def _write_bags(jobs, workers, done=None):
     done = done or (lambda k, total: None)
     paths = []
     try:
-        if workers > 1 and 'fork' in multiprocessing.get_all_start_methods():
-            ctx = multiprocessing.get_context('fork')
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                for path in pool.map(_write, range(len(jobs))):
-                    paths.append(path)
-                    done(len(paths), len(jobs))
-                return paths
-        for i in range(len(jobs)):
-            paths.append(_write(i))
+        for path in forked_map(_write, len(jobs), workers):
+            paths.append(path)
             done(len(paths), len(jobs))
         return paths
     finally:

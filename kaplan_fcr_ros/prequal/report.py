@@ -6,12 +6,11 @@ also written beside it for pasting into other reports.
 
 import base64
 import html
-import multiprocessing
 import re
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from ..kinds import kind_of
+from ..procs import forked_map
 from ..signals.editions import load_edition
 from . import plots
 
@@ -149,18 +148,13 @@ def _draw(i):
 def draw_figures(jobs, workers=2):
     """
     Draw and save ``jobs`` (``(figure_function, args, path)``), in forked worker processes
-    when ``workers > 1`` and the platform forks (the data are shared, not copied); returns the
-    paths in the order of ``jobs``.
+    when ``workers > 1`` and the platform forks (the data are shared, not copied; Ctrl-C lets
+    the figures being drawn finish); returns the paths in the order of ``jobs``.
     """
     global _FIGURES
     _FIGURES = list(jobs)
     try:
-        if workers > 1 and len(_FIGURES) > 1 and \
-                'fork' in multiprocessing.get_all_start_methods():
-            ctx = multiprocessing.get_context('fork')
-            with ProcessPoolExecutor(min(workers, len(_FIGURES)), mp_context=ctx) as pool:
-                return list(pool.map(_draw, range(len(_FIGURES))))
-        return [_draw(i) for i in range(len(_FIGURES))]
+        return list(forked_map(_draw, len(_FIGURES), workers))
     finally:
         _FIGURES = []
 
