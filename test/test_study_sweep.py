@@ -418,3 +418,38 @@ def test_killing_a_sweep_leaves_no_worker_processes(tmp_path):
     for p in left:
         os.kill(p, signal.SIGKILL)
     assert not left, f'processes of the killed sweep still running: {left}'
+
+
+def test_ctrl_c_stops_a_sweep_and_its_workers_at_once(tmp_path):
+    # Before: after Ctrl-C the sweep waited for its workers to finish their chunks (22 s
+    # here), whose rows it then did not keep: the compiled loop sees no KeyboardInterrupt.
+    err = tmp_path / 'stderr.log'
+    with open(err, 'w') as stream:
+        proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'sweep',
+                                 str(ROOT / 'examples' / 'sweep_tuning.yaml'), '--out',
+                                 str(tmp_path / 'cut'), '--workers', '2'],
+                                stdout=subprocess.DEVNULL, stderr=stream,
+                                start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        workers = []
+        while time.monotonic() < deadline and len(workers) < 2:
+            time.sleep(0.2)
+            workers = [p for p in _children(proc.pid) if 'spawn_main' in _cmdline(p)]
+        assert len(workers) == 2, 'the sweep did not start its two workers'
+        while time.monotonic() < deadline and 'sets done' not in err.read_text():
+            time.sleep(0.2)  # the workers are in their chunks
+        os.killpg(proc.pid, signal.SIGINT)  # as the terminal does
+        proc.wait(timeout=15)  # the tuning chunks take 20 s or more each here
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    text = err.read_text()
+    assert proc.returncode == 3, text[-3000:]
+    assert 'sweep tuning: incomplete (interrupted)' in text
+    assert 'Traceback' not in text, text[-3000:]
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(p) for p in workers):
+        time.sleep(0.2)
+    assert not [p for p in workers if _alive(p)]

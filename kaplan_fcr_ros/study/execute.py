@@ -51,6 +51,10 @@ def _init_worker(progress_queue, parent):
     global _QUEUE
     _QUEUE = progress_queue
     die_with_parent(signal.SIGTERM, parent)  # no orphan workers when the sweep is killed
+    # Ctrl-C to the process group ends a worker at once: a chunk's rows are written by the
+    # parent as the chunk finishes, so a chunk cut short is redone by --resume anyway (the
+    # compiled loop would only see a KeyboardInterrupt when its call returns, many seconds on).
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _pool_call(fn, key, args):
