@@ -88,3 +88,24 @@ def test_simulated_bags_are_not_checked_as_field_logs(tmp_path):
     (offline,) = json.loads(js.read_text())
     assert offline['evaluable'] is True and offline['passed'] == live['passed']
     assert offline['results'] == live['results']
+
+
+@pytest.mark.parametrize('late', [True, False])
+def test_a_realtime_run_rejected_as_incomplete_still_gives_its_timing(run, late):
+    # CI once: a loaded real-time run whose recorder missed samples was rejected offline as
+    # incomplete before its timing was looked at, so the offline result lacked the `timing`
+    # block and the "real time not kept" note that the live evaluator gave.
+    timing = {'ticks': TICKS, 'late_threshold_s': 0.005, 'late_ticks': 1603 if late else 40,
+              'late_share': (1603 if late else 40) / TICKS, 'lateness_max_s': 1.3 if late
+              else 0.02}
+    incomplete = f'run incomplete: 19000 of {TICKS} ticks recorded'
+    meta = dict(run.metadata, mode='realtime', timing=timing, incomplete=incomplete)
+    result = score_run(run.t, run.signals, meta)
+    assert result.evaluable is False and result.passed is False and result.results == []
+    assert result.timing['within_limits'] is (not late)
+    assert result.timing['late_ticks'] == timing['late_ticks']
+    if late:  # both reasons, the gate's first (as the live evaluator gives it)
+        assert result.notes[0].startswith('real time not kept: 1603 of 20000 ticks')
+        assert result.notes[1:] == [incomplete]
+    else:
+        assert result.notes == [incomplete]

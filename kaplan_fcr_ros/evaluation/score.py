@@ -65,12 +65,18 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     # An interrupted or failed run found on loading (recordings.load_bag), or implausible
     # samples (evaluation/plausibility.py): the data remaining are no verdict.
     rejected = meta.get('incomplete') or (meta.get('plausibility') or {}).get('not_evaluable')
-    if rejected:
-        result.evaluable = False
-        result.notes.append(rejected)
-        return result
+    # The real-time gate comes first and its figures are always given (``result.timing``),
+    # also when the run is rejected for another reason: the live evaluator gives them too.
+    reasons = [rejected] if rejected else []
     try:
         check_timing(result, meta, settings, partial)
+    except NotEvaluable as exc:
+        reasons.insert(0, str(exc))
+    if reasons:
+        result.evaluable = False
+        result.notes.extend(reasons)
+        return result
+    try:
         t, f, p = check_series(t, signals.get('frequency'), signals.get('power_mw'),
                                names=('frequency', 'power'))
         _score_into(result, t, f, p, signals, meta, settings, data, partial)
