@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import claim_env, claim_wait
+
 from kaplan_fcr_ros.bag.reader import read_bag
 from kaplan_fcr_ros.evaluation.score import score_run
 from kaplan_fcr_ros.ros.launcher import launch
@@ -70,7 +72,7 @@ def test_stepped_graph_equals_in_process_runner(tmp_path, sine_request, in_proce
                                                 offset):
     ns = f'unit_{layout}'
     result = launch(sine_request, layout=layout, namespace=ns, domain_id=domain(offset),
-                    out=tmp_path)
+                    out=tmp_path, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     bag, recorded = signals_of(result.bag, ns)
     ticks = len(in_process.t)  # 20 periods of 10 s at 100 Hz = 20000
@@ -102,9 +104,12 @@ def _no_leftover_processes():
             proc.wait()
 
 
-def _launch_cli(args, domain_id):
+def _launch_cli(args, domain_id, short_claim=True):
+    """``kaplan-fcr launch ARGS`` in a subprocess; ``short_claim``: the suite's 0.3 s claim
+    wait (conftest.claim_env), not for the test of the claim itself."""
+    env = dict(env_for(domain_id), **(claim_env() if short_claim else {}))
     proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', *args],
-                            env=env_for(domain_id), stdout=subprocess.PIPE,
+                            env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT)
     _STARTED.append(proc)
     return proc
@@ -153,7 +158,7 @@ def test_external_example_governor_runs_a_full_sine_test(tmp_path, sine_request)
          '-p', 'load:=0.5', '-p', 'droop:=0.1', '-r', '__ns:=/ext'], env=env_for(d))
     try:
         result = launch(sine_request, governor='external', namespace='ext', domain_id=d,
-                        out=tmp_path)
+                        out=tmp_path, claim_wait_s=claim_wait())
     finally:
         governor.send_signal(signal.SIGTERM)
         governor.wait(timeout=10)
@@ -170,7 +175,7 @@ def test_external_example_governor_runs_a_full_sine_test(tmp_path, sine_request)
 
 def test_missing_external_governor_times_out_with_a_clear_message(tmp_path, sine_request):
     result = launch(sine_request, governor='external', namespace='none', domain_id=domain(4),
-                    out=tmp_path, start_timeout_s=3.0)
+                    out=tmp_path, start_timeout_s=3.0, claim_wait_s=claim_wait())
     assert result.returncode == 1
     assert 'a governor publishing /none/governor/gv_setpoint' in result.message
     assert result.complete is False
@@ -215,7 +220,7 @@ def test_realtime_mode_measures_tick_lateness(tmp_path):
     np.savetxt(csv, np.column_stack([t, 50 + 0.05 * np.sin(t)]), delimiter=',')
     request = make_request(f'replay:{csv}', 0.6, 0.04)
     result = launch(request, mode='realtime', namespace='rt', domain_id=domain(5),
-                    out=tmp_path)
+                    out=tmp_path, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     timing = result.metadata['timing']
     assert timing['ticks'] == len(request.signal.f)
@@ -311,11 +316,12 @@ def test_a_second_graph_in_the_same_namespace_is_refused_and_bags_never_mix(tmp_
     # the launcher's progress lines (at most one per 5 s), which sine:10 no longer was.
     d = domain(30)
     common = ['fcr-n-sine:90', '--domain-id', str(d), '--namespace', 'g_same']
-    first = _launch_cli(common + ['--out', str(tmp_path / 'A')], d)
+    first = _launch_cli(common + ['--out', str(tmp_path / 'A')], d, short_claim=False)
     bag_a = _wait_for_bag(tmp_path / 'A')
     assert bag_a is not None, 'the first run did not start'
     time.sleep(1.0)
-    second = _launch_cli(common + ['--load', '0.5', '--out', str(tmp_path / 'B')], d)
+    second = _launch_cli(common + ['--load', '0.5', '--out', str(tmp_path / 'B')], d,
+                         short_claim=False)
     _out2, err2 = second.communicate(timeout=120)
     _out1, err1 = first.communicate(timeout=300)
     assert second.returncode != 0
@@ -350,7 +356,7 @@ def test_a_foreign_publisher_during_the_run_fails_it_naming_the_publisher(tmp_pa
         '    pub.publish(Float64(data=49.0)); time.sleep(0.05)\n')], env=env_for(d))
     _STARTED.append(rogue)
     result = launch(make_request('fcr-d-up-ramp', 0.45, 0.04), namespace='g_iso', domain_id=d,
-                    out=tmp_path, progress=False)
+                    out=tmp_path, progress=False, claim_wait_s=claim_wait())
     rogue.kill()
     assert result.returncode == 1
     assert 'isolation' in result.message and '/g_iso/g_rogue' in result.message
@@ -605,7 +611,7 @@ def test_single_process_graph_equals_in_process_for_every_variant(tmp_path, kind
     request = variant_request(kind, feedback, tmp_path)
     ns = f'v_{kind.replace("-", "_")}_{feedback}'
     result = launch(request, layout='single', namespace=ns, domain_id=domain(22),
-                    out=tmp_path, progress=False, claim_wait_s=0.3)
+                    out=tmp_path, progress=False, claim_wait_s=claim_wait())
     assert_graph_equals_in_process(result, request, ns)
 
 
@@ -620,7 +626,7 @@ def test_multi_process_graph_equals_in_process_for_every_variant(tmp_path, kind,
     request = variant_request(kind, feedback, tmp_path)
     ns = f'm_{kind.replace("-", "_")}_{feedback}'
     result = launch(request, layout='multi', namespace=ns, domain_id=domain(23),
-                    out=tmp_path, progress=False, claim_wait_s=0.3)
+                    out=tmp_path, progress=False, claim_wait_s=claim_wait())
     assert_graph_equals_in_process(result, request, ns)
     # The nodes were handed the run whole, as a spec file.
     from kaplan_fcr_ros.sim.spec import RunSpec
@@ -634,7 +640,7 @@ def test_launch_runs_the_in_memory_unit_it_is_given(tmp_path):
     unit = UnitConfig.load().with_overrides({'waterway.water_time_constant_s': 0.8})
     request = make_request('fcr-n-step', 0.6, 0.0133, unit=unit, stop_s=36)
     result = launch(request, namespace='g_memory', domain_id=domain(24), out=tmp_path,
-                    progress=False, claim_wait_s=0.3)
+                    progress=False, claim_wait_s=claim_wait())
     expected = assert_graph_equals_in_process(result, request, 'g_memory')
     assert result.metadata['unit']['waterway']['water_time_constant_s'] == 0.8
     study = simulate(make_request('fcr-n-step', 0.6, 0.0133, stop_s=36), progress=False)[0]
@@ -647,7 +653,7 @@ def test_a_graph_bag_reruns_in_process_bit_for_bit(tmp_path):
     from kaplan_fcr_ros.cli import main
     request = variant_request('fcr-d-sine', 'active_power', tmp_path)
     result = launch(request, namespace='g_rerun', domain_id=domain(25), out=tmp_path / 'ros',
-                    progress=False, claim_wait_s=0.3)
+                    progress=False, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     assert main(['run', '--spec', str(result.bag), '--out', str(tmp_path / 'again')]) in (0, 3)
     (again,) = (tmp_path / 'again').iterdir()
@@ -701,7 +707,8 @@ def test_launch_refuses_a_signal_its_spec_does_not_give(tmp_path):
     request = make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=5)
     edited = replace(request, signal=replace(request.signal, f=request.signal.f + 0.01))
     with pytest.raises(InputError, match="the request's signal"):
-        launch(edited, namespace='g_edit', domain_id=domain(26), out=tmp_path, progress=False)
+        launch(edited, namespace='g_edit', domain_id=domain(26), out=tmp_path, progress=False,
+               claim_wait_s=claim_wait())
     assert not any(tmp_path.iterdir())  # nothing started, nothing recorded
 
 
@@ -717,6 +724,6 @@ def test_node_processes_run_the_launchers_package_not_a_copy_in_the_current_fold
     monkeypatch.chdir(tmp_path)
     request = make_request('fcr-n-step', 0.6, 0.0133, stop_s=5)
     result = launch(request, layout='multi', namespace='g_decoy', domain_id=domain(27),
-                    out=tmp_path / 'out', progress=False, claim_wait_s=0.3)
+                    out=tmp_path / 'out', progress=False, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     assert_graph_equals_in_process(result, request, 'g_decoy')

@@ -32,6 +32,7 @@ from kaplan_fcr_ros.sim import make_request, simulate
 from kaplan_fcr_ros.topics import (BOOL, FLOAT64, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP,
                                    POWER, RUN_METADATA)
 
+from conftest import claim_wait
 from test_ros_graph import ROOT, domain, env_for, signals_of
 
 GOVERNOR = ROOT / 'test' / 'governors' / 'setpoint_only_governor.py'
@@ -141,7 +142,7 @@ def external_ramp(tmp_path_factory):
     governor = _governor(d, ns, 'load:=0.45', 'droop:=0.04')
     try:
         result = launch(make_request('fcr-d-up-ramp', 0.45, 0.04), governor='external',
-                        namespace=ns, domain_id=d, out=out)
+                        namespace=ns, domain_id=d, out=out, claim_wait_s=claim_wait())
     finally:
         _stop(governor)
     return result, ns, out
@@ -239,7 +240,7 @@ def test_check_governor_flags_a_droop_other_than_the_configured_one():
 
 def _sine_run(d, ns, out):
     result = launch(make_request('fcr-n-sine:10', 0.75, 0.04), governor='external',
-                    namespace=ns, domain_id=d, out=out)
+                    namespace=ns, domain_id=d, out=out, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     _bag, recorded = signals_of(result.bag, ns)
     return result.results['sine'][0]['phase_deg'], recorded['gv_setpoint'][1]
@@ -292,7 +293,7 @@ def test_setpoint_only_governor_takes_its_operating_point_from_the_graph(tmp_pat
     governor = _governor(d, ns, 'feedback_time_s:=0.1')
     try:
         result = launch(make_request('fcr-n-sine:10', 0.75, 0.08), governor='external',
-                        namespace=ns, domain_id=d, out=tmp_path)
+                        namespace=ns, domain_id=d, out=tmp_path, claim_wait_s=claim_wait())
     finally:
         _stop(governor)
     assert result.returncode == 0, result.message
