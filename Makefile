@@ -22,8 +22,10 @@ demo: $(STAMP)
 	$(BIN)/kaplan-fcr prequal
 
 # --durations: the slowest tests are listed at the end, so a slow new test shows at once.
+# -n 2 --dist loadgroup (pytest-xdist): two worker processes; the files that run ROS graphs
+# go one after another in one of them (test/conftest.py), the rest beside them.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q --durations=15 test
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15 test
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_engine.py

@@ -18,7 +18,8 @@ numbers it saw before; they are only made once per pytest session.
 Test-only environment (nothing here changes what a user runs):
 
 - ``KFR_TEST_DOMAIN_BASE``: base of the ROS domain ids of the ROS tests (test_ros_graph.py,
-  domain()); give every parallel session its own base.
+  domain()); give every parallel session its own base (the workers of one parallel run share
+  one, below).
 - ``KFR_TEST_CLAIM_WAIT_S``: how long a test's launch listens for another graph in its
   namespace before it claims it (0.3 s here; 2 s, ``ros/launcher.CLAIM_WAIT_S``, for users).
   Every test launch has a domain id and namespace of its own, so nothing else can be there
@@ -42,6 +43,29 @@ import pytest
 # would then see it run on to the end. Restore the default, as an interactive shell has it.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+# Run in parallel (pytest-xdist, `make test`): every worker takes the same base of ROS domain
+# ids, so that the files' blocks of ids (test_ros_graph.domain) stay apart whichever worker
+# runs a file; a fixed KFR_TEST_DOMAIN_BASE still wins.
+if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DOMAIN_BASE'):
+    os.environ['KFR_TEST_DOMAIN_BASE'] = str(
+        100 + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % 60)
+
+#: Test files that run ROS graphs: one after another in one worker (``--dist loadgroup``), so
+#: that at most one of their graphs runs at a time (the README's examples may launch one
+#: beside it, on their own domain ids). Every other file is a group of its own: its module
+#: fixtures are made once, and the README's examples, which build on each other, stay in
+#: order in one worker.
+GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
+               'test_cli_exit.py', 'test_ros_recorder.py'}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        name = item.path.name
+        item.add_marker(pytest.mark.xdist_group('ros_graphs' if name in GRAPH_FILES
+                                                else name))
+
 
 #: Listening time of a test launch before it claims its namespace (see the docstring).
 CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S', '0.3'))
