@@ -144,7 +144,9 @@ def _slug(text):
 def bag_name(unit, test, op):
     from .sim.spec import tested_droop
     droop = tested_droop(test, op)
-    name = f'{unit.get("unit.name")}_{test.name if test.kind != "replay" else "replay"}'
+    from .kinds import kind_of
+    kind = kind_of(test)
+    name = f'{unit.get("unit.name")}_{kind.name if kind.from_file else test.name}'
     return _slug(f'{name}_Y{op.load_gv:g}_Ep{droop:g}')
 
 

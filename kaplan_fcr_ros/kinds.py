@@ -17,7 +17,13 @@ A :class:`TestKind` holds
 
 and flags: ``grouped`` (runs of one product are scored together, the sine periods into one
 ``F(jw)``), ``periodic`` (the test name carries a period), ``combination`` (takes an FCR-N
-droop beside the tested product) and ``prequalification`` (may appear in a programme).
+droop beside the tested product), ``prequalification`` (may appear in a programme),
+``from_file`` (the signal is a recording the test names: its name carries a path) and
+``mode_signals`` (scored with the performance-mode signals: Requirement 13).
+
+:func:`entry_kind` and :func:`names_a_set` read the test names of programme entries and
+results documents, where a periodic test may be named without its period (``fcr-n-sine``:
+one run per period listed, scored as one set).
 
 Layering: this module sits above ``signals/``, ``evaluation/`` and ``model/`` and below
 ``sim/``, ``prequal/`` and the CLI; it imports matplotlib only when a figure is drawn.
@@ -32,7 +38,7 @@ from .evaluation.ramp import score_ramp_run
 from .evaluation.sine import score_sine_run
 from .evaluation.steady import score_step_run
 from .model.unit import OperatingPoint
-from .signals.catalog import KINDS
+from .signals.catalog import KINDS, PRODUCTS, parse_test
 from .signals.replay import load_frequency
 from .signals.sequences import fcr_d_ramp, fcr_n_step, sine, sine_periods
 
@@ -53,6 +59,8 @@ class TestKind:
     periodic: bool = False
     combination: bool = False
     prequalification: bool = True
+    from_file: bool = False
+    mode_signals: bool = False
 
 
 # --- signal builders -------------------------------------------------------------------------
@@ -129,11 +137,11 @@ KIND_RECORDS = {
     'step': TestKind('step', _step_signal, _fcr_n_alone, score_step_run, _step_events,
                      _step_figure),
     'ramp': TestKind('ramp', _ramp_signal, _ramp_point, score_ramp_run, _ramp_events,
-                     _ramp_figure, combination=True),
+                     _ramp_figure, combination=True, mode_signals=True),
     'sine': TestKind('sine', _sine_signal, _sine_point, score_sine_run, _sine_events,
                      grouped=True, periodic=True),
     'replay': TestKind('replay', _replay_signal, _fcr_n_alone, score_replay_run, _no_events,
-                       prequalification=False),
+                       prequalification=False, from_file=True),
 }
 assert tuple(KIND_RECORDS) == KINDS, 'one record per kind of signals.catalog.KINDS'
 
@@ -146,6 +154,36 @@ def kind_of(test):
     except (KeyError, TypeError):
         raise ValueError(f'test kind {name!r}: expected {", ".join(KINDS[:-1])} or '
                          f'{KINDS[-1]}') from None
+
+
+def entry_kind(name):
+    """
+    The record of the test that a programme entry or a results document names: a full test
+    name, or a periodic test named without its period (``fcr-n-sine``); None when ``name``
+    names no test (the callers that check entries say what is wrong).
+    """
+    text = str(name)
+    for kind in KIND_RECORDS.values():
+        if kind.periodic and text in {f'{product}-{kind.name}' for product in PRODUCTS}:
+            return kind
+    try:
+        return kind_of(parse_test(text))
+    except ValueError:
+        return None
+
+
+def names_a_set(name):
+    """Whether ``name`` is a periodic test named without its period (``fcr-n-sine``): in a
+    programme, one run per period of its ``periods``, scored as one set."""
+    kind = entry_kind(name)
+    return kind is not None and kind.periodic and ':' not in str(name)
+
+
+def names_a_single_test(name):
+    """Whether ``name`` is a prequalification test scored run by run (a step or a ramp: what
+    counts for its own product in a programme's summary)."""
+    kind = entry_kind(name)
+    return kind is not None and kind.prequalification and not kind.grouped
 
 
 def build_signal(spec, edition='2025', endurance=False, combination=False):

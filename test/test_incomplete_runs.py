@@ -20,7 +20,6 @@ import pytest
 from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.score import score_run
-from kaplan_fcr_ros.sim import make_request, simulate
 from test_bag_alignment import write_bag
 
 TICKS = 20_000

@@ -244,3 +244,31 @@ def test_no_import_cycle_through_signals_evaluation_kinds_or_prequal():
             'kaplan_fcr_ros.prequal')
     bad = [sorted(c) for c in _cycles(edges) if any(m.startswith(mine) for m in c)]
     assert bad == []  # signals.replay <-> signals.sequences was one (Signal now on its own)
+
+
+@pytest.mark.parametrize('name,kind,a_set,single', [
+    ('fcr-n-sine', 'sine', True, False),       # a programme's sine entry: its periods listed
+    ('fcr-d-up-sine', 'sine', True, False),
+    ('fcr-d-down-sine', 'sine', True, False),
+    ('fcr-n-sine:10', 'sine', False, False),   # one period, named whole
+    ('fcr-n-step', 'step', False, True),
+    ('fcr-d-down-ramp', 'ramp', False, True),
+    ('replay:log.csv', 'replay', False, False),  # not a prequalification test
+    ('foo-sine', None, False, False),          # no test: the entry checks say what is wrong
+    ('fcr-x-step', None, False, False),
+])
+def test_programme_and_results_test_names_are_read_by_the_kind_records(name, kind, a_set,
+                                                                      single):
+    # One rule for the names of programme entries and results documents (was
+    # `name.endswith('-sine')` and `endswith(('step', 'ramp'))` in eight modules).
+    from kaplan_fcr_ros.kinds import entry_kind, names_a_set, names_a_single_test
+    record = entry_kind(name)
+    assert (record.name if record else None) == kind
+    assert names_a_set(name) is a_set and names_a_single_test(name) is single
+
+
+def test_the_kind_flags_that_replaced_string_dispatch():
+    from kaplan_fcr_ros.kinds import KIND_RECORDS
+    assert [k for k, r in KIND_RECORDS.items() if r.from_file] == ['replay']
+    assert [k for k, r in KIND_RECORDS.items() if r.mode_signals] == ['ramp']
+    assert [k for k, r in KIND_RECORDS.items() if r.periodic] == ['sine']

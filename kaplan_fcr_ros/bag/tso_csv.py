@@ -628,7 +628,7 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
         path = out_dir / f'{name[:-len(".csv")]}_{i}.csv'
         i += 1
     return write_tso_csv(path, tt - tt[0], columns, DEFAULT_START,
-                         period if kind == 'sine' else 0.0, decimals)
+                         period if test_type.startswith('Sine') else 0.0, decimals)
 
 
 def operating_point_suffix(meta):

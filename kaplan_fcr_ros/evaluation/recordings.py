@@ -279,7 +279,8 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
     name = test or _test_from_name(log)
     if name is None:
         raise InputError(f'{log.path}: cannot tell the test from the file name; give --test')
-    if name.endswith('-sine'):
+    from ..kinds import names_a_set  # (kinds sits above evaluation/)
+    if names_a_set(name):
         # A sine test named without its period: the period comes from --period, else from
         # the file's name and headers (Sine40, DateTime40).
         period = period_s or log.period_s

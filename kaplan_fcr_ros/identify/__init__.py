@@ -8,6 +8,7 @@ Pure core: no rclpy. ``identify(paths, ...)`` is what ``kaplan-fcr identify`` ru
 from pathlib import Path
 
 from ..errors import InputError
+from ..kinds import names_a_set
 from ..unit_config import UnitConfig
 from .fit import DEFAULT_KEYS, Problem, fit, parameters
 from .logs import expand_logs, load_log
@@ -42,7 +43,7 @@ def collect_logs(paths, unit, droop=None, fcr_n_droop=None, load=None, test=None
         _name, entries = load_manifest(manifest)
         for e in entries:
             name = e.test or test
-            if name and e.period and name.endswith('-sine'):
+            if name and e.period and names_a_set(name):
                 name = f'{name}:{e.period:g}'
             try:
                 log = load_log(e.file, unit, droop=e.droop if e.droop is not None else (

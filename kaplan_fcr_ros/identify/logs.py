@@ -25,6 +25,7 @@ import numpy as np
 
 from .. import DT
 from ..errors import InputError
+from ..kinds import names_a_set
 from ..model.governor import band_errors
 from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
@@ -148,7 +149,7 @@ def _csv_test(log, name):
     from ..evaluation.recordings import _test_from_name
     if name:
         text = name
-        if name.endswith('-sine') and log.period_s:
+        if names_a_set(name) and log.period_s:
             text = f'{name}:{log.period_s:g}'
         return parse_test(text)
     found = _test_from_name(log)

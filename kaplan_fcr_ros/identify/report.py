@@ -15,6 +15,7 @@ import numpy as np
 
 from .. import DT, __version__
 from ..evaluation.sine import sine_period
+from ..kinds import kind_of
 from ..model.unit import UnitModel
 from ..signals.sequences import sine_periods
 from ..sim.spec import tested_capacity_mw
@@ -43,7 +44,7 @@ def sine_responses(logs, simulated, model):
     """
     out = []
     for log, power in zip(logs, simulated):
-        if log.test.kind != 'sine':
+        if not kind_of(log.test).periodic:
             continue
         period = log.test.period_s
         table = {row['period_s']: row for row in sine_periods(log.edition)}
@@ -89,7 +90,7 @@ def _power_figure(log, start, fitted):
     ax.plot(log.t, ps, color='tab:orange', lw=0.9, ls='--', label='start unit')
     ax.plot(log.t, pf, color='tab:blue', lw=1.0, label='fitted unit')
     ax.set_ylabel('power (MW)')
-    test = 'replay (FCR-N)' if log.test.kind == 'replay' else log.test.name
+    test = 'replay (FCR-N)' if kind_of(log.test).from_file else log.test.name
     ax.set_title(f'{log.name}: {test}', fontsize=9)
     ax.legend(loc='best', fontsize=8)
     r = pf - log.power_mw

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bag.tso_csv import DEFAULT_START, file_name, write_tso_csv
+from ..kinds import kind_of
 from ..signals.catalog import parse_test
 from ..sim.runner import RunRequest, make_request, operating_point_for, simulate
 
@@ -50,7 +51,7 @@ def write_log(out_dir, test, load, droop, unit, fcr_n_droop=None, rate_hz=10.0,
         'ContSetP': result['gv_setpoint'][idx] * 100.0,
     }
     spec = request.test
-    period = spec.period_s if spec.kind == 'sine' else 0.0
+    period = spec.period_s if kind_of(spec).periodic else 0.0
     kind = test_type or {'step': 'Step', 'ramp': 'Ramp', 'replay': 'Normal'}.get(
         spec.kind, f'Sine{period:g}')
     name = file_name(resource, spec.product, kind, DEFAULT_START, float(t[-1]), rate_hz)

@@ -44,7 +44,7 @@ from ..evaluation.results import TestResult
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.series import NotEvaluable
 from ..evaluation.settings import EvaluationSettings
-from ..kinds import KIND_RECORDS, kind_of
+from ..kinds import KIND_RECORDS, kind_of, names_a_set
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION
 
@@ -120,7 +120,7 @@ def _entry(raw, where, folder):
     if test is not None and str(test).strip():
         test = str(test).strip()
         try:
-            parse_test(test if not test.endswith('-sine') else f'{test}:{entry.period or 40:g}')
+            parse_test(f'{test}:{entry.period or 40:g}' if names_a_set(test) else test)
         except ValueError as exc:
             raise InputError(f'{where}, key test: {exc}') from None
         entry.test = test
@@ -352,7 +352,7 @@ def _load_entry(entry, edition, unit, options):
         # the rest of the campaign is still scored.
         from ..evaluation.recordings import _test_from_name
         name = test or _test_from_name(log)
-        if period and name and name.endswith('-sine'):
+        if period and name and names_a_set(name):
             name = f'{name}:{period:g}'
         spec = parse_test(name)
         probe = {'test': spec.name, 'kind': spec.kind, 'product': spec.product,

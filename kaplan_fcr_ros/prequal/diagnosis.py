@@ -20,6 +20,7 @@ texts speak of magnitudes in percent of ``|dP_theo|`` with the direction named.
 
 import numpy as np
 
+from ..kinds import names_a_set, names_a_single_test
 from ..signals.editions import load_edition
 
 BAND_HZ = {'fcr-n': 0.1, 'fcr-d-up': 0.4, 'fcr-d-down': 0.4}
@@ -45,11 +46,11 @@ def _tests_of(document, product):
     """The step/ramp tests and sine groups that count for ``product`` (as summarise does)."""
     own, sines = [], []
     for t in document['tests']:
-        if t['test'].endswith('-sine') or t.get('sine'):
+        if names_a_set(t['test']) or t.get('sine'):
             if t['product'] == product or (product.startswith('fcr-d') and
                                            t['product'].startswith('fcr-d')):
                 sines.append(t)
-        elif t['product'] == product and t['test'].endswith(('step', 'ramp')):
+        elif t['product'] == product and names_a_single_test(t['test']):
             own.append(t)
     return own, sines
 

@@ -16,7 +16,7 @@ from ..bag.writer import write_run
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
-from ..kinds import kind_of
+from ..kinds import kind_of, names_a_set, names_a_single_test
 from ..procs import forked_map
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
@@ -80,7 +80,7 @@ def _check_entry(where, entry):
             raise InputError(f'{where}: id is {_short(ident)}, expected letters, digits, '
                              "'.', '_' or '-' (it names the bag), at most 64")
     name = entry['test']
-    if name.endswith('-sine'):
+    if names_a_set(name):
         periods = entry.get('periods')
         if not isinstance(periods, list) or not periods:
             raise InputError(f'{where}: {name} needs a list of periods (s), got '
@@ -140,7 +140,7 @@ def build_requests(entries, unit, edition):
     out = []
     for entry in entries:
         tests = ([f'{entry["test"]}:{p}' for p in entry['periods']]
-                 if entry['test'].endswith('-sine') else [entry['test']])
+                 if names_a_set(entry['test']) else [entry['test']])
         for test in tests:
             out.append((entry, make_request(test, float(entry['initial_gv']),
                                             float(entry['droop']), entry.get('fcr_n_droop'),
@@ -182,7 +182,7 @@ def summarise(tests, sine_groups, edition):
     red = data['limits']['reduction']
     summary = {}
     for product, direction in (('fcr-n', 'both'), ('fcr-d-up', 'up'), ('fcr-d-down', 'down')):
-        own = [t for t in tests if t.product == product and t.test.endswith(('step', 'ramp'))]
+        own = [t for t in tests if t.product == product and names_a_single_test(t.test)]
         sines = [g for g in sine_groups if g.product == product or
                  (product.startswith('fcr-d') and g.product.startswith('fcr-d'))]
         if not own and not sines:

@@ -287,7 +287,7 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
     import rclpy
     from rclpy.parameter import Parameter
 
-    from .common import make_executor, spin_until
+    from .common import spin_until
     from .evaluator import FcrEvaluatorNode
     from .governor import FcrGovernorNode
     from .injector import FcrInjector

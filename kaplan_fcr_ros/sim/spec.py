@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
+from ..kinds import kind_of
 
 SCHEMA = 1
 #: Options a spec may carry (key: what it means).
@@ -235,7 +236,7 @@ class RunSpec:
         from ..signals.sequences import build_signal
         test, op = self.test_spec, self.op
         bag = self.options.get('replay_bag')
-        if test.kind == 'replay' and bag:
+        if kind_of(test).from_file and bag:
             signal = _recorded_frequency(bag, test)
         else:
             signal = build_signal(test, self.edition, self.endurance,

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
+from ..kinds import kind_of, names_a_set
 from ..prequal.programme import build_requests, summarise
 from ..signals.editions import DEFAULT_EDITION
 from ..sim.runner import operating_point_for, simulate
@@ -47,7 +48,7 @@ def column_labels(entries):
     """Readable, unique column prefixes of programme entries (see the module docstring)."""
     labels = []
     for e in entries:
-        if e['test'].endswith('-sine'):
+        if names_a_set(e['test']):
             labels.append(e['test'])
             continue
         label = f'{e["test"]}_Y{_g(e["initial_gv"])}_Ep{_g(e["droop"])}'
@@ -58,7 +59,7 @@ def column_labels(entries):
         labels.append(label)
     out = []
     for i, (label, e) in enumerate(zip(labels, entries)):
-        if labels.count(label) > 1 and e['test'].endswith('-sine'):
+        if labels.count(label) > 1 and names_a_set(e['test']):
             label = f'{label}_Y{_g(e["initial_gv"])}_Ep{_g(e["droop"])}'
         out.append(label)
     return [f'{label}_{e["id"]}' if out.count(label) > 1 else label
@@ -201,7 +202,7 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
     templates = build_requests(entries, unit, edition)
     position = {id(e): k for k, e in enumerate(entries)}
     lane_entry = [position[id(e)] for e, _r in templates]
-    ramps = [r.test.kind == 'ramp' for _e, r in templates]
+    ramps = [kind_of(r.test).mode_signals for _e, r in templates]
     groups = {}
     lengths = [len(r.signal.f) for _e, r in templates]
     for i, u in enumerate(units):
@@ -242,7 +243,7 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
             per_entry[lane_entry[j]].append(scored[i][j])
         results = []
         for entry, lanes in zip(entries, per_entry):
-            if entry['test'].endswith('-sine'):
+            if names_a_set(entry['test']):
                 # The periods were scored as they were simulated; only their metadata and
                 # results are kept (no signals): score_sine_group takes those results.
                 group = score_sine_group([(None, None, meta) for meta, _s in lanes], settings,
@@ -252,8 +253,8 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
             else:
                 results.append(lanes[0][1])
         scored[i] = None
-        tests_only = [r for e, r in zip(entries, results) if not e['test'].endswith('-sine')]
-        groups_only = [r for e, r in zip(entries, results) if e['test'].endswith('-sine')]
+        tests_only = [r for e, r in zip(entries, results) if not names_a_set(e['test'])]
+        groups_only = [r for e, r in zip(entries, results) if names_a_set(e['test'])]
         summary = summarise(tests_only, groups_only, edition)
         rows.append(make_row(values, entries, labels, results, summary, first_index + i))
         if keep_results:

@@ -43,6 +43,7 @@ import numpy as np
 
 from .. import __version__, safe_yaml
 from ..errors import InputError
+from ..kinds import names_a_set
 from ..evaluation.settings import EvaluationSettings
 from ..prequal.programme import check_entries, load_programme
 from ..signals.editions import DEFAULT_EDITION, available_editions
@@ -117,7 +118,7 @@ def check_tests(entries, where='tests'):
 
 def lanes_per_set(entries):
     """Runs one parameter set needs: one per test, one per period of a sine test."""
-    return sum(len(e['periods']) if e['test'].endswith('-sine') else 1 for e in entries)
+    return sum(len(e['periods']) if names_a_set(e['test']) else 1 for e in entries)
 
 
 @dataclass
@@ -264,7 +265,6 @@ def parse_spec(data, path=None):
     if overlap:
         raise InputError(f'{where}: {", ".join(overlap)} given under set and under {kind}; '
                          'expected each key once')
-    n = len(next(iter(columns.values())))
     lanes = lanes_per_set(tests)
     default_chunk = max(1, min(MAX_CHUNK_SETS, CHUNK_LANES // lanes))
     chunk_size = data.get('chunk_size', default_chunk)
