@@ -393,20 +393,30 @@ def _alive(pid):
         return False
 
 
+def _tuning_sweep_with_two_workers(out, stderr=subprocess.DEVNULL, **popen):
+    """``kaplan-fcr sweep examples/sweep_tuning.yaml --workers 2`` once both workers run:
+    ``(process, worker pids)``."""
+    proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'sweep',
+                             str(ROOT / 'examples' / 'sweep_tuning.yaml'), '--out', str(out),
+                             '--workers', '2'], stdout=subprocess.DEVNULL, stderr=stderr,
+                            **popen)
+    deadline = time.monotonic() + 60
+    workers = []
+    while proc.poll() is None and time.monotonic() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        workers = [p for p in _children(proc.pid) if 'spawn_main' in _cmdline(p)]
+    if len(workers) < 2:
+        proc.kill()
+        proc.wait()
+        raise AssertionError('the sweep did not start its two workers')
+    return proc, workers
+
+
 def test_killing_a_sweep_leaves_no_worker_processes(tmp_path):
     # Before: SIGKILL of `kaplan-fcr sweep --workers 2` left both worker processes (and the
     # resource tracker) running as orphans until they had finished their chunks.
-    proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'sweep',
-                             str(ROOT / 'examples' / 'sweep_tuning.yaml'), '--out',
-                             str(tmp_path / 'killed'), '--workers', '2'],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc, _workers = _tuning_sweep_with_two_workers(tmp_path / 'killed')
     try:
-        deadline = time.monotonic() + 60
-        workers = []
-        while time.monotonic() < deadline and len(workers) < 2:
-            time.sleep(0.2)
-            workers = [p for p in _children(proc.pid) if 'spawn_main' in _cmdline(p)]
-        assert len(workers) == 2, 'the sweep did not start its two workers'
         children = _children(proc.pid)
     finally:
         proc.kill()
@@ -425,18 +435,10 @@ def test_ctrl_c_stops_a_sweep_and_its_workers_at_once(tmp_path):
     # here), whose rows it then did not keep: the compiled loop sees no KeyboardInterrupt.
     err = tmp_path / 'stderr.log'
     with open(err, 'w') as stream:
-        proc = subprocess.Popen([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'sweep',
-                                 str(ROOT / 'examples' / 'sweep_tuning.yaml'), '--out',
-                                 str(tmp_path / 'cut'), '--workers', '2'],
-                                stdout=subprocess.DEVNULL, stderr=stream,
-                                start_new_session=True)
+        proc, workers = _tuning_sweep_with_two_workers(tmp_path / 'cut', stream,
+                                                       start_new_session=True)
     try:
         deadline = time.monotonic() + 60
-        workers = []
-        while time.monotonic() < deadline and len(workers) < 2:
-            time.sleep(0.2)
-            workers = [p for p in _children(proc.pid) if 'spawn_main' in _cmdline(p)]
-        assert len(workers) == 2, 'the sweep did not start its two workers'
         while time.monotonic() < deadline and 'sets done' not in err.read_text():
             time.sleep(0.2)  # the workers are in their chunks
         os.killpg(proc.pid, signal.SIGINT)  # as the terminal does
