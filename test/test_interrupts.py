@@ -176,3 +176,18 @@ def test_ctrl_c_while_a_programme_draws_its_report(tmp_path):
     assert figures, 'no figure finished before the Ctrl-C'
     for figure in figures:  # each whole: a PNG ends with its IEND chunk
         assert figure.read_bytes()[-8:-4] == b'IEND', figure
+
+
+def test_ctrl_c_while_kaplan_fcr_run_writes_its_bag(tmp_path, monkeypatch, capsys):
+    # `kaplan-fcr run`: the bag begun is finished, the run says incomplete (exit 3).
+    from kaplan_fcr_ros.cli import main
+    _columns_then(monkeypatch, lambda: os.kill(os.getpid(), signal.SIGINT))
+    out = tmp_path / 'runs'
+    assert main(['run', 'fcr-n-sine:10', '--out', str(out)]) == EXIT_INCOMPLETE
+    (bag,) = list(out.iterdir())
+    assert not bag.name.startswith('.')
+    captured = capsys.readouterr()
+    assert f'interrupted; the bag {bag} is written whole' in captured.err
+    counts, _duration, _total = metadata_counts(bag)
+    assert {counts['/' + t.name] for t in SIGNAL_TOPICS} == {20_000}  # 200 s at 100 Hz
+    assert counts['/evaluator/results'] == 1
