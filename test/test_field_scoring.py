@@ -13,6 +13,7 @@ import yaml
 
 from kaplan_fcr_ros.bag.tso_csv import write_tso_csv
 from kaplan_fcr_ros.cli import main
+from kaplan_fcr_ros.errors import InputError
 from kaplan_fcr_ros.evaluation.events import detect_step_windows
 from kaplan_fcr_ros.evaluation.score import score_run
 from kaplan_fcr_ros.evaluation.settings import EvaluationSettings
@@ -456,3 +457,48 @@ def test_a_gate_never_passes_a_test_whose_1b_could_not_be_checked():
                                     ramp_meta(ramps, fcr_n=DN)).to_dict())
     assert status_of(checked) in ('pass', 'FAIL')
     assert exit_code([checked], strict=True) == (0 if checked['passed'] else 1)
+
+
+@pytest.mark.parametrize('change,expected', [
+    (lambda d: d.pop('limits'), 'limits is missing (expected a mapping, as in the 2025 '),
+    (lambda d: d['limits']['stability'].update(margin='high'),
+     "limits.stability.margin is 'high', expected a number"),
+    (lambda d: d['limits']['stability'].update(margin=float('nan')),
+     'limits.stability.margin is nan, expected a number'),
+    (lambda d: d['bands'].pop('fcr-d-down'), 'bands.fcr-d-down is missing'),
+    (lambda d: d['sequences']['sine']['periods'][3].pop('period_s'),
+     'sequences.sine.periods[3].period_s is missing'),
+    (lambda d: d['sequences']['fcr_d_ramp']['ramps'][2].update(hold_extra_endurance_s=[1]),
+     'sequences.fcr_d_ramp.ramps[2].hold_extra_endurance_s is [1], expected a number'),
+    (lambda d: d['limits']['fcr_d_combination'].update(ramps=[]),
+     'limits.fcr_d_combination.ramps is empty'),
+])
+def test_a_bad_edition_file_is_an_input_error_naming_the_key(tmp_path, capsys, sine10_run,
+                                                             change, expected):
+    # Issue 7 left this: `score --edition FILE` with a file of the wrong form ended in an
+    # internal error (a YAML error) or a message quoting the whole parsed file.
+    from kaplan_fcr_ros.bag.writer import write_run
+    bag = write_run(tmp_path / 'bag', sine10_run)
+    path = edition_file(tmp_path, change)
+    assert main(['score', str(bag), '--edition', path]) == 2
+    err = capsys.readouterr().err
+    assert f'edition file {path}: {expected}' in err, err
+    assert 'internal error' not in err
+
+
+def test_an_edition_file_that_is_not_yaml_is_an_input_error(tmp_path, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('limits: [1, 2\n')
+    with pytest.raises(InputError, match=rf'edition file {bad}, line 2, column 1: not valid '
+                                         'YAML'):
+        load_edition(str(bad))
+
+
+def test_a_copy_of_a_shipped_edition_loads_and_scores_the_same(tmp_path):
+    t, f, p, ramps = combination_ramp('up')
+    signals = {'frequency': f, 'power_mw': p}
+    copy = tmp_path / 'copy.yaml'
+    copy.write_text((EDITIONS_DIR / '2023.yaml').read_text())
+    shipped = score_run(t, signals, ramp_meta(ramps, 'up', DN), edition='2023').to_dict()
+    own = score_run(t, signals, ramp_meta(ramps, 'up', DN), edition=str(copy)).to_dict()
+    assert own['results'] == shipped['results']

@@ -1,10 +1,11 @@
 """Requirement editions as data (config/requirements/<edition>.yaml)."""
 
+import math
 from functools import lru_cache
 from pathlib import Path
 
-import yaml
-
+from .. import safe_yaml
+from ..errors import InputError
 from ..unit_config import PACKAGE_ROOT
 
 EDITIONS_DIR = PACKAGE_ROOT / 'config' / 'requirements'
@@ -19,8 +20,84 @@ def available_editions():
 @lru_cache(maxsize=None)
 def _load(path, stamp=None):
     # ``stamp`` (modification time and size) keys the cache: an edited file is read again.
-    with open(path) as fh:
-        return yaml.safe_load(fh)
+    source = f'edition file {path}'
+    data = safe_yaml.load(path, 'edition file')
+    if Path(path).parent != EDITIONS_DIR.resolve():  # a user's file: the shipped ones' form
+        check_edition(data, _load(str(EDITIONS_DIR.resolve() / f'{DEFAULT_EDITION}.yaml'),
+                                  None), source)
+    return data
+
+
+def _what(template):
+    if isinstance(template, bool):
+        return 'true or false'
+    if isinstance(template, (int, float)):
+        return 'a number'
+    if isinstance(template, str):
+        return 'a word or number'
+    if isinstance(template, dict):
+        return 'a mapping'
+    return 'a list'
+
+
+def _fits(value, template):
+    if isinstance(template, bool):
+        return isinstance(value, bool)
+    if isinstance(template, (int, float)):
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and \
+            math.isfinite(value)
+    if isinstance(template, str):
+        return isinstance(value, (str, int, float)) and not isinstance(value, bool)
+    return isinstance(value, type(template))
+
+
+def check_edition(data, template, source='edition'):
+    """
+    Check an edition's data against the shipped edition ``template``: every key the template
+    has is there, with a value of the same kind (a mapping, a list, a finite number, true or
+    false, a word); a list's entries are checked against the template's entries (keys that
+    every template entry has are required, the others optional). Raises InputError naming
+    the file (``source``), the dotted key and what was expected. Extra keys are allowed.
+    """
+    _check_node(data, template, source, '')
+
+
+def _check_node(value, template, source, key):
+    here = f'{source}: {key}' if key else source
+    if not _fits(value, template):
+        raise InputError(f'{here} is {_short(value)}, expected {_what(template)}')
+    if isinstance(template, dict):
+        for name, sub in template.items():
+            if name not in value:
+                raise InputError(f'{source}: {key + "." if key else ""}{name} is missing '
+                                 f'(expected {_what(sub)}, as in the {DEFAULT_EDITION} '
+                                 'edition)')
+            _check_node(value[name], sub, source, f'{key}.{name}' if key else str(name))
+    elif isinstance(template, list) and template:
+        if not value:
+            raise InputError(f'{here} is empty, expected {_what(template[0])} entries')
+        for i, item in enumerate(value):
+            _check_item(item, template, source, f'{key}[{i}]')
+
+
+def _check_item(item, template, source, key):
+    if not all(isinstance(t, dict) for t in template):
+        _check_node(item, template[0], source, key)
+        return
+    if not isinstance(item, dict):
+        raise InputError(f'{source}: {key} is {_short(item)}, expected a mapping')
+    required = set.intersection(*(set(t) for t in template))
+    for name in sorted(required - set(item)):
+        raise InputError(f'{source}: {key}.{name} is missing')
+    for t in template:
+        for name, sub in t.items():
+            if name in item:
+                _check_node(item[name], sub, source, f'{key}.{name}')
+
+
+def _short(value):
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + '...'
 
 
 def load_edition(edition=DEFAULT_EDITION):
@@ -34,7 +111,7 @@ def load_edition(edition=DEFAULT_EDITION):
     if not path.suffix:
         path = EDITIONS_DIR / f'{edition}.yaml'
     if not path.is_file():
-        raise ValueError(f'edition {edition!r}: unknown, expected one of '
+        raise InputError(f'edition {edition!r}: unknown, expected one of '
                          f'{", ".join(available_editions())} or a YAML file')
     stat = path.stat()
     return _load(str(path.resolve()), (stat.st_mtime_ns, stat.st_size))
