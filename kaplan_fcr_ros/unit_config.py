@@ -6,6 +6,7 @@ value as default. Loading validates type, range and unknown keys, and names the 
 """
 
 import copy
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -184,6 +185,25 @@ def field(key):
     return node
 
 
+@functools.lru_cache(maxsize=4096)
+def _resolved(value, origin):
+    # Once per value and origin in a process: a run's metadata asks per lane, and the file
+    # system walk of Path.resolve was a third of simulate() for 10 000 short lanes.
+    path = Path(value).expanduser()
+    return path if path.is_absolute() else (origin / path).resolve()
+
+
+def _copy_tree(node):
+    """A deep copy of YAML-like data (mappings, lists, scalars), faster than copy.deepcopy."""
+    if isinstance(node, dict):
+        return {k: _copy_tree(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_copy_tree(v) for v in node]
+    if node is None or isinstance(node, (str, int, float, bool)):
+        return node
+    return copy.deepcopy(node)
+
+
 class UnitConfig:
     """
     A validated unit configuration (nested dict) and where it was loaded from.
@@ -248,8 +268,10 @@ class UnitConfig:
 
     def resolve_path(self, key):
         """Absolute path of the path field ``key``, against the file that set it."""
-        path = Path(self.get(key)).expanduser()
-        return path if path.is_absolute() else (self.origins[key] / path).resolve()
+        value, origin = str(self.get(key)), Path(self.origins[key])
+        if origin.is_absolute():
+            return _resolved(value, origin)
+        return _resolved.__wrapped__(value, origin)  # against the current directory: no cache
 
     @property
     def characteristic_path(self):
@@ -258,7 +280,7 @@ class UnitConfig:
 
     def to_dict(self):
         """Return a deep copy of the resolved configuration."""
-        return copy.deepcopy(self.data)
+        return _copy_tree(self.data)
 
     def to_yaml(self):
         """

@@ -8,6 +8,7 @@ import json
 import math
 import re
 import string
+from pathlib import Path
 
 import pytest
 import yaml
@@ -299,3 +300,26 @@ def test_unit_paths_resolve_against_what_set_them(tmp_path, monkeypatch):
     # unit show: absolute, so the printed file works from anywhere.
     shown = yaml.safe_load(moved.to_yaml())
     assert shown['unit']['characteristic'] == str(own) and shown['unit']['head_m'] == 33.0
+
+
+def test_resolved_paths_and_unit_copies_stay_right_when_reused(tmp_path, monkeypatch):
+    # resolve_path caches per value and absolute origin, to_dict copies without deepcopy
+    # (both once per lane in simulate()): a relative origin still follows the current
+    # directory, and a copy is the unit's own.
+    (tmp_path / 'a').mkdir()
+    (tmp_path / 'b').mkdir()
+    unit = UnitConfig({'unit': {'characteristic': 'c.npz'}}, base_dir='.')
+    unit.origins['unit.characteristic'] = Path('.')  # relative: against the current folder
+    monkeypatch.chdir(tmp_path / 'a')
+    assert unit.characteristic_path == tmp_path / 'a' / 'c.npz'
+    monkeypatch.chdir(tmp_path / 'b')
+    assert unit.characteristic_path == tmp_path / 'b' / 'c.npz'
+    absolute = UnitConfig({'unit': {'characteristic': 'c.npz'}}, base_dir=tmp_path / 'a')
+    assert absolute.characteristic_path == absolute.characteristic_path == \
+        tmp_path / 'a' / 'c.npz'
+    first, second = unit.to_dict(), unit.to_dict()
+    assert first == second == unit.data and first is not second
+    first['unit']['characteristic'] = 'other.npz'
+    first['governor']['stability']['gain'] = -1.0
+    assert unit.get('unit.characteristic') == 'c.npz' and second == unit.data
+    assert unit.get('governor.stability.gain') != -1.0
