@@ -20,7 +20,7 @@ from pathlib import Path
 
 from . import __version__
 from .errors import EXIT_FAILED, EXIT_INCOMPLETE, EXIT_INPUT, EXIT_OK, InputError
-from .paths import unique_dir  # noqa: F401  (kaplan_fcr_ros.cli.unique_dir, as before)
+from .paths import claim_dir, unique_dir  # noqa: F401  (kaplan_fcr_ros.cli.unique_dir, as before)
 from .signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S
 from .signals.editions import DEFAULT_EDITION, available_editions
 from .unit_config import UnitConfig, parse_set
@@ -374,8 +374,14 @@ def cmd_run(args):
         result = simulate(request, label=request.test.name)[0]
         score = with_status(score_run(result.t, result.signals, result.metadata,
                                       _settings(args)).to_dict())
-        path = unique_dir(args.out, bag_name(unit, request.test, request.op))
-        write_run(path, result, results=score)
+        # Claimed (created) before writing: another run at once takes the next name.
+        path = claim_dir(args.out, bag_name(unit, request.test, request.op))
+        try:
+            write_run(path, result, results=score)
+        except BaseException:  # (a Ctrl-C after the bag was finished leaves it whole)
+            if not any(path.iterdir()):
+                path.rmdir()  # write_run removed the part it wrote: no empty bag left
+            raise
     except KeyboardInterrupt:
         # write_run finishes a bag it has begun (or removes it on a second Ctrl-C)
         where = f'; the bag {path} is written whole' if path is not None and path.exists() \

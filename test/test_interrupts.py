@@ -191,3 +191,35 @@ def test_ctrl_c_while_kaplan_fcr_run_writes_its_bag(tmp_path, monkeypatch, capsy
     counts, _duration, _total = metadata_counts(bag)
     assert {counts['/' + t.name] for t in SIGNAL_TOPICS} == {20_000}  # 200 s at 100 Hz
     assert counts['/evaluator/results'] == 1
+
+
+def test_two_runs_at_once_get_two_bags(tmp_path):
+    # Attack on this change: two `kaplan-fcr run fcr-n-sine:10 --out two` started together
+    # both chose the same free bag name; the second one's rename then failed (exit 2, its
+    # run lost). A name is now claimed with one mkdir: the second run gets `_2`.
+    from kaplan_fcr_ros.paths import claim_dir
+    assert claim_dir(tmp_path / 'x', 'bag') == tmp_path / 'x' / 'bag'
+    assert claim_dir(tmp_path / 'x', 'bag') == tmp_path / 'x' / 'bag_2'
+    argv = [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'run', 'fcr-n-sine:10', '--out',
+            str(tmp_path / 'two')]
+    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outputs = [p.communicate(timeout=120) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err for _out, err in outputs]
+    bags = sorted(p.name for p in (tmp_path / 'two').iterdir())
+    assert bags == ['study_unit_fcr_n_sine_10_Y0.6_Ep0.04',
+                    'study_unit_fcr_n_sine_10_Y0.6_Ep0.04_2']
+    for name in bags:
+        counts, _duration, _total = metadata_counts(tmp_path / 'two' / name)
+        assert {counts['/' + t.name] for t in SIGNAL_TOPICS} == {20_000}
+
+
+def test_a_run_whose_bag_fails_leaves_no_empty_folder(tmp_path, monkeypatch, capsys):
+    from kaplan_fcr_ros.cli import main
+
+    def full_disk():
+        raise OSError(28, 'No space left on device')
+    _columns_then(monkeypatch, full_disk)
+    assert main(['run', 'fcr-n-sine:10', '--out', str(tmp_path / 'runs')]) == 2
+    assert 'No space left on device' in capsys.readouterr().err
+    assert list((tmp_path / 'runs').iterdir()) == []
