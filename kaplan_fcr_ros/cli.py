@@ -414,6 +414,7 @@ def cmd_score(args):
         raise InputError('score: name bags or CSV files, or give --manifest FILE')
     from .evaluation.recordings import expand, load_recording
     from .evaluation.score import score_run, score_sine_group
+    from .kinds import KIND_RECORDS
     check_out_file(args.json)
     settings = _settings(args)
     options = {'test': args.test, 'capacity_mw': args.capacity, 'period_s': args.period,
@@ -422,7 +423,8 @@ def cmd_score(args):
     singles, sines = [], {}
     for path in expand(args.paths):
         t, signals, meta, notes = load_recording(path, **options)
-        if meta.get('kind') == 'sine':
+        record = KIND_RECORDS.get(meta.get('kind'))
+        if record is not None and record.grouped:
             sines.setdefault(meta['product'], []).append((t, signals, meta, notes))
         else:
             singles.append((t, signals, meta, notes))

@@ -11,7 +11,7 @@ import numpy as np
 from ..bag.reader import read_bag
 from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
-from ..kinds import kind_of
+from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
 from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RUN_STATUS
 from .plausibility import apply_plausibility, frequency_flags
@@ -279,7 +279,6 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
     name = test or _test_from_name(log)
     if name is None:
         raise InputError(f'{log.path}: cannot tell the test from the file name; give --test')
-    from ..kinds import names_a_set  # (kinds sits above evaluation/)
     if names_a_set(name):
         # A sine test named without its period: the period comes from --period, else from
         # the file's name and headers (Sine40, DateTime40).

@@ -10,19 +10,10 @@ import numpy as np
 
 from ..kinds import KIND_RECORDS
 from ..signals.editions import load_edition, reduction_range
-from .ramp import mode_signal_missing
 from .results import TestResult
 from .settings import EvaluationSettings
-from .series import NotEvaluable, check_series, meta_capacity
+from .series import NotEvaluable, check_series
 from .sine import score_sine_set
-
-
-def _k_min(edition_data, product):
-    return reduction_range(product, edition_data)[0]
-
-
-def _k_range(edition_data, product):
-    return reduction_range(product, edition_data)
 
 
 def _base(meta, edition):
@@ -144,11 +135,6 @@ def timing_from_stamps(stamps_ns, dt=0.01, threshold_s=0.005):
             'lateness_max_s': float(late.max()), 'source': 'bag stamps'}
 
 
-#: Kept for callers of the old private names (now in series.py and ramp.py).
-_capacity = meta_capacity
-_mode_signal_missing = mode_signal_missing
-
-
 def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
     """Dispatch to the scorer of the run's kind (:mod:`kaplan_fcr_ros.kinds`)."""
     kind = meta.get('kind')
@@ -196,7 +182,7 @@ def score_sine_group(items, settings=None, edition=None, singles=None):
                             f'{", ".join(f"{p:g}" for p in missing)} s')
     try:
         res, info = score_sine_set(rows, product, data['limits'], data['power_system'],
-                                   settings, *_k_range(data, product))
+                                   settings, *reduction_range(product, data))
         result.results += res
         result.reduction = {'k_red_dyn': info['k_red_dyn']}
         if info.get('k_granted', 1.0) != 1.0:

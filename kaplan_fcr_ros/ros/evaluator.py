@@ -21,12 +21,12 @@ from std_msgs.msg import Bool, Float64, String
 from .. import DT
 from ..bag.reader import check_run_metadata
 from ..errors import InputError
-from ..evaluation.recordings import OPTIONAL_SIGNALS
+from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
-from ..topics import (BOOL, FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RESULTS,
-                      RUN_METADATA, RUN_STATUS)
+from ..topics import (BOOL, FREQUENCY, POWER, RESULTS, RUN_METADATA, RUN_STATUS,
+                      TOPIC_OF_SIGNAL)
 from .common import LATCHED, declare, qos, spin_node
 
 
@@ -51,7 +51,7 @@ class FcrEvaluatorNode(Node):
         self.settings = EvaluationSettings(t_fme_s=self.t_fme,
                                            realtime_max_late_share=max_share,
                                            realtime_max_lateness_s=max_late)
-        topics = (FREQUENCY, POWER, PERF_UP, PERF_DOWN, FLOW, GV_POSITION)
+        topics = [TOPIC_OF_SIGNAL[key] for key in SCORED_TOPICS]  # what the scorers read
         self.data = {t.key: [] for t in topics}
         for topic in topics:
             self.create_subscription(Bool if topic.msgtype == BOOL else Float64, topic.name,

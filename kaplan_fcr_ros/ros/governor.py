@@ -23,12 +23,10 @@ class FcrGovernorNode(Node):
     def __init__(self, context, namespace='', parameter_overrides=None):
         super().__init__('fcr_governor', namespace=namespace, context=context,
                          parameter_overrides=parameter_overrides or [])
-        from ..sim.runner import build_lanes
         from ..sim.stepper import GovernorSide
         self.params = declare_run(self)
         self.spec = run_spec(self.params)
-        governor, _plant, (model,) = build_lanes([self.spec.to_request(signal=False)])
-        self.side = GovernorSide(governor, np.array([model.rated_power_mw])).warm()
+        self.side = GovernorSide.from_requests([self.spec.to_request(signal=False)]).warm()
         self.uses_power = self.side.uses_power
         self.stepped = self.spec.mode != 'realtime'
         self.setpoint_pub = self.create_publisher(Float64, GV_SETPOINT.name, qos(GV_SETPOINT))

@@ -22,12 +22,10 @@ class KaplanPlantNode(Node):
     def __init__(self, context, namespace='', parameter_overrides=None):
         super().__init__('kaplan_plant', namespace=namespace, context=context,
                          parameter_overrides=parameter_overrides or [])
-        from ..sim.runner import build_lanes
         from ..sim.stepper import PLANT_OUTPUTS, PlantSide
         self.params = declare_run(self)
         self.spec = run_spec(self.params)
-        _gov, plant, _models = build_lanes([self.spec.to_request(signal=False)])
-        self.side = PlantSide(plant).warm()
+        self.side = PlantSide.from_requests([self.spec.to_request(signal=False)]).warm()
         # PLANT_OUTPUTS order, plant/power last; each output on its topic (Topic.key).
         self.pubs = [(self.create_publisher(Float64, TOPIC_OF_SIGNAL[key].name,
                                             qos(TOPIC_OF_SIGNAL[key])), key)
