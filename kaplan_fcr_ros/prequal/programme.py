@@ -148,11 +148,13 @@ def build_requests(entries, unit, edition):
     return out
 
 
-_TO_WRITE = []
+def bag_dir_name(entry, request):
+    """The bag folder of one run of a programme entry: ``<id>_<test>`` (``:`` as ``_``)."""
+    return f'{entry["id"]}_{request.test.name.replace(":", "_")}'
 
 
-def _write(i):
-    path, result, score = _TO_WRITE[i]
+def _write(job):
+    path, result, score = job
     write_run(path, result, results=score)
     return str(path)
 
@@ -163,17 +165,12 @@ def _write_bags(jobs, workers, done=None):
     (Ctrl-C lets the bags being written finish: :func:`~kaplan_fcr_ros.procs.forked_map`);
     ``done(k, total)`` is called as bags are written.
     """
-    global _TO_WRITE
-    _TO_WRITE = jobs
     done = done or (lambda k, total: None)
     paths = []
-    try:
-        for path in forked_map(_write, len(jobs), workers):
-            paths.append(path)
-            done(len(paths), len(jobs))
-        return paths
-    finally:
-        _TO_WRITE = []
+    for path in forked_map(_write, jobs, workers):
+        paths.append(path)
+        done(len(paths), len(jobs))
+    return paths
 
 
 def summarise(tests, sine_groups, edition):
@@ -335,8 +332,8 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         report.count('scored runs:', i, len(pairs))
         score = score_run(result.t, result.signals, result.metadata, settings, edition)
         score.programme_id = entry['id']
-        path = bags / f'{entry["id"]}_{request.test.name.replace(":", "_")}'
-        jobs.append((path, result, score.to_dict()))
+        if write_bags:
+            jobs.append((bags / bag_dir_name(entry, request), result, score.to_dict()))
         if kind_of(request.test).grouped:
             by_group.setdefault(entry['id'], []).append(
                 ((result.t, result.signals, result.metadata), score))
@@ -351,7 +348,7 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
                f'elapsed' + (f'; writing {len(jobs)} bags' if write_bags else ''))
     phase = time.monotonic()
-    paths = [None] * len(jobs)
+    paths = [None] * len(pairs)
     if write_bags:
         report.count('bags written:', 0, len(jobs))  # starts the phase's clock
         paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))

@@ -16,14 +16,14 @@ import math
 from pathlib import Path
 
 from ..errors import InputError
+from ..prequal.report import REQUIREMENT_ORDER
+from ..signals.catalog import PRODUCTS
 from ..unit_config import PACKAGE_ROOT, UnitConfig
 from .analysis import write_csv
 
 CASES_DIR = PACKAGE_ROOT / 'config' / 'units'
 #: The shipped tuning cases: name -> unit file.
 CASES = {name: CASES_DIR / f'tuning_{name}.yaml' for name in ('base', 't1', 't2', 't3')}
-PRODUCTS = ('fcr-n', 'fcr-d-up', 'fcr-d-down')
-REQUIREMENT_ORDER = ['1', '1b', '2', '3', 'drop-back', '4', '8', '9', '10', '12', '13']
 
 
 def resolve_case(case):

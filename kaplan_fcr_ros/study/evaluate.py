@@ -26,7 +26,7 @@ from pathlib import Path
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..kinds import kind_of, names_a_set
-from ..prequal.programme import build_requests, summarise
+from ..prequal.programme import bag_dir_name, build_requests, summarise
 from ..signals.editions import DEFAULT_EDITION
 from ..sim.runner import operating_point_for, simulate
 from .spec import check_tests
@@ -108,7 +108,7 @@ def flatten_test(label, result, row):
     return margins
 
 
-def make_row(values, entries, labels, results, summary, index=None):
+def make_row(values, labels, results, summary, index=None):
     """One table row from a set's values, its test results (entry order) and summary."""
     row = {} if index is None else {'set': index}
     row.update(values)
@@ -228,7 +228,7 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
                     from ..bag.writer import write_run
                     entry, request = templates[j]
                     path = Path(bags) / f'set_{first_index + i:06d}' / \
-                        f'{entry["id"]}_{request.test.name.replace(":", "_")}'
+                        bag_dir_name(entry, request)
                     write_run(path, result, results=score.to_dict())
                 score.info = {}  # plot data: not needed here
                 scored[i][j] = (result.metadata, score)
@@ -256,7 +256,7 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
         tests_only = [r for e, r in zip(entries, results) if not names_a_set(e['test'])]
         groups_only = [r for e, r in zip(entries, results) if names_a_set(e['test'])]
         summary = summarise(tests_only, groups_only, edition)
-        rows.append(make_row(values, entries, labels, results, summary, first_index + i))
+        rows.append(make_row(values, labels, results, summary, first_index + i))
         if keep_results:
             documents.append({
                 'set': first_index + i, 'parameters': dict(values), 'edition': edition,

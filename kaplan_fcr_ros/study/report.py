@@ -9,12 +9,12 @@ the pass probability of each requirement, of each product and of all together wi
 Wilson interval (``pass_probability.csv``).
 """
 
-import base64
 import html
 import math
 from pathlib import Path
 
 from .. import safe_yaml
+from ..prequal.report import _img
 from . import analysis
 
 CSS = """
@@ -27,11 +27,6 @@ td.l,th.l{text-align:left}.pass{background:#d9f2d9}.fail{background:#f8d0d0}
 .meta{color:#555;font-size:13px}img{max-width:100%;border:1px solid #eee}
 .maps img{max-width:48%;margin:4px}
 """
-
-
-def _img(path):
-    data = base64.b64encode(Path(path).read_bytes()).decode('ascii')
-    return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
 
 
 def _num(x, digits=3):

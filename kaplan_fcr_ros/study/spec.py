@@ -36,7 +36,7 @@ import hashlib
 import itertools
 import json
 import math
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -138,7 +138,6 @@ class SweepSpec:
     chunk_size: int
     source: str = ''
     description: str = ''
-    extra: dict = dc_field(default_factory=dict)
 
     def __len__(self):
         return len(next(iter(self.columns.values())))
@@ -161,9 +160,6 @@ class SweepSpec:
         n = len(self)
         return [(k, start, min(start + self.chunk_size, n))
                 for k, start in enumerate(range(0, n, self.chunk_size))]
-
-    def settings(self):
-        return EvaluationSettings().with_(t_fme_s=self.t_fme)
 
     def resolved(self):
         """The spec with every default filled in, as written to ``DIR/spec.yaml``."""
