@@ -2,6 +2,7 @@
 Ctrl-C that lets the file being written be finished."""
 
 import contextlib
+import functools
 import multiprocessing
 import os
 import signal
@@ -35,11 +36,20 @@ def _quiet_worker(parent):
     die_with_parent(signal.SIGTERM, parent)
 
 
-def forked_map(fn, count, workers=2):
+#: The jobs of the running forked_map: forked workers find them here (shared, not copied).
+_JOBS = ()
+
+
+def _run_job(fn, i):
+    return fn(_JOBS[i])
+
+
+def forked_map(fn, jobs, workers=2):
     """
-    Yield ``fn(0)``, ``fn(1)``, ... ``fn(count - 1)`` in order, computed by ``workers``
-    forked processes (they share the parent's memory: put the data in a module global before)
-    or, where the platform does not fork or ``workers`` is 1, in this process.
+    Yield ``fn(job)`` for each of ``jobs`` in order, computed by ``workers`` forked processes
+    (they share the parent's memory: the jobs are not pickled, only ``fn``, a module-level
+    function, by name) or, where the platform does not fork or ``workers`` is 1, in this
+    process.
 
     Ctrl-C (SIGINT to the process group, as a terminal sends it) reaches only the parent: the
     workers ignore it and finish the task they are on, no new task begins, and then
@@ -48,23 +58,29 @@ def forked_map(fn, count, workers=2):
     by a worker nor lost in the parent (Python's at-fork hooks swallow an exception raised in
     them). The workers end with the parent, also when it is killed.
     """
-    if workers <= 1 or count <= 1 or 'fork' not in multiprocessing.get_all_start_methods():
-        for i in range(count):
-            yield fn(i)
+    global _JOBS
+    jobs = list(jobs)
+    if workers <= 1 or len(jobs) <= 1 or 'fork' not in multiprocessing.get_all_start_methods():
+        for job in jobs:
+            yield fn(job)
         return
-    pool = ProcessPoolExecutor(min(workers, count), mp_context=multiprocessing.get_context(
+    _JOBS = jobs
+    pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context(
         'fork'), initializer=_quiet_worker, initargs=(os.getpid(),))
     try:
         held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            results = pool.map(fn, range(count))  # with fork, the first task forks every worker
+        try:  # with fork, the first task forks every worker
+            results = pool.map(functools.partial(_run_job, fn), range(len(jobs)))
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a held Ctrl-C is raised here
         yield from results
     except BaseException:  # Ctrl-C, or the caller stopped early: running tasks finish
         pool.shutdown(wait=True, cancel_futures=True)
         raise
+    finally:
+        _JOBS = ()
     pool.shutdown()
+
 
 @contextlib.contextmanager
 def interrupt_deferred():

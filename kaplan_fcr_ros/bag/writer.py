@@ -322,6 +322,14 @@ class McapFile:
             self.finished = True
 
 
+def _new_bag_dir(path):
+    """``path`` as a Path, refused (ValueError) when a file or a directory with files."""
+    path = Path(path)
+    if path.exists() and (not path.is_dir() or any(path.iterdir())):
+        raise ValueError(f'bag {path}: already exists; choose a new --out directory')
+    return path
+
+
 class BagWriter:
     """
     A rosbag2/MCAP bag being written.
@@ -339,9 +347,7 @@ class BagWriter:
 
     def __init__(self, path, chunk_size=CHUNK_SIZE, background=False,
                  compression_level=ZSTD_LEVEL, name=None):
-        self.path = Path(path)
-        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-            raise ValueError(f'bag {self.path}: already exists; choose a new --out directory')
+        self.path = _new_bag_dir(path)
         self.path.mkdir(parents=True, exist_ok=True)
         self.mcap_path = self.path / f'{name or self.path.name}_0.mcap'
         self._stream = open(self.mcap_path, 'wb')
@@ -593,9 +599,7 @@ def write_run(path, result, namespace='', results=None):
     ``evaluator/results`` at the last stamp. The columns are written whole
     (:meth:`BagWriter.write_columns`). Returns the bag path.
     """
-    path = Path(path)
-    if path.exists() and (not path.is_dir() or any(path.iterdir())):
-        raise ValueError(f'bag {path}: already exists; choose a new --out directory')
+    path = _new_bag_dir(path)
     # The bag is written under a hidden name and renamed when it is whole: a bag at ``path``
     # is always complete. Ctrl-C waits for the bag to be finished (a second one stops at
     # once); an error or a second Ctrl-C removes the part written.

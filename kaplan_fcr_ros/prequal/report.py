@@ -137,11 +137,8 @@ def _sine_table(test):
             '<th>|F| normalised</th><th>linearity</th></tr>' + rows + '</table>')
 
 
-_FIGURES = []
-
-
-def _draw(i):
-    figure, args, path = _FIGURES[i]
+def _draw(job):
+    figure, args, path = job
     return str(plots.save(figure(*args), path))
 
 
@@ -151,12 +148,7 @@ def draw_figures(jobs, workers=2):
     when ``workers > 1`` and the platform forks (the data are shared, not copied; Ctrl-C lets
     the figures being drawn finish); returns the paths in the order of ``jobs``.
     """
-    global _FIGURES
-    _FIGURES = list(jobs)
-    try:
-        return list(forked_map(_draw, len(_FIGURES), workers))
-    finally:
-        _FIGURES = []
+    return list(forked_map(_draw, jobs, workers))
 
 
 def write_report(document, scored, sine_groups, out, workers=2):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from .. import safe_yaml
 from ..errors import InputError
-from ..unit_config import PACKAGE_ROOT
+from ..unit_config import PACKAGE_ROOT, _short
 
 EDITIONS_DIR = PACKAGE_ROOT / 'config' / 'requirements'
 DEFAULT_EDITION = '2025'
@@ -93,11 +93,6 @@ def _check_item(item, template, source, key):
         for name, sub in t.items():
             if name in item:
                 _check_node(item[name], sub, source, f'{key}.{name}')
-
-
-def _short(value):
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + '...'
 
 
 def load_edition(edition=DEFAULT_EDITION):

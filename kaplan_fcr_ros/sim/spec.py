@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
-from ..kinds import kind_of
+from ..kinds import build_signal, kind_of
 
 SCHEMA = 1
 #: Options a spec may carry (key: what it means).
@@ -233,7 +233,6 @@ class RunSpec:
 
     def signal(self):
         """The frequency signal of the run (cut at ``options.stop_s``)."""
-        from ..signals.sequences import build_signal
         test, op = self.test_spec, self.op
         bag = self.options.get('replay_bag')
         if kind_of(test).from_file and bag:
@@ -276,7 +275,7 @@ def _recorded_frequency(path, test):
 
     from .. import DT
     from ..bag.reader import read_bag
-    from ..signals.sequences import Signal
+    from ..signals.signal import Signal
     from ..topics import FREQUENCY
     bag = read_bag(path)
     _t, f = bag.series(bag.find_topic(FREQUENCY.name))
