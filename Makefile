@@ -23,7 +23,8 @@ demo: $(STAMP)
 
 # --durations: the slowest tests are listed at the end, so a slow new test shows at once.
 # -n 2 --dist loadgroup (pytest-xdist): two worker processes; the files that run ROS graphs
-# go one after another in one of them (test/conftest.py), the rest beside them.
+# (and the README's examples) go one after another in one of them (test/conftest.py), the
+# rest beside them.
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15 test
 

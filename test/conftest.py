@@ -51,13 +51,13 @@ if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DO
     os.environ['KFR_TEST_DOMAIN_BASE'] = str(
         100 + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % 60)
 
-#: Test files that run ROS graphs: one after another in one worker (``--dist loadgroup``), so
-#: that at most one of their graphs runs at a time (the README's examples may launch one
-#: beside it, on their own domain ids). Every other file is a group of its own: its module
-#: fixtures are made once, and the README's examples, which build on each other, stay in
-#: order in one worker.
+#: Test files that run ROS graphs (the README's examples launch some too): one after another
+#: in one worker (``--dist loadgroup``), so that at most one graph runs at a time. With the
+#: README's beside the others, a graph run once stalled for good in CI (an external governor,
+#: tick 1267 of 5991, no watchdog verdict within 120 s). Every other file is a group of its
+#: own: its module fixtures are made once.
 GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
-               'test_cli_exit.py', 'test_ros_recorder.py'}
+               'test_cli_exit.py', 'test_ros_recorder.py', 'test_readme.py'}
 
 
 def pytest_collection_modifyitems(config, items):
