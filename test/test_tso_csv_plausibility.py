@@ -234,9 +234,12 @@ def test_a_frequency_column_that_is_not_in_hz_is_an_input_error(tmp_path):
         load_csv(path, capacity_mw=D)
 
 
-def test_a_campaign_checks_its_csvs_as_score_does(tmp_path, log):
+def test_a_campaign_checks_its_csvs_as_score_does(tmp_path, log, monkeypatch):
     # The same spiked log scored as a field campaign (`score --manifest`) must not pass either:
     # the campaign path reads CSVs itself (prequal/campaign.py) and must apply the same checks.
+    # Run from tmp_path: without --out a campaign writes campaign/<name> in the current folder
+    # (it wrote into the repository, which test_readme's session checks stays as it was).
+    monkeypatch.chdir(tmp_path)
     t, columns = log
     columns, i = spiked(t, columns, at_s=630.0)
     path = write(tmp_path, csv_bytes(t, columns))
