@@ -87,10 +87,22 @@ def test_margins_match_independent_computation_for_rational_F(T):
     assert q['stability_margin'].value == pytest.approx(margin, rel=0.01)
     g_perf = (600 / 0.1) * (50 / 42000) / (2 * 4.5238 * 1j * w + 0.01 * 50)
     np.testing.assert_allclose(g_perf, power_system(perf, w), rtol=1e-12)
-    # Requirement 9 holds for all w: the documented grid reaches one decade beyond the tested
-    # periods (3000 s .. 1 s). Below 2 pi/300 s the first-order extension through F(300 s) is
-    # exact for this F; above 2 pi/10 s F is held at F(10 s). Independent: the exact F up to
-    # w_hi, the held value beyond; 0.005 for the interpolation between periods.
+    inv_d_in = np.abs(1 + 70j * w)
+    # Requirement 9's verdict: "for all w" between the tested periods, where F is measured
+    # (the study's evaluation; requirements.md, Requirement 9): the exact F on 300 s .. 10 s.
+    exact_in = np.min((inv_d_in - 0.95 * np.abs(g_perf / (1 + F(1j * w) * g_perf))) / inv_d_in)
+    assert q['performance_margin'].value == pytest.approx(exact_in, abs=0.005)
+    assert q['performance_margin'].passed == (exact_in > 0)
+    assert q['performance_margin_tested_range'].value == q['performance_margin'].value
+    assert 'performance_margin_extended' not in q  # no extrapolation by default
+    # The advice beyond the tested periods (performance_extension_decades = 1): one decade
+    # each side (3000 s .. 1 s). Below 2 pi/300 s the first-order extension through F(300 s)
+    # is exact for this F; above 2 pi/10 s F is held at F(10 s). Independent: the exact F up
+    # to w_hi, the held value beyond; 0.005 for the interpolation between periods.
+    advised, _ = score_sine_set(rows_for(F), 'fcr-n', edition['limits'],
+                                edition['power_system'],
+                                settings.with_(performance_extension_decades=1.0), 0.9)
+    a = {r.quantity: r for r in advised}
     w9 = np.logspace(np.log10(2 * np.pi / 3000), np.log10(2 * np.pi / 1), 40000)
     w_hi = 2 * np.pi / 10
     held = F(1j * np.minimum(w9, w_hi))
@@ -99,10 +111,13 @@ def test_margins_match_independent_computation_for_rational_F(T):
 
     def margin9(F_w):
         return np.min((inv_d - 0.95 * np.abs(g_perf / (1 + F_w * g_perf))) / inv_d)
-    assert q['performance_margin'].value == pytest.approx(margin9(held), abs=0.005)
+    assert a['performance_margin_extended'].value == pytest.approx(margin9(held), abs=0.005)
+    assert a['performance_margin_extended'].passed is None  # advice: never the verdict
+    assert a['performance_margin'].value == q['performance_margin'].value
+    assert a['performance_margin'].passed == q['performance_margin'].passed
     # Holding the short-period end value is the conservative side for this F: never above
     # the margin of the exact F over the same grid.
-    assert q['performance_margin'].value <= margin9(F(1j * w9)) + 0.005
+    assert a['performance_margin_extended'].value <= margin9(F(1j * w9)) + 0.005
     assert q['stability_margin'].passed == (margin >= 0.4085)
 
 

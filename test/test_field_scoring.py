@@ -263,9 +263,10 @@ def constant_rows(F):
     return [{'period_s': float(T), 'F': complex(F), 'linearity': 0.1} for T in PERIODS]
 
 
-def independent_margin(F, k=1.0, decades=1.0, points=200000):
-    """requirements.md Requirement 9 written out, on the documented grid (one decade beyond
-    the tested periods, F held there; F is constant here so holding is exact)."""
+def independent_margin(F, k=1.0, decades=0.0, points=200000):
+    """requirements.md Requirement 9 written out: between the tested periods (the verdict's
+    range), or ``decades`` beyond them with F held there (F is constant here, so holding is
+    exact)."""
     w = np.logspace(np.log10(2 * np.pi / 300) - decades, np.log10(2 * np.pi / 10) + decades,
                     points)
     g = (600 / 0.1) * (50 / 42000) / (2 * 4.5238 * 1j * w + 0.01 * 50)
@@ -274,29 +275,43 @@ def independent_margin(F, k=1.0, decades=1.0, points=200000):
     return m, w
 
 
-def test_requirement_9_worst_point_outside_the_tested_periods_is_reported():
+def test_requirement_9_is_judged_between_the_tested_periods_and_beyond_them_only_as_advice():
     # F = 0.5: fine between 10 and 300 s, but at long periods |G/(1 + F G)| tends to
-    # 14.29/(1 + 7.14) = 1.75 > 1/0.95 |1/D| -> 1: the worst point is beyond 300 s.
+    # 14.29/(1 + 7.14) = 1.75 > 1/0.95 |1/D| -> 1: the worst point is beyond 300 s. The
+    # verdict is the tested range's (requirements.md, Requirement 9: as the study evaluates
+    # it); the extrapolated check is advice beside it and never changes it.
     edition = load_edition('2025')
-    results, info = score_sine_set(constant_rows(0.5), 'fcr-n', edition['limits'],
-                                   edition['power_system'], EvaluationSettings(t_fme_s=0), 0.9)
+    results, _info = score_sine_set(constant_rows(0.5), 'fcr-n', edition['limits'],
+                                    edition['power_system'], EvaluationSettings(t_fme_s=0),
+                                    0.9)
     q = {r.quantity: r for r in results}
-    m, w = independent_margin(0.5)
-    tested = (w >= 2 * np.pi / 300 - 1e-12) & (w <= 2 * np.pi / 10 + 1e-12)
-    assert m[tested].min() > 0 > m.min()       # the case the old range check passed
-    assert q['performance_margin'].value == pytest.approx(m.min(), abs=1e-3)
-    assert not q['performance_margin'].passed
-    worst = q['performance_worst_period_s']
+    m_in, _w = independent_margin(0.5)
+    m, w = independent_margin(0.5, decades=1.0)
+    assert m_in.min() > 0 > m.min()
+    assert q['performance_margin'].value == pytest.approx(m_in.min(), abs=1e-3)
+    assert q['performance_margin'].passed
+    assert 10 <= q['performance_worst_period_s'].value <= 300
+    assert 'performance_margin_extended' not in q
+    advised, _ = score_sine_set(constant_rows(0.5), 'fcr-n', edition['limits'],
+                                edition['power_system'],
+                                EvaluationSettings(t_fme_s=0, performance_extension_decades=1),
+                                0.9)
+    a = {r.quantity: r for r in advised}
+    assert a['performance_margin'].passed and \
+        a['performance_margin'].value == q['performance_margin'].value
+    extended = a['performance_margin_extended']
+    assert extended.value == pytest.approx(m.min(), abs=1e-3) and extended.passed is None
+    assert 'not part of the verdict' in extended.note
+    worst = a['performance_worst_period_extended_s']
     assert worst.value == pytest.approx(2 * np.pi / w[np.argmin(m)], rel=0.01)
     assert worst.value > 300 and 'outside the tested periods 10-300 s' in worst.note
-    assert q['performance_margin_tested_range'].value == pytest.approx(m[tested].min(),
-                                                                       abs=1e-3)
+    assert a['performance_margin_tested_range'].value == pytest.approx(m_in.min(), abs=1e-3)
 
 
 def test_requirement_9_reduction_factor_on_a_0_001_grid():
-    # F = 0.85 fails at long periods; F/K passes for K <= K*, found by bisection on the
-    # independent margin. The search is on 0.001 steps (README), not 0.005.
-    F = 0.85
+    # F = 0.45 fails between the tested periods; F/K passes for K <= K*, found by bisection
+    # on the independent margin. The search is on 0.001 steps (README), not 0.005.
+    F = 0.45
     lo, hi = 0.5, 1.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
@@ -425,8 +440,10 @@ def test_requirement_9_beyond_the_longest_period_follows_a_first_order_lag():
     rows_ = [{'period_s': float(T), 'F': complex(F(2 * np.pi / T)), 'linearity': 0.1}
              for T in PERIODS]
     edition = load_edition('2025')
+    # The extension is the advice beyond the tested periods (performance_extension_decades).
     results, info = score_sine_set(rows_, 'fcr-n', edition['limits'], edition['power_system'],
-                                   EvaluationSettings(t_fme_s=0), 0.9)
+                                   EvaluationSettings(t_fme_s=0,
+                                                      performance_extension_decades=1), 0.9)
     q = {r.quantity: r for r in results}
     w = np.logspace(np.log10(2 * np.pi / 3000), np.log10(2 * np.pi / 1), 200000)
     g = (600 / 0.1) * (50 / 42000) / (2 * 4.5238 * 1j * w + 0.01 * 50)
@@ -437,7 +454,7 @@ def test_requirement_9_beyond_the_longest_period_follows_a_first_order_lag():
     def margin(F_w):
         return np.min((inv_d - 0.95 * np.abs(g / (1 + F_w * g))) / inv_d)
     assert margin(held_low) < 0 < margin(exact)
-    assert q['performance_margin'].value == pytest.approx(margin(exact), abs=0.005)
+    assert q['performance_margin_extended'].value == pytest.approx(margin(exact), abs=0.005)
     assert q['performance_margin'].passed
 
 

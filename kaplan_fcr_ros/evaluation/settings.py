@@ -17,9 +17,11 @@ the ramp (a response that decays fails; one still rising passes). ``reduction_st
 requirement with a reduction factor: 1, 1b, 2, 3 and 9). ``fme_in_loop``: the test signal
 went through the frequency measurement equipment (a field test injecting at the FME input),
 so ``F(jw)`` already contains it and no ``F_FME`` is applied (``t_fme_s`` is then ignored).
-``performance_extension_decades``: Requirement 9 ("for all w") is also checked this many
-decades beyond the shortest and longest tested period (``F`` held beyond the shortest, a
-first-order lag through the longest: see :mod:`kaplan_fcr_ros.evaluation.sine`).
+``performance_extension_decades``: Requirement 9 ("for all w") is judged between the tested
+periods, where ``F`` is measured (as the study evaluates it); with a value > 0 it is also
+checked this many decades beyond the shortest and longest tested period, as advice beside
+the verdict (``F`` held beyond the shortest, a first-order lag through the longest: see
+:mod:`kaplan_fcr_ros.evaluation.sine`). Default 0: no extrapolation.
 
 Real-time quality gate (runs recorded with ``--mode realtime``; their ``run/metadata``
 ``timing`` holds the injector's tick lateness): the run is not evaluable when more than
@@ -45,7 +47,7 @@ class EvaluationSettings:
     retention_min_fraction: float = 0.95
     reduction_step: float = 0.001
     fme_in_loop: bool = False
-    performance_extension_decades: float = 1.0
+    performance_extension_decades: float = 0.0
     realtime_max_late_share: float = 0.05
     realtime_max_lateness_s: float = 0.1
 

@@ -8,8 +8,13 @@ frequency control error ``e = f_ref - f`` (negative when power lags). If the tes
 bypasses the FME, ``F`` is multiplied by ``1/(T_FME s + 1)``.
 Power system model: ``G(jw) = (dP_X/df_X)(f0/S_n) / (2 H jw + K_f f0)``.
 
-Requirement 9 holds "for all w": it is checked on the tested range and beyond it, for
-``performance_extension_decades`` (settings, default one decade) on either side:
+Requirement 9 holds "for all w". ``F`` is measured only at the tested periods, so its verdict
+(and ``K_red,dyn``) is evaluated on the same curve as Requirement 8, between the shortest and
+the longest tested period, as the study evaluates it. Beyond that range ``F`` is an
+extrapolation: with ``performance_extension_decades`` > 0 (settings; default 0) the check is
+also made that many decades on either side, reported as advice (rows
+``performance_margin_extended`` and ``performance_worst_period_extended_s``, ``passed`` None)
+that never changes the verdict:
 
 * beyond the shortest period ``F`` is held at its measured value there (magnitude and phase):
   a lagging unit's real magnitude falls further, so the held value is the harder case for
@@ -17,11 +22,9 @@ Requirement 9 holds "for all w": it is checked on the tested range and beyond it
 * beyond the longest period a governor with droop tends to its static gain, and the response
   there is that of a first-order lag: ``F = K/(1 + jwT)`` through the measured value
   ``|F| e^(j phi)`` at the longest period (``K = |F|/cos phi``, ``T = tan(-phi)/w``), when that
-  phase is a lag of 0 to 75 degrees; otherwise ``F`` is held there too. Holding a value still
-  lagging (0.75 at -40 degrees at 300 s is typical of a slow PI) would claim a static gain the
-  unit does not have and fail units that pass.
+  phase is a lag of 0 to 75 degrees; otherwise ``F`` is held there too.
 
-The worst period is reported wherever it lies.
+The worst period of the advice is reported wherever it lies.
 """
 
 import numpy as np
@@ -193,8 +196,9 @@ def score_sine_set(rows, product, limits, power, settings, k_min, k_max=1.0):
     """
     Requirements 8, 9 and 10 from fitted periods (``sine_period`` dicts of one product).
 
-    Requirement 8 uses the curve interpolated between the tested periods; Requirement 9 the
-    extended grid of :func:`extend_response`. Returns ``(results, info)``; ``info`` holds the
+    Requirements 8 and 9 use the curve interpolated between the tested periods; with
+    ``settings.performance_extension_decades`` > 0, Requirement 9 is also checked on the
+    extended grid of :func:`extend_response`, as advice (rows with ``passed`` None). Returns ``(results, info)``; ``info`` holds the
     curves (``w``/``F`` of Requirement 8, ``w_performance``/``F_performance`` of 9),
     ``k_red_dyn`` and, for FCR-N accepted with the reduced stability margin, ``k_granted``
     (the edition's ``fcr_n_granted_fraction``).
@@ -221,22 +225,31 @@ def score_sine_set(rows, product, limits, power, settings, k_min, k_max=1.0):
             row.note += f': FCR-N granted {k_granted:g} of its capacity'
     results.append(row)
     perf_limits = limits['performance']
-    decades = getattr(settings, 'performance_extension_decades', 1.0)
-    w9, F9, tested = extend_response(periods, [r['F'] for r in rows], settings.nyquist_points,
-                                     decades)
-    p_margin, worst, curves = performance(w9, F9, perf_case, perf_limits)
-    results.append(Result('9', 'performance_margin', p_margin, 0.0, '', bool(p_margin > 0),
-                          p_margin))
-    worst_row = Result('9', 'performance_worst_period_s', worst, None, 's', None)
     lo, hi = min(periods), max(periods)
-    if not lo - 1e-9 <= worst <= hi + 1e-9:
-        how = ('F extended from the longest tested period' if worst > hi
-               else 'F held at the value of the shortest tested period')
-        worst_row.note = f'outside the tested periods {lo:g}-{hi:g} s ({how})'
-    results.append(worst_row)
-    in_margin, in_worst, _ = performance(w9[tested], F9[tested], perf_case, perf_limits)
-    results.append(Result('9', 'performance_margin_tested_range', in_margin, None, '', None,
-                          in_margin, f'between {lo:g} and {hi:g} s, worst at {in_worst:.1f} s'))
+    # The verdict: between the tested periods, on Requirement 8's curve (w, F).
+    p_margin, worst, curves = performance(w, F, perf_case, perf_limits)
+    results.append(Result('9', 'performance_margin', p_margin, 0.0, '', bool(p_margin > 0),
+                          p_margin, f'between the tested periods {lo:g}-{hi:g} s'))
+    results.append(Result('9', 'performance_worst_period_s', worst, None, 's', None))
+    # Kept for results read by older scripts: the same margin under its former name.
+    results.append(Result('9', 'performance_margin_tested_range', p_margin, None, '', None,
+                          p_margin, f'between {lo:g} and {hi:g} s, worst at {worst:.1f} s'))
+    decades = float(getattr(settings, 'performance_extension_decades', 0.0) or 0.0)
+    if decades > 0:
+        w9, F9, _tested = extend_response(periods, [r['F'] for r in rows],
+                                          settings.nyquist_points, decades)
+        x_margin, x_worst, _ = performance(w9, F9, perf_case, perf_limits)
+        note = (f'advice, not part of the verdict: F extrapolated {decades:g} decade(s) '
+                f'beyond the tested periods {lo:g}-{hi:g} s')
+        results.append(Result('9', 'performance_margin_extended', x_margin, None, '', None,
+                              x_margin, note))
+        worst_row = Result('9', 'performance_worst_period_extended_s', x_worst, None, 's',
+                           None)
+        if not lo - 1e-9 <= x_worst <= hi + 1e-9:
+            how = ('F extended from the longest tested period' if x_worst > hi
+                   else 'F held at the value of the shortest tested period')
+            worst_row.note = f'outside the tested periods {lo:g}-{hi:g} s ({how})'
+        results.append(worst_row)
     worst_lin = max(r['linearity'] for r in rows)
     worst_lin_period = rows[int(np.argmax([r['linearity'] for r in rows]))]['period_s']
     lin = at_most('10', 'linearity', worst_lin, limits['linearity']['max_ratio'], '',
@@ -244,9 +257,9 @@ def score_sine_set(rows, product, limits, power, settings, k_min, k_max=1.0):
     lin.passed = bool(worst_lin < limits['linearity']['max_ratio'])
     lin.note = f'worst at {worst_lin_period:g} s'
     results.append(lin)
-    k_dyn = largest_factor(lambda k: performance(w9, F9, perf_case, perf_limits, k)[0] > 0,
+    k_dyn = largest_factor(lambda k: performance(w, F, perf_case, perf_limits, k)[0] > 0,
                            k_min, k_max, step=settings.reduction_step)
     info = {'w': w, 'F': F, 'G0': g0, 'k_red_dyn': k_dyn, 'performance': curves,
-            'w_performance': w9, 'F_performance': F9, 'stability_margin': margin,
+            'w_performance': w, 'F_performance': F, 'stability_margin': margin,
             'k_granted': k_granted}
     return results, info
