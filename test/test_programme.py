@@ -15,6 +15,11 @@ from kaplan_fcr_ros.cli import main
 #: results.json of this fixture's programme (study, 2023 edition, T_FME 0) written by the code
 #: before scoring and the report were made fast (main at 09c618a), with the run's own paths
 #: cut to their names and its timing left out: the faster code must give the same document.
+#: Changed since on purpose, and only there (issue 14): Requirement 9 is judged between the
+#: tested periods (the two sine sets' performance_margin and worst period, 0.326593 and
+#: 0.339147 at 300 s, were the one-decade extension's 0.092274 and 0.108313 at 3000 s), and
+#: the document gained the completeness of its test set (summary complete, missing,
+#: borrowed, status, sine_sets; completeness; each step and ramp's endurance).
 REFERENCE = Path(__file__).parent / 'data' / 'prequal_study_2023_results.json'
 
 
@@ -93,6 +98,7 @@ def test_bad_programme_entry_is_named(tmp_path, capsys):
 def _normalised(document):
     doc = json.loads(json.dumps(document))
     doc.pop('timing_s', None)
+    doc.pop('provenance', None)  # the run's date, the software's commit, the files' hashes
     doc['unit_source'] = Path(doc['unit_source']).name
     for test in doc['tests']:
         if 'bag' in test:

@@ -50,6 +50,24 @@ sequences:
     # FCR-D needs these periods only with mode shifting.
     fcr_d_mode_shift_only_s: [90, 150, 300]
 
+
+# What a complete prequalification needs, per product (docs/requirements.md, "The required
+# test set"). Tests scored one by one (`kind`) at `droops` droops (the lowest and the highest
+# of the unit's setting range) and at each of them `loads_per_droop` loads (a low and a high
+# initial guide-vane opening); `endurance` of them with the endurance hold; with
+# `combination`, the tests at the highest droop run with FCR-N active beside the tested
+# product when FCR-N is tested too (ramps 7 and 8). A sine set with every period of the
+# sine table (FCR-D: the periods of fcr_d_mode_shift_only_s only for a unit with mode
+# shifting). `sine_shared_with`: the product whose sine set may stand in for this one's when
+# up and down share their parameters (its rows are then marked as borrowed); `none`: no such.
+required:
+  fcr-n: {kind: step, droops: 2, loads_per_droop: 2, endurance: 1, combination: false,
+          sine_shared_with: none}
+  fcr-d-up: {kind: ramp, droops: 2, loads_per_droop: 2, endurance: 1, combination: true,
+             sine_shared_with: fcr-d-down}
+  fcr-d-down: {kind: ramp, droops: 2, loads_per_droop: 2, endurance: 1, combination: true,
+               sine_shared_with: fcr-d-up}
+
 # Linear band of each product as deviations |f - 50 Hz|: activation starts at from_hz and is
 # full at to_hz (FCR-N 49.9-50.1 Hz, FCR-D up 49.9-49.5 Hz, FCR-D down 50.1-50.5 Hz).
 bands:

@@ -12,6 +12,7 @@ a sequence that does not match the named test raises NotEvaluable naming the hol
 import numpy as np
 
 from .. import F_NOMINAL
+from ..signals.editions import load_edition
 from ..signals.sequences import fcr_d_ramp, fcr_n_step
 from .series import NotEvaluable
 
@@ -97,3 +98,33 @@ def detect_ramp_events(t, f, direction, edition='2025'):
         _check_level(t, f, this['end_s'], this['hold_until_s'], this['target_hz'],
                      f'after ramp {this["ramp"]}', f'fcr-d-{direction}-ramp')
     return found
+
+
+def endurance_of(meta, edition='2025'):
+    """
+    Whether a run is the endurance variant: ``meta['endurance']`` when it says, else from
+    the event times of its frequency (field logs carry no such flag). None when the events
+    do not tell.
+    """
+    if isinstance(meta.get('endurance'), bool):
+        return meta['endurance']
+    events = meta.get('events') or {}
+    if isinstance(events.get('endurance'), bool):
+        return events['endurance']
+    data = edition if isinstance(edition, dict) else load_edition(edition)
+    windows = events.get('windows')
+    if isinstance(windows, dict) and windows.get('P_ss1'):
+        start, end = windows['P_ss1'][:2]
+        holds = {h['label']: h for h in data['sequences']['fcr_n_step']['holds']}
+        hold = holds.get('P_ss1', {})
+        normal, longer = hold.get('duration_s', 300), hold.get('endurance_s', 900)
+        return bool(end - start > 0.5 * (normal + longer))
+    ramps = events.get('ramps')
+    if isinstance(ramps, list):
+        table = {r['ramp']: r for r in data['sequences']['fcr_d_ramp']['ramps']}
+        found = {r.get('ramp'): r for r in ramps if isinstance(r, dict)}
+        if 3 in found and 4 in found and 3 in table and 4 in table:
+            normal = table[4]['start_s'] - table[3]['start_s']
+            extra = table[3].get('hold_extra_endurance_s', 600)
+            return bool(found[4]['start_s'] - found[3]['start_s'] > normal + 0.5 * extra)
+    return None

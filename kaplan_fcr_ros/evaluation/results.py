@@ -69,6 +69,15 @@ class TestResult:
     assumptions: dict = field(default_factory=dict)  # e.g. {'fme': {...}} of sine scoring
     info: dict = field(default_factory=dict, repr=False)  # plot data, not in the JSON
     timing: dict = field(default_factory=dict)  # real-time runs: the timing gate's figures
+    #: The endurance variant (True/False), None when the data do not tell (in the JSON when
+    #: known: the completeness of a test set counts endurance tests).
+    endurance: object = None
+    #: Where the test stands in its document (a programme entry's or manifest line's id) and
+    #: what the document says of it beside the scores (``bag``, ``file``, ``capacity_source``,
+    #: ``note``, ``origin``...): the results core sets them; ``to_dict`` leaves them out,
+    #: :meth:`entry` gives the document's form.
+    id: str = field(default='', repr=False)
+    extra: dict = field(default_factory=dict, repr=False)
 
     @property
     def passed(self):
@@ -96,6 +105,17 @@ class TestResult:
         if self.timing:
             out['timing'] = {k: v if isinstance(v, (bool, int, str)) else _num(v)
                              for k, v in self.timing.items()}
+        if self.endurance is not None:
+            out['endurance'] = bool(self.endurance)
+        return out
+
+    def entry(self):
+        """The test as a results document lists it: :meth:`to_dict` with ``id`` and the
+        document's own keys (``extra``)."""
+        out = self.to_dict()
+        if self.id:
+            out['id'] = self.id
+        out.update(self.extra)
         return out
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..kinds import KIND_RECORDS
 from ..signals.editions import load_edition, reduction_range
+from .events import endurance_of
 from .results import TestResult
 from .settings import EvaluationSettings
 from .series import NotEvaluable, check_series
@@ -17,10 +18,17 @@ from .sine import score_sine_set
 
 
 def _base(meta, edition):
+    endurance = None
+    if meta.get('kind') in ('step', 'ramp'):
+        try:
+            endurance = endurance_of(meta, edition)
+        except (KeyError, TypeError, ValueError):
+            endurance = None
     return TestResult(test=meta.get('test', '?'), product=meta.get('product', ''),
                       direction=meta.get('direction', ''), edition=str(edition),
                       operating_point=meta.get('operating_point') or {},
-                      capacity_mw=meta.get('capacity_mw'), source=meta.get('source', ''))
+                      capacity_mw=meta.get('capacity_mw'), source=meta.get('source', ''),
+                      endurance=endurance)
 
 
 def score_run(t, signals, meta, settings=None, edition=None, partial=False):

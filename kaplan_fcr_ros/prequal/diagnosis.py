@@ -43,15 +43,17 @@ def _pct(x, digits=1):
 
 
 def _tests_of(document, product):
-    """The step/ramp tests and sine groups that count for ``product`` (as summarise does)."""
-    own, sines = [], []
+    """The step/ramp tests and sine sets that count for ``product``: the summary's rule
+    (its own sine set, or the one the edition lets it borrow:
+    :func:`~kaplan_fcr_ros.core.completeness.sine_sets_for`)."""
+    from ..core.completeness import sine_sets_for
+    own, sets = [], []
     for t in document['tests']:
         if names_a_set(t['test']) or t.get('sine'):
-            if t['product'] == product or (product.startswith('fcr-d') and
-                                           t['product'].startswith('fcr-d')):
-                sines.append(t)
+            sets.append(t)
         elif t['product'] == product and names_a_single_test(t['test']):
             own.append(t)
+    sines, _borrowed = sine_sets_for(product, sets, document['edition'])
     return own, sines
 
 
@@ -158,6 +160,10 @@ def capacity(summary, document, fails):
         if needs:
             text += ' (' + '; '.join(needs) + ')'
         texts.append(text)
+    if summary.get('complete') is False:
+        texts.append(f'the test set is incomplete ({len(summary.get("missing") or [])} '
+                     'required test(s) missing): no capacity can be prequalified until they '
+                     'are run')
     if not summary['prequalified']:
         if claimable:
             values = [p['capacity_mw'] for p in claimable]
@@ -461,7 +467,12 @@ def summary_lines(document, sines=True):
         lines.append(f'{product:<11} prequalified: {"yes" if s["prequalified"] else "no ":<4} '
                      f'capacity {s["prequalified_capacity_mw"]:6.2f} MW  K_red,ss '
                      f'{_k(s["k_red_ss"], k_min)}  K_red,dyn {_k(s["k_red_dyn"], k_min)}  '
-                     f'failing: {", ".join(failed) or "none"}')
+                     f'failing: {", ".join(failed) or "none"}'
+                     + (f'  status: {s["status"]}' if s.get('status') else ''))
+        for m in s.get('missing') or []:
+            lines.append(f'  MISSING {m["text"]}')
+        for b in s.get('borrowed') or []:
+            lines.append(f'  BORROWED {b["text"]}')
         d = diagnosis.get(product) or {}
         for f in d.get('failures', []):
             lines.append(f'  FAIL {f["text"]}')

@@ -13,10 +13,12 @@ from pathlib import Path
 
 from .. import safe_yaml
 from ..bag.writer import write_run
-from ..evaluation.score import score_run, score_sine_group
+from ..core.document import build_document, score_recordings
+from ..core.recording import Recording
+from ..core.summary import HARD, summarise  # noqa: F401 (their old home)
 from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
-from ..kinds import kind_of, names_a_set, names_a_single_test
+from ..kinds import kind_of, names_a_set
 from ..procs import forked_map
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
@@ -28,10 +30,6 @@ DEFAULT_PROGRAMME = PACKAGE_ROOT / 'config' / 'programmes' / 'study.yaml'
 ENTRY_KEYS = {'id', 'test', 'load', 'droop_level', 'initial_gv', 'droop', 'fcr_n_droop',
               'endurance', 'periods', 'note'}
 ID_PATTERN = re.compile(r'[A-Za-z0-9][A-Za-z0-9._-]{0,63}')
-#: Requirements without a reduction factor: failing one fails the product. docs/requirements.md
-#: names 4, 8 and 10; 12, 13 and the drop-back rule have none either. 1b (the combination test,
-#: filed under Requirement 1) is reduced by K_red,ss like Requirement 1 (evaluation/ramp.py).
-HARD = ('4', '8', '10', '12', '13', 'drop-back')
 
 
 def _number(where, key, value, low, high, unit=''):
@@ -173,63 +171,6 @@ def _write_bags(jobs, workers, done=None):
     return paths
 
 
-def summarise(tests, sine_groups, edition):
-    """Per product and direction: requirement verdicts, reduction factors, capacity."""
-    data = load_edition(edition)
-    red = data['limits']['reduction']
-    summary = {}
-    for product, direction in (('fcr-n', 'both'), ('fcr-d-up', 'up'), ('fcr-d-down', 'down')):
-        own = [t for t in tests if t.product == product and names_a_single_test(t.test)]
-        sines = [g for g in sine_groups if g.product == product or
-                 (product.startswith('fcr-d') and g.product.startswith('fcr-d'))]
-        if not own and not sines:
-            continue
-        verdicts = {}
-        for t in own + sines:
-            for r in t.results:
-                if r.passed is None:
-                    continue
-                verdicts[r.requirement] = verdicts.get(r.requirement, True) and r.passed
-        not_evaluable = [t.test for t in own + sines if not t.evaluable]
-        # Rows that could not be checked (e.g. 1b without an FCR-N capacity) block the verdict.
-        not_evaluated = sorted({r.requirement for t in own + sines for r in t.results
-                                if r.passed is None and r.note.startswith('not evaluable')})
-        # FCR-N accepted with the reduced stability margin is granted a fraction of capacity.
-        k_granted = min((g.reduction.get('k_granted', 1.0) for g in sines), default=1.0)
-        limits = red['fcr-n' if product == 'fcr-n' else 'fcr-d']
-        k_ss = [t.reduction.get('k_red_ss') for t in own if 'k_red_ss' in t.reduction]
-        k_dyn = [t.reduction.get('k_red_dyn') for t in own + sines
-                 if 'k_red_dyn' in t.reduction]
-        k_red_ss = None if None in k_ss else min(k_ss, default=1.0)
-        k_red_dyn = None if None in k_dyn else min(k_dyn, default=1.0)
-        hard_failed = [req for req in HARD if verdicts.get(req) is False]
-        points = []
-        for t in own:
-            ks = t.reduction.get('k_red_ss', 1.0)
-            k = None if ks is None or k_red_dyn is None else min(ks, k_red_dyn)
-            points.append({'test': t.test, 'operating_point': t.operating_point,
-                           'dP_theo_mw': t.capacity_mw, 'k_red': k,
-                           'capacity_mw': None if k is None else k * k_granted * t.capacity_mw})
-        prequalified = (not hard_failed and not not_evaluable and not not_evaluated
-                        and k_red_ss is not None and k_red_dyn is not None
-                        and k_red_ss >= limits['min'])
-        capacities = [p['capacity_mw'] for p in points if p['capacity_mw'] is not None]
-        summary[product] = {
-            'product': product, 'direction': direction,
-            'requirements': verdicts,
-            'failed_without_reduction': hard_failed,
-            'not_evaluable': not_evaluable,
-            'not_evaluated': not_evaluated,
-            'k_red_ss': k_red_ss, 'k_red_dyn': k_red_dyn,
-            'k_granted': k_granted,
-            'points': points,
-            'prequalified': bool(prequalified),
-            'prequalified_capacity_mw': min(capacities) if prequalified and capacities
-            else 0.0,
-        }
-    return summary
-
-
 class Progress:
     """
     Progress of a programme on stderr: the expected wall time up front, then counts and an
@@ -327,23 +268,18 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
                        else False, label=f'{name}: {len(pairs)} runs')
     simulated = time.monotonic() - started
     phase = time.monotonic()
-    scored, jobs, by_group = [], [], {}
-    for i, ((entry, request), result) in enumerate(zip(pairs, results)):
+    recordings = [Recording.from_run(result, id=entry['id'],
+                                     group=entry['id'] if kind_of(request.test).grouped
+                                     else '')
+                  for (entry, request), result in zip(pairs, results)]
+    singles, sine_groups, members = score_recordings(recordings, settings, edition)
+    scored, jobs = [], []
+    for i, ((entry, request), result, rec) in enumerate(zip(pairs, results, recordings)):
         report.count('scored runs:', i, len(pairs))
-        score = score_run(result.t, result.signals, result.metadata, settings, edition)
-        score.programme_id = entry['id']
+        score = rec.result
         if write_bags:
             jobs.append((bags / bag_dir_name(entry, request), result, score.to_dict()))
-        if kind_of(request.test).grouped:
-            by_group.setdefault(entry['id'], []).append(
-                ((result.t, result.signals, result.metadata), score))
         scored.append((entry, request, result, score))
-    sine_groups = []
-    for gid, items in by_group.items():
-        group = score_sine_group([item for item, _s in items], settings, edition,
-                                 singles=[s for _item, s in items])
-        group.programme_id = gid
-        sine_groups.append(group)
     scoring = time.monotonic() - phase
     report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
                f'elapsed' + (f'; writing {len(jobs)} bags' if write_bags else ''))
@@ -355,25 +291,20 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     writing = time.monotonic() - phase
     report.say(f'done in {_duration(time.monotonic() - started)}')
     phase = time.monotonic()
-    single = [(e, r, res, s, p) for (e, r, res, s), p in zip(scored, paths)
-              if not kind_of(r.test).grouped]
-    for group in sine_groups:
-        group.bags = [p for (e, r, _res, _s), p in zip(scored, paths)
-                      if kind_of(r.test).grouped and e['id'] == group.programme_id]
-    summary = summarise([s for _e, _r, _res, s, _p in single], sine_groups, edition)
-    document = {
-        'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
-        'unit_source': unit.source, 'settings': settings.to_dict(),
-        'tests': [dict(s.to_dict(), id=s.programme_id, bag=p) for _e, _r, _res, s, p
-                  in single] +
-                 [dict(g.to_dict(), id=g.programme_id, bags=g.bags) for g in sine_groups],
-        'summary': summary,
-        'timing_s': {},  # filled in below, once the phases are done
-    }
-    from .diagnosis import diagnose
-    document['diagnosis'] = diagnose(document, {
-        s.programme_id: {'t': res.t, 'gv': res.signals.get('gv_position'), 'info': s.info}
-        for _e, _r, res, s, _p in single})
+    bag_of = {id(rec): p for rec, p in zip(recordings, paths)}
+    for score, rec in zip(singles, [r for r in recordings if not r.grouped]):
+        score.extra['bag'] = bag_of[id(rec)]
+        score.programme_id = score.id  # the former attribute, for callers that read it
+    for group, recs in zip(sine_groups, members):
+        group.extra['bags'] = [bag_of[id(r)] for r in recs]
+        group.programme_id, group.bags = group.id, group.extra['bags']
+    series = {rec.id: {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': s.info}
+              for s, rec in zip(singles, [r for r in recordings if not r.grouped])}
+    document = build_document(
+        singles, sine_groups, edition, settings, unit=unit,
+        head={'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
+              'unit_source': unit.source},
+        series=series, tail={'timing_s': {}})  # timing filled in below, once phases are done
     summarised = time.monotonic() - phase
     document['timing_s'] = {'simulation': round(simulated, 1),
                             'total': round(time.monotonic() - started, 1),

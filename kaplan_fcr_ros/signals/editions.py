@@ -23,8 +23,12 @@ def _load(path, stamp=None):
     source = f'edition file {path}'
     data = safe_yaml.load(path, 'edition file')
     if Path(path).parent != EDITIONS_DIR.resolve():  # a user's file: the shipped ones' form
-        check_edition(data, _load(str(EDITIONS_DIR.resolve() / f'{DEFAULT_EDITION}.yaml'),
-                                  None), source)
+        template = _load(str(EDITIONS_DIR.resolve() / f'{DEFAULT_EDITION}.yaml'), None)
+        if isinstance(data, dict) and 'required' not in data:
+            # A copy made before editions stated their required test set: the shipped
+            # default edition's applies (docs/requirements.md, "The required test set").
+            data = dict(data, required=template['required'])
+        check_edition(data, template, source)
     return data
 
 

@@ -1,0 +1,154 @@
+"""
+Recordings into one results document: the two steps every verdict goes through.
+
+1. :func:`score_recordings`: every Recording scored (``score_run``), the periods of a sine
+   set combined into one ``F(jw)`` (``score_sine_group``). A set is the recordings of one
+   product with the same ``group`` (a programme entry; '' for a campaign's or ``score``'s
+   files, which group by product). A set is always scored as a set: one period alone is
+   not evaluable for Requirements 8 and 9, whichever way it was reached.
+2. :func:`build_document`: the results document (``results.json``): tests, summary per
+   product (:mod:`~kaplan_fcr_ros.core.summary`: verdicts, reduction factors, capacity,
+   completeness, status), the completeness statement, the diagnosis and the provenance.
+
+:func:`document_exit_code` is the exit code of a document (``errors.py``).
+"""
+
+from ..errors import EXIT_FAILED, EXIT_INCOMPLETE, EXIT_OK
+from ..evaluation.results import TestResult
+from ..evaluation.score import score_run, score_sine_group
+from ..evaluation.settings import EvaluationSettings
+from ..signals.editions import DEFAULT_EDITION
+from .completeness import document_completeness
+from .summary import summarise
+
+
+def _not_evaluable(rec, edition):
+    meta = rec.metadata
+    return TestResult(meta['test'], meta.get('product', ''), meta.get('direction', ''),
+                      str(edition), meta.get('operating_point') or {}, meta.get('capacity_mw'),
+                      evaluable=False, notes=[meta['not_evaluable']],
+                      source=str(rec.path or meta.get('source') or ''))
+
+
+def _period(rec):
+    return float(rec.metadata.get('period_s') or 0.0)
+
+
+def score_recordings(recordings, settings=None, edition=None):
+    """
+    Score Recordings into the tests scored one by one and the sine sets.
+
+    Parameters
+    ----------
+    recordings : list of Recording
+    settings : EvaluationSettings, optional
+    edition : str, optional
+        Overrides each recording's own edition.
+
+    Returns
+    -------
+    ``(singles, sets, members)``: TestResults in the recordings' order (each with its
+    recording's ``id``, ``extra`` and reading notes), the sine sets in the order their first
+    period came, and for each set its recordings (by period). Every recording's own score is
+    left in its ``result`` (a sine period's too).
+    """
+    settings = settings or EvaluationSettings()
+    singles, groups = [], {}
+    for rec in recordings:
+        if rec.metadata.get('not_evaluable'):
+            result = _not_evaluable(rec, edition or rec.metadata.get('edition') or
+                                    DEFAULT_EDITION)
+        elif rec.result is not None:
+            result = rec.result
+        else:
+            result = score_run(rec.t, rec.signals, rec.metadata, settings, edition)
+        rec.result = result
+        if rec.grouped:
+            groups.setdefault((rec.product, rec.group), []).append((rec, result))
+            continue
+        result.notes = list(rec.notes) + result.notes
+        result.id = rec.id
+        result.extra = dict(rec.extra)
+        singles.append(result)
+    sets, members = [], []
+    for (_product, group), items in groups.items():
+        items.sort(key=lambda item: _period(item[0]))
+        recs = [rec for rec, _r in items]
+        result = score_sine_group([(r.t, r.signals, r.metadata) for r in recs], settings,
+                                  edition, singles=[res for _rec, res in items])
+        result.notes = [n for r in recs for n in r.notes] + result.notes
+        result.id = group or '+'.join(r.id for r in recs if r.id)
+        sets.append(result)
+        members.append(recs)
+    return singles, sets, members
+
+
+def build_document(singles, sets, edition, settings=None, *, unit=None, head=None,
+                   series=None, provenance=None, tail=None):
+    """
+    The results document of scored tests.
+
+    Parameters
+    ----------
+    singles, sets : list of TestResult
+        As :func:`score_recordings` returns them (``id`` and ``extra`` set).
+    edition : str
+    settings : EvaluationSettings, optional
+    unit : UnitConfig, optional
+        The unit the document is about (shown; decides FCR-D's sine periods).
+    head : dict, optional
+        The leading keys of the document (``programme``, ``kind``, ``manifest``...).
+    series : dict, optional
+        Test id -> ``{'t', 'gv', 'info'}`` for the diagnosis's activation hints.
+    provenance : dict, optional
+        Where the document's inputs came from (:mod:`kaplan_fcr_ros.provenance`).
+    tail : dict, optional
+        Keys after the tests (``timing_s``...).
+
+    Returns
+    -------
+    dict (the JSON form of ``results.json``).
+    """
+    settings = settings or EvaluationSettings()
+    edition = str(edition or DEFAULT_EDITION)
+    document = dict(head or {})
+    document.setdefault('edition', edition)
+    if 'unit' not in document:
+        document['unit'] = unit.to_dict() if unit is not None else None
+        document['unit_source'] = str(unit.source) if unit is not None else None
+    document['settings'] = settings.to_dict()
+    document['tests'] = [t.entry() for t in singles] + [g.entry() for g in sets]
+    summary = summarise(singles, sets, edition, unit)
+    document['summary'] = summary
+    document['completeness'] = document_completeness(summary)
+    if provenance is not None:
+        document['provenance'] = provenance
+    document.update(tail or {})
+    from ..prequal.diagnosis import diagnose
+    document['diagnosis'] = diagnose(document, series or {})
+    return document
+
+
+def document_exit_code(document, strict=False):
+    """
+    The exit code of a results document: 3 when a test or product is not evaluable (or
+    nothing was scored); with ``strict``, also 3 when a product's test set is incomplete or
+    a test passes only what could be checked, and 1 when a product is not prequalified;
+    else 0.
+    """
+    from ..cli import status_of  # the verdict word of one test (the status rules)
+    summary = document.get('summary') or {}
+    tests = document.get('tests') or []
+    statuses = [status_of(t) for t in tests]
+    if not summary or not tests or any(s in ('incomplete', 'not evaluable') for s in statuses) \
+            or any(p.get('not_evaluable') for p in summary.values()):
+        return EXIT_INCOMPLETE
+    if strict and (any(not p.get('complete', True) for p in summary.values())
+                   or 'partly evaluable' in statuses):
+        return EXIT_INCOMPLETE
+    if strict and not all(p.get('prequalified') for p in summary.values()):
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+__all__ = ['build_document', 'document_exit_code', 'score_recordings']
