@@ -106,8 +106,11 @@ def test_capacity_computed_from_the_unit_at_the_logs_operating_point(tmp_path, f
     code, tests = _score_json(tmp_path, '--manifest', str(manifest), '--unit',
                               str(DEFAULT_UNIT), '--droop', '0.04', '--out',
                               str(tmp_path / 'out'))
-    assert code == 0
+    # One sine period is no Nyquist curve: the set is not evaluable (exit 3), as prequal has it.
+    assert code == 3
     by_test = {t['test']: t for t in tests}
+    assert not by_test['fcr-n-sine']['evaluable']
+    assert any('1 period(s), expected at least 2' in n for n in by_test['fcr-n-sine']['notes'])
     # The simulator computed dP_theo from the same unit at the requested Y0; the log's GV
     # (written to 0.001 %) gives the same Y0 to 1e-5 pu, so the same capacity to 1e-4 MW.
     for name, m in (('fcr-n-step', meta), ('fcr-d-up-ramp', ramp_meta)):
@@ -122,7 +125,7 @@ def test_capacity_computed_from_the_unit_at_the_logs_operating_point(tmp_path, f
     assert 'droop 0.04 (--droop)' in by_test['fcr-d-up-ramp']['capacity_source']['text']
     # A sine test has no pre-test steady state: Y0 is the GV's mean over whole periods, which
     # backlash and the cam's curvature move by less than 0.002 pu from the centre 0.75.
-    single = by_test['fcr-n-sine:25']
+    single = by_test['fcr-n-sine']  # a set of one period
     assert 'whole sine periods' in single['capacity_source']['text']
     assert single['operating_point']['load_gv'] == pytest.approx(0.75, abs=2e-3)
     assert single['capacity_mw'] == pytest.approx(sine_meta['capacity_mw'], rel=0.01)

@@ -37,14 +37,14 @@ import numpy as np
 import yaml
 
 from ..bag.tso_csv import read_tso_csv
+from ..core.document import build_document, score_recordings
+from ..core.recording import Recording
 from ..errors import InputError
 from ..evaluation.plausibility import apply_plausibility
 from ..evaluation.recordings import csv_metadata, csv_signals, is_bag, load_bag
-from ..evaluation.results import TestResult
-from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.series import NotEvaluable
 from ..evaluation.settings import EvaluationSettings
-from ..kinds import KIND_RECORDS, kind_of, names_a_set
+from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION
 
@@ -390,11 +390,10 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
     ``fcr_n_droop`` (the command-line defaults for every CSV), and the reading options of
     ``score``: ``power_unit``, ``timezone``, ``plausibility`` (a PlausibilitySettings).
     """
-    from .programme import summarise
     started = time.monotonic()
     settings = settings or EvaluationSettings()
     edition = str(edition or DEFAULT_EDITION)
-    singles, sines = [], {}
+    recordings = []
     for entry in entries:
         try:
             t, signals, meta, notes, source = _load_entry(entry, edition, unit, options)
@@ -406,66 +405,40 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
             text = str(exc)
             raise InputError(text if str(entry.file) in text or entry.where in text
                              else f'{entry.where}: {text}') from None
-        item = (entry, t, signals, meta, notes, source)
-        record = KIND_RECORDS.get(meta.get('kind'))
-        if record is not None and record.grouped and not meta.get('not_evaluable'):
-            sines.setdefault(meta['product'], []).append(item)
-        else:
-            singles.append(item)
-    tests, figures, scored_tests, series = [], [], [], {}
-    for entry, t, signals, meta, notes, source in singles:
-        if meta.get('not_evaluable'):
-            result = TestResult(meta['test'], meta['product'], meta['direction'], edition,
-                                meta.get('operating_point') or {}, meta.get('capacity_mw'),
-                                evaluable=False, notes=[meta['not_evaluable']],
-                                source=str(entry.file))
-        else:
-            result = score_run(t, signals, meta, settings, edition)
-        result.notes = notes + result.notes
-        result.capacity_source = source
-        scored_tests.append(result)
-        data = dict(result.to_dict(), id=entry.id, file=str(entry.file),
-                    capacity_source=source)
+        extra = {'file': str(entry.file), 'capacity_source': source}
         if entry.note:
-            data['note'] = entry.note
-        tests.append(data)
-        request = SimpleNamespace(test=SimpleNamespace(kind=meta['kind'], name=meta['test']))
-        figures.append(({'id': entry.id}, request,
-                        (t, signals['frequency'], signals['power_mw']), result))
-        series[entry.id] = {'t': t, 'gv': signals.get('gv_position'), 'info': result.info}
-    groups = []
-    for product, items in sines.items():
-        items.sort(key=lambda i: i[3].get('period_s') or 0)
-        if len(items) == 1:
-            entry, t, signals, meta, notes, source = items[0]
-            group = score_run(t, signals, meta, settings, edition)
-        else:
-            group = score_sine_group([i[1:4] for i in items], settings, edition)
-        group.notes = [n for i in items for n in i[4]] + group.notes
-        gid = '+'.join(i[0].id for i in items)
-        group.programme_id = gid
-        groups.append(group)
-        sources = [dict(i[5], period_s=i[3].get('period_s'), file=str(i[0].file))
-                   for i in items]
-        kinds = {s['kind'] for s in sources}
-        texts = sorted({s['text'] for s in sources})
-        tests.append(dict(group.to_dict(), id=gid, files=[str(i[0].file) for i in items],
-                          capacity_source={'kind': kinds.pop() if len(kinds) == 1 else
-                                           'mixed', 'text': '; '.join(texts),
-                                           'periods': sources}))
-        group.capacity_source = tests[-1]['capacity_source']
-    summary = summarise(scored_tests, groups, edition)
-    _attach_sources(summary, scored_tests)
-    document = {
-        'programme': name, 'kind': 'campaign', 'edition': edition,
-        'manifest': str(manifest) if manifest else None,
-        'unit': unit.to_dict() if unit is not None else None,
-        'unit_source': str(unit.source) if unit is not None else None,
-        'settings': settings.to_dict(), 'tests': tests, 'summary': summary,
-        'timing_s': {'simulation': 0.0, 'total': round(time.monotonic() - started, 1)},
-    }
-    from .diagnosis import diagnose
-    document['diagnosis'] = diagnose(document, series)
+            extra['note'] = entry.note
+        recordings.append(Recording(t, signals, meta, list(notes), id=entry.id,
+                                    path=str(entry.file), extra=extra))
+    singles, groups, members = score_recordings(recordings, settings, edition)
+    figures, series = [], {}
+    for result, rec in zip(singles, [r for r in recordings if not r.grouped]):
+        result.capacity_source = rec.extra['capacity_source']
+        request = SimpleNamespace(test=SimpleNamespace(kind=rec.metadata['kind'],
+                                                       name=rec.metadata['test']))
+        figures.append(({'id': rec.id}, request,
+                        (rec.t, rec.signals['frequency'], rec.signals['power_mw']), result))
+        series[rec.id] = {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': result.info}
+    for group, recs in zip(groups, members):
+        group.programme_id = group.id
+        sources = [dict(r.extra['capacity_source'], period_s=r.metadata.get('period_s'),
+                        file=str(r.path)) for r in recs]
+        kinds = {src['kind'] for src in sources}
+        texts = sorted({src['text'] for src in sources})
+        group.capacity_source = {'kind': kinds.pop() if len(kinds) == 1 else 'mixed',
+                                 'text': '; '.join(texts), 'periods': sources}
+        group.extra = {'files': [str(r.path) for r in recs],
+                       'capacity_source': group.capacity_source}
+    head = {'programme': name, 'kind': 'campaign', 'edition': edition,
+            'manifest': str(manifest) if manifest else None,
+            'unit': unit.to_dict() if unit is not None else None,
+            'unit_source': str(unit.source) if unit is not None else None}
+    document = build_document(singles, groups, edition, settings, unit=unit, head=head,
+                              series=series,
+                              tail={'timing_s': {'simulation': 0.0,
+                                                 'total': round(time.monotonic() - started,
+                                                                1)}})
+    _attach_sources(document['summary'], singles)
     return document, figures, groups
 
 
