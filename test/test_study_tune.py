@@ -120,10 +120,11 @@ def test_tune_improves_the_smallest_margin_and_its_unit_file_reproduces_it(progr
     assert 'smallest margin: start' in capsys.readouterr().out
     doc = json.loads((out / 'tune.json').read_text())
     start, tuned = doc['smallest_margin']['start'], doc['smallest_margin']['tuned']
-    # The study unit on this short set fails Requirement 9 far outside the tested periods
-    # (margin about -1.67 with T_FME 0); the tuned settings must do clearly better and lose
-    # no requirement the start passes.
-    assert start < -1.0
+    # The study unit on this short set fails a requirement (smallest margin -0.1065 with
+    # T_FME 0, Requirement 9 judged between the tested periods; it was -1.67 when the
+    # verdict extended F a decade beyond them); the tuned settings must do clearly better
+    # (0.61 here: seed 3) and lose no requirement the start passes.
+    assert start < -0.05, (start, tuned)
     assert tuned > start + 0.5
     assert doc['lost_requirements'] == []
     assert doc['optimizer']['evaluations'] == 8 * 3  # 4 x 2 sets: the first + 2 generations

@@ -11,7 +11,7 @@ sets.
 
 Row columns (docs: README, "Studies"): ``set``; the set's values under their dotted keys;
 ``passed``, ``evaluable``, ``min_margin`` and ``min_margin_at``; per product
-``PRODUCT.prequalified``, ``.k_red_ss``, ``.k_red_dyn``, ``.capacity_mw``; per test ``LABEL.``
+``PRODUCT.prequalified``, ``.status`` (``core/summary.py``), ``.k_red_ss``, ``.k_red_dyn``, ``.capacity_mw``; per test ``LABEL.``
 followed by each requirement row's quantity (its value), ``QUANTITY.margin``, ``R<req>.passed``
 per requirement, ``passed``, ``evaluable`` and the reduction factors. ``LABEL`` is the test
 name for a sine set (``fcr-n-sine``) and the test with its operating point otherwise
@@ -26,7 +26,9 @@ from pathlib import Path
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..kinds import kind_of, names_a_set
-from ..prequal.programme import bag_dir_name, build_requests, summarise
+from ..core.completeness import document_completeness
+from ..core.summary import summarise
+from ..prequal.programme import bag_dir_name, build_requests
 from ..signals.editions import DEFAULT_EDITION
 from ..sim.runner import operating_point_for, simulate
 from .spec import check_tests
@@ -119,6 +121,7 @@ def make_row(values, labels, results, summary, index=None):
     row['min_margin_at'] = None
     for product, s in summary.items():
         row[f'{product}.prequalified'] = s['prequalified']
+        row[f'{product}.status'] = s.get('status')
         row[f'{product}.k_red_ss'] = _value(s['k_red_ss'])
         row[f'{product}.k_red_dyn'] = _value(s['k_red_dyn'])
         row[f'{product}.capacity_mw'] = _value(s['prequalified_capacity_mw'])
@@ -255,13 +258,14 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
         scored[i] = None
         tests_only = [r for e, r in zip(entries, results) if not names_a_set(e['test'])]
         groups_only = [r for e, r in zip(entries, results) if names_a_set(e['test'])]
-        summary = summarise(tests_only, groups_only, edition)
+        for e, r, label in zip(entries, results, labels):
+            r.id, r.extra = e['id'], {'label': label}
+        summary = summarise(tests_only, groups_only, edition, units[i])
         rows.append(make_row(values, labels, results, summary, first_index + i))
         if keep_results:
             documents.append({
                 'set': first_index + i, 'parameters': dict(values), 'edition': edition,
                 'unit': units[i].to_dict(), 'settings': settings.to_dict(),
-                'tests': [dict(r.to_dict(), id=e['id'], label=label)
-                          for e, r, label in zip(entries, results, labels)],
-                'summary': summary})
+                'tests': [r.entry() for r in results],
+                'summary': summary, 'completeness': document_completeness(summary)})
     return (rows, documents) if keep_results else rows
