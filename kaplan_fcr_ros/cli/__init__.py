@@ -1,0 +1,94 @@
+"""
+The ``kaplan-fcr`` command line.
+
+One module per command, each with ``configure(subparsers)`` (its parser and options) and
+``execute(args)`` (runs it, returns the exit code): ``run``, ``launch``, ``check_governor``,
+``score``, ``prequal``, ``compare``, ``tune``, ``sweep``, ``identify``, ``import_csv``,
+``export_csv``, ``bag`` and ``unit``. The options they share are in :mod:`.options`, what
+several print in :mod:`.output`; the verdict of a results dict and the exit code come from the
+results core, :mod:`kaplan_fcr_ros.core.status`.
+
+Every command ends with one exit code of :mod:`kaplan_fcr_ros.errors`: 0 work completed and
+scored (whatever the verdict), 1 with ``--strict`` a requirement failed, 2 usage or input error
+(one line on stderr), 3 run incomplete (interrupted, failed, crashed) or not evaluable.
+
+The names that code outside the command line imports from ``kaplan_fcr_ros.cli`` (``main``,
+the verdict functions, ``launch_complete``, ``bag_name``, ``unique_dir``...) stay importable
+from here.
+"""
+
+import sys
+import traceback
+
+from .. import __version__
+from ..core.status import (exit_code, incomplete_result, prequal_exit_code,  # noqa: F401
+                           status_of, unchecked, with_status)
+from ..errors import EXIT_INCOMPLETE, EXIT_INPUT
+from ..paths import claim_dir, unique_dir  # noqa: F401  (kaplan_fcr_ros.cli.unique_dir)
+from ..unit_config import UnitConfig, parse_set  # noqa: F401
+from . import (bag, check_governor, compare, export_csv, identify, import_csv, launch, prequal,
+               run, score, sweep, tune, unit)
+from .launch import launch_complete  # noqa: F401
+from .options import (AREA, CAPACITY, DOMAIN_ID, DROOP, LOAD, NAMESPACE,  # noqa: F401
+                      PERIOD, SECONDS, T_FME, TEST_DEFAULTS, Parser, area, bag_name,
+                      check_out_dir, check_out_file, integer, namespace, number)
+from .output import print_result  # noqa: F401
+
+#: The command modules in the order ``kaplan-fcr --help`` lists them.
+COMMANDS = (run, launch, check_governor, score, prequal, compare, tune, sweep, identify,
+            import_csv, export_csv, bag, unit)
+
+
+def build_parser():
+    """The ``kaplan-fcr`` parser: every command module's parser and options."""
+    parser = Parser(
+        prog='kaplan-fcr', description='Nordic FCR prequalification test bench for a '
+        'simulated Kaplan unit.')
+    parser.add_argument('--version', action='version', version=f'%(prog)s {__version__}')
+    subparsers = parser.add_subparsers(dest='command', required=True, parser_class=Parser)
+    for command in COMMANDS:
+        command.configure(subparsers)
+    return parser
+
+
+def main(argv=None):
+    """
+    Run ``kaplan-fcr`` with ``argv`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code (:mod:`kaplan_fcr_ros.errors`): an input error, an ``OSError`` or a
+        too deeply nested input is one line on stderr and 2; Ctrl-C is 3; a bug prints its
+        traceback and is 3.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage error (2), or --help / --version (0)
+        return exc.code if isinstance(exc.code, int) else EXIT_INPUT
+    try:
+        return args.func(args)
+    except ValueError as exc:  # InputError and the modules' own checks
+        print(f'kaplan-fcr: error: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        where = f'{exc.filename}: ' if exc.filename else ''
+        print(f'kaplan-fcr: error: {where}{exc.strerror or exc}', file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print('kaplan-fcr: interrupted', file=sys.stderr)
+        return EXIT_INCOMPLETE
+    except RecursionError:
+        print('kaplan-fcr: error: input nested too deeply', file=sys.stderr)
+        return EXIT_INPUT
+    except Exception as exc:  # a bug: keep it visible
+        traceback.print_exc()
+        print(f'kaplan-fcr: internal error (a bug, please report it): '
+              f'{type(exc).__name__}: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_INCOMPLETE
+
+
+def _one_line(exc):
+    text = ' '.join(str(exc).split())
+    return text if len(text) <= 500 else text[:497] + '...'

@@ -1,0 +1,68 @@
+"""``kaplan-fcr launch``: run one test on the ROS 2 node graph (also ``run --backend ros``)."""
+
+import sys
+
+from ..core.status import exit_code, with_status
+from .options import (T_FME, add_graph_options, add_test_options, bag_name, check_run_outputs,
+                      run_request, write_json)
+from .output import print_result, report_incomplete
+
+
+def configure(subparsers):
+    """Add the ``launch`` parser and its options."""
+    p = subparsers.add_parser('launch', help='run one test on the ROS 2 node graph')
+    add_test_options(p)
+    add_graph_options(p)
+    p.add_argument('--json', metavar='FILE', help='write the final results JSON here')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.set_defaults(func=execute)
+
+
+def execute(args):
+    """Run ``kaplan-fcr launch``; returns the exit code."""
+    from ..ros.launcher import launch
+    check_run_outputs(args)
+    request = run_request(args)
+    unit = request.unit
+    result = launch(request, mode=args.mode, layout=args.layout, governor=args.governor,
+                    namespace=args.namespace, domain_id=args.domain_id, out=args.out,
+                    bag_name='ros_' + bag_name(unit, request.test, request.op),
+                    watchdog_s=args.watchdog,
+                    start_timeout_s=args.start_timeout,
+                    t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
+                    network_interface=args.network_interface)
+    status = result.status or {}
+    if status.get('real_time_factor'):
+        print(f'{request.test.name}: {status["ticks"]} ticks, {args.mode} {args.layout}, '
+              f'{status["real_time_factor"]:.1f}x real time')
+    timing = (result.metadata or {}).get('timing')
+    if timing:
+        print(f'real time: {timing["late_ticks"]} of {timing["ticks"]} ticks more than '
+              f'{timing["late_threshold_s"] * 1000:g} ms late, max lateness '
+              f'{timing["lateness_max_s"] * 1000:.1f} ms')
+    if not launch_complete(result):
+        reason = result.message or ('interrupted' if result.returncode == 130 else
+                                    'the final result never arrived')
+        reason = reason.strip().splitlines()[0] if reason.strip() else 'failed'
+        if result.returncode:
+            print(f'kaplan-fcr: launch failed: {result.message}', file=sys.stderr)
+        code = report_incomplete(args, request.test.name, args.edition, reason,
+                                 partial=result.results)
+        print(f'bag: {result.bag}')
+        return code
+    final = with_status(result.results)
+    print_result(final)
+    if args.json:
+        write_json(args.json, [final])
+    print(f'bag: {result.bag}')
+    return exit_code([final], args.strict)
+
+
+def launch_complete(result):
+    """True when the launched run ended well and its final, non-partial result arrived."""
+    if result.returncode or not result.results:
+        return False
+    complete = getattr(result, 'complete', None)
+    if complete is not None:
+        return bool(complete)
+    return result.results.get('partial') is False

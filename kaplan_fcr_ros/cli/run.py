@@ -1,0 +1,63 @@
+"""``kaplan-fcr run``: simulate one test in-process, score it and record it to a bag."""
+
+import time
+
+from ..core.status import exit_code, with_status
+from ..paths import claim_dir
+from . import launch
+from .options import (T_FME, add_graph_options, add_test_options, bag_name, check_run_outputs,
+                      evaluation_settings, run_request, write_json)
+from .output import print_result, report_incomplete
+
+
+def configure(subparsers):
+    """Add the ``run`` parser and its options."""
+    p = subparsers.add_parser('run', help='simulate one test in-process and record it to a bag')
+    add_test_options(p)
+    p.add_argument('--json', metavar='FILE', help='write the results JSON here')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S',
+                   help='FME time constant for sine scoring (default 1 s)')
+    p.set_defaults(func=execute)
+
+    p.add_argument('--backend', default='inprocess', choices=('inprocess', 'ros'),
+                   help='ros: the same as `kaplan-fcr launch`')
+    add_graph_options(p)
+
+
+def execute(args):
+    """Run ``kaplan-fcr run``; returns the exit code."""
+    if getattr(args, 'backend', 'inprocess') == 'ros':
+        return launch.execute(args)
+    from ..bag.writer import write_run
+    from ..evaluation.score import score_run
+    from ..sim.runner import simulate
+    check_run_outputs(args)
+    request = run_request(args)
+    unit = request.unit
+    started = time.monotonic()
+    path = None
+    try:
+        result = simulate(request, label=request.test.name)[0]
+        score = with_status(score_run(result.t, result.signals, result.metadata,
+                                      evaluation_settings(args)).to_dict())
+        # Claimed (created) before writing: another run at once takes the next name.
+        path = claim_dir(args.out, bag_name(unit, request.test, request.op))
+        try:
+            write_run(path, result, results=score)
+        except BaseException:  # (a Ctrl-C after the bag was finished leaves it whole)
+            if not any(path.iterdir()):
+                path.rmdir()  # write_run removed the part it wrote: no empty bag left
+            raise
+    except KeyboardInterrupt:
+        # write_run finishes a bag it has begun (or removes it on a second Ctrl-C)
+        where = f'; the bag {path} is written whole' if path is not None and path.exists() \
+            else ''
+        return report_incomplete(args, request.test.name, args.edition, 'interrupted' + where)
+    elapsed = time.monotonic() - started
+    print(f'{request.test.name}: {result.t[-1] + 0.01:.0f} s simulated in {elapsed:.1f} s, '
+          f'dP_theo {result.metadata["capacity_mw"]:.3f} MW')
+    print_result(score)
+    if args.json:
+        write_json(args.json, [score])
+    print(f'bag: {path}')
+    return exit_code([score], args.strict)

@@ -1,0 +1,1 @@
+"""The results core: one place for the rules that turn scored tests into verdicts."""
