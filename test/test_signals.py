@@ -246,6 +246,35 @@ def test_no_import_cycle_through_signals_evaluation_kinds_or_prequal():
     assert bad == []  # signals.replay <-> signals.sequences was one (Signal now on its own)
 
 
+def test_no_import_cycle_through_the_command_line_or_the_results_core():
+    import ast
+    from pathlib import Path
+
+    import kaplan_fcr_ros.cli
+    edges = _import_graph()
+    # The graph leaves out a module's imports of its own package (``from . import name``);
+    # in the command line that would be a cycle through cli/__init__, which imports every
+    # command module: put those edges back.
+    folder = Path(kaplan_fcr_ros.cli.__file__).parent
+    for path in folder.glob('*.py'):
+        if path.name == '__init__.py':
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1 and not node.module and \
+                    any(not (folder / f'{a.name}.py').exists() for a in node.names):
+                edges[f'kaplan_fcr_ros.cli.{path.stem}'].add('kaplan_fcr_ros.cli')
+    # The graph sees the command modules and the core.
+    assert 'kaplan_fcr_ros.cli.score' in edges['kaplan_fcr_ros.cli']
+    assert {'kaplan_fcr_ros.cli.options', 'kaplan_fcr_ros.core.status'} <= \
+        edges['kaplan_fcr_ros.cli.run']
+    assert 'kaplan_fcr_ros.cli' in edges['kaplan_fcr_ros.cli.reference']  # a put-back one
+    mine = ('kaplan_fcr_ros.cli', 'kaplan_fcr_ros.core')
+    bad = [sorted(c) for c in _cycles(edges) if any(m.startswith(mine) for m in c)]
+    assert bad == []
+    # The results core is below the command line: it imports none of it.
+    assert not any(m.startswith('kaplan_fcr_ros.cli') for m in edges['kaplan_fcr_ros.core.status'])
+
+
 @pytest.mark.parametrize('name,kind,a_set,single', [
     ('fcr-n-sine', 'sine', True, False),       # a programme's sine entry: its periods listed
     ('fcr-d-up-sine', 'sine', True, False),
