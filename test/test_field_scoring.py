@@ -118,8 +118,10 @@ def test_1b_shortfall_is_reduced_by_k_red_ss_not_a_hard_fail(direction):
     summary = summarise([result], [], '2025')[f'fcr-d-{direction}']
     assert summary['requirements']['1b'] is False
     assert summary['failed_without_reduction'] == []
-    assert summary['prequalified']
-    assert summary['prequalified_capacity_mw'] == pytest.approx(0.978 * D, abs=1e-9)
+    # One ramp test is no complete set (core/completeness.py): not prequalified, but the
+    # point's capacity is what the reduction gives it.
+    assert summary['status'] == 'incomplete' and not summary['prequalified']
+    assert summary['points'][0]['capacity_mw'] == pytest.approx(0.978 * D, abs=1e-9)
 
 
 # --- holds at field rates ---------------------------------------------------------------------

@@ -9,7 +9,7 @@ with a summary and an HTML report.
 import json
 from pathlib import Path
 
-from ..core.status import exit_code, with_status
+from ..core.status import document_exit_code, exit_code, with_status
 from ..errors import InputError
 from ..paths import unique_dir
 from ..signals.editions import available_editions
@@ -59,35 +59,17 @@ def execute(args):
         return execute_campaign(args)
     if not args.paths:
         raise InputError('score: name bags or CSV files, or give --manifest FILE')
-    from ..evaluation.recordings import expand, load_recording
-    from ..evaluation.score import score_run, score_sine_group
-    from ..kinds import KIND_RECORDS
+    from ..core.document import score_recordings
+    from ..core.recording import Recording
+    from ..evaluation.recordings import expand
     check_out_file(args.json)
-    settings = evaluation_settings(args)
     options = {'test': args.test, 'capacity_mw': args.capacity, 'period_s': args.period,
                'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025',
                **csv_read_options(args)}
-    singles, sines = [], {}
-    for path in expand(args.paths):
-        t, signals, meta, notes = load_recording(path, **options)
-        record = KIND_RECORDS.get(meta.get('kind'))
-        if record is not None and record.grouped:
-            sines.setdefault(meta['product'], []).append((t, signals, meta, notes))
-        else:
-            singles.append((t, signals, meta, notes))
-    out = []
-    for t, signals, meta, notes in singles:
-        result = score_run(t, signals, meta, settings, args.edition)
-        result.notes = notes + result.notes
-        out.append(with_status(result.to_dict()))
-    for product, items in sines.items():
-        if len(items) == 1:
-            t, signals, meta, notes = items[0]
-            result = score_run(t, signals, meta, settings, args.edition)
-        else:
-            result = score_sine_group([i[:3] for i in items], settings, args.edition)
-        result.notes = [n for i in items for n in i[3]] + result.notes
-        out.append(with_status(result.to_dict()))
+    recordings = [Recording.from_file(path, **options) for path in expand(args.paths)]
+    singles, sets, _members = score_recordings(recordings, evaluation_settings(args),
+                                               args.edition, lone_periods_as_runs=True)
+    out = [with_status(r.to_dict()) for r in singles + sets]
     for test in out:
         print_result(test)
     if args.json:
@@ -134,4 +116,4 @@ def execute_campaign(args):
         report = write_report(document, figures, groups, out)
         print(f'results: {out / "results.json"}')
         print(f'report: {report}')
-    return exit_code(document['tests'], args.strict)
+    return document_exit_code(document, args.strict)

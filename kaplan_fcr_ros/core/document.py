@@ -10,15 +10,15 @@ Recordings into one results document: the two steps every verdict goes through.
    product (:mod:`~kaplan_fcr_ros.core.summary`: verdicts, reduction factors, capacity,
    completeness, status), the completeness statement, the diagnosis and the provenance.
 
-:func:`document_exit_code` is the exit code of a document (``errors.py``).
+:func:`~kaplan_fcr_ros.core.status.document_exit_code` is the exit code of a document.
 """
 
-from ..errors import EXIT_FAILED, EXIT_INCOMPLETE, EXIT_OK
 from ..evaluation.results import TestResult
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION
 from .completeness import document_completeness
+from .status import document_exit_code  # noqa: F401 (the exit code of a document)
 from .summary import summarise
 
 
@@ -34,7 +34,7 @@ def _period(rec):
     return float(rec.metadata.get('period_s') or 0.0)
 
 
-def score_recordings(recordings, settings=None, edition=None):
+def score_recordings(recordings, settings=None, edition=None, lone_periods_as_runs=False):
     """
     Score Recordings into the tests scored one by one and the sine sets.
 
@@ -44,6 +44,11 @@ def score_recordings(recordings, settings=None, edition=None):
     settings : EvaluationSettings, optional
     edition : str, optional
         Overrides each recording's own edition.
+    lone_periods_as_runs : bool
+        A product's only sine period stays that period's own result (``score`` of files
+        named alone: what the evaluator node gives live for one run); a document
+        (programme, campaign) always scores a set, and one period is then not evaluable for
+        Requirements 8 and 9.
 
     Returns
     -------
@@ -74,6 +79,13 @@ def score_recordings(recordings, settings=None, edition=None):
     for (_product, group), items in groups.items():
         items.sort(key=lambda item: _period(item[0]))
         recs = [rec for rec, _r in items]
+        if lone_periods_as_runs and len(items) == 1:
+            result = items[0][1]
+            result.notes = list(recs[0].notes) + result.notes
+            result.id, result.extra = recs[0].id, dict(recs[0].extra)
+            sets.append(result)
+            members.append(recs)
+            continue
         result = score_sine_group([(r.t, r.signals, r.metadata) for r in recs], settings,
                                   edition, singles=[res for _rec, res in items])
         result.notes = [n for r in recs for n in r.notes] + result.notes
@@ -127,28 +139,6 @@ def build_document(singles, sets, edition, settings=None, *, unit=None, head=Non
     from ..prequal.diagnosis import diagnose
     document['diagnosis'] = diagnose(document, series or {})
     return document
-
-
-def document_exit_code(document, strict=False):
-    """
-    The exit code of a results document: 3 when a test or product is not evaluable (or
-    nothing was scored); with ``strict``, also 3 when a product's test set is incomplete or
-    a test passes only what could be checked, and 1 when a product is not prequalified;
-    else 0.
-    """
-    from ..cli import status_of  # the verdict word of one test (the status rules)
-    summary = document.get('summary') or {}
-    tests = document.get('tests') or []
-    statuses = [status_of(t) for t in tests]
-    if not summary or not tests or any(s in ('incomplete', 'not evaluable') for s in statuses) \
-            or any(p.get('not_evaluable') for p in summary.values()):
-        return EXIT_INCOMPLETE
-    if strict and (any(not p.get('complete', True) for p in summary.values())
-                   or 'partly evaluable' in statuses):
-        return EXIT_INCOMPLETE
-    if strict and not all(p.get('prequalified') for p in summary.values()):
-        return EXIT_FAILED
-    return EXIT_OK
 
 
 __all__ = ['build_document', 'document_exit_code', 'score_recordings']

@@ -139,28 +139,40 @@ def exit_code(tests, strict=False):
     return EXIT_OK
 
 
-def prequal_exit_code(document, strict=False):
+def document_exit_code(document, strict=False):
     """
-    The exit code for a programme's results document (``prequal``).
+    The exit code of a results document (``prequal``, a campaign, ``score --manifest``).
 
     Parameters
     ----------
     document : dict
         The results document: ``tests`` and the per-product ``summary``.
     strict : bool
-        ``--strict``: a product that did not prequalify is exit 1.
+        ``--strict``: a gate. An incomplete test set, or a test that passes only what could
+        be checked, is exit 3; a product that did not prequalify is exit 1.
 
     Returns
     -------
     int
-        ``EXIT_INCOMPLETE`` (3) when there is no summary, a product or a test is not
-        evaluable, else ``EXIT_FAILED`` (1) with ``strict`` when a product did not
-        prequalify, else ``EXIT_OK`` (0).
+        ``EXIT_INCOMPLETE`` (3) when nothing was scored, or a product or a test is
+        incomplete or not evaluable; with ``strict`` also when a product's required test set
+        is incomplete (``summary[product]['complete']``) or a test is partly evaluable; else
+        ``EXIT_FAILED`` (1) with ``strict`` when a product did not prequalify; else
+        ``EXIT_OK`` (0).
     """
     summary = document.get('summary') or {}
-    if not summary or any(s.get('not_evaluable') for s in summary.values()) or \
-            not all(t.get('evaluable', False) for t in document.get('tests', [])):
+    tests = document.get('tests') or []
+    statuses = [status_of(t) for t in tests]
+    if not summary or not tests or any(s in ('incomplete', 'not evaluable') for s in statuses) \
+            or any(p.get('not_evaluable') for p in summary.values()):
         return EXIT_INCOMPLETE
-    if strict and not all(s.get('prequalified') for s in summary.values()):
+    if strict and (any(not p.get('complete', True) for p in summary.values())
+                   or 'partly evaluable' in statuses):
+        return EXIT_INCOMPLETE
+    if strict and not all(p.get('prequalified') for p in summary.values()):
         return EXIT_FAILED
     return EXIT_OK
+
+
+#: The former name (``prequal``'s rule is every document's).
+prequal_exit_code = document_exit_code
