@@ -70,3 +70,72 @@ def test_fcr_n_step_settles_near_theoretical_capacity():
     dp1 = p1 - (p0 + p3) / 2
     # Dead band and backlash cost a little activation; within 10 % of dP_theo.
     assert dp1 == pytest.approx(res.metadata['capacity_mw'], rel=0.10)
+
+
+# -- the batching rule (sim.runner.BATCH_KEYS / batch_key): one rule for every caller ----------
+
+def _two_units(tmp_path, key):
+    """The shipped unit and one differing from it in ``key`` only."""
+    import shutil
+    unit = UnitConfig.load()
+    if key == 'unit.characteristic':
+        copy = tmp_path / 'same_tables_other_file.npz'
+        shutil.copy(unit.characteristic_path, copy)
+        other = unit.with_overrides({key: str(copy)})
+    elif key == 'unit.name':
+        other = unit.with_overrides({key: 'another_unit'})
+    else:
+        other = unit.with_overrides({key: unit.get(key) * 1.05})
+    return unit, other
+
+
+def test_the_fits_fixed_keys_are_exactly_those_the_runner_will_not_mix(tmp_path):
+    # identify/fit.SHARED_KEYS held unit.name too, which lanes may differ in: the fit refused
+    # a key for a reason the runner does not have. Each key the fit holds fixed must be one
+    # that build_lanes refuses to mix in one batch.
+    from kaplan_fcr_ros.identify.fit import SHARED_KEYS
+    from kaplan_fcr_ros.sim.runner import BATCH_KEYS, batch_key, build_lanes
+    assert set(SHARED_KEYS) == set(BATCH_KEYS)
+    for key in SHARED_KEYS:
+        unit, other = _two_units(tmp_path, key)
+        assert batch_key(unit) != batch_key(other), key
+        with pytest.raises(ValueError, match='all lanes of a batch must share'):
+            build_lanes([make_request('fcr-n-step', 0.6, 0.04, unit=u) for u in (unit, other)])
+
+
+def test_units_differing_in_other_keys_run_in_one_batch_as_alone(tmp_path):
+    from kaplan_fcr_ros.sim.runner import batch_key
+    unit, other = _two_units(tmp_path, 'unit.name')
+    other = other.with_overrides({'unit.rated_power_mw': 60.0})
+    assert batch_key(unit) == batch_key(other)
+    requests = [short(make_request('fcr-n-step', 0.6, 0.04, unit=u), 20) for u in (unit, other)]
+    together = simulate(requests, progress=False)
+    for request, batched in zip(requests, together):
+        alone = simulate(request, progress=False)[0]
+        for name in alone.signals:
+            np.testing.assert_array_equal(batched[name], alone[name], err_msg=name)
+
+
+def test_the_study_batches_every_two_units_the_runner_may_batch(monkeypatch):
+    # Heads 33.9 m and the next double above it give the same head ratio at 33 m nominal
+    # (33.9 / 33 == 33.900000000000006 / 33 in IEEE doubles): the runner shares one
+    # characteristic, cam and head ratio for both. study/evaluate keyed its batches by the
+    # head itself and split them into two simulate calls.
+    from kaplan_fcr_ros.study import evaluate
+    from kaplan_fcr_ros.sim.runner import batch_key
+    heads = (33.9, float(np.nextafter(33.9, np.inf)))
+    assert heads[0] != heads[1] and heads[0] / 33.0 == heads[1] / 33.0
+    unit = UnitConfig.load().with_overrides({'unit.nominal_head_m': 33.0})
+    units = [unit.with_overrides({'unit.head_m': h}) for h in heads]
+    assert batch_key(units[0]) == batch_key(units[1])
+    calls = []
+
+    def counted(requests, **kwargs):
+        calls.append([r.unit.get('unit.head_m') for r in requests])
+        return simulate(requests, **kwargs)
+
+    monkeypatch.setattr(evaluate, 'simulate', counted)
+    tests = [{'test': 'fcr-n-sine', 'initial_gv': 0.75, 'droop': 0.04, 'periods': [10]}]
+    rows = evaluate.evaluate_sets(unit, [{'unit.head_m': h} for h in heads], tests, '2023', 0.0)
+    assert calls == [list(heads)]
+    assert len(rows) == 2 and rows[0]['fcr-n.capacity_mw'] == rows[1]['fcr-n.capacity_mw']

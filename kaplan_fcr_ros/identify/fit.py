@@ -38,7 +38,7 @@ from scipy.stats import qmc
 
 from .. import DT
 from ..errors import InputError
-from ..sim.runner import RunRequest, simulate
+from ..sim.runner import BATCH_KEYS, RunRequest, simulate
 from ..unit_config import field as schema_field
 
 DEFAULT_KEYS = (
@@ -48,8 +48,9 @@ DEFAULT_KEYS = (
     'runner_servo.dead_band_pu', 'runner_servo.backlash_pu',
     'waterway.water_time_constant_s', 'waterway.compensation_time_constant_s',
 )
-#: Keys every lane of a batch must share (one characteristic and head per batch).
-SHARED_KEYS = ('unit.nominal_head_m', 'unit.head_m', 'unit.characteristic', 'unit.name')
+#: Keys every lane of a batch must share: the runner's rule (sim.runner.BATCH_KEYS), so not
+#: fitted (one simulate call holds every lane of an evaluation).
+SHARED_KEYS = BATCH_KEYS
 RELATIVE_TOLERANCE = 0.15
 #: Intervals are +-3 standard deviations (99.7 % for a normal, linear model): the model is not
 #: smooth in delays, dead bands and backlash, so the linearised sigma is taken wider than 99 %.

@@ -128,19 +128,50 @@ def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,
     return RunRequest(unit, test, op, signal, str(edition), endurance, options)
 
 
+#: The unit keys every lane of one ``simulate`` batch must share: the compiled kernel holds
+#: one turbine characteristic table (``unit.characteristic``, loaded at
+#: ``unit.nominal_head_m``), one combination polynomial and one cam power curve for all lanes
+#: of a call, both fitted at the head ratio ``unit.head_m / unit.nominal_head_m``
+#: (sim/kernel.py: ``tables``, ``comb``, ``cam``). Every other unit key may differ per lane.
+BATCH_KEYS = ('unit.characteristic', 'unit.nominal_head_m', 'unit.head_m')
+
+
+def batch_key(unit):
+    """
+    What the lanes of one ``simulate`` batch share, for ``unit``: lanes whose keys are equal
+    may run in one call (:func:`build_lanes` refuses others).
+
+    Parameters
+    ----------
+    unit : UnitConfig
+
+    Returns
+    -------
+    tuple
+        ``(characteristic path, nominal head (m), head ratio)``: the resolved characteristic
+        file, the head it is loaded at and ``h_act / h_nom`` (``BATCH_KEYS``).
+    """
+    nominal = unit.get('unit.nominal_head_m')
+    return (str(unit.characteristic_path), float(nominal),
+            float(unit.get('unit.head_m') / nominal))
+
+
 def build_lanes(requests):
     """
     Build the batched governor and plant for ``requests`` (shared characteristic), each
     block from its parameter object (:class:`~kaplan_fcr_ros.model.governor.GovernorParams`,
     :class:`~kaplan_fcr_ros.model.plant.PlantParams`) read from the units by key name.
+    The lanes must share their :func:`batch_key`.
     """
+    keys = [batch_key(r.unit) for r in requests]
+    for r, key in zip(requests, keys):
+        if key != keys[0]:
+            raise ValueError(f'lanes: {r.test.name} uses characteristic {key[0]} (nominal head '
+                             f'{key[1]:g} m) at head ratio {key[2]:g}; all lanes of a batch '
+                             f'must share {keys[0][0]} ({keys[0][1]:g} m) at {keys[0][2]:g} '
+                             f'(sim.runner.BATCH_KEYS: {", ".join(BATCH_KEYS)})')
     models = [UnitModel(r.unit) for r in requests]
     first = models[0]
-    for r, m in zip(requests, models):
-        if m.characteristic is not first.characteristic or m.head_ratio != first.head_ratio:
-            raise ValueError(f'lanes: {r.test.name} uses characteristic {m.characteristic.source}'
-                             f' at head ratio {m.head_ratio:g}; all lanes of a batch must share '
-                             f'{first.characteristic.source} at {first.head_ratio:g}')
     n = len(requests)
     plant = KaplanPlant.from_params(PlantParams.from_unit([r.unit for r in requests]), n,
                                     first.characteristic, first.head_ratio, first.combination,

@@ -28,7 +28,7 @@ from ..evaluation.settings import EvaluationSettings
 from ..kinds import kind_of, names_a_set
 from ..prequal.programme import bag_dir_name, build_requests, summarise
 from ..signals.editions import DEFAULT_EDITION
-from ..sim.runner import operating_point_for, simulate
+from ..sim.runner import batch_key, operating_point_for, simulate
 from .spec import check_tests
 
 #: Signals scoring needs: frequency and power; the performance modes for FCR-D ramps (13).
@@ -142,12 +142,6 @@ def _lane_request(template, entry, unit):
     return replace(template, unit=unit, op=op)
 
 
-def _batch_key(unit):
-    # Lanes of one simulate call share the turbine characteristic and the head (sim.runner).
-    return (str(unit.characteristic_path), unit.get('unit.head_m'),
-            unit.get('unit.nominal_head_m'))
-
-
 def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_results=False,
                   *, settings=None, first_index=0, bags=None, max_lane_steps=MAX_LANE_STEPS,
                   progress=None):
@@ -185,7 +179,8 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
 
     Notes
     -----
-    Lanes of equal length (the same test) and the same characteristic and head run together,
+    Lanes of equal length (the same test) and the same ``sim.runner.batch_key`` (the
+    characteristic and head) run together,
     at most ``max_lane_steps`` lane-steps per call, so that no lane waits for a longer one.
     A lane's result does not depend on the lanes beside it (``simulate``), so the rows do not
     depend on how the sets are split into calls or chunks.
@@ -206,15 +201,15 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
     groups = {}
     lengths = [len(r.signal.f) for _e, r in templates]
     for i, u in enumerate(units):
-        shared = _batch_key(u)
+        shared = batch_key(u)
         for j, length in enumerate(lengths):
-            groups.setdefault(shared + (length,), []).append((i, j))
-    total = sum(key[3] * len(members) for key, members in groups.items())
+            groups.setdefault((length,) + shared, []).append((i, j))
+    total = sum(key[0] * len(members) for key, members in groups.items())
     done = 0
     scored = [[None] * len(templates) for _u in units]
-    for key in sorted(groups, key=lambda k: (-k[3], k[:3])):
+    for key in sorted(groups, key=lambda k: (-k[0], k[1:])):
         members = groups[key]
-        per_call = max(1, int(max_lane_steps // key[3]))
+        per_call = max(1, int(max_lane_steps // key[0]))
         for start in range(0, len(members), per_call):
             batch = members[start:start + per_call]
             requests = [_lane_request(templates[j][1], templates[j][0], units[i])
@@ -233,7 +228,7 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
                 score.info = {}  # plot data: not needed here
                 scored[i][j] = (result.metadata, score)
             del results
-            done += key[3] * len(batch)
+            done += key[0] * len(batch)
             if progress is not None:
                 progress(done, total)
     rows, documents = [], []
