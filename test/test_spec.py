@@ -220,3 +220,25 @@ def test_unique_dir_moved_and_no_import_cycle():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == 'False'
+
+
+@pytest.mark.parametrize('test, product', [('fcr-n-step', 'fcr-n'), ('fcr-n-sine:40', 'fcr-n'),
+                                           ('fcr-d-up-ramp', 'fcr-d-up'),
+                                           ('fcr-d-down-sine:40', 'fcr-d-down')])
+def test_the_tested_droop_is_one_rule_for_operating_points_and_their_dicts(test, product):
+    # FCR-D tests with FCR-N beside them (fcr_n_droop 0.04) test the FCR-D droop (0.08);
+    # FCR-N tests test FCR-N's. The dict form (results, bags, campaigns) gives the same.
+    from kaplan_fcr_ros.model.unit import OperatingPoint
+    from kaplan_fcr_ros.prequal.diagnosis import _tested_droop
+    from kaplan_fcr_ros.signals.catalog import parse_test
+    from kaplan_fcr_ros.sim.spec import product_droop, tested_droop
+    spec = parse_test(test)
+    op = OperatingPoint(0.6, fcr_n_droop=0.04,
+                        fcr_d_droop=0.0 if product == 'fcr-n' else 0.08)
+    expected = 0.04 if product == 'fcr-n' else 0.08
+    assert tested_droop(spec, op) == expected
+    assert product_droop(spec.product, op.to_dict()) == expected
+    assert _tested_droop({'product': product, 'operating_point': op.to_dict()}) == expected
+    # A dict without the product's droop (a CSV test given no --droop): None, not 0.
+    assert product_droop(product, {'load_gv': 0.6}) is None
+    assert product_droop(product, None) is None

@@ -47,6 +47,7 @@ from ..evaluation.settings import EvaluationSettings
 from ..kinds import KIND_RECORDS, kind_of, names_a_set
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION
+from ..sim.spec import product_droop
 
 KEYS = ('file', 'id', 'test', 'initial_gv', 'droop', 'fcr_n_droop', 'capacity',
         'fcr_n_capacity', 'period', 'note')
@@ -279,7 +280,7 @@ def resolve_capacity(entry, log, spec, unit=None, capacity=None, droop=None,
     ``source``: ``{'kind': manifest | option | unit, 'text': ...}``.
     """
     op, how = operating_point(entry, log, spec, droop, fcr_n_droop)
-    tested_droop = op['fcr_n_droop'] if spec.product == 'fcr-n' else op['fcr_d_droop']
+    tested_droop = product_droop(spec.product, op)
     if entry.capacity is not None:
         cap, source = entry.capacity, {'kind': 'manifest',
                                        'text': f'manifest value ({entry.where})'}

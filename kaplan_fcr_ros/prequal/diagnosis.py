@@ -22,6 +22,7 @@ import numpy as np
 
 from ..kinds import names_a_set, names_a_single_test
 from ..signals.editions import load_edition
+from ..sim.spec import product_droop
 
 BAND_HZ = {'fcr-n': 0.1, 'fcr-d-up': 0.4, 'fcr-d-down': 0.4}
 #: Guide-vane speed counted as "at the rate limit" (fraction of the limit).
@@ -193,8 +194,7 @@ def _unit(document):
 
 
 def _tested_droop(test):
-    op = test.get('operating_point') or {}
-    return op.get('fcr_n_droop') if test['product'] == 'fcr-n' else op.get('fcr_d_droop')
+    return product_droop(test['product'], test.get('operating_point'))
 
 
 def _steady_state_hints(document, own):

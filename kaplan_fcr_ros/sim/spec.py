@@ -28,9 +28,35 @@ OPTIONS = {'stop_s': 'cut the signal after this many seconds (sim time)',
 _CHARACTERISTIC = 'unit.characteristic'
 
 
+def droop_key(product):
+    """The operating-point key holding the droop of ``product``: ``fcr_n_droop`` for FCR-N
+    (and replay, which runs FCR-N), else ``fcr_d_droop``. The tested-droop rule, once."""
+    return 'fcr_n_droop' if product == 'fcr-n' else 'fcr_d_droop'
+
+
 def tested_droop(test, op):
     """The tested product's droop (pu): FCR-N's for FCR-N tests and replay, else FCR-D's."""
-    return float(op.fcr_n_droop if test.product == 'fcr-n' else op.fcr_d_droop)
+    return float(getattr(op, droop_key(test.product)))
+
+
+def product_droop(product, operating_point):
+    """
+    :func:`tested_droop` of a plain operating-point dict (as recorded in results and bags).
+
+    Parameters
+    ----------
+    product : str
+        ``fcr-n``, ``fcr-d-up`` or ``fcr-d-down``.
+    operating_point : dict
+        ``fcr_n_droop`` / ``fcr_d_droop`` (pu), either absent or None when not known.
+
+    Returns
+    -------
+    float or None
+        The droop (pu), None when the dict does not hold it.
+    """
+    value = (operating_point or {}).get(droop_key(product))
+    return None if value is None else float(value)
 
 
 def tested_capacity_mw(model, test, op):
@@ -295,4 +321,5 @@ def load_spec(text):
     return RunSpec.load(text)
 
 
-__all__ = ['RunSpec', 'cut_signal', 'load_spec', 'tested_droop']
+__all__ = ['RunSpec', 'cut_signal', 'droop_key', 'load_spec', 'product_droop',
+           'tested_droop']
