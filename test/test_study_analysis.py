@@ -216,3 +216,38 @@ def test_a_real_grid_table_is_classified_and_mapped(tmp_path):
     maps = sorted(p.name for p in (tmp_path / 'maps').glob('*.png'))
     assert len(maps) == len(kinds['margins']) + 1 and 'map_min_margin.png' in maps
     assert report.read_text().count('<img') == len(maps)
+
+
+# -- the one table reader (analysis.read_table, also study.sweep.read_table) -------------------
+
+def test_the_table_reader_reads_blanks_booleans_nan_numbers_and_text_by_one_rule(tmp_path):
+    from kaplan_fcr_ros.study import sweep
+    path = tmp_path / 'table.csv'
+    path.write_text(
+        'set,governor.feedback,unit.name,governor.stability.gain,passed,fcr-n.capacity_mw,'
+        'min_margin_at,x.margin\n'
+        '0,guide_vane,True,0.5,True,4.25,fcr-n-step.R1.margin,\n'
+        '1,active_power,1,1e-3,FALSE,nan,,inf\n'
+        '2,guide_vane,unit 7,  ,false, 2 ,text here\n')
+    assert sweep.read_table is read_table  # one function, importable from both modules
+    rows = read_table(path)
+    assert rows[0] == {'set': 0, 'governor.feedback': 'guide_vane', 'unit.name': 'True',
+                       'governor.stability.gain': 0.5, 'passed': True,
+                       'fcr-n.capacity_mw': 4.25, 'min_margin_at': 'fcr-n-step.R1.margin',
+                       'x.margin': None}
+    assert rows[1]['unit.name'] == '1'  # a text parameter stays text
+    assert rows[1]['passed'] is False  # any case
+    assert rows[1]['fcr-n.capacity_mw'] is None  # NaN: no value
+    assert rows[1]['x.margin'] == math.inf and rows[1]['governor.stability.gain'] == 1e-3
+    assert rows[2]['governor.stability.gain'] is None  # only spaces: blank
+    assert rows[2]['fcr-n.capacity_mw'] == 2.0 and rows[2]['min_margin_at'] == 'text here'
+    assert rows[2]['x.margin'] is None  # a cell missing from its row
+    assert isinstance(rows[2]['set'], int)
+
+
+def test_the_table_reader_refuses_a_table_without_rows(tmp_path):
+    from kaplan_fcr_ros.errors import InputError
+    path = tmp_path / 'table.csv'
+    path.write_text('set,passed\n')
+    with pytest.raises(InputError, match='no rows'):
+        read_table(path)

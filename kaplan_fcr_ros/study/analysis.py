@@ -4,8 +4,9 @@ standardized regression coefficients over a sample, and pass probabilities with 
 interval.
 
 A table is a list of rows (dicts, column name -> value), as :func:`read_table` returns from
-``table.csv`` or the study engine (:func:`kaplan_fcr_ros.study.evaluate.evaluate_sets`)
-returns directly. Columns are told apart by name (:func:`classify`). Nothing here imports
+``table.csv`` (by the one cell rule of :func:`parse_cell`: blank None, ``True``/``False``
+bool, numbers float, text text) or the study engine
+(:func:`kaplan_fcr_ros.study.evaluate.evaluate_sets`) returns directly. Columns are told apart by name (:func:`classify`). Nothing here imports
 rclpy.
 """
 
@@ -34,27 +35,69 @@ NOT_OUTPUTS = ('set', 'min_margin_at')
 
 # ---------------------------------------------------------------------------------- the table
 
-def _value(text):
-    """A CSV cell as a Python value: bool, float (NaN for blank), or the text."""
-    if text is None:
-        return math.nan
-    text = text.strip()
-    if text == '':
-        return math.nan
-    low = text.lower()
-    if low in ('true', 'false'):
-        return low == 'true'
+#: The column of the set index (read as an int).
+SET = 'set'
+
+
+def parse_cell(text, kind=None):
+    """
+    A table cell back to its value, by the one rule of study tables (``table.csv``, chunk
+    files) for every reader:
+
+    * blank (empty or only spaces) -> None, and so is ``nan`` (no value);
+    * ``kind is str`` (a text column such as ``governor.feedback``) -> the text as written
+      (a unit named ``True`` or ``1`` stays text);
+    * ``True`` / ``False`` (any case, as a spreadsheet may write them) -> bool;
+    * a number -> float (``kind is int``, the ``set`` column: int); ``inf`` stays infinite;
+    * anything else -> the text as written.
+
+    Parameters
+    ----------
+    text : str or None
+        The cell (None for a cell missing from its row).
+    kind : type, optional
+        ``str`` or ``int`` for a column known to hold text or whole numbers.
+    """
+    if text is None or text.strip() == '':
+        return None
+    if kind is str:
+        return text
+    word = text.strip()
+    if word.lower() in ('true', 'false'):
+        return word.lower() == 'true'
     try:
-        return float(text)
+        number = int(word) if kind is int else float(word)
     except ValueError:
         return text
+    return None if number != number else number
+
+
+def column_kinds(header):
+    """The ``kind`` of :func:`parse_cell` of each column of ``header`` that has one: ``set``
+    int, a text unit parameter str."""
+    kinds = {SET: int}
+    for name in header:
+        try:
+            if field(name).kind is str:
+                kinds[name] = str
+        except ValueError:
+            pass  # not a parameter column
+    return kinds
 
 
 def read_table(path):
-    """Rows of a study ``table.csv`` (values as bool, float, or text); InputError if empty."""
+    """
+    Rows of a study ``table.csv`` (or a chunk file) as dicts of values, cells by
+    :func:`parse_cell` (``set`` an int, text parameters text, blanks None; a cell missing
+    from its row None). InputError if the table has no rows.
+    """
     path = Path(path)
     with path.open(newline='', encoding='utf-8') as handle:
-        rows = [{k: _value(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+        reader = csv.reader(handle)
+        header = next(reader, None) or []
+        kinds = column_kinds(header)
+        rows = [{c: parse_cell(row[k] if k < len(row) else None, kinds.get(c))
+                 for k, c in enumerate(header)} for row in reader]
     if not rows:
         raise InputError(f'study table {path}: no rows, expected one per parameter set')
     return rows

@@ -26,6 +26,7 @@ from ..errors import InputError
 from ..prequal.programme import build_requests
 from ..progress import format_duration
 from ..unit_config import field as unit_field
+from .analysis import parse_cell, read_table  # noqa: F401 (read_table: importable here)
 from .evaluate import evaluate_sets
 from .execute import check_scheduler, connect, default_workers, run_tasks
 
@@ -110,35 +111,6 @@ def _chunk_finished(path, start, stop):
         return False
 
 
-def parse_cell(text, kind=None):
-    """A table cell back to its value: '' None, True/False, a number, or text."""
-    if text == '':
-        return None
-    if kind is str:
-        return text
-    if text in ('True', 'False'):
-        return text == 'True'
-    try:
-        return int(text) if kind is int else float(text)
-    except ValueError:
-        return text
-
-
-def read_table(path):
-    """
-    The rows of a ``table.csv`` (or a chunk file) as dicts of values (``set`` an int, a text
-    parameter such as ``governor.feedback`` text, empty cells None).
-    """
-    header, rows = _read_csv(path)
-    kinds = {'set': int}
-    for key in header:
-        try:
-            kinds[key] = unit_field(key).kind  # a parameter column
-        except InputError:
-            pass
-    return [{c: parse_cell(v, kinds.get(c)) for c, v in zip(header, row)} for row in rows]
-
-
 def write_table(out, spec):
     """
     ``table.csv`` from the chunk files in set order (columns: the union, in first-seen order),
@@ -179,10 +151,11 @@ def write_table(out, spec):
             index = {c: i for i, c in enumerate(header)}
             cells = [[row[index[c]] if c in index else '' for c in order] for row in rows]
             w.writerows(cells)
-            passed += sum(r[order.index('passed')] == 'True' for r in cells) \
-                if 'passed' in order else 0
-            not_evaluable += sum(r[order.index('evaluable')] == 'False' for r in cells) \
-                if 'evaluable' in order else 0
+            if 'passed' in order:
+                passed += sum(parse_cell(r[order.index('passed')]) is True for r in cells)
+            if 'evaluable' in order:
+                not_evaluable += sum(parse_cell(r[order.index('evaluable')]) is False
+                                     for r in cells)
             if writer is not None:
                 arrays = [pa.array([_typed(r[i], schema.field(c).type, pa) for r in cells],
                                    type=schema.field(c).type) for i, c in enumerate(order)]
@@ -196,17 +169,15 @@ def write_table(out, spec):
 
 
 def _kind(column, text, text_keys):
+    """The parquet type of a cell: its value's type by the table's cell rule (parse_cell)."""
     if column == 'set':
         return 'int'
     if column in text_keys:
         return 'str'
-    if text in ('True', 'False'):
+    value = parse_cell(text)
+    if isinstance(value, bool):
         return 'bool'
-    try:
-        float(text)
-        return 'float'
-    except ValueError:
-        return 'str'
+    return 'str' if isinstance(value, str) else 'float'  # None: a NaN cell, a float
 
 
 def _arrow_type(pa, kinds):
@@ -226,10 +197,8 @@ def _typed(text, kind, pa):
         return None
     if kind == pa.int64():
         return int(text)
-    if kind == pa.bool_():
-        return text == 'True'
-    if kind == pa.float64():
-        return float(text)
+    if kind in (pa.bool_(), pa.float64()):
+        return parse_cell(text)
     return text
 
 
