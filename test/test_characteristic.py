@@ -137,3 +137,22 @@ def test_scalar_cam_power_is_bit_identical_to_the_array_path():
         vector = ch.power(gv, alpha, head_ratio)
         scalar = np.array([ch.cam_power(g, head_ratio, coefficients)[0] for g in gv])
         assert np.array_equal(scalar, vector)
+
+
+def test_one_cam_serves_the_plant_the_capacities_and_numpys_polyval_bit_for_bit():
+    # model.characteristic.cam_angle is the numpy model's only cam: the plant block steps it,
+    # cam_power (capacities, metadata baseline) evaluates it. It must equal np.polyval + clip
+    # (what cam_power computed before), for arrays and for one plain float.
+    from kaplan_fcr_ros.model.characteristic import cam_angle
+    from kaplan_fcr_ros.sim.runner import build_lanes, make_request
+    model = UnitModel(UnitConfig.load())
+    rng = np.random.default_rng(11)
+    gv = np.concatenate([rng.uniform(-0.1, 1.1, 500), [0.0, 1.0, 0.6]])
+    for head_ratio in (model.head_ratio, 0.8, 1.17):
+        c = model.characteristic.combination_coefficients(head_ratio)
+        reference = np.clip(np.polyval(c, gv), 0.0, 1.0)
+        assert np.array_equal(cam_angle(gv, c), reference)
+        floats = [float(x) for x in c]
+        assert np.array_equal([cam_angle(float(g), floats) for g in gv], reference)
+    _governor, plant, _models = build_lanes([make_request('fcr-n-step', 0.6, 0.04)])
+    assert np.array_equal(plant.cam(gv), cam_angle(gv, model.combination))

@@ -25,6 +25,24 @@ GRID = 101
 AXIS = np.linspace(0.0, 1.0, GRID)
 
 
+def cam_angle(gv, coefficients):
+    """
+    The combination (cam) curve: runner angle (pu) for GV opening(s) ``gv``, the polynomial
+    ``coefficients`` (highest power first, as fitted by
+    :meth:`TurbineCharacteristic.combination_coefficients`) clipped to [0, 1].
+
+    The one cam of the numpy model (the plant block, ``cam_power``, the capacities); the
+    compiled core steps the same operations (sim/kernel.py ``_cam``). Horner's scheme from the
+    highest power, the operations of ``numpy.polyval``; plain floats in give a float out.
+    """
+    a = coefficients[0]
+    for coefficient in coefficients[1:]:
+        a = a * gv + coefficient
+    if isinstance(a, float):
+        return min(max(a, 0.0), 1.0)
+    return np.minimum(np.maximum(a, 0.0), 1.0)
+
+
 class TurbineCharacteristic:
     """
     Two-table Kaplan characteristic with head scaling and its combination curve.
@@ -102,17 +120,13 @@ class TurbineCharacteristic:
         if gv.shape == (1,) and np.ndim(head_ratio) == 0:
             return np.array([self._cam_power_scalar(float(gv[0]), float(head_ratio),
                                                     coefficients)])
-        alpha = np.clip(np.polyval(coefficients, gv), 0.0, 1.0)
-        return self.power(gv, alpha, head_ratio)
+        return self.power(gv, cam_angle(gv, coefficients), head_ratio)
 
     def _cam_power_scalar(self, gv, head_ratio, coefficients):
         """``cam_power`` of one GV value in plain floats: the same IEEE operations in the same
-        order as the array path (``np.polyval`` from 0, clip, bilinear), without the numpy
-        call overhead (capacities are computed for every run's metadata)."""
-        a = 0.0
-        for c in coefficients:
-            a = a * gv + float(c)
-        alpha = min(max(a, 0.0), 1.0)
+        order as the array path (:func:`cam_angle`, then :meth:`power`'s bilinear table),
+        without the numpy call overhead (capacities are computed for every run's metadata)."""
+        alpha = cam_angle(gv, [float(c) for c in coefficients])
         x = min(max(gv, 0.0), 1.0) * (GRID - 1)
         y = alpha * (GRID - 1)
         i = min(int(x), GRID - 2)

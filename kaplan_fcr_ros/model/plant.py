@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._lanes import lanes, stack
+from .characteristic import cam_angle
 from .servo import Servo, ServoParams
 from .waterway import WaterColumn, WaterwayParams
 
@@ -76,12 +77,9 @@ class KaplanPlant:
                    params.waterway.compensation_time_constant_s, dt)
 
     def cam(self, gv):
-        """Runner angle setpoint on the combination curve for GV opening ``gv``."""
-        c = self.combination
-        a = c[0]
-        for coefficient in c[1:]:
-            a = a * gv + coefficient
-        return np.minimum(np.maximum(a, 0.0), 1.0)
+        """Runner angle setpoint on the combination curve for GV opening ``gv``
+        (:func:`~kaplan_fcr_ros.model.characteristic.cam_angle`)."""
+        return cam_angle(gv, self.combination)
 
     def reset(self, gv_setpoint):
         """Steady state at ``gv_setpoint`` (n,): servos settled, runner on the cam, Q = G."""

@@ -28,6 +28,14 @@ from .characteristic import AXIS, load_characteristic
 FULL_BAND_HZ = full_band_hz()
 
 
+def gv_travel_pu(product, droop):
+    """
+    Guide-vane travel (pu) of the governor's static droop over ``product``'s full band:
+    ``dY = df / (Ep * 50 Hz)`` (0.1 Hz for FCR-N, 0.4 Hz for FCR-D).
+    """
+    return FULL_BAND_HZ[product] / (droop * F_NOMINAL)
+
+
 @lru_cache(maxsize=16)
 def _characteristic(path, nominal_head_m):
     return load_characteristic(path, nominal_head_m)
@@ -91,6 +99,13 @@ class UnitModel:
         p = self.characteristic.cam_power(gv, self.head_ratio, self.combination)
         return p * self.rated_power_mw
 
+    def cam_steps_mw(self, load_gv, d_y):
+        """``(P(Y0 + dY) - P(Y0), P(Y0) - P(Y0 - dY))`` along the cam (MW): the power of a
+        GV step ``d_y`` up and down from ``load_gv``."""
+        p = self.cam_power_mw
+        return (float((p(load_gv + d_y) - p(load_gv))[0]),
+                float((p(load_gv) - p(load_gv - d_y))[0]))
+
     def lfsm_droop(self, op):
         droop = self.config.get('governor.lfsm_droop')
         return droop if droop > 0 else op.fcr_d_droop
@@ -107,17 +122,16 @@ class UnitModel:
             raise ValueError(f'product {product!r}: expected one of {", ".join(FULL_BAND_HZ)}')
         if not droop > 0:
             raise ValueError(f'droop: {droop!r} pu, expected > 0 (0.04 = 4 %)')
-        d_y = FULL_BAND_HZ[product] / (droop * F_NOMINAL)
+        d_y = gv_travel_pu(product, droop)
         if self.config.get('governor.feedback') != 'guide_vane':
             return d_y * self.rated_power_mw
         p = self.cam_power_mw
         if product == 'fcr-n':
-            up = float((p(load_gv + d_y) - p(load_gv))[0])
-            down = float((p(load_gv) - p(load_gv - d_y))[0])
+            up, down = self.cam_steps_mw(load_gv, d_y)
             if self.config.get('capacity.fcr_n_method') == 'min':
                 return min(up, down)
             return (up + down) / 2.0
-        offset = 0.1 / (fcr_n_droop * F_NOMINAL) if fcr_n_droop > 0 else 0.0
+        offset = gv_travel_pu('fcr-n', fcr_n_droop) if fcr_n_droop > 0 else 0.0
         if product == 'fcr-d-up':
             return float((p(load_gv + offset + d_y) - p(load_gv + offset))[0])
         return float((p(load_gv - offset) - p(load_gv - offset - d_y))[0])

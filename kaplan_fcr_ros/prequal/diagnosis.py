@@ -21,10 +21,12 @@ texts speak of magnitudes in percent of ``|dP_theo|`` with the direction named.
 import numpy as np
 
 from ..kinds import names_a_set, names_a_single_test
+from ..model.unit import FULL_BAND_HZ, gv_travel_pu
 from ..signals.editions import load_edition
 from ..sim.spec import product_droop
 
-BAND_HZ = {'fcr-n': 0.1, 'fcr-d-up': 0.4, 'fcr-d-down': 0.4}
+#: Band widths of the products (Hz): the model's (kept importable under this name).
+BAND_HZ = FULL_BAND_HZ
 #: Guide-vane speed counted as "at the rate limit" (fraction of the limit).
 RATE_LIMIT_FRACTION = 0.95
 
@@ -223,7 +225,7 @@ def _steady_state_hints(document, own):
             if abs(half) > 0.01:
                 text += '; ' + _asymmetry(document, test, half, droop)
         if common > 0.005 and droop:
-            travel = BAND_HZ[test['product']] / (droop * 50.0)
+            travel = gv_travel_pu(test['product'], droop)
             gv = common * travel
             both = ' in both directions' if len(delivered) == 2 else ''
             text += (f'; a steady-state shortfall of {_pct(common)}{both} is {gv:.4f} pu of '
@@ -268,10 +270,7 @@ def _asymmetry(document, test, half, droop):
         if config.to_dict() != document['unit']:
             config = UnitConfig(document['unit'], config.base_dir, config.source)
         model = UnitModel(config)
-        dy = BAND_HZ[test['product']] / (droop * 50.0)
-        p = model.cam_power_mw
-        cap_up = float((p(y0 + dy) - p(y0))[0])
-        cap_down = float((p(y0) - p(y0 - dy))[0])
+        cap_up, cap_down = model.cam_steps_mw(y0, gv_travel_pu(test['product'], droop))
     except (ValueError, OSError):
         return text
     cam = (cap_up - cap_down) / (cap_up + cap_down)
