@@ -634,6 +634,28 @@ def test_multi_process_graph_equals_in_process_for_every_variant(tmp_path, kind,
     assert spec == RunSpec.from_request(request, mode='stepped')
 
 
+def test_a_run_spec_is_handed_to_the_nodes_as_given(tmp_path):
+    # Before: launch(spec) turned the spec into a request and that back into a spec, so the
+    # nodes got another description of the run (here the unit's characteristic, given
+    # relative to the recorded file and found through the spec's characteristic path, came
+    # back pinned to an absolute path). Now the nodes get the spec itself.
+    import shutil
+    from kaplan_fcr_ros.sim.spec import RunSpec
+    request = variant_request('fcr-n-sine', 'guide_vane', tmp_path)
+    (tmp_path / 'tables').mkdir()
+    copy = tmp_path / 'tables' / 'kaplan.npz'
+    shutil.copy(request.unit.characteristic_path, copy)
+    spec = RunSpec.from_request(request)
+    spec.unit['unit']['characteristic'] = 'tables/kaplan.npz'  # relative to no known folder
+    spec.characteristic = str(copy)
+    ns = 'm_spec_as_given'
+    result = launch(spec, layout='multi', namespace=ns, domain_id=domain(23), out=tmp_path,
+                    progress=False, claim_wait_s=claim_wait())
+    handed = RunSpec.load(Path(str(result.bag) + '_logs') / 'run_spec.json')
+    assert handed == spec.with_(mode='stepped')
+    assert_graph_equals_in_process(result, spec.to_request(), ns)
+
+
 def test_launch_runs_the_in_memory_unit_it_is_given(tmp_path):
     # Before: launch() flattened the request into parameters and every node rebuilt the
     # study unit from them: this request ran with the study unit's 1.2 s water time constant.

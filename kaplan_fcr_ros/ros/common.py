@@ -72,12 +72,32 @@ def run_spec(params):
     whole when given, else built from the flat parameters (``make_request``, as
     ``kaplan-fcr run`` builds it). Its ``mode`` is the run's mode (stepped or realtime).
     """
+    return _spec_of(params)[0]
+
+
+def load_run(params, signal=True):
+    """
+    A node's run, resolved once at its start: ``(spec, request)``.
+
+    ``spec`` is :func:`run_spec`'s (``run_spec`` parsed once). ``request`` is the
+    :class:`~kaplan_fcr_ros.sim.runner.RunRequest` the node runs: built once from that spec,
+    or, for flat parameters, the one ``make_request`` built (not rebuilt from its own spec).
+    ``signal=False``: a request built from a spec has no signal (the governor and the plant
+    are given the frequency tick by tick).
+    """
+    spec, request = _spec_of(params)
+    return spec, request if request is not None else spec.to_request(signal=signal)
+
+
+def _spec_of(params):
+    """``(spec, request)``: the request ``make_request`` built for flat parameters, None for a
+    ``run_spec`` given whole."""
     from ..sim.spec import RunSpec, load_spec
     if str(params.get('run_spec') or '').strip():
         spec = load_spec(params['run_spec'])
         if spec.mode not in MODES:  # a spec of an in-process run: run it as the node says
             spec = spec.with_(mode=params.get('mode') or 'stepped')
-        return spec
+        return spec, None
     from ..sim.runner import make_request
     unit = UnitConfig.load(params['unit_file'] or None)
     overrides = [o for o in params['unit_overrides'] if o and o != 'none']
@@ -86,7 +106,7 @@ def run_spec(params):
     request = make_request(params['test'], params['load'], params['droop'],
                            params['fcr_n_droop'] or None, unit, params['edition'],
                            params['endurance'])
-    return RunSpec.from_request(request, mode=params['mode'])
+    return RunSpec.from_request(request, mode=params['mode']), request
 
 
 def operating_point(request, mode='stepped', run_id=''):

@@ -16,7 +16,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64
 
 from ..topics import FREQUENCY, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
-from .common import declare_run, qos, run_spec, spin_node
+from .common import declare_run, load_run, qos, spin_node
 
 
 class FcrGovernorNode(Node):
@@ -25,8 +25,8 @@ class FcrGovernorNode(Node):
                          parameter_overrides=parameter_overrides or [])
         from ..sim.stepper import GovernorSide
         self.params = declare_run(self)
-        self.spec = run_spec(self.params)
-        self.side = GovernorSide.from_requests([self.spec.to_request(signal=False)]).warm()
+        self.spec, request = load_run(self.params, signal=False)  # the run, resolved once
+        self.side = GovernorSide.from_requests([request]).warm()
         self.uses_power = self.side.uses_power
         self.stepped = self.spec.mode != 'realtime'
         self.setpoint_pub = self.create_publisher(Float64, GV_SETPOINT.name, qos(GV_SETPOINT))

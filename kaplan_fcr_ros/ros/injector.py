@@ -24,7 +24,7 @@ from .. import DT
 from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, OPERATING_POINT, POWER,
                       RUN_METADATA, RUN_STATUS, absolute)
 from .common import (LATCHED, PacedTicker, declare, declare_run, finished_future,
-                     mark_done, operating_point, qos, run_spec, spin_node, status)
+                     load_run, mark_done, operating_point, qos, spin_node, status)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
 
 LATE_S = 0.005
@@ -53,9 +53,8 @@ class FcrInjector(Node):
         self.governor_kind = declare(self, 'governor', '', '',
                                      'builtin, external or "" (unknown): who may publish the '
                                      'governor topics')
-        self.spec = run_spec(self.params)
+        self.spec, self.request = load_run(self.params)  # the run, resolved once
         self.mode = self.spec.mode
-        self.request = self.spec.to_request()
         self.frequency = np.asarray(self.request.signal.f, dtype=float)
         self.realtime = self.mode == 'realtime'
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC.name, qos(CLOCK_TOPIC))

@@ -124,11 +124,14 @@ class Progress:
     MIN_GAP_S = 5.0   # at most one line this often for the 10 % steps
     MAX_GAP_S = 30.0  # and at least this often (the injector reports every 30 s too)
 
-    def __init__(self, request, mode, layout, enabled=True, stream=None):
+    def __init__(self, request, mode, layout, enabled=True, stream=None, *, test=None,
+                 ticks=None):
+        """``request`` (a RunRequest) gives the test's name and ticks, or ``test`` and
+        ``ticks`` do (a RunSpec launched as given)."""
         self.enabled = enabled
         self.stream = stream or sys.stderr
-        self.test = request.test.name
-        self.ticks = len(request.signal.f)
+        self.test = test if test is not None else request.test.name
+        self.ticks = ticks if ticks is not None else len(request.signal.f)
         self.mode = mode
         self.layout = layout
         self.printed_at = None
@@ -238,10 +241,17 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     interface = dds.check_interface(network_interface)
     from ..sim.spec import RunSpec
     if isinstance(request, RunSpec):
-        request = request.to_request()
-    spec = RunSpec.from_request(request, mode=mode)
-    _check_signal(request, spec)
-    bag = unique_dir(out, bag_name or f'ros_{request.test.name.replace(":", "_")}')
+        # A spec runs as given: the nodes are handed it whole (not turned into a request and
+        # back into a spec). It is resolved here once, so that a bad spec is refused before
+        # any node starts, and for the progress's tick count.
+        spec = request.with_(mode=mode)
+        resolved = spec.to_request()
+        test_name, ticks = resolved.test.name, len(resolved.signal.f)
+    else:
+        spec = RunSpec.from_request(request, mode=mode)
+        _check_signal(request, spec)
+        test_name, ticks = request.test.name, len(request.signal.f)
+    bag = unique_dir(out, bag_name or f'ros_{test_name.replace(":", "_")}')
     Path(out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
     params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
@@ -253,8 +263,8 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
         else SETTLE_S['multi']
     # Partial scoring would stall the shared executor, and with it the real-time ticks.
     params['partial_results'] = not (mode == 'realtime' and layout == 'single')
-    info = {'test': request.test.name, 'bag': str(bag), 'layout': layout, 'mode': mode}
-    shown = Progress(request, mode, layout, progress)
+    info = {'test': test_name, 'bag': str(bag), 'layout': layout, 'mode': mode}
+    shown = Progress(None, mode, layout, progress, test=test_name, ticks=ticks)
     started = time.monotonic()
     with dds.environment(interface):
         localhost_only()

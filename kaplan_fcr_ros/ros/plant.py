@@ -15,7 +15,7 @@ from std_msgs.msg import Float64
 
 from .. import DT
 from ..topics import GV_SETPOINT, TOPIC_OF_SIGNAL
-from .common import PacedTicker, declare_run, qos, run_spec, spin_node
+from .common import PacedTicker, declare_run, load_run, qos, spin_node
 
 
 class KaplanPlantNode(Node):
@@ -24,8 +24,8 @@ class KaplanPlantNode(Node):
                          parameter_overrides=parameter_overrides or [])
         from ..sim.stepper import PLANT_OUTPUTS, PlantSide
         self.params = declare_run(self)
-        self.spec = run_spec(self.params)
-        self.side = PlantSide.from_requests([self.spec.to_request(signal=False)]).warm()
+        self.spec, request = load_run(self.params, signal=False)  # the run, resolved once
+        self.side = PlantSide.from_requests([request]).warm()
         # PLANT_OUTPUTS order, plant/power last; each output on its topic (Topic.key).
         self.pubs = [(self.create_publisher(Float64, TOPIC_OF_SIGNAL[key].name,
                                             qos(TOPIC_OF_SIGNAL[key])), key)
