@@ -34,11 +34,10 @@ import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from .. import DT
+from .. import DT, F_NOMINAL
 from ..topics import FREQUENCY, GV_POSITION, GV_SETPOINT, POWER, absolute
 from .common import localhost_only, qos
 
-F_NOMINAL = 50.0
 #: The fixed parts of the sequence: (duration s, start Hz, end Hz).
 START = (3.0, 50.0, 50.0)
 FCR_D_PART = ((2.0, 49.9, 49.5), (2.0, 49.5, 49.5))

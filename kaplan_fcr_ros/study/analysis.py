@@ -6,8 +6,8 @@ interval.
 A table is a list of rows (dicts, column name -> value), as :func:`read_table` returns from
 ``table.csv`` (by the one cell rule of :func:`parse_cell`: blank None, ``True``/``False``
 bool, numbers float, text text) or the study engine
-(:func:`kaplan_fcr_ros.study.evaluate.evaluate_sets`) returns directly. Columns are told apart by name (:func:`classify`). Nothing here imports
-rclpy.
+(:func:`kaplan_fcr_ros.study.evaluate.evaluate_sets`) returns directly. Columns are told
+apart by name (:func:`classify`). Nothing here imports rclpy.
 """
 
 import csv
