@@ -27,6 +27,7 @@ The rule, per product (docs/requirements.md, "The required test set"):
 from ..evaluation.events import endurance_of
 from ..kinds import names_a_single_test
 from ..signals.editions import load_edition
+from ..sim.spec import product_droop
 
 #: Loads closer than this (pu of guide-vane opening) count as one load.
 LOAD_RESOLUTION = 1e-4
@@ -43,9 +44,8 @@ def required_set(edition, product):
 
 
 def tested_droop_of(test):
-    """The droop under test of a test dict: FCR-N's for FCR-N, FCR-D's otherwise."""
-    op = test.get('operating_point') or {}
-    return op.get('fcr_n_droop') if test.get('product') == 'fcr-n' else op.get('fcr_d_droop')
+    """The droop under test of a test dict (the one rule: :func:`sim.spec.product_droop`)."""
+    return product_droop(test.get('product'), test.get('operating_point') or {})
 
 
 def _pct(droop):
