@@ -2,7 +2,7 @@
 """
 A minimal third-party FCR governor for kaplan_fcr_ros, written against plain rclpy.
 
-It does not import kaplan_fcr_ros: this is the whole plug-in contract. Subscribe
+It does not import kaplan_fcr_ros: this is the whole plug-in contract (docs/governor.md). Subscribe
 ``fcr/frequency`` (std_msgs/Float64, Hz), answer every message with exactly one
 ``governor/gv_setpoint`` (std_msgs/Float64, guide-vane opening in pu, 0..1). rclpy's default
 QoS is reliable; keep the last 1000 setpoints (the recorder may run a few seconds behind the
@@ -16,6 +16,9 @@ transient-local durability) when the graph offers it: ``initial_gv`` is Y0 and `
 tested product's droop; without that topic it uses its ``load`` and ``droop`` parameters.
 
     python3 examples/simple_governor.py --ros-args -p load:=0.75 -p droop:=0.04 -r __ns:=/unit1
+
+then `kaplan-fcr launch TEST --governor external --namespace unit1`, which scores the run as
+any launch does (default: edition 2025, T_FME 1 s). The governor itself needs neither.
 """
 
 import json

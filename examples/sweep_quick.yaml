@@ -1,6 +1,7 @@
-# A small tuning grid to start a study from (README, "Studies"): 2 x 2 settings of the FCR-D
+# A small tuning grid to start a study from (docs/studies.md): 2 x 2 settings of the FCR-D
 # stability-mode PI (the study unit uses them for FCR-N too) on a short FCR-N sine set.
-# The study's own tuning grid is examples/sweep_tuning.yaml.
+# Scored against edition 2025 with T_FME 1 s (the defaults, stated below). The study's own
+# tuning grid, scored as the study did (edition 2023, T_FME 0), is examples/sweep_tuning.yaml.
 name: quick
 edition: 2025
 t_fme: 1

@@ -1,6 +1,7 @@
 # The study's sensitivity analysis (docs/model.md, "Parameter domains"): 500 sets drawn
 # uniformly over the servo and waterway domains, each run through the programme's FCR-D ramp
-# tests and its FCR-N and FCR-D sine sets (config/programmes/study.yaml, tests 5-32).
+# tests and its FCR-N and FCR-D sine sets (config/programmes/study.yaml, tests 5-32), scored as
+# the study did: edition 2023, T_FME 0 (below). docs/studies.md describes specs and tables.
 #   kaplan-fcr sweep examples/sweep_sensitivity.yaml       # writes sweeps/sensitivity/
 name: sensitivity
 edition: 2023

@@ -1,14 +1,22 @@
 """
-Every example of README.md runs as written, in the order a reader meets it.
+Every example of README.md and of the pages in docs/ runs as written, in the order a reader
+meets it.
 
-The fenced ``sh`` and ``python`` blocks are extracted from README.md and run in a scratch
-folder that holds what a clone holds (a copy of the tracked tree, with `.venv` a link to the
+The fenced ``sh`` and ``python`` blocks are extracted from README.md, then from the pages of
+docs/ in PAGES order (the order the README sends a reader through them; a page not listed there
+comes after them, by name), and run in one session in a scratch folder that holds what a clone holds (a copy of the tracked tree, with `.venv` a link to the
 environment this test runs in), so the examples' outputs (runs/, prequal/, field/, ...) never
 land in the repository. Each `sh` line runs in bash from that folder with the venv's bin first
 on PATH; what a line exports (`export ...`, `. .venv/bin/activate`) carries over to the next
 lines, lines ending in `&` are started in the background and stopped when the README is done.
 Each line must exit with the code the README documents (0 unless stated) and, where cheap, show
 one fact the README states about its output. `python` blocks run with the venv's python.
+
+No example runs twice: a page repeats the commands that make what its own examples read (so
+that a reader can start on that page), and a command line (its trailing comment aside) or a
+python block already run earlier in the session is skipped, with a note in the log. docs/cli.md
+is not read for examples: it is the CLI reference generated from the parser (usage text, not
+commands to run).
 
 ROS isolation (the only changes made to the text before it runs): every command gets
 `ROS_DOMAIN_ID` = KFR_TEST_DOMAIN_BASE + 70 and `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`
@@ -52,6 +60,13 @@ from conftest import claim_env
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / 'README.md'
+DOCS = ROOT / 'docs'
+#: The docs pages in the order their examples run (after the README's): a page that reads what
+#: another page's examples write comes after it. Pages not listed run after these, by name.
+PAGES = ('programme.md', 'studies.md', 'field_data.md', 'identify.md', 'unit_file.md',
+         'bags.md', 'ros_graph.md', 'governor.md', 'choices.md')
+#: Pages whose fenced blocks are not examples (the reference generated from the parser).
+NOT_EXAMPLES = ('cli.md',)
 
 BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
 README_DOMAIN = BASE_DOMAIN + 70       # ROS_DOMAIN_ID of every command
@@ -184,7 +199,10 @@ def _tuned_reproduced(output, clone):
 
 FACTS = {
     # README: the summary says per product whether the unit prequalifies.
-    'kaplan-fcr prequal --programme': r'(?m)^fcr-n\s+prequalified: (yes|no)',
+    # (docs/programme.md: the short programme is not a complete test set, so its FCR-N line
+    # may say incomplete instead of yes or no.)
+    'kaplan-fcr prequal --programme':
+        r'(?m)^fcr-n\s+(prequalified: (yes|no)|.*\bincomplete\b)',
     'kaplan-fcr prequal': _prequal_written,
     'kaplan-fcr run replay:': _replay_flow_std,
     'kaplan-fcr run ': _bag_written,
@@ -218,6 +236,25 @@ def readme_blocks(text=None):
         line = text.count('\n', 0, match.start(2)) + 1
         blocks.append((match.group(1), line, match.group(2)))
     return blocks
+
+
+def pages():
+    """The files whose examples run, in order: README.md, then the docs pages (PAGES order)."""
+    found = sorted(p.name for p in DOCS.glob('*.md') if p.name not in NOT_EXAMPLES)
+    ordered = [name for name in PAGES if name in found]
+    ordered += [name for name in found if name not in ordered]
+    return [README] + [DOCS / name for name in ordered]
+
+
+def example_blocks():
+    """Every page's blocks, in run order: (page as a relative path, language, line, body)."""
+    return [(str(page.relative_to(ROOT)), language, line, body) for page in pages()
+            for language, line, body in readme_blocks(page.read_text())]
+
+
+def run_once_key(command):
+    """What makes two command lines the same example: the command without its comment."""
+    return ' '.join(re.sub(r'\s+#[^\'"]*$', '', command).split())
 
 
 def sh_commands(body, first_line):
@@ -352,6 +389,7 @@ class Session:
         self.background = []
         self.counter = 0
         self.log = []
+        self.seen = {}  # example -> where it ran (no example runs twice)
 
     def _scratch(self, suffix):
         self.counter += 1
@@ -366,8 +404,18 @@ class Session:
         return set(self.clone.rglob('results.json'))
 
     # -- one sh line -------------------------------------------------------------------------
-    def run_sh(self, number, command):
-        where = f'README.md:{number}: {command}'
+    def _already_run(self, where, key):
+        """True (and logged) when this example ran earlier in the session."""
+        if key in self.seen:
+            self.log.append(f'{where}: not run again (run at {self.seen[key]})')
+            return True
+        self.seen[key] = where.split(': ', 1)[0]
+        return False
+
+    def run_sh(self, number, command, page='README.md'):
+        where = f'{page}:{number}: {command}'
+        if self._already_run(where, ('sh', run_once_key(command))):
+            return
         if _lookup(NOT_RUN, command) is not KeyError:
             self.log.append(f'{where}: not run ({_lookup(NOT_RUN, command)})')
             return
@@ -477,8 +525,10 @@ class Session:
             time.sleep(0.3)
 
     # -- one python block --------------------------------------------------------------------
-    def run_python(self, number, body):
-        where = f'README.md:{number}: python block'
+    def run_python(self, number, body, page='README.md'):
+        where = f'{page}:{number}: python block'
+        if self._already_run(where, ('python', body.strip())):
+            return
         script = self._scratch('.py')
         script.write_text(isolate(body))
         python = str(self.clone / '.venv' / 'bin' / 'python')
@@ -505,7 +555,7 @@ class Session:
             self.log.append(f'{where}: background line ended (exit {proc.returncode})')
 
 
-BLOCKS = readme_blocks()
+BLOCKS = example_blocks()
 
 
 @pytest.fixture(scope='module')
@@ -526,40 +576,94 @@ def session(tmp_path_factory):
     assert _top_level(ROOT) - before == set()
 
 
-@pytest.mark.parametrize('language,line,body', BLOCKS,
-                         ids=[f'{lang}-L{line}' for lang, line, _ in BLOCKS])
-def test_readme_example(session, language, line, body):
+def _block_id(page, language, line):
+    name = Path(page).stem
+    return f'{language}-L{line}' if page == 'README.md' else f'{name}-{language}-L{line}'
+
+
+@pytest.mark.parametrize('page,language,line,body', BLOCKS,
+                         ids=[_block_id(p, lang, line) for p, lang, line, _ in BLOCKS])
+def test_readme_example(session, page, language, line, body):
     if language == 'python':
-        session.run_python(line, body)
+        session.run_python(line, body, page)
         return
     for number, command in sh_commands(body, line):
-        session.run_sh(number, command)
+        session.run_sh(number, command, page)
 
 
 # ---------------------------------------------------------------------------------------------
 # Cheap checks of the README text and of the tables above (they must not go stale)
 
 def test_bounded_and_special_lines_are_in_the_readme():
-    commands = [c for lang, line, body in BLOCKS if lang == 'sh'
+    # ... or in a docs page: every entry of the tables above matches an example somewhere.
+    commands = [c for _page, lang, line, body in BLOCKS if lang == 'sh'
                 for _n, c in sh_commands(body, line)]
-    commands += [body.lstrip() for lang, _line, body in BLOCKS if lang == 'python']
+    commands += [body.lstrip() for _page, lang, _line, body in BLOCKS if lang == 'python']
     for table in (NOT_RUN, BOUNDED, EXPECTED_CODE, FACTS):
         for key in table:
-            assert any(c.startswith(key) for c in commands), f'{key!r}: not in README.md'
+            assert any(c.startswith(key) for c in commands), (
+                f'{key!r}: not in README.md nor in docs/')
+
+
+def test_readme_starts_with_the_make_commands_and_the_venv():
+    # The README's quick start: its first example is the two make commands exactly as the
+    # Makefile has them (.ci/run calls `make test`), and activating the venv comes right after,
+    # before any kaplan-fcr command.
+    first, second = [body for lang, _line, body in readme_blocks() if lang == 'sh'][:2]
+    commands = [c.split('#')[0].strip() for _n, c in sh_commands(first, 1)]
+    assert commands == ['make demo', 'make test']
+    makefile = (ROOT / 'Makefile').read_text()
+    assert re.search(r'(?m)^demo:', makefile) and re.search(r'(?m)^test:', makefile)
+    assert 'make test' in (ROOT / '.ci' / 'run').read_text()
+    assert [c for _n, c in sh_commands(second, 1)] == ['. .venv/bin/activate']
+
+
+def test_no_example_runs_twice_and_repeats_are_recognised():
+    # A repeated line (another comment, other spacing) is the same example; another option is not.
+    assert run_once_key('kaplan-fcr prequal   # the study') == run_once_key('kaplan-fcr prequal')
+    assert run_once_key('kaplan-fcr prequal --edition 2023') != run_once_key('kaplan-fcr prequal')
+    session = Session.__new__(Session)
+    session.seen, session.log = {}, []
+    assert not session._already_run('README.md:5: kaplan-fcr prequal', ('sh', 'kaplan-fcr prequal'))
+    assert session._already_run('docs/programme.md:9: kaplan-fcr prequal',
+                                ('sh', 'kaplan-fcr prequal'))
+    assert session.log == ['docs/programme.md:9: kaplan-fcr prequal: not run again '
+                           '(run at README.md:5)']
+
+
+def test_every_docs_page_with_examples_is_read():
+    # The docs pages' examples are part of the session: README.md first, then PAGES in order;
+    # the generated CLI reference is not read for examples.
+    names = [str(p.relative_to(ROOT)) for p in pages()]
+    assert names[0] == 'README.md'
+    assert 'docs/cli.md' not in names
+    listed = [n for n in names[1:] if Path(n).name in PAGES]
+    assert listed == [f'docs/{n}' for n in PAGES if (DOCS / n).exists()]
+    assert {page for page, *_ in BLOCKS} >= {'README.md', 'docs/programme.md',
+                                              'docs/field_data.md', 'docs/governor.md'}
 
 
 def test_readme_names_only_files_a_clone_has():
-    text = README.read_text()
-    assert '../shared' not in text
-    assert not re.search(r'(?<![\w/])reference/', text), 'reference/... is not in the repository'
-    # Every repository path in backticks exists (placeholders and globs aside).
-    prefixes = ('config/', 'docs/', 'examples/', 'tools/', 'bench/', 'launch/', 'bags/',
-                'kaplan_fcr_ros/', 'test/')
-    for path in re.findall(r'`([^`\s]+)`', text):
-        path = path.rstrip('.,;:')
-        if not path.startswith(prefixes) or re.search(r'[*<>]|\.\.\.|[A-Z]{4,}', path):
-            continue
-        assert (ROOT / path).exists(), f'README.md names {path}, which the repository lacks'
+    # README.md and every docs page (the generated CLI reference too).
+    for page in [README] + sorted(DOCS.glob('*.md')):
+        name = page.relative_to(ROOT)
+        text = page.read_text()
+        assert '../shared' not in text, name
+        assert not re.search(r'(?<![\w/])reference/', text), (
+            f'{name}: reference/... is not in the repository')
+        # Every repository path in backticks exists (placeholders and globs aside).
+        prefixes = ('config/', 'docs/', 'examples/', 'tools/', 'bench/', 'launch/', 'bags/',
+                    'kaplan_fcr_ros/', 'test/')
+        for path in re.findall(r'`([^`\s]+)`', text):
+            path = path.rstrip('.,;:')
+            if not path.startswith(prefixes) or re.search(r'[*<>]|\.\.\.|[A-Z]{4,}', path):
+                continue
+            assert (ROOT / path).exists(), f'{name} names {path}, which the repository lacks'
+        # Every relative markdown link to a page resolves (docs/cli.md: written beside this).
+        for target in re.findall(r'\]\(([^)#\s]+\.md)(?:#[^)]*)?\)', text):
+            if target.endswith('cli.md'):
+                continue
+            assert (page.parent / target).exists(), f'{name} links {target}, which is missing'
 
 
 def test_sh_parsing():

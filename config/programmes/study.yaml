@@ -1,7 +1,10 @@
 # The Kaplan study's prequalification programme (docs/requirements.md, "Test programme of the
 # Kaplan study"), all at the unit's test head (33.4 m). Droops in pu (0.04 = 4 %).
-# Test 4's droop is 4 % (reference/calibration.md: its capacity, 3.343 MW, fits 4 %, not the
-# 1.33 % the study's table lists). Sine tests list their periods; each period is one run.
+# Test 4's droop is 4 % (its capacity, 3.343 MW, fits 4 %, not the 1.33 % the study's table
+# lists). Sine tests list their periods; each period is one run. FCR-D up has no sine set of its
+# own: it takes the FCR-D down set, whose rows it shows as borrowed (docs/programme.md).
+# A programme carries no edition: prequal scores it against --edition and --t-fme (default:
+# edition 2025, T_FME 1 s); the study evaluated it with --edition 2023 --t-fme 0.
 name: study
 description: The 32 tests of the Kaplan FCR study (FCR-N steps and sines, FCR-D sines and ramps)
 tests:
