@@ -230,3 +230,8 @@ def test_an_incomplete_campaign_names_each_missing_test_and_strict_exits_3(matri
     # The 25 s period alone is no Nyquist curve: not evaluable, as prequal has it.
     sine = next(t for t in document['tests'] if t['test'] == 'fcr-n-sine')
     assert not sine['evaluable']
+    # Against the programme's document, agreeing rows are no agreeing verdict: prequal
+    # --measured compares the products' statuses too (the issue: "agree on 8 of 8").
+    from kaplan_fcr_ros.identify.compare import product_verdicts
+    rows = {r['product']: r for r in product_verdicts(_doc, document)}
+    assert rows['fcr-n']['predicted'] != 'incomplete' and rows['fcr-n']['agree'] is False

@@ -70,6 +70,10 @@ def execute(args):
         print(f'model against measured ({args.measured}): agree on {comparison["agree"]} of '
               f'{comparison["compared"]} requirements; differ: '
               f'{", ".join(comparison["differ"]) or "none"}')
+        for row in comparison.get('products', []):
+            if row['agree'] is not None:
+                print(f'  {row["product"]}: model {row["predicted"]}, measured '
+                      f'{row["measured"]}' + ('' if row['agree'] else ' (verdicts differ)'))
     from ..prequal.diagnosis import summary_lines
     for line in summary_lines(document):
         print(line)

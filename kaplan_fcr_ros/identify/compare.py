@@ -6,6 +6,9 @@ requirement, with the verdicts scored from the unit's own logs.
 Both sides are aggregated the same way: a requirement passes for a product when every scored
 row of it passes in every test of that product; the margin shown is the smallest (signed,
 normalised: positive passes). A requirement only one side scored is listed as not compared.
+Agreeing rows are not agreeing verdicts: when the measured file is a results document (with a
+summary), the products' statuses are compared too (``products``), so an incomplete campaign
+never "agrees" with a prequalified programme.
 """
 
 import html
@@ -93,11 +96,32 @@ def html_section(comparison, source):
             f'<th>agree</th></tr>{"".join(body)}</table>')
 
 
+def product_verdicts(predicted, measured):
+    """
+    Per product, the two documents' statuses (``prequalified``, ``not prequalified``,
+    ``incomplete``, ``not evaluable``: core/summary.py) and whether they agree; a product
+    only one side has, or a measured list of tests without a summary, is not compared.
+    """
+    mine = (predicted or {}).get('summary') or {}
+    theirs = (measured or {}).get('summary') or {} if isinstance(measured, dict) else {}
+    rows = []
+    for product in sorted(set(mine) | set(theirs)):
+        p, m = mine.get(product, {}).get('status'), theirs.get(product, {}).get('status')
+        rows.append({'product': product, 'predicted': p, 'measured': m,
+                     'agree': None if p is None or m is None else p == m})
+    return rows
+
+
 def add_to_report(out, document, measured_path):
     """Compare, store under ``comparison`` in ``results.json`` and add it to the report."""
     measured = load_measured(measured_path)
     comparison = compare(document['tests'], measured)
     comparison['measured'] = str(measured_path)
+    try:
+        whole = json.loads(Path(measured_path).read_text())
+    except (OSError, ValueError):
+        whole = None
+    comparison['products'] = product_verdicts(document, whole)
     document['comparison'] = comparison
     out = Path(out)
     (out / 'results.json').write_text(json.dumps(document, indent=1))
