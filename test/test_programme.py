@@ -93,8 +93,12 @@ def test_bad_programme_entry_is_named(tmp_path, capsys):
 def _normalised(document):
     doc = json.loads(json.dumps(document))
     doc.pop('timing_s', None)
+    # Added after the reference was written: where the result comes from (a run's date and
+    # commit differ from run to run; test_provenance.py checks them).
+    doc.pop('provenance')
     doc['unit_source'] = Path(doc['unit_source']).name
     for test in doc['tests']:
+        assert test.pop('origin') == 'simulation', test['id']
         if 'bag' in test:
             test['bag'] = Path(test['bag']).name
         if 'bags' in test:

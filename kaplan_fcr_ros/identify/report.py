@@ -117,11 +117,44 @@ def _bode_figure(responses):
     am.set_ylabel('|F(jw)| (normalised gain, pu)')
     ap.set_ylabel('phase of F (deg)')
     ap.set_xlabel('angular frequency w (rad/s)')
+    _plain_axes(am, ap, responses)
     am.legend(fontsize=8)
     am.grid(True, which='both', alpha=0.3)
     ap.grid(True, which='both', alpha=0.3)
     fig.tight_layout()
     return _png(fig)
+
+
+#: Smallest span of the Bode axes: measured and simulated values that agree to 1e-5 would
+#: otherwise get an axis of 1e-5 with matplotlib's offset notation (``1e-5+1.922e-1``).
+MIN_GAIN_SPAN = 0.2  # of the mean gain
+MIN_PHASE_SPAN_DEG = 10.0
+
+
+def _widen(ax, low_span):
+    low, high = ax.get_ylim()
+    if high - low < low_span:
+        middle = 0.5 * (low + high)
+        ax.set_ylim(middle - 0.5 * low_span, middle + 0.5 * low_span)
+
+
+def _plain_axes(am, ap, responses):
+    """Plain tick labels (no offset notation), at least a readable span, w ticks as numbers."""
+    from matplotlib.ticker import (FormatStrFormatter, LogLocator, NullFormatter,
+                                   ScalarFormatter)
+    gains = [r[k]['gain_normalized'] for r in responses for k in ('measured', 'simulated')]
+    w = [2 * math.pi / r['period_s'] for r in responses]
+    _widen(am, MIN_GAIN_SPAN * (abs(float(np.mean(gains))) or 1.0))
+    _widen(ap, MIN_PHASE_SPAN_DEG)
+    if max(w) / min(w) < 4:  # one or a few close periods: half a decade either side
+        ap.set_xlim(min(w) / 2, max(w) * 2)
+    for ax in (am, ap):
+        formatter = ScalarFormatter(useOffset=False)
+        formatter.set_scientific(False)
+        ax.yaxis.set_major_formatter(formatter)
+    ap.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
+    ap.xaxis.set_major_formatter(FormatStrFormatter('%g'))
+    ap.xaxis.set_minor_formatter(NullFormatter())
 
 
 def _fmt(x, digits=4):

@@ -45,6 +45,7 @@ from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.series import NotEvaluable
 from ..evaluation.settings import EvaluationSettings
 from ..kinds import KIND_RECORDS, kind_of, names_a_set
+from ..provenance import origin_of, origins_text, provenance
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION
 
@@ -425,7 +426,7 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
         result.capacity_source = source
         scored_tests.append(result)
         data = dict(result.to_dict(), id=entry.id, file=str(entry.file),
-                    capacity_source=source)
+                    capacity_source=source, origin=origin_of(meta))
         if entry.note:
             data['note'] = entry.note
         tests.append(data)
@@ -452,7 +453,8 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
         tests.append(dict(group.to_dict(), id=gid, files=[str(i[0].file) for i in items],
                           capacity_source={'kind': kinds.pop() if len(kinds) == 1 else
                                            'mixed', 'text': '; '.join(texts),
-                                           'periods': sources}))
+                                           'periods': sources},
+                          origin=origins_text(origin_of(i[3]) for i in items)))
         group.capacity_source = tests[-1]['capacity_source']
     summary = summarise(scored_tests, groups, edition)
     _attach_sources(summary, scored_tests)
@@ -464,6 +466,9 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
         'settings': settings.to_dict(), 'tests': tests, 'summary': summary,
         'timing_s': {'simulation': 0.0, 'total': round(time.monotonic() - started, 1)},
     }
+    document['provenance'] = provenance('campaign', unit=unit, edition=edition,
+                                        settings=settings, manifest=manifest,
+                                        inputs=[e.file for e in entries])
     from .diagnosis import diagnose
     document['diagnosis'] = diagnose(document, series)
     return document, figures, groups

@@ -72,12 +72,17 @@ def _limit_text(row):
     return f'>= {_g(limit)}' if value < limit else f'<= {_g(limit)}'
 
 
+def margin_basis(row):
+    """What a result row's ``margin`` is a fraction of: dP_theo, |1/D| (Req 9) or the limit."""
+    if row['requirement'] == '9':
+        return '|1/D|'
+    return 'dP_theo' if row['unit'] == 'MW' else 'the limit'
+
+
 def failure(test, row):
     """One failing row as a record with a sentence."""
     direction = _direction(test, row)
-    basis = 'dP_theo' if row['unit'] == 'MW' else 'the limit'
-    if row['requirement'] == '9':
-        basis = '|1/D|'
+    basis = margin_basis(row)
     margin = row.get('margin')
     unit = f' {row["unit"]}' if row['unit'] else ''
     text = (f'Requirement {row["requirement"]}: test {test.get("id", "?")} {test["test"]}'

@@ -13,7 +13,8 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter  # noqa: E402
+from matplotlib.ticker import (FixedLocator, FormatStrFormatter, LogLocator,  # noqa: E402
+                               NullFormatter, NullLocator)
 
 from ..evaluation.sine import power_system  # noqa: E402
 from ..signals.editions import load_edition  # noqa: E402
@@ -132,21 +133,22 @@ def ramp_figure(t, f, p, score):
 
 
 def bode_figure(groups):
-    """Gain and phase of F(jw) per product: tested periods (labelled) and the interpolation."""
+    """
+    Gain and phase of F(jw) per product: tested periods and the interpolation. The tested
+    periods are labelled once, on the top axis, with a dotted line through both panels (a
+    label beside each point overprints where the products' points lie close together).
+    """
     fig, (am, ph) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    tested = set()
     for i, g in enumerate(groups):
         color = f'C{i}'
         periods = np.array([r['period_s'] for r in g.sine])
         gains = np.array([r['gain_normalized'] for r in g.sine])
         phases = np.array([r['phase_deg'] for r in g.sine])
         w = 2 * np.pi / periods
+        tested.update(float(p) for p in periods)
         am.loglog(w, gains, 'o', color=color, label=f'{g.product} (tested periods)')
         ph.semilogx(w, phases, 'o', color=color, label=g.product)
-        for wi, gi, pi, period in zip(w, gains, phases, periods):
-            am.annotate(f'{period:g} s', (wi, gi), fontsize=6, xytext=(3, 3),
-                        textcoords='offset points', color=color)
-            ph.annotate(f'{period:g} s', (wi, pi), fontsize=6, xytext=(3, 3),
-                        textcoords='offset points', color=color)
         if 'w' in g.info:
             am.loglog(g.info['w'], np.abs(g.info['F']), lw=0.8, color=color,
                       label=f'{g.product} (interpolated)')
@@ -164,14 +166,19 @@ def bode_figure(groups):
     am.tick_params(axis='y', labelsize=7)
     top = am.secondary_xaxis('top', functions=(lambda w: 2 * np.pi / np.maximum(w, 1e-9),
                                                lambda p: 2 * np.pi / np.maximum(p, 1e-9)))
-    top.set_xlabel('period (s)', fontsize=8)
+    top.set_xlabel('tested periods (s)', fontsize=8)
     top.tick_params(labelsize=7)
     low, high = am.get_ylim()
     am.set_ylim(low / 1.15, high * 1.15)
-    for axis in (ph.xaxis, top.xaxis):
-        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
-        axis.set_major_formatter(FormatStrFormatter('%g'))
-        axis.set_minor_formatter(NullFormatter())
+    ph.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
+    ph.xaxis.set_major_formatter(FormatStrFormatter('%g'))
+    ph.xaxis.set_minor_formatter(NullFormatter())
+    top.xaxis.set_major_locator(FixedLocator(sorted(tested)))
+    top.xaxis.set_major_formatter(FormatStrFormatter('%g'))
+    top.xaxis.set_minor_locator(NullLocator())
+    for period in tested:
+        for ax in (am, ph):
+            ax.axvline(2 * np.pi / period, color='0.6', lw=0.6, ls=':', zorder=0)
     for ax in (am, ph):
         ax.grid(alpha=0.3, which='both')
         ax.legend(fontsize=8)

@@ -18,6 +18,7 @@ from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set, names_a_single_test
 from ..procs import forked_map
+from ..provenance import provenance
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -370,6 +371,11 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         'summary': summary,
         'timing_s': {},  # filled in below, once the phases are done
     }
+    for test in document['tests']:
+        test['origin'] = 'simulation'  # every run of a programme is simulated in-process
+    document['provenance'] = provenance('programme', unit=unit, edition=edition,
+                                        programme=Path(programme or DEFAULT_PROGRAMME),
+                                        settings=settings)
     from .diagnosis import diagnose
     document['diagnosis'] = diagnose(document, {
         s.programme_id: {'t': res.t, 'gv': res.signals.get('gv_position'), 'info': s.info}

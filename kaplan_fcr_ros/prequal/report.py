@@ -1,7 +1,10 @@
 """
 The prequalification report: one self-contained HTML page (figures embedded as PNG data) with
-the summary, a pass/fail table per test (value, limit, margin), and the figures; the PNGs are
-also written beside it for pasting into other reports.
+the provenance (software and commit, run date, SHA-256 of every file read, simulation or field
+measurement, assumptions), the completeness statement, the summary, a pass/fail table per test
+(value, limit, margin in % of its basis), and the figures; the PNGs are also written beside it
+for pasting into other reports, and the same content as ``report.pdf`` (:mod:`.pdf`) for
+printing and filing.
 """
 
 import base64
@@ -12,9 +15,8 @@ from pathlib import Path
 from ..kinds import kind_of
 from ..procs import forked_map
 from ..signals.editions import load_edition
-from . import plots
-
-REQUIREMENT_ORDER = ['1', '1b', '2', '3', 'drop-back', '4', '8', '9', '10', '12', '13']
+from . import evidence, plots
+from .evidence import REQUIREMENT_ORDER  # noqa: F401 (imported from here by study.compare)
 
 CSS = """
 body{font-family:system-ui,Segoe UI,Helvetica,Arial,sans-serif;margin:24px;color:#222;
@@ -24,26 +26,31 @@ h3{font-size:15px;margin-bottom:4px}
 table{border-collapse:collapse;margin:8px 0 16px 0;font-size:13px}
 th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f0f0f0}
 td.l,th.l{text-align:left}.pass{background:#d9f2d9}.fail{background:#f8d0d0}
+.warn{background:#fbe7b5}.borrowed{font-style:italic}.mono{font-family:monospace}
 .na{color:#888}.meta{color:#555;font-size:13px}img{max-width:100%;border:1px solid #eee}
+.box{border:2px solid #c98a00;background:#fff6dc;padding:8px 14px;margin:12px 0}
+.box.ok{border-color:#5a9e5a;background:#eef8ee}.box.unknown{border-color:#aaa;
+background:#f6f6f6}
+@media print{body{margin:0;max-width:none}h2{break-after:avoid}img,table{break-inside:avoid}}
 """
 
 
 def _fmt(x, digits=3):
-    if x is None:
-        return '&ndash;'
-    if isinstance(x, (list, tuple)):
-        return ' .. '.join(_fmt(v, digits) for v in x)
-    if isinstance(x, bool):
-        return 'yes' if x else 'no'
-    if isinstance(x, (int, float)):
-        return f'{x:.{digits}f}'
-    return html.escape(str(x))
+    return html.escape(evidence.plain(x, digits))
 
 
-def _verdict(passed):
-    if passed is None:
-        return '<td class="na">&ndash;</td>'
-    return '<td class="pass">pass</td>' if passed else '<td class="fail">FAIL</td>'
+def _cell(text, cls=''):
+    return f'<td class="{cls}">{html.escape(text)}</td>' if cls else \
+        f'<td>{html.escape(text)}</td>'
+
+
+def _table(header, rows, left=()):
+    """An HTML table: ``rows`` of ``[(text, css class)]``; columns ``left`` aligned left."""
+    head = ''.join(f'<th class="l">{html.escape(h)}</th>' if i in left else
+                   f'<th>{html.escape(h)}</th>' for i, h in enumerate(header))
+    body = ''.join('<tr>' + ''.join(_cell(text, cls) for text, cls in row) + '</tr>'
+                   for row in rows)
+    return f'<table><tr>{head}</tr>{body}</table>'
 
 
 def _img(path):
@@ -51,17 +58,39 @@ def _img(path):
     return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
 
 
-def _summary_table(summary):
-    head = ''.join(f'<th>Req {r}</th>' for r in REQUIREMENT_ORDER)
-    rows = []
-    for s in summary.values():
-        cells = ''.join(_verdict(s['requirements'].get(r)) for r in REQUIREMENT_ORDER)
-        rows.append(
-            f'<tr><td class="l">{s["product"]}</td>{cells}<td>{_fmt(s["k_red_ss"])}</td>'
-            f'<td>{_fmt(s["k_red_dyn"])}</td>{_verdict(s["prequalified"])}'
-            f'<td>{_fmt(s["prequalified_capacity_mw"], 2)}</td></tr>')
-    return (f'<table><tr><th class="l">product</th>{head}<th>K_red,ss</th><th>K_red,dyn</th>'
-            '<th>prequalified</th><th>capacity (MW)</th></tr>' + ''.join(rows) + '</table>')
+def _provenance(document):
+    """The Provenance section: a two-column table, then the input logs with their hashes."""
+    rows = ''.join(f'<tr><th class="l">{html.escape(label)}</th><td class="l'
+                   f'{" mono" if mono else ""}">{html.escape(text)}</td></tr>'
+                   for label, text, mono in evidence.provenance_items(document))
+    parts = ['<h2>Provenance</h2>', f'<table>{rows}</table>']
+    inputs = evidence.input_rows(document)
+    if inputs:
+        parts.append(_table(['input log', 'kind', 'SHA-256'],
+                            [[(p, 'l'), (k, 'l'), (h, 'l mono')] for p, k, h in inputs],
+                            left=(0, 1, 2)))
+    return parts
+
+
+def _completeness(document):
+    """The completeness statement: a warning box listing what is missing when incomplete."""
+    c = evidence.completeness(document)
+    if not c['known']:
+        return ['<div class="box unknown">This results document does not say whether the '
+                'programme is complete (written before completeness was recorded): check '
+                'the tests below against the programme required.</div>']
+    items = ''.join(f'<li>{html.escape(item)}</li>'
+                    for item in evidence.completeness_items(document))
+    head, cls = ('Complete', 'box ok') if c['complete'] else ('WARNING: INCOMPLETE', 'box')
+    return [f'<div class="{cls}"><b>{head}.</b> {html.escape(c["text"])}'
+            + (f'<ul>{items}</ul>' if items else '') + '</div>']
+
+
+def _summary_table(document):
+    table = _table(evidence.summary_header(), evidence.summary_rows(document), left=(0,))
+    notes = ''.join(f'<li>{html.escape(n)}</li>' for n in evidence.borrowed_notes(document))
+    return table + (f'<p class="meta">Borrowed verdicts:</p><ul class="meta">{notes}</ul>'
+                    if notes else '')
 
 
 def _points_table(summary):
@@ -92,17 +121,9 @@ def _diagnosis(document):
             continue
         parts.append(f'<h3>{html.escape(product)}</h3>')
         if d['failures']:
-            rows = ''.join(
-                f'<tr><td class="l">{html.escape(f["requirement"])}</td><td class="l">'
-                f'{html.escape(str(f["id"]))} {html.escape(f["test"])}</td><td class="l">'
-                f'{html.escape(f["direction"])}</td><td class="l">{html.escape(f["quantity"])}'
-                f'</td><td>{_fmt(f["value"])}</td><td>{_fmt(f["limit"])}</td><td class="l">'
-                f'{html.escape(f["unit"])}</td><td>{_pct(f["margin"])}</td><td class="l">'
-                f'{html.escape(f["margin_basis"])}</td></tr>' for f in d['failures'])
-            parts.append('<table><tr><th class="l">req</th><th class="l">test</th>'
-                         '<th class="l">direction</th><th class="l">quantity</th><th>value</th>'
-                         '<th>limit</th><th class="l">unit</th><th>margin</th>'
-                         '<th class="l">margin of</th></tr>' + rows + '</table>')
+            rows = [[(text, 'l' if i in (0, 1, 2, 3, 6, 8) else '') for i, text in
+                     enumerate(cells)] for cells in evidence.failure_rows(d['failures'])]
+            parts.append(_table(evidence.failure_header(), rows, left=(0, 1, 2, 3, 6, 8)))
         items = [f'<li>{html.escape(n["text"])}</li>' for n in d['not_evaluable']]
         if not summary.get('prequalified'):
             items.append(f'<li><b>Capacity:</b> {html.escape(d["capacity"]["text"])}</li>')
@@ -112,29 +133,16 @@ def _diagnosis(document):
     return parts
 
 
-def _pct(x):
-    return '&ndash;' if x is None else f'{100 * x:+.1f} %'
-
-
-def _test_table(test):
-    rows = []
-    for r in test['results']:
-        note = html.escape(r.get('note', ''))
-        rows.append(f'<tr><td class="l">{r["requirement"]}</td><td class="l">{r["quantity"]}'
-                    f'</td><td>{_fmt(r["value"])}</td><td>{_fmt(r["limit"])}</td>'
-                    f'<td class="l">{html.escape(r["unit"])}</td><td>{_fmt(r["margin"])}</td>'
-                    f'{_verdict(r["passed"])}<td class="l">{note}</td></tr>')
-    return ('<table><tr><th class="l">req</th><th class="l">quantity</th><th>value</th>'
-            '<th>limit</th><th class="l">unit</th><th>margin</th><th>verdict</th>'
-            '<th class="l">note</th></tr>' + ''.join(rows) + '</table>')
+def _test_table(document, test):
+    left = (0, 1, 4, 6, 8)
+    rows = [[(text, cls if i == 7 else 'l' if i in left else '') for i, text in
+             enumerate(cells)] for cells, cls in evidence.test_rows(document, test)]
+    return _table(evidence.test_header(), rows, left=left)
 
 
 def _sine_table(test):
-    rows = ''.join(f'<tr><td>{_fmt(r["period_s"], 0)}</td><td>{_fmt(r["amplitude_mw"])}</td>'
-                   f'<td>{_fmt(r["phase_deg"], 1)}</td><td>{_fmt(r["gain_normalized"])}</td>'
-                   f'<td>{_fmt(r["linearity"])}</td></tr>' for r in test.get('sine', []))
-    return ('<table><tr><th>period (s)</th><th>amplitude (MW)</th><th>phase (deg)</th>'
-            '<th>|F| normalised</th><th>linearity</th></tr>' + rows + '</table>')
+    return _table(evidence.sine_header(),
+                  [[(text, '') for text in cells] for cells in evidence.sine_rows(test)])
 
 
 def _draw(job):
@@ -153,8 +161,9 @@ def draw_figures(jobs, workers=2):
 
 def write_report(document, scored, sine_groups, out, workers=2):
     """
-    Write ``out/report.html`` and ``out/report/*.png``; returns the HTML path. ``workers``:
-    processes drawing the figures (1: in this process).
+    Write ``out/report.html``, ``out/report.pdf`` (the same content, for printing) and
+    ``out/report/*.png``; returns the HTML path. ``workers``: processes drawing the figures
+    (1: in this process).
     """
     out = Path(out)
     figures = out / 'report'
@@ -207,9 +216,11 @@ def write_report(document, scored, sine_groups, out, workers=2):
         f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>FCR prequalification: '
         f'{title}</title><style>{CSS}</style></head><body>',
         f'<h1>FCR prequalification report: {title}</h1>', meta,
-        '<h2>Summary</h2>', _summary_table(document['summary']),
-        '<h3>Capacity per tested operating point</h3>', _points_table(document['summary']),
     ]
+    parts += _completeness(document)
+    parts += _provenance(document)
+    parts += ['<h2>Summary</h2>', _summary_table(document),
+              '<h3>Capacity per tested operating point</h3>', _points_table(document['summary'])]
     diagnosis = _diagnosis(document)
     if diagnosis:
         parts.append('<h2>Why it fails, and what would help</h2>')
@@ -219,27 +230,24 @@ def write_report(document, scored, sine_groups, out, workers=2):
         parts += [_img(p) for p in sine_images]
     parts.append('<h2>Tests</h2>')
     for test in document['tests']:
-        op = test['operating_point']
-        status = ('not evaluable' if not test['evaluable'] else 'informational'
-                  if test['passed'] is None else 'pass' if test['passed'] else 'FAIL')
         parts.append(f'<h3>Test {html.escape(test["id"])}: {html.escape(test["test"])} '
-                     f'&mdash; {status}</h3>')
-        parts.append(f'<p class="meta">Y0 = {_fmt(op.get("load_gv"), 2)}, FCR-N droop '
-                     f'{_fmt(op.get("fcr_n_droop"), 4)}, FCR-D droop '
-                     f'{_fmt(op.get("fcr_d_droop"), 4)}, dP_theo = '
-                     f'{_fmt(test["capacity_mw"], 3)} MW'
-                     + (f' ({html.escape(test["capacity_source"]["text"])})'
-                        if test.get('capacity_source') else '') + '. '
-                     + (f'File {html.escape(test["file"])}. ' if test.get('file') else '')
-                     + (f'Files {html.escape(", ".join(test["files"]))}. '
-                        if test.get('files') else '')
-                     + html.escape(' '.join(test.get('notes', []))) + '</p>')
+                     f'&mdash; {evidence.test_status(test)}</h3>')
+        parts.append(f'<p class="meta">{html.escape(evidence.test_meta(test))}</p>')
         if test.get('sine'):
             parts.append(_sine_table(test))
-        parts.append(_test_table(test))
+        parts.append(_test_table(document, test))
         if test['id'] in images and not test.get('sine'):
             parts.append(_img(images[test['id']]))
     parts.append('</body></html>')
     path = out / 'report.html'
     path.write_text('\n'.join(parts))
+    from .pdf import write_pdf
+    write_pdf(document, out / 'report.pdf', title=f'FCR prequalification report: '
+              f'{unit["name"] if unit else document["programme"]}', meta=html_to_text(meta),
+              sine_images=sine_images, images=images)
     return path
+
+
+def html_to_text(fragment):
+    """The text of a small HTML fragment (tags dropped, entities decoded)."""
+    return html.unescape(re.sub(r'<[^>]+>', '', fragment))
