@@ -216,8 +216,32 @@ def test_bode_magnitude_axis_is_labelled_with_numbers():
               if low <= t.get_position()[1] <= high and t.get_text()]
     # |F| spans 0.05 .. 0.5 here: at least three numbered ticks inside the axis.
     assert len(labels) >= 3, labels
-    texts = [t.get_text() for t in magnitude.texts]
-    assert '15 s' in texts and '300 s' in texts
+    # The tested periods are labelled once, on the top axis (not beside each point).
+    (top,) = magnitude.child_axes
+    periods = [t.get_text() for t in top.get_xticklabels()]
+    assert '15' in periods and '300' in periods and top.get_xlabel() == 'tested periods (s)'
+    plots.plt.close(fig)
+
+
+def test_bode_period_labels_do_not_overprint_with_two_products():
+    # The study's periods, FCR-N and FCR-D with nearly the same response: their labels
+    # beside each point overprinted (issue 14).
+    periods = (10, 15, 25, 40, 50, 60, 70, 90, 150, 300)
+    groups = [SimpleNamespace(product=product, sine=g.sine, info=g.info) for product, g in
+              (('fcr-n', _sine_group(1.0, 5.0, 2.0, periods)),
+               ('fcr-d-down', _sine_group(0.98, 5.0, 1.8, periods)))]
+    fig = plots.bode_figure(groups)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    top = fig.axes[0].child_axes[0]
+    labels = [t for t in [t for ax in fig.axes for t in ax.texts] + top.get_xticklabels()
+              if t.get_visible() and t.get_text()]  # every label naming a period
+    boxes = [t.get_window_extent(renderer) for t in labels]
+    overlapping = [(labels[i].get_text(), labels[j].get_text())
+                   for i in range(len(boxes)) for j in range(i + 1, len(boxes))
+                   if boxes[i].overlaps(boxes[j])]
+    assert overlapping == []
+    assert len(labels) == 10
     plots.plt.close(fig)
 
 
