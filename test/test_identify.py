@@ -274,3 +274,24 @@ def test_a_campaign_manifest_gives_each_log_its_droop_and_load(tmp_path, field_l
     bad.write_text(f'tests:\n  - {{file: {step.relative_to(folder)}}}\n')
     with pytest.raises(ValueError, match=r'bad.yaml, line 2: .*--droop'):
         collect_logs([], BASE, manifest=bad)
+
+
+def test_the_bode_plot_prints_plain_numbers_when_model_and_data_agree_closely():
+    # One period, measured and simulated gains 1e-5 apart: matplotlib's default axis spans
+    # 1e-5 and prints its offset notation (1e-5+1.922e-1) instead of numbers (issue 14).
+    import matplotlib.pyplot as plt
+
+    from kaplan_fcr_ros.identify.report import bode_plot
+    responses = [{'name': 'sine25', 'product': 'fcr-n', 'period_s': 25.0,
+                  'measured': {'gain_normalized': 0.19221, 'phase_deg': -88.213},
+                  'simulated': {'gain_normalized': 0.19222, 'phase_deg': -88.214}}]
+    fig = bode_plot(responses)
+    fig.canvas.draw()
+    gain, phase = fig.axes
+    for axis in (gain.yaxis, phase.yaxis, phase.xaxis):  # the gain's x is the phase's
+        assert axis.get_offset_text().get_text() == ''
+        labels = [t.get_text() for t in axis.get_ticklabels() if t.get_text()]
+        assert labels and not any('e' in text for text in labels), labels
+    low, high = gain.get_ylim()
+    assert high - low >= 0.2 * 0.19221 - 1e-12  # MIN_GAIN_SPAN of the gain
+    plt.close(fig)

@@ -102,6 +102,11 @@ def _power_figure(log, start, fitted):
 
 
 def _bode_figure(responses):
+    return _png(bode_plot(responses))
+
+
+def bode_plot(responses):
+    """The Figure of measured against simulated gain and phase per tested period."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -122,7 +127,7 @@ def _bode_figure(responses):
     am.grid(True, which='both', alpha=0.3)
     ap.grid(True, which='both', alpha=0.3)
     fig.tight_layout()
-    return _png(fig)
+    return fig
 
 
 #: Smallest span of the Bode axes: measured and simulated values that agree to 1e-5 would
