@@ -188,8 +188,13 @@ def _input_kind(path):
     return 'bag' if path.is_dir() or path.suffix.lower() == '.mcap' else 'csv'
 
 
+def _absolute(path):
+    """A path as the report names it: absolute, so that it means the same from anywhere."""
+    return str(Path(path).absolute())
+
+
 def _file_record(path):
-    return {'path': str(path), 'sha256': _sha_or_none(path)}
+    return {'path': _absolute(path), 'sha256': _sha_or_none(path)}
 
 
 def requirement_9_range(decades):
@@ -219,9 +224,9 @@ def provenance(kind, *, unit=None, inputs=(), programme=None, manifest=None, edi
     unit : UnitConfig, optional
         The unit; its ``source`` (a path, or ``'defaults'``) and characteristic are hashed.
     inputs : iterable of path
-        The recorded logs read (bags or TSO CSV files), in order.
+        The recorded logs read (bags or TSO CSV files), in order; named by absolute path.
     programme, manifest : path, optional
-        The programme or campaign manifest file.
+        The programme or campaign manifest file (absolute path in the record).
     edition : str
         Requirements edition.
     settings : EvaluationSettings or dict
@@ -256,8 +261,8 @@ def provenance(kind, *, unit=None, inputs=(), programme=None, manifest=None, edi
         record['programme'] = _file_record(programme)
     if manifest is not None:
         record['manifest'] = _file_record(manifest)
-    record['inputs'] = [{'path': str(p), 'kind': _input_kind(p), 'sha256': _sha_or_none(p)}
-                        for p in inputs]
+    record['inputs'] = [{'path': _absolute(p), 'kind': _input_kind(p),
+                         'sha256': _sha_or_none(p)} for p in inputs]
     fme_in_loop = bool(_setting(settings, 'fme_in_loop', False))
     decades = _setting(settings, 'performance_extension_decades', 0.0)
     record['assumptions'] = {

@@ -10,6 +10,7 @@ printing and filing.
 import base64
 import html
 import re
+import sys
 from pathlib import Path
 
 from ..kinds import kind_of
@@ -241,7 +242,12 @@ def write_report(document, scored, sine_groups, out, workers=2):
     parts.append('</body></html>')
     path = out / 'report.html'
     path.write_text('\n'.join(parts))
-    from .pdf import write_pdf
+    try:
+        from .pdf import write_pdf
+    except ImportError as exc:  # a venv made before fpdf2 was pinned: the HTML still stands
+        print(f'report: {out / "report.pdf"} not written: {exc} (install the pinned '
+              'requirements: pip install -r requirements.txt)', file=sys.stderr)
+        return path
     write_pdf(document, out / 'report.pdf', title=f'FCR prequalification report: '
               f'{unit["name"] if unit else document["programme"]}', meta=html_to_text(meta),
               sine_images=sine_images, images=images)
