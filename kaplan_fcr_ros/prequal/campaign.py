@@ -45,6 +45,7 @@ from ..evaluation.recordings import csv_metadata, csv_signals, is_bag, load_bag
 from ..evaluation.series import NotEvaluable
 from ..evaluation.settings import EvaluationSettings
 from ..kinds import kind_of, names_a_set
+from ..provenance import origin_of, origins_text, provenance
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION
 from ..sim.spec import product_droop
@@ -406,7 +407,8 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
             text = str(exc)
             raise InputError(text if str(entry.file) in text or entry.where in text
                              else f'{entry.where}: {text}') from None
-        extra = {'file': str(entry.file), 'capacity_source': source}
+        extra = {'file': str(entry.file), 'capacity_source': source,
+                 'origin': origin_of(meta)}
         if entry.note:
             extra['note'] = entry.note
         recordings.append(Recording(t, signals, meta, list(notes), id=entry.id,
@@ -429,13 +431,17 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
         group.capacity_source = {'kind': kinds.pop() if len(kinds) == 1 else 'mixed',
                                  'text': '; '.join(texts), 'periods': sources}
         group.extra = {'files': [str(r.path) for r in recs],
-                       'capacity_source': group.capacity_source}
+                       'capacity_source': group.capacity_source,
+                       'origin': origins_text(origin_of(r.metadata) for r in recs)}
     head = {'programme': name, 'kind': 'campaign', 'edition': edition,
             'manifest': str(manifest) if manifest else None,
             'unit': unit.to_dict() if unit is not None else None,
             'unit_source': str(unit.source) if unit is not None else None}
     document = build_document(singles, groups, edition, settings, unit=unit, head=head,
                               series=series,
+                              provenance=provenance('campaign', unit=unit, edition=edition,
+                                                    settings=settings, manifest=manifest,
+                                                    inputs=[e.file for e in entries]),
                               tail={'timing_s': {'simulation': 0.0,
                                                  'total': round(time.monotonic() - started,
                                                                 1)}})

@@ -20,6 +20,7 @@ from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..procs import forked_map
+from ..provenance import provenance
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -294,9 +295,11 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     bag_of = {id(rec): p for rec, p in zip(recordings, paths)}
     for score, rec in zip(singles, [r for r in recordings if not r.grouped]):
         score.extra['bag'] = bag_of[id(rec)]
+        score.extra['origin'] = 'simulation'  # every run of a programme is simulated
         score.programme_id = score.id  # the former attribute, for callers that read it
     for group, recs in zip(sine_groups, members):
         group.extra['bags'] = [bag_of[id(r)] for r in recs]
+        group.extra['origin'] = 'simulation'
         group.programme_id, group.bags = group.id, group.extra['bags']
     series = {rec.id: {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': s.info}
               for s, rec in zip(singles, [r for r in recordings if not r.grouped])}
@@ -304,7 +307,10 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         singles, sine_groups, edition, settings, unit=unit,
         head={'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
               'unit_source': unit.source},
-        series=series, tail={'timing_s': {}})  # timing filled in below, once phases are done
+        series=series, tail={'timing_s': {}},  # timing filled in below, once phases are done
+        provenance=provenance('programme', unit=unit, edition=edition,
+                              programme=Path(programme or DEFAULT_PROGRAMME),
+                              settings=settings))
     summarised = time.monotonic() - phase
     document['timing_s'] = {'simulation': round(simulated, 1),
                             'total': round(time.monotonic() - started, 1),
