@@ -96,8 +96,8 @@ def test_provenance_names_and_hashes_every_file_it_read(tmp_path):
                                  'sha256': hashlib.sha256(csv.read_bytes()).hexdigest()}]
     assert record['assumptions'] == {
         'edition': '2025', 't_fme_s': 1.0, 'fme_in_loop': False,
-        'performance_extension_decades': 1.0,
-        'requirement_9_range': 'between the tested periods; advice: 1 decade beyond'}
+        'performance_extension_decades': 0.0,
+        'requirement_9_range': 'between the tested periods'}
 
 
 def test_the_run_date_is_utc_iso_8601_and_the_fme_in_loop_zeroes_t_fme():

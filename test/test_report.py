@@ -67,7 +67,7 @@ def test_the_report_opens_with_the_provenance_of_the_result(short):
     for text in (__version__, record['software']['commit'], record['created'],
                  record['unit']['sha256'], record['unit']['characteristic_sha256'],
                  sha256_input(SHORT), 'simulation (all 2 tests)',
-                 'between the tested periods; advice: 1 decade beyond',
+                 'between the tested periods',  # the default: no extrapolation
                  'T_FME = 1 s'):
         assert text in top, text
         assert text in pdf, text
@@ -77,6 +77,10 @@ def test_an_older_results_document_without_the_new_keys_still_renders(short):
     _out, document, _scored, _groups = short
     old = copy.deepcopy(document)
     del old['provenance']
+    old.pop('completeness')
+    for entry in old['summary'].values():
+        for key in ('status', 'complete', 'missing', 'borrowed', 'sine_sets'):
+            entry.pop(key, None)
     for test in old['tests']:
         del test['origin']
     html, pdf = _write(short, 'old', old)
@@ -122,6 +126,6 @@ def test_the_pdf_holds_the_summary_the_tests_and_the_figures(short):
     images = sum(len(page.images) for page in reader.pages)
     assert images == 4  # the step's time series, Bode, Nyquist and disturbance
     for text in ('Summary per product', 'Failing rows', 'Test 1: fcr-n-step',
-                 'Test 2-4: fcr-n-sine', 'dP_ss_down', 'not prequalified',
+                 'Test 2-4: fcr-n-sine', 'dP_ss_down', 'incomplete',
                  f'run {document["provenance"]["created"]}'):
         assert text in pdf, text
