@@ -232,16 +232,8 @@ def unit_mode_shift(unit, singles):
     """Whether the unit shifts modes: the unit's setting when known, else what its FCR-D
     tests ran with (their operating point), else True (the long periods are then asked
     for, and the text says why)."""
-    if isinstance(unit, dict):
-        try:
-            return bool(unit['governor']['mode_shift']['enabled'])
-        except (KeyError, TypeError):
-            pass
-    elif unit is not None and hasattr(unit, 'get'):
-        try:
-            return bool(unit.get('governor.mode_shift.enabled'))
-        except (KeyError, ValueError):
-            pass
+    if unit is not None:
+        return bool(unit.get('governor.mode_shift.enabled'))
     flags = [(t.get('operating_point') or {}).get('mode_shift') for t in singles
              if str(t.get('product', '')).startswith('fcr-d')]
     flags = [f for f in flags if isinstance(f, bool)]

@@ -54,11 +54,12 @@ def score_recordings(recordings, settings=None, edition=None, lone_periods_as_ru
     -------
     ``(singles, sets, members)``: TestResults in the recordings' order (each with its
     recording's ``id``, ``extra`` and reading notes), the sine sets in the order their first
-    period came, and for each set its recordings (by period). Every recording's own score is
-    left in its ``result`` (a sine period's too).
+    period came, and ``members``, for each of ``singles + sets`` in that order, the
+    recordings it was scored from (a single's one, a set's by period). Every recording's own
+    score is left in its ``result`` (a sine period's too).
     """
     settings = settings or EvaluationSettings()
-    singles, groups = [], {}
+    singles, members, groups = [], [], {}
     for rec in recordings:
         if rec.metadata.get('not_evaluable'):
             result = _not_evaluable(rec, edition or rec.metadata.get('edition') or
@@ -69,30 +70,30 @@ def score_recordings(recordings, settings=None, edition=None, lone_periods_as_ru
             result = score_run(rec.t, rec.signals, rec.metadata, settings, edition)
         rec.result = result
         if rec.grouped:
-            groups.setdefault((rec.product, rec.group), []).append((rec, result))
-            continue
-        result.notes = list(rec.notes) + result.notes
-        result.id = rec.id
-        result.extra = dict(rec.extra)
-        singles.append(result)
-    sets, members = [], []
-    for (_product, group), items in groups.items():
-        items.sort(key=lambda item: _period(item[0]))
-        recs = [rec for rec, _r in items]
-        if lone_periods_as_runs and len(items) == 1:
-            result = items[0][1]
-            result.notes = list(recs[0].notes) + result.notes
-            result.id, result.extra = recs[0].id, dict(recs[0].extra)
-            sets.append(result)
-            members.append(recs)
-            continue
-        result = score_sine_group([(r.t, r.signals, r.metadata) for r in recs], settings,
-                                  edition, singles=[res for _rec, res in items])
-        result.notes = [n for r in recs for n in r.notes] + result.notes
-        result.id = group or '+'.join(r.id for r in recs if r.id)
+            groups.setdefault((rec.product, rec.group), []).append(rec)
+        else:
+            singles.append(_placed(result, rec))
+            members.append([rec])
+    sets = []
+    for (_product, group), recs in groups.items():
+        recs.sort(key=_period)
+        if lone_periods_as_runs and len(recs) == 1:
+            result = _placed(recs[0].result, recs[0])
+        else:
+            result = score_sine_group([(r.t, r.signals, r.metadata) for r in recs], settings,
+                                      edition, singles=[r.result for r in recs])
+            result.notes = [n for r in recs for n in r.notes] + result.notes
+            result.id = group or '+'.join(r.id for r in recs if r.id)
         sets.append(result)
         members.append(recs)
     return singles, sets, members
+
+
+def _placed(result, rec):
+    """``result`` as its recording's test in a document: its id, extra keys and notes."""
+    result.notes = list(rec.notes) + result.notes
+    result.id, result.extra = rec.id, dict(rec.extra)
+    return result
 
 
 def build_document(singles, sets, edition, settings=None, *, unit=None, head=None,

@@ -95,6 +95,9 @@ def summarise(tests, sine_groups, edition, unit=None):
             points.append({'test': t.test, 'operating_point': t.operating_point,
                            'dP_theo_mw': t.capacity_mw, 'k_red': k,
                            'capacity_mw': None if k is None else k * k_granted * t.capacity_mw})
+            source = t.extra.get('capacity_source')
+            if source:  # a log's dP_theo: where it came from (prequal/campaign.py)
+                points[-1]['capacity_source'] = source['text']
         complete = check_product(product, singles, sets, data, mode_shift, fcr_n_tested)
         passing = (not hard_failed and not not_evaluable and not not_evaluated
                    and k_red_ss is not None and k_red_dyn is not None

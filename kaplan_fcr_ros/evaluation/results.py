@@ -109,6 +109,21 @@ class TestResult:
             out['endurance'] = bool(self.endurance)
         return out
 
+    @property
+    def programme_id(self):
+        """The former name of :attr:`id` (set on programme and campaign results)."""
+        return self.id
+
+    @property
+    def bags(self):
+        """The former attribute of a programme's sine set: its bags, ``extra['bags']``."""
+        return self.extra.get('bags')
+
+    @property
+    def capacity_source(self):
+        """The former attribute of a campaign's test: ``extra['capacity_source']``."""
+        return self.extra.get('capacity_source')
+
     def entry(self):
         """The test as a results document lists it: :meth:`to_dict` with ``id`` and the
         document's own keys (``extra``)."""

@@ -415,23 +415,20 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
                                     path=str(entry.file), extra=extra))
     singles, groups, members = score_recordings(recordings, settings, edition)
     figures, series = [], {}
-    for result, rec in zip(singles, [r for r in recordings if not r.grouped]):
-        result.capacity_source = rec.extra['capacity_source']
+    for result, (rec,) in zip(singles, members):
         request = SimpleNamespace(test=SimpleNamespace(kind=rec.metadata['kind'],
                                                        name=rec.metadata['test']))
         figures.append(({'id': rec.id}, request,
                         (rec.t, rec.signals['frequency'], rec.signals['power_mw']), result))
         series[rec.id] = {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': result.info}
-    for group, recs in zip(groups, members):
-        group.programme_id = group.id
+    for group, recs in zip(groups, members[len(singles):]):
         sources = [dict(r.extra['capacity_source'], period_s=r.metadata.get('period_s'),
                         file=str(r.path)) for r in recs]
         kinds = {src['kind'] for src in sources}
         texts = sorted({src['text'] for src in sources})
-        group.capacity_source = {'kind': kinds.pop() if len(kinds) == 1 else 'mixed',
-                                 'text': '; '.join(texts), 'periods': sources}
         group.extra = {'files': [str(r.path) for r in recs],
-                       'capacity_source': group.capacity_source,
+                       'capacity_source': {'kind': kinds.pop() if len(kinds) == 1 else 'mixed',
+                                           'text': '; '.join(texts), 'periods': sources},
                        'origin': origins_text(origin_of(r.metadata) for r in recs)}
     head = {'programme': name, 'kind': 'campaign', 'edition': edition,
             'manifest': str(manifest) if manifest else None,
@@ -445,18 +442,4 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
                               tail={'timing_s': {'simulation': 0.0,
                                                  'total': round(time.monotonic() - started,
                                                                 1)}})
-    _attach_sources(document['summary'], singles)
     return document, figures, groups
-
-
-def _attach_sources(summary, tests):
-    """Say in each summary point where its ``dP_theo`` came from."""
-    unused = list(tests)
-    for s in summary.values():
-        for point in s['points']:
-            for t in unused:
-                if t.test == point['test'] and t.capacity_mw == point['dP_theo_mw'] and \
-                        t.operating_point == point['operating_point']:
-                    point['capacity_source'] = t.capacity_source['text']
-                    unused.remove(t)
-                    break

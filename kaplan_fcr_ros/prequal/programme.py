@@ -293,16 +293,12 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     report.say(f'done in {_duration(time.monotonic() - started)}')
     phase = time.monotonic()
     bag_of = {id(rec): p for rec, p in zip(recordings, paths)}
-    for score, rec in zip(singles, [r for r in recordings if not r.grouped]):
-        score.extra['bag'] = bag_of[id(rec)]
-        score.extra['origin'] = 'simulation'  # every run of a programme is simulated
-        score.programme_id = score.id  # the former attribute, for callers that read it
-    for group, recs in zip(sine_groups, members):
-        group.extra['bags'] = [bag_of[id(r)] for r in recs]
-        group.extra['origin'] = 'simulation'
-        group.programme_id, group.bags = group.id, group.extra['bags']
-    series = {rec.id: {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': s.info}
-              for s, rec in zip(singles, [r for r in recordings if not r.grouped])}
+    for test, (rec,) in zip(singles, members):
+        test.extra.update(bag=bag_of[id(rec)], origin='simulation')  # all runs are simulated
+    for group, recs in zip(sine_groups, members[len(singles):]):
+        group.extra.update(bags=[bag_of[id(r)] for r in recs], origin='simulation')
+    series = {test.id: {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': test.info}
+              for test, (rec,) in zip(singles, members)}
     document = build_document(
         singles, sine_groups, edition, settings, unit=unit,
         head={'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
