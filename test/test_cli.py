@@ -194,6 +194,19 @@ def test_interrupt_and_internal_error_exit_codes(capsys, monkeypatch):
     err = capsys.readouterr().err
     assert 'Traceback' in err and 'internal error' in err and 'ZeroDivisionError' in err
 
+    # Ctrl-C while numba imports: numba turns the KeyboardInterrupt into its own ImportError
+    # (seen in the README test under load: 'internal error ... numba._devicearray failed to
+    # import'). It is an interrupt, exit 3 without a traceback.
+    def interrupted_import(cls, p=None):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise ImportError('numba._devicearray failed to import')
+    monkeypatch.setattr(cli.UnitConfig, 'load', classmethod(interrupted_import))
+    assert main(['unit', 'show']) == EXIT_INCOMPLETE
+    err = capsys.readouterr().err
+    assert 'interrupted' in err and 'Traceback' not in err and 'internal error' not in err
+
 
 # --- issue 7: every non-CSV input path ends in one line and exit 2 -------------------------
 

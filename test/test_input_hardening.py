@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from kaplan_fcr_ros.cli import main
-from kaplan_fcr_ros.errors import EXIT_FAILED, EXIT_INPUT, EXIT_OK, InputError
+from kaplan_fcr_ros.errors import EXIT_INCOMPLETE, EXIT_INPUT, EXIT_OK, InputError
 from kaplan_fcr_ros.prequal.programme import load_programme
 from kaplan_fcr_ros.unit_config import SCHEMA, UnitConfig, parse_set
 
@@ -110,8 +110,10 @@ def test_prequal_progress_and_strict_exit(tmp_path, capsys, monkeypatch):
     assert 'fcr-d-up    prequalified: no' in captured.out
     doc = json.loads((tmp_path / 'a' / 'results.json').read_text())
     assert doc['summary']['fcr-d-up']['prequalified'] is False
+    # One ramp is no complete FCR-D up set: --strict exits 3 for an incomplete set before it
+    # looks at the failed rows (docs/requirements.md, "A product's status"; core/status).
     assert main(['prequal', '--programme', str(path), '--strict',
-                 '--out', str(tmp_path / 'b')]) == EXIT_FAILED
+                 '--out', str(tmp_path / 'b')]) == EXIT_INCOMPLETE
     assert len(ran) == 1  # the programme ran once
 
 

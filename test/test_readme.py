@@ -114,7 +114,10 @@ BOUNDED = {
 }
 
 # Exit codes other than 0 that the README documents for a line (start of the command).
-EXPECTED_CODE = {}
+EXPECTED_CODE = {
+    # README, section 2: the example campaign's one sine period is not evaluable as a set.
+    'kaplan-fcr score --manifest examples/campaign.yaml': 3,
+}
 
 # One fact of the output the README states, per line (start of the command): a regex the
 # combined stdout + stderr must match, or a function of (output, scratch folder).
@@ -442,7 +445,8 @@ class Session:
         done = run_in_group(['bash', '-c', script], self.clone, self.env, where)
         elapsed = time.monotonic() - started
         output = done.stdout + done.stderr
-        expected = EXPECTED_CODE.get(command, 0)
+        expected = _lookup(EXPECTED_CODE, command)
+        expected = 0 if expected is KeyError else expected
         self.log.append(f'{where}: exit {done.returncode} in {elapsed:.1f} s')
         assert done.returncode == expected, (
             f'{where}: exit code {done.returncode}, the README documents {expected}\n'

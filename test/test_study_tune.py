@@ -6,6 +6,7 @@ with two periods (10 s and 25 s: 250 s of simulation per set), so that both run 
 
 import csv
 import json
+import re
 
 import pytest
 
@@ -77,6 +78,9 @@ def test_compare_tabulates_each_cases_programme(programme, tmp_path, capsys):
                  '--out', str(out)]) == 0
     printed = capsys.readouterr().out
     assert 'base' in printed and 't3' in printed and 'smallest margin' in printed
+    # The programme is FCR-N's sine set alone: the product is incomplete (no step tests), and
+    # the table says so instead of 'no 0.0MW' (a failure it is not).
+    assert re.search(r'(?m)^fcr-n\s+prequalified\s+incomplete\s+incomplete$', printed), printed
     rows = {(r['product'], r['requirement']): r for r in _csv(out / 'compare.csv')}
     assert set(rows) == {('fcr-n', '8'), ('fcr-n', '9'), ('fcr-n', '10'),
                          ('fcr-n', 'prequalified'), ('all', 'smallest margin')}

@@ -83,10 +83,25 @@ def main(argv=None):
         print('kaplan-fcr: error: input nested too deeply', file=sys.stderr)
         return EXIT_INPUT
     except Exception as exc:  # a bug: keep it visible
+        if _from_interrupt(exc):  # Ctrl-C inside a library that re-raised it as its own error
+            print('kaplan-fcr: interrupted', file=sys.stderr)
+            return EXIT_INCOMPLETE
         traceback.print_exc()
         print(f'kaplan-fcr: internal error (a bug, please report it): '
               f'{type(exc).__name__}: {_one_line(exc)}', file=sys.stderr)
         return EXIT_INCOMPLETE
+
+
+def _from_interrupt(exc):
+    """Whether a KeyboardInterrupt is in the chain of ``exc`` (numba, interrupted while it
+    imports, raises ImportError 'numba._devicearray failed to import' from it)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _one_line(exc):

@@ -472,6 +472,8 @@ def summary_lines(document, sines=True):
                      f'capacity {s["prequalified_capacity_mw"]:6.2f} MW  K_red,ss '
                      f'{_k(s["k_red_ss"], k_min)}  K_red,dyn {_k(s["k_red_dyn"], k_min)}  '
                      f'failing: {", ".join(failed) or "none"}'
+                     + (' (reduced by K_red, within its allowed range)'
+                        if failed and s['prequalified'] else '')
                      + (f'  status: {s["status"]}' if s.get('status') else ''))
         for m in s.get('missing') or []:
             lines.append(f'  MISSING {m["text"]}')

@@ -161,8 +161,13 @@ def completeness(document):
         products[product] = {'status': status, 'complete': c.get('complete', not missing),
                              'missing': missing, 'borrowed': borrowed}
     complete = None if given is None else bool(given.get('complete'))
-    return {'known': given is not None, 'complete': complete,
-            'text': (given or {}).get('text') or '', 'products': products}
+    text = (given or {}).get('text') or ''
+    for word in ('complete: ', 'incomplete: '):  # the box's heading says it already
+        if text.startswith(word):
+            rest = text[len(word):]
+            text = rest[:1].upper() + rest[1:]
+    return {'known': given is not None, 'complete': complete, 'text': text,
+            'products': products}
 
 
 def _requirements(item):

@@ -264,6 +264,8 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     pairs = build_requests(entries, unit, edition)
     report = progress if isinstance(progress, Progress) else \
         Progress(f'prequal {name}', enabled=bool(progress))
+    from ..sim import kernel  # noqa: F401 (numba's import, before the run is said to start:
+    # a Ctrl-C once the expected wall time is shown then stops simulating, not an import)
     report.estimate([r for _e, r in pairs])
     results = simulate([r for _e, r in pairs], progress=report.simulation if report.enabled
                        else False, label=f'{name}: {len(pairs)} runs')

@@ -117,6 +117,7 @@ def compare_table(documents):
             summary = (doc.get('summary') or {}).get(product)
             row[label] = summary['prequalified_capacity_mw'] if summary else None
             row[f'{label}.passed'] = summary['prequalified'] if summary else None
+            row[f'{label}.status'] = summary.get('status') if summary else None
         rows.append(row)
     row = {'product': 'all', 'requirement': 'smallest margin'}
     for label, doc in documents.items():
@@ -133,13 +134,23 @@ def compare_table(documents):
     return rows, list(detail.values())
 
 
-def _cell(value, passed, is_capacity=False):
+def _cell(value, passed, is_capacity=False, status=None):
+    if is_capacity and status in ('incomplete', 'not evaluable'):
+        return f'<td>{status}</td>'
     if value is None or (isinstance(value, float) and math.isnan(value)):
         text = '&ndash;'
     else:
         text = f'{value:.2f} MW' if is_capacity else f'{value:+.3f}'
     cls = '' if passed is None else (' class="pass"' if passed else ' class="fail"')
     return f'<td{cls}>{text}</td>'
+
+
+def _verdict_word(passed, status, capacity):
+    """A product's cell: yes/no with its capacity, or the status word when the document
+    could not decide (an incomplete test set is no 'no')."""
+    if status in ('incomplete', 'not evaluable'):
+        return status
+    return f'{"yes" if passed else "no"} {capacity:.1f}MW'
 
 
 def format_table(rows, labels):
@@ -153,7 +164,7 @@ def format_table(rows, labels):
             if value is None:
                 text = '-'
             elif row['requirement'] == 'prequalified':
-                text = f'{"yes" if passed else "no"} {value:.1f}MW'
+                text = _verdict_word(passed, row.get(f'{label}.status'), value)
             else:
                 text = f'{value:+.3f}{"" if passed else " F"}'
             cells.append(f' {text:>{width}}')
@@ -171,7 +182,8 @@ def write_html(path, rows, detail, labels, title, meta):
         for row in items:
             cells = ''.join(f'<td class="l">{html.escape(str(row[k]))}</td>' for k in keys)
             cells += ''.join(_cell(row.get(label), row.get(f'{label}.passed'),
-                                   row.get('requirement') == 'prequalified')
+                                   row.get('requirement') == 'prequalified',
+                                   row.get(f'{label}.status'))
                              for label in labels)
             lines.append(f'<tr>{cells}</tr>')
         return '\n'.join(lines + ['</table>'])
