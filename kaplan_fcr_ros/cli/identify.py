@@ -35,6 +35,12 @@ def configure(subparsers):
     p.add_argument('--edition', default=None, choices=available_editions())
     p.add_argument('--no-offset', action='store_true',
                    help='do not remove a constant power offset per log')
+    p.add_argument('--no-positions', action='store_true',
+                   help='fit the power only: leave the GuideVane and BladeAng columns (a '
+                        "bag's GV and runner positions) out")
+    p.add_argument('--profile-points', type=integer(0, 1000), default=10, metavar='N',
+                   help='profile points per parameter for the intervals (default 10; 0 = '
+                        'intervals from the Jacobian only)')
     p.add_argument('--max-nfev', type=integer(1, 100000), default=30, metavar='N',
                    help='most least-squares evaluations (default 30)')
     p.add_argument('--global-samples', type=integer(0, 100000), default=16, metavar='N',
@@ -54,14 +60,20 @@ def execute(args):
     result, (unit_path, json_path, html_path) = identify(
         args.paths, unit, keys, out, droop=args.droop, fcr_n_droop=args.fcr_n_droop,
         load=args.load, test=args.test, edition=args.edition, offset=not args.no_offset,
-        max_nfev=args.max_nfev, global_samples=args.global_samples, manifest=args.manifest)
+        max_nfev=args.max_nfev, global_samples=args.global_samples, manifest=args.manifest,
+        positions=not args.no_positions, profile_points=args.profile_points)
     for key, p in result['parameters'].items():
-        state = 'determined' if p['determined'] else 'NOT determined (start value kept)'
+        state = 'determined' if p['determined'] else f'NOT determined ({p["value_rule"]})'
         print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} CI '
               f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}]  {state}')
+        if p.get('reason'):
+            print(f'    why: {p["reason"]}')
     for t in result['tests']:
+        ratios = ', '.join(f'{name} {c["ratio"]:.2f}' for name, c in t['check'].items())
         print(f'{t["name"]}: {t["test"]}, rms error {t["rms_start_mw"]:.3f} -> '
-              f'{t["rms_mw"]:.3f} MW (noise {t["noise_mw"]:.3f} MW)')
+              f'{t["rms_mw"]:.3f} MW (noise {t["noise_mw"]:.3f} MW); residual / noise: '
+              f'{ratios}')
+    print(result['model_check']['text'])
     print(f'{result["simulate_calls"]} simulations in {result["timing_s"]["total"]:.0f} s')
     print(f'unit: {unit_path}')
     print(f'results: {json_path}')

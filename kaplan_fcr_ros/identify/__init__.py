@@ -18,7 +18,7 @@ __all__ = ['DEFAULT_KEYS', 'collect_logs', 'identify', 'load_log']
 
 
 def collect_logs(paths, unit, droop=None, fcr_n_droop=None, load=None, test=None,
-                 edition=None, manifest=None):
+                 edition=None, manifest=None, positions=True):
     """
     ``(files, logs)``: the :class:`~.logs.FitLog` of every path (folders expanded; ``droop``
     one value for all paths or one per path) and of every entry of a campaign ``manifest``
@@ -32,7 +32,8 @@ def collect_logs(paths, unit, droop=None, fcr_n_droop=None, load=None, test=None
     if len(droops) != len(paths):
         raise InputError(f'--droop: given {len(droops)} times for {len(paths)} paths; expected '
                          'once for all or once per path, in order')
-    options = {'fcr_n_droop': fcr_n_droop, 'load': load, 'test': test, 'edition': edition}
+    options = {'fcr_n_droop': fcr_n_droop, 'load': load, 'test': test, 'edition': edition,
+               'positions': positions}
     files, logs = [], []
     for path, ep in zip(paths, droops):
         for file in expand_logs([path]):
@@ -50,7 +51,7 @@ def collect_logs(paths, unit, droop=None, fcr_n_droop=None, load=None, test=None
                     droops[0] if len(set(droops)) == 1 and droops else None),
                     fcr_n_droop=e.fcr_n_droop if e.fcr_n_droop is not None else fcr_n_droop,
                     load=e.initial_gv if e.initial_gv is not None else load, test=name,
-                    edition=edition)
+                    edition=edition, positions=positions)
             except InputError as exc:
                 raise InputError(f'{e.where}: {exc}') from None
             if e.initial_gv is not None:
@@ -66,25 +67,30 @@ def collect_logs(paths, unit, droop=None, fcr_n_droop=None, load=None, test=None
 
 def identify(paths, unit=None, keys=None, out='identify', droop=None, fcr_n_droop=None,
              load=None, test=None, edition=None, offset=True, max_nfev=30,
-             global_samples=16, manifest=None):
+             global_samples=16, manifest=None, positions=True, profile_points=10):
     """
     Fit ``keys`` (dotted unit keys, default ``DEFAULT_KEYS``) of ``unit`` (a UnitConfig; the
     study unit by default) to the logs named by ``paths`` (and a campaign ``manifest``) and
     write the results in ``out``. ``droop`` (for CSVs) is one value for all paths or a list
-    with one per path. See :func:`collect_logs`.
+    with one per path. See :func:`collect_logs`. ``positions=False`` fits the power only
+    (the logs' GV and blade columns left out); ``profile_points`` per parameter give the
+    profile intervals (0: Jacobian intervals only).
 
     Returns ``(result, (unit_path, json_path, html_path))``; ``result`` holds
     ``parameters`` (per key ``value``, ``ci``, ``determined``...), ``tests`` (fit error per
     log) and the optimiser's record.
     """
     unit = unit or UnitConfig.load()
-    files, logs = collect_logs(paths, unit, droop, fcr_n_droop, load, test, edition, manifest)
+    files, logs = collect_logs(paths, unit, droop, fcr_n_droop, load, test, edition, manifest,
+                               positions)
     problem = Problem(logs, unit, parameters(unit, keys), offset=offset)
-    result = fit(problem, max_nfev=max_nfev, global_samples=global_samples)
+    result = fit(problem, max_nfev=max_nfev, global_samples=global_samples,
+                 profile_points=profile_points)
     record = {'droop': droop, 'fcr_n_droop': fcr_n_droop, 'load': load, 'test': test,
               'edition': edition, 'manifest': str(manifest) if manifest else None,
               'keys': [p.key for p in problem.params], 'offset': offset,
               'max_nfev': max_nfev, 'global_samples': global_samples,
+              'positions': positions, 'profile_points': profile_points,
               'logs': [str(p) for p in files]}
     paths_out = write_outputs(out, unit, logs, result, record)
     return result, paths_out

@@ -34,6 +34,8 @@ from ..sim.runner import operating_point_for
 
 #: A frequency change over one sample larger than this (Hz) may be a step.
 JUMP_HZ = 0.02
+#: TSO CSV position columns (in %) and the model signal each is compared with.
+POSITION_COLUMNS = {'GuideVane': 'gv_position', 'BladeAng': 'runner_angle'}
 
 
 @dataclass
@@ -50,6 +52,14 @@ class FitLog:
     edition: str = '2025'
     op_source: str = ''
     frequency_raw: tuple = field(default_factory=tuple)  # (t, f) as recorded
+    #: Measured servo positions at ``t`` (pu), where the log has them: ``gv_position`` (a
+    #: CSV's ``GuideVane``, a bag's plant/gv_position) and ``runner_angle`` (``BladeAng``,
+    #: plant/runner_angle). The fit compares them with the model's like the power.
+    positions: dict = field(default_factory=dict)
+
+    def channels(self):
+        """``{signal: measured values at t}``: power first, then the positions."""
+        return {'power_mw': self.power_mw, **self.positions}
 
     @property
     def rate_hz(self):
@@ -65,7 +75,7 @@ class FitLog:
                 'period_s': self.test.period_s or None, 'edition': self.edition,
                 'operating_point': self.op.to_dict(), 'operating_point_source': self.op_source,
                 'samples': int(len(self.t)), 'rate_hz': round(self.rate_hz, 3),
-                'duration_s': round(self.duration_s, 3)}
+                'duration_s': round(self.duration_s, 3), 'positions': sorted(self.positions)}
 
 
 def reconstruct(t, f, source='log'):
@@ -118,7 +128,7 @@ def _operating_point(test, load, droop, fcr_n_droop, unit):
 
 def _from_bag(path, unit, options):
     from ..bag.reader import read_bag
-    from ..topics import FREQUENCY, POWER
+    from ..topics import FREQUENCY, GV_POSITION, POWER, RUNNER_ANGLE
     bag = read_bag(path)
     meta = bag.metadata
     if meta is None:
@@ -141,8 +151,17 @@ def _from_bag(path, unit, options):
                               options.get('fcr_n_droop'), unit)
         source = 'options (--load, --droop): the bag records no operating point'
     common = min(len(t), len(tp))
-    return test, op, (t[:common], f[:common]), tp[:common], np.asarray(
-        p[:common], dtype=float), str(meta.get('edition', '2025')), source
+    tp, p = tp[:common], np.asarray(p[:common], dtype=float)
+    positions = {}
+    for topic in (GV_POSITION, RUNNER_ANGLE):
+        try:
+            tx, x = bag.series(topic.name)
+        except (KeyError, ValueError):
+            continue
+        if len(tx) >= 3 and np.isfinite(x).all():
+            positions[topic.key] = np.interp(tp, tx, np.asarray(x, dtype=float))
+    return test, op, (t[:common], f[:common]), tp, p, str(meta.get('edition', '2025')), \
+        source, positions
 
 
 def _csv_test(log, name):
@@ -204,13 +223,21 @@ def _from_csv(path, unit, options):
         source = f'first {column} sample ({gv0 * 100:.3f} %) less the droop response at ' \
                  f'{f[0]:.3f} Hz'
     op = _operating_point(test, float(load), droop, options.get('fcr_n_droop'), unit)
-    return test, op, (log.t, f), log.t, p, str(options.get('edition') or '2025'), source
+    positions = {}
+    for name, key in POSITION_COLUMNS.items():
+        values = log.columns.get(name)
+        if values is not None and np.isfinite(values).all() \
+                and log.units.get(name, '%') == '%':
+            positions[key] = np.asarray(values, dtype=float) / 100.0
+    return test, op, (log.t, f), log.t, p, str(options.get('edition') or '2025'), source, \
+        positions
 
 
 def load_log(path, unit, **options):
     """
     A :class:`FitLog` from a bag or a TSO CSV. ``options``: ``test``, ``load``, ``droop``,
-    ``fcr_n_droop``, ``edition`` (see the module docstring for which apply where).
+    ``fcr_n_droop``, ``edition`` (see the module docstring for which apply where);
+    ``positions=False`` leaves the GV and blade columns out.
     """
     from ..evaluation.recordings import is_bag
     path = Path(path)
@@ -222,13 +249,16 @@ def load_log(path, unit, **options):
         parts = _from_bag(path, unit, options)
     else:
         raise InputError(f'{path}: expected a bag directory, an .mcap file or a TSO .csv')
-    test, op, (tf, f), t, p, edition, source = parts
+    test, op, (tf, f), t, p, edition, source, positions = parts
     grid, values = reconstruct(tf, f, source=str(path))
     t = np.asarray(t, dtype=float) - float(tf[0])
     inside = (t >= -1e-9) & (t <= grid[-1] + 1e-9)
     signal = Signal(grid, values, {'kind': test.kind, 'source': str(path)})
+    if not options.get('positions', True):
+        positions = {}
     return FitLog(path.stem if path.suffix else path.name, path, test, op, signal, t[inside],
-                  p[inside], edition, source, (np.asarray(tf) - tf[0], np.asarray(f)))
+                  p[inside], edition, source, (np.asarray(tf) - tf[0], np.asarray(f)),
+                  {k: v[inside] for k, v in positions.items()})
 
 
 def expand_logs(paths):

@@ -30,6 +30,23 @@ td.l,th.l{text-align:left}.yes{background:#d9f2d9}.no{background:#f3e3c0}
 """
 
 
+DETERMINED_RULE = (
+    'Residuals per signal (power, and GV and blade positions where logged) in units of the '
+    "signal's noise (from the log's steady holds, else its second differences). The model "
+    'explains the data when every signal of every log has an RMS residual within 1.3 times '
+    'its noise, white residuals (Ljung-Box p >= 0.001 over 10 lags) and no 2 s stretch off by '
+    'more than 4.5 standard errors; otherwise model_check names the tests and time ranges and '
+    'no parameter is determined (ci is then the search range). ci is where the profile of the '
+    'objective (the other parameters refitted) rises by less than 9 s^2 (3 sigma; s^2 the '
+    "residual variance times (1 + rho)/(1 - rho) for the residuals' lag-1 autocorrelation), "
+    'widened by half a sample for delays; ci_jacobian is fitted -/+ 3 std from the Jacobian. '
+    'Determined when the model explains the data, the profile is bounded on both sides within '
+    'the search range, its half-width is at most max(0.15 |value|, floor) (floor 0.0015 pu '
+    'for pu keys, 0.02 s for s keys) and, for a rate limit, the motion reached it (peak speed '
+    'at least 0.9 times the limit); reason says why not. A parameter not determined keeps its '
+    'start value when ci holds it, else the fitted value.')
+
+
 def fitted_unit(base, values):
     """The base unit with the fitted values, its characteristic as an absolute path."""
     unit = base.with_overrides(values)
@@ -186,13 +203,8 @@ def write_outputs(out, base, logs, result, options=None):
         'start_unit': base.source,
         'fitted_unit': str(unit_path),
         'options': options or {},
-        'determined_rule': (
-            'ci = fitted -/+ 3 std from the Jacobian at the solution '
-            '(cov = s^2 (J^T J)^+, s^2 = SSR/(N - p) times (1 + rho)/(1 - rho) for the '
-            "residuals' lag-1 autocorrelation rho), widened by half a sample for delays; "
-            'determined when the half-width is at most max(0.15 |value|, floor), floor '
-            '0.0015 pu for pu keys and 0.02 s for s keys. Undetermined parameters keep their '
-            'start value.'),
+        'determined_rule': DETERMINED_RULE,
+        'model_check': result.get('model_check'),
         'parameters': result['parameters'],
         'tests': result['tests'],
         'sine_responses': responses,
@@ -207,7 +219,8 @@ def write_outputs(out, base, logs, result, options=None):
         det = 'yes' if p['determined'] else 'no'
         rows.append(f'<tr><td class="l">{html.escape(key)}</td><td>{_fmt(p["start"])}</td>'
                     f'<td>{_fmt(p["value"])}</td><td>{_fmt(p["ci"][0])} .. {_fmt(p["ci"][1])}'
-                    f'</td><td>{html.escape(p["unit"])}</td><td class="{det}">{det}</td></tr>')
+                    f'</td><td>{html.escape(p["unit"])}</td><td class="{det}">{det}</td>'
+                    f'<td class="l">{html.escape(p.get("reason") or "")}</td></tr>')
     tests = []
     for t in result['tests']:
         tests.append(f'<tr><td class="l">{html.escape(t["name"])}</td><td class="l">'
@@ -215,6 +228,22 @@ def write_outputs(out, base, logs, result, options=None):
                      f'<td>{_fmt(t["rms_mw"])}</td><td>{_fmt(t["noise_mw"])}</td>'
                      f'<td>{_fmt(t["offset_mw"])}</td><td class="l">'
                      f'{html.escape(t["operating_point_source"])}</td></tr>')
+    signals = []
+    for t in result['tests']:
+        for name, c in (t.get('check') or {}).items():
+            ok = 'yes' if c['explained'] else 'no'
+            ranges = ', '.join(f'{a:g}-{b:g} s' for a, b, _m in c['misfits'])
+            signals.append(f'<tr><td class="l">{html.escape(t["name"])}</td><td class="l">'
+                           f'{html.escape(name)}</td><td>{_fmt(c["rms"])}</td>'
+                           f'<td>{_fmt(c["noise"])}</td><td>{c["ratio"]:.2f}</td>'
+                           f'<td>{c["ljung_box_p"]:.2g}</td><td class="l">{ranges}</td>'
+                           f'<td class="{ok}">{ok}</td></tr>')
+    check = result.get('model_check') or {}
+    verdict = (f'<h2>Does the model explain the data?</h2><p class="meta">'
+               f'{html.escape(check.get("text", ""))}</p><table><tr><th class="l">log</th>'
+               f'<th class="l">signal</th><th>rms residual</th><th>noise</th><th>ratio</th>'
+               f'<th>Ljung-Box p</th><th class="l">misfits</th><th>explained</th></tr>'
+               f'{"".join(signals)}</table>') if check else ''
     figures = [f'<h3>{html.escape(log.name)}</h3><img alt="power" src="data:image/png;base64,'
                f'{_power_figure(log, s, f)}">'
                for log, s, f in zip(logs, result['start_simulated'], result['simulated'])]
@@ -228,8 +257,9 @@ def write_outputs(out, base, logs, result, options=None):
 {html.escape(str(unit_path))}; {result['simulate_calls']} simulations
 ({result['lanes']} lanes) in {result['timing_s']['total']:.0f} s.
 {html.escape(document['determined_rule'])}</p>
-<table><tr><th class="l">key</th><th>start</th><th>value</th><th>CI (3 std)</th><th>unit</th>
-<th>determined</th></tr>{''.join(rows)}</table>
+<table><tr><th class="l">key</th><th>start</th><th>value</th><th>CI (3 sigma)</th><th>unit</th>
+<th>determined</th><th class="l">why not</th></tr>{''.join(rows)}</table>
+{verdict}
 <h2>Fit error per test</h2><table><tr><th class="l">log</th><th class="l">test</th>
 <th>rms, start (MW)</th><th>rms, fitted (MW)</th><th>noise (MW)</th><th>offset (MW)</th>
 <th class="l">operating point from</th></tr>{''.join(tests)}</table>

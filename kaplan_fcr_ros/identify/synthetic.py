@@ -20,16 +20,24 @@ def noisy_power(power_mw, accuracy, rng):
     return p + rng.uniform(-1.0, 1.0, size=p.shape) * accuracy * np.abs(p)
 
 
+def noisy_position(position_pu, accuracy, rng):
+    """Position plus uniform transducer noise of +-``accuracy`` pu (of full travel)."""
+    x = np.asarray(position_pu, dtype=float)
+    return x + rng.uniform(-1.0, 1.0, size=x.shape) * accuracy
+
+
 def write_log(out_dir, test, load, droop, unit, fcr_n_droop=None, rate_hz=10.0,
               accuracy=0.005, seed=0, resource='G1', signal=None, test_type=None,
-              edition='2025'):
+              edition='2025', position_accuracy=0.001):
     """
     Simulate ``test`` on ``unit`` and write it as a TSO CSV in ``out_dir``; returns the path.
 
     ``signal`` replaces the test's frequency (a :class:`Signal`, e.g. a short custom
     sequence), then ``test`` should be ``replay:...`` and ``test_type`` e.g. ``Normal``.
-    Columns: ``InsAcPow`` (noisy), ``GridFreq``, ``ApplFreqSig``, ``GuideVane``, ``BladeAng``,
-    ``ContSetP``.
+    Columns: ``InsAcPow`` (noisy, +-``accuracy`` of the reading), ``GridFreq``,
+    ``ApplFreqSig``, ``GuideVane`` and ``BladeAng`` (noisy, +-``position_accuracy`` pu of full
+    travel; drawn after the power's noise, so the power is the same for any
+    ``position_accuracy``), ``ContSetP``.
     """
     if signal is None:
         request = make_request(test, load, droop, fcr_n_droop, unit, edition)
@@ -43,11 +51,12 @@ def write_log(out_dir, test, load, droop, unit, fcr_n_droop=None, rate_hz=10.0,
     rng = np.random.default_rng(seed)
     t = result.t[idx]
     f = result['frequency'][idx]
+    power = noisy_power(result['power_mw'][idx], accuracy, rng)
     columns = {
-        'InsAcPow': noisy_power(result['power_mw'][idx], accuracy, rng),
+        'InsAcPow': power,
         'GridFreq': f, 'ApplFreqSig': f,
-        'GuideVane': result['gv_position'][idx] * 100.0,
-        'BladeAng': result['runner_angle'][idx] * 100.0,
+        'GuideVane': noisy_position(result['gv_position'][idx], position_accuracy, rng) * 100,
+        'BladeAng': noisy_position(result['runner_angle'][idx], position_accuracy, rng) * 100,
         'ContSetP': result['gv_setpoint'][idx] * 100.0,
     }
     spec = request.test
