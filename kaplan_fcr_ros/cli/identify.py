@@ -14,6 +14,9 @@ def configure(subparsers):
                               help='fit unit parameters to recorded tests (bags, CSVs)')
     p.add_argument('paths', nargs='*', metavar='PATH',
                    help='bags, TSO CSV files, or folders of them (steps, ramps, sines)')
+    p.add_argument('--report', default=None, metavar='FILE',
+                   help='fit to a test report instead of logs: a results JSON (prequal, score '
+                        '--json) or a CSV of per-test quantities (docs/identify.md)')
     p.add_argument('--manifest', default=None, metavar='FILE',
                    help='a campaign manifest (as for score): file, test, initial_gv, droop '
                         'per log')
@@ -57,6 +60,8 @@ def execute(args):
     keys = [k for k in args.fit.split(',') if k.strip()] if args.fit else None
     out = Path(args.out) if args.out else unique_dir('identify', slug(unit.get('unit.name')))
     check_out_dir(out)
+    if args.report:
+        return _report(args, unit, keys, out)
     result, (unit_path, json_path, html_path) = identify(
         args.paths, unit, keys, out, droop=args.droop, fcr_n_droop=args.fcr_n_droop,
         load=args.load, test=args.test, edition=args.edition, offset=not args.no_offset,
@@ -75,6 +80,35 @@ def execute(args):
               f'{ratios}')
     print(result['model_check']['text'])
     print(f'{result["simulate_calls"]} simulations in {result["timing_s"]["total"]:.0f} s')
+    print(f'unit: {unit_path}')
+    print(f'results: {json_path}')
+    print(f'report: {html_path}')
+    return EXIT_OK
+
+
+def _report(args, unit, keys, out):
+    """``identify --report FILE``."""
+    from ..errors import InputError
+    from ..identify import identify_report
+    if args.paths or args.manifest:
+        raise InputError('--report: fits to a test report alone; expected no PATH and no '
+                         '--manifest with it')
+    result, (unit_path, json_path, html_path) = identify_report(
+        args.report, unit, keys, out, edition=args.edition, max_nfev=args.max_nfev,
+        global_samples=args.global_samples, profile_points=args.profile_points)
+    for key, p in result['parameters'].items():
+        state = 'determined' if p['determined'] else f'NOT determined ({p["value_rule"]})'
+        print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} CI '
+              f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}]  {state}')
+        if p.get('reason'):
+            print(f'    why: {p["reason"]}')
+    inside = sum(q['within_uncertainty'] for q in result['quantities'])
+    print(f'{inside} of {len(result["quantities"])} quantities within their uncertainty')
+    print(result['model_check']['text'])
+    if result.get('comparison'):
+        c = result['comparison']
+        print(f'predicted verdicts agree with the report on {c["agree"]} of {c["compared"]} '
+              'requirements' + (f'; differ: {", ".join(c["differ"])}' if c['differ'] else ''))
     print(f'unit: {unit_path}')
     print(f'results: {json_path}')
     print(f'report: {html_path}')

@@ -14,7 +14,7 @@ from .fit import DEFAULT_KEYS, Problem, fit, parameters
 from .logs import expand_logs, load_log
 from .report import write_outputs
 
-__all__ = ['DEFAULT_KEYS', 'collect_logs', 'identify', 'load_log']
+__all__ = ['DEFAULT_KEYS', 'collect_logs', 'identify', 'identify_report', 'load_log']
 
 
 def collect_logs(paths, unit, droop=None, fcr_n_droop=None, load=None, test=None,
@@ -94,3 +94,32 @@ def identify(paths, unit=None, keys=None, out='identify', droop=None, fcr_n_droo
               'logs': [str(p) for p in files]}
     paths_out = write_outputs(out, unit, logs, result, record)
     return result, paths_out
+
+
+def identify_report(report, unit=None, keys=None, out='identify', edition=None, max_nfev=30,
+                    global_samples=16, profile_points=10):
+    """
+    Fit ``keys`` of ``unit`` to a test report (``identify --report``; :mod:`.report_fit`):
+    the report's tests simulated and scored, their quantities fitted to the measured ones.
+    Writes the unit file, ``identify.json`` and ``identify.html`` in ``out``; when the report
+    is a results JSON with verdicts, the fitted unit's predicted verdicts are compared with
+    them (``comparison``). Returns ``(result, (unit_path, json_path, html_path))``.
+    """
+    from .compare import compare
+    from .report import write_report_outputs
+    from .report_fit import ReportProblem, fit_report, load_report
+    unit = unit or UnitConfig.load()
+    entries, targets = load_report(report)
+    problem = ReportProblem(unit, parameters(unit, keys), entries, targets,
+                            str(edition or '2025'))
+    result = fit_report(problem, max_nfev=max_nfev, global_samples=global_samples,
+                        profile_points=profile_points)
+    if Path(report).suffix.lower() == '.json':
+        from .compare import load_measured
+        measured = load_measured(report)
+        result['comparison'] = compare(result['predicted_tests'], measured)
+    record = {'report': str(report), 'edition': edition,
+              'keys': [p.key for p in problem.params], 'max_nfev': max_nfev,
+              'global_samples': global_samples, 'profile_points': profile_points,
+              'tests': [e['test'] for e in entries.values()]}
+    return result, write_report_outputs(out, unit, result, record)

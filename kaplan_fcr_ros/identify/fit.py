@@ -483,7 +483,7 @@ def profile(problem, params, x, r, jac, s2, points=10):
                 rr = problem.residual(runs2[i])
                 cost = min(cost, float(rr @ rr))
             values.append(float(points_all[i][k]))
-            delta.append((cost - ssr0) / s2 if s2 > 0 else math.inf)
+            delta.append((cost - ssr0) / max(s2, 1e-300))
         low = crossing(values, delta, level, x[k], -1)
         high = crossing(values, delta, level, x[k], +1)
         best = int(np.argmin(delta))

@@ -268,3 +268,73 @@ def write_outputs(out, base, logs, result, options=None):
     html_path = out / 'identify.html'
     html_path.write_text(page)
     return unit_path, json_path, html_path
+
+
+REPORT_RULE = (
+    'Each quantity of the report is weighted by its uncertainty (z = (simulated - measured) / '
+    'uncertainty). The model reproduces the report when every |z| <= 3 and the chi-square has '
+    'p >= 0.001; otherwise no parameter is determined and ci is the search range. ci is where '
+    'the profile of the chi-square (the other parameters refitted) rises by less than 9; '
+    'determined when the model reproduces the report and the profile is bounded within the '
+    'search range and its half-width within max(0.15 |value|, floor).')
+
+
+def write_report_outputs(out, base, result, options=None):
+    """``identify --report``: ``unit.yaml``, ``identify.json``, ``identify.html``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    unit = fitted_unit(base, result['values'])
+    unit_path = out / 'unit.yaml'
+    unit_path.write_text(
+        f'# Fitted by kaplan-fcr identify {__version__} to the test report '
+        f'{(options or {}).get("report")}, start unit {base.source}.\n# Parameters the report '
+        'does not determine keep their start values (identify.json says which).\n'
+        + unit.to_yaml())
+    document = {
+        'software': {'name': 'kaplan_fcr_ros', 'version': __version__},
+        'start_unit': base.source, 'fitted_unit': str(unit_path), 'options': options or {},
+        'determined_rule': REPORT_RULE, 'model_check': result['model_check'],
+        'parameters': result['parameters'], 'quantities': result['quantities'],
+        'comparison': result.get('comparison'),
+        'fit': {'rounds': result['rounds'], 'simulate_calls': result['simulate_calls'],
+                'lanes_simulated': result['lanes'], 'timing_s': result['timing_s']},
+    }
+    json_path = out / 'identify.json'
+    json_path.write_text(json.dumps(document, indent=1))
+    rows = []
+    for key, p in result['parameters'].items():
+        det = 'yes' if p['determined'] else 'no'
+        rows.append(f'<tr><td class="l">{html.escape(key)}</td><td>{_fmt(p["start"])}</td>'
+                    f'<td>{_fmt(p["value"])}</td><td>{_fmt(p["ci"][0])} .. {_fmt(p["ci"][1])}'
+                    f'</td><td>{html.escape(p["unit"])}</td><td class="{det}">{det}</td>'
+                    f'<td class="l">{html.escape(p.get("reason") or "")}</td></tr>')
+    quantities = []
+    for q in result['quantities']:
+        ok = 'yes' if q['within_uncertainty'] else 'no'
+        where = q['quantity'] + ('' if q['period_s'] is None else f' at {q["period_s"]:g} s')
+        quantities.append(f'<tr><td class="l">{html.escape(q["test"])} at Y0 '
+                          f'{q["load_gv"]:g}</td><td class="l">{html.escape(where)}</td>'
+                          f'<td>{_fmt(q["measured"])}</td><td>{_fmt(q["uncertainty"])}</td>'
+                          f'<td>{_fmt(q["fitted"])}</td><td>{q["z_start"]:+.2f}</td>'
+                          f'<td>{q["z"]:+.2f}</td><td class="{ok}">{ok}</td></tr>')
+    comparison = ''
+    if result.get('comparison'):
+        from .compare import html_section
+        comparison = html_section(result['comparison'], options.get('report'))
+    page = f"""<!DOCTYPE html><html><head><meta charset="utf-8"><title>identify</title>
+<style>{CSS}</style></head><body><h1>Unit parameters fitted to a test report</h1>
+<p class="meta">Report {html.escape(str((options or {}).get('report')))}; start unit
+{html.escape(base.source)}; fitted unit {html.escape(str(unit_path))};
+{result['simulate_calls']} simulations ({result['lanes']} lanes) in
+{result['timing_s']['total']:.0f} s. {html.escape(REPORT_RULE)}</p>
+<table><tr><th class="l">key</th><th>start</th><th>value</th><th>CI (3 sigma)</th><th>unit</th>
+<th>determined</th><th class="l">why not</th></tr>{''.join(rows)}</table>
+<h2>Does the model reproduce the report?</h2><p class="meta">
+{html.escape(result['model_check']['text'])}</p>
+<table><tr><th class="l">test</th><th class="l">quantity</th><th>measured</th>
+<th>uncertainty</th><th>fitted</th><th>z, start</th><th>z, fitted</th><th>within</th></tr>
+{''.join(quantities)}</table>{comparison}</body></html>
+"""
+    html_path = out / 'identify.html'
+    html_path.write_text(page)
+    return unit_path, json_path, html_path
