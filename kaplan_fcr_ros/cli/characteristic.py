@@ -57,9 +57,10 @@ def execute(args):
     summary.update(file=str(args.file), unit=str(unit.source), characteristic=str(npz),
                    unit_file=str(unit_path), flow=result['Q_ss'] is not None)
     (out / 'characteristic.json').write_text(json.dumps(summary, indent=1))
-    print(f'{len(points)} points, smoothing {result["smoothing"]:g} (5-fold CV rms '
-          f'{result["cv_rms_mw"]:.3f} MW), residual rms {result["rms_residual_mw"]:.3f} MW, '
-          f'{100 * result["extrapolated_fraction"]:.0f} % of the grid extrapolated')
+    g, d = result['degrees']
+    print(f'{len(points)} points; polynomial of degree {g} in GV and {d} off the cam (5-fold '
+          f'CV rms {result["cv_rms_mw"]:.3f} MW), residual rms {result["rms_residual_mw"]:.3f} '
+          f'MW; {100 * result["extrapolated_fraction"]:.0f} % of the grid outside the points')
     print(f'characteristic: {npz}')
     print(f'unit: {unit_path}')
     print(f'plot: {out / "characteristic.png"}')

@@ -343,7 +343,8 @@ def plot(result, points, path):
     ax.scatter(points.gv, points.blade, s=6, c='w', edgecolors='k', linewidths=0.3,
                label='index-test points')
     best = AXIS[np.argmax(result['P_ss'], axis=1)]
-    ax.plot(AXIS, best, 'r-', lw=1, label='best blade angle (cam)')
+    rows = result['P_ss'].max(axis=1) > 0
+    ax.plot(AXIS[rows], best[rows], 'r-', lw=1, label='best blade angle (cam)')
     ax.set_xlabel('GV opening (pu)')
     ax.set_ylabel('blade angle (pu)')
     ax.legend(fontsize=7, loc='lower right')
