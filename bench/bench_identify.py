@@ -82,8 +82,10 @@ def run_case(name, folder, all_keys=False):
         for key, p in result['parameters'].items():
             t = truth.get(key, BASE.get(key))
             inside = p['ci'][0] <= t <= p['ci'][1]
+            error = f'{100 * (p["fitted_value"] - t) / t:+.2f} %' if t else \
+                f'{p["fitted_value"] - t:+.3g}'
             print(f'  {key:<36} truth {t:<7.4g} value {p["value"]:<8.4g} (fitted '
-                  f'{p["fitted_value"]:.4g}, {100 * (p["fitted_value"] - t) / t:+.2f} %) ci '
+                  f'{p["fitted_value"]:.4g}, {error}) ci '
                   f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}] {"holds" if inside else "EXCLUDES"}'
                   f' truth; profile [{p["ci_profile"][0]:.4g}, {p["ci_profile"][1]:.4g}],'
                   f' Jacobian [{p["ci_jacobian"][0]:.4g}, {p["ci_jacobian"][1]:.4g}]; '
