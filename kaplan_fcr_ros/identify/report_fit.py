@@ -24,7 +24,8 @@ is within 3 uncertainties and the chi-square of all of them has a p-value of at 
 otherwise no parameter is determined and ``model_check`` names the tests and quantities that
 misfit. Intervals are profile intervals (``Delta chi^2 <= 9``, the uncertainties taken as
 stated); a parameter is determined when its profile is bounded within the search range and
-within the tolerance.
+within the tolerance. A report has no positions, so a rate limit is judged by its profile
+alone (a limit the tests never reach has a flat profile above some value: undetermined).
 """
 
 import csv
