@@ -15,8 +15,11 @@ import yaml
 
 from . import safe_yaml
 from .errors import InputError
+from .resources import data_root
 
-PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+#: The folder holding the shipped ``config/`` (package data when installed, the clone's top
+#: level in a source checkout: :mod:`kaplan_fcr_ros.resources`).
+PACKAGE_ROOT = data_root()
 DEFAULT_UNIT = PACKAGE_ROOT / 'config' / 'units' / 'study_unit.yaml'
 
 
