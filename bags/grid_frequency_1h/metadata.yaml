@@ -37,7 +37,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       offered_qos_profiles:
       - history: keep_last
-        depth: 1000
+        depth: 10000
         reliability: reliable
         durability: volatile
         deadline:

@@ -71,8 +71,9 @@ def _topics(collector):
         qos = None
         try:
             profiles = yaml.safe_load(meta.get('offered_qos_profiles', '') or '[]')
-            if isinstance(profiles, list) and profiles and isinstance(profiles[0], dict):
-                qos = profiles[0]
+            if isinstance(profiles, list) and profiles and \
+                    all(isinstance(p, dict) for p in profiles):
+                qos = profiles  # one per publisher
         except yaml.YAMLError:
             pass
         stamps = collector.messages[cid][0]
@@ -88,6 +89,11 @@ def _rewrite(file, collector, library):
     tmp = file.with_name(file.name + '.recovering')
     with open(tmp, 'wb') as stream:
         out = McapFile(stream, library=library)
+        # The rosbag2 record as the writer makes it, describing what the file now holds.
+        topics, first, last = _topics(collector)
+        inner = bag_info(file.name, topics, first, last)['rosbag2_bagfile_information']
+        text = yaml.safe_dump(inner, sort_keys=False)
+        out.set_metadata('rosbag2', lambda: {'serialized_metadata': text})
         for sid, (name, encoding, data) in sorted(collector.schemas.items()):
             out.add_schema(sid, name, encoding, data)
         for cid, (topic, sid, encoding, meta) in sorted(collector.channels.items()):

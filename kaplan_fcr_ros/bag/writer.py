@@ -17,6 +17,14 @@ complete summary and footer in one pass at the end of the data section, then rew
 but the write itself the bag is a complete, valid MCAP file holding everything flushed, that
 rosbags and the mcap library open, with ``metadata.yaml`` agreeing with it;
 :func:`kaplan_fcr_ros.bag.recover.recover_bag` repairs a file cut inside that write.
+
+The bag carries its own description, as rosbag2's MCAP storage plugin writes it: a Metadata
+record named ``rosbag2`` whose ``serialized_metadata`` is the ``metadata.yaml`` content (the
+part under ``rosbag2_bagfile_information``), indexed in the summary. Each flush writes it anew
+after the chunks (the next flush overwrites it with the summary), so it always agrees with the
+file. Each channel's ``offered_qos_profiles`` holds the QoS its publishers offer: the graph's
+recorder asks the graph (ros/offered_qos.py), the in-process writer states the profiles the
+nodes publish with (``topics.qos_profile``).
 """
 
 import json
@@ -33,8 +41,8 @@ import yaml
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Schema, Statistics,
-                          SummaryOffset)
+from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Metadata, MetadataIndex,
+                          Schema, Statistics, SummaryOffset)
 
 from .. import __version__
 from ..procs import interrupt_deferred
@@ -92,6 +100,7 @@ class McapFile:
         self._end = None
         self._pending = []  # closed chunks (their records) not yet on disk
         self._pending_bytes = 0
+        self._metadata = {}  # name -> callable giving the record's {key: value} at a flush
         self._reset_chunk()
         self.finished = False
         self.flush()  # a valid (empty) MCAP file from the start
@@ -119,6 +128,15 @@ class McapFile:
         self._counts.setdefault(channel_id, 0)
         self._buf += record
         return channel_id
+
+    def set_metadata(self, name, source):
+        """
+        Write a Metadata record ``name`` at every flush: ``source()`` gives its ``{key:
+        value}`` strings then (after the open chunk is closed, so it can describe every
+        message on disk). It is the last record of the data section, indexed in the summary,
+        and the next flush writes over it.
+        """
+        self._metadata[name] = source
 
     def add_message(self, channel_id, log_time, data, publish_time, sequence=0):
         """Append one message record (the data bytes as given) to the open chunk."""
@@ -244,16 +262,17 @@ class McapFile:
             self._end = self._chunk_end
         self._reset_chunk()
 
-    def _summary(self, start):
+    def _summary(self, start, metadata_indexes=b'', metadata_count=0):
         groups = [(Opcode.SCHEMA, b''.join(self._schemas.values())),
                   (Opcode.CHANNEL, b''.join(self._channels.values())),
                   (Opcode.STATISTICS, _record(Statistics(
                       message_count=self._message_count, schema_count=len(self._schemas),
                       channel_count=len(self._channels), attachment_count=0,
-                      metadata_count=0, chunk_count=self._chunk_count,
+                      metadata_count=metadata_count, chunk_count=self._chunk_count,
                       message_start_time=self._start or 0, message_end_time=self._end or 0,
                       channel_message_counts={c: n for c, n in self._flushed_counts.items()}))),
-                  (Opcode.CHUNK_INDEX, bytes(self._chunk_indexes))]
+                  (Opcode.CHUNK_INDEX, bytes(self._chunk_indexes)),
+                  (Opcode.METADATA_INDEX, metadata_indexes)]
         body = bytearray()
         offsets = bytearray()
         for opcode, data in groups:
@@ -296,8 +315,15 @@ class McapFile:
         """
         self._close_chunk()
         summary_start = self._data_end + self._pending_bytes
-        tail = _record(DataEnd(data_section_crc=0))
-        pieces = self._pending + [tail + self._summary(summary_start + len(tail))]
+        records, indexes = bytearray(), bytearray()
+        for name, source in self._metadata.items():
+            record = _record(Metadata(name=name, metadata=dict(source())))
+            indexes += _record(MetadataIndex(offset=summary_start + len(records),
+                                             length=len(record), name=name))
+            records += record
+        tail = bytes(records) + _record(DataEnd(data_section_crc=0))
+        pieces = self._pending + [tail + self._summary(summary_start + len(tail), bytes(indexes),
+                                                        len(self._metadata))]
         offset = self._data_end
         self._data_end = summary_start
         self._pending = []
@@ -369,9 +395,18 @@ class BagWriter:
         self._closed = False
         self._metadata_written = -math.inf
         self._template = None
+        self._inner_template = None
+        self._offered = {}  # topic -> callable giving its publishers' QoS when first written
+        self._writer.set_metadata('rosbag2', self._rosbag2_record)
 
-    def add_topic(self, name, msgtype, qos=None):
-        """Register a topic (absolute name) of ``msgtype``; returns its channel id."""
+    def add_topic(self, name, msgtype, qos=None, offered=None):
+        """
+        Register a topic (absolute name) of ``msgtype``; returns its channel id. ``qos``: the
+        QoS its publishers offer, one profile (dict) or a list of them. ``offered``: a
+        callable giving that list from the graph instead, asked when the topic's first
+        message is written (its publisher is known then), or at close for a topic without
+        messages; ``qos`` stays the profile when it gives none.
+        """
         if name in self._channels:
             return self._channels[name][0]
         if msgtype not in cdr.SCHEMAS:
@@ -382,15 +417,31 @@ class BagWriter:
                 len(self._schemas) + 1, msgtype, 'ros2msg', cdr.SCHEMAS[msgtype].encode())
         qos = qos or qos_profile(next((t for t in ALL_TOPICS if t.msgtype == msgtype),
                                       SIGNAL_TOPICS[0]))
-        qos_text = yaml.safe_dump([qos], sort_keys=False)
-        cid = self._writer.add_channel(len(self._channels) + 1, self._schemas[msgtype], name,
-                                       'cdr', {'offered_qos_profiles': qos_text})
-        self._channels[name] = (cid, msgtype, qos)
+        profiles = list(qos) if isinstance(qos, (list, tuple)) else [qos]
+        cid = len(self._channels) + 1
+        self._channels[name] = (cid, msgtype, profiles)
         self._counts[name] = 0
+        if offered is None:
+            self._add_channel(name)
+        else:
+            self._offered[name] = offered
         return cid
+
+    def _add_channel(self, name):
+        """Write the channel record of ``name`` (its QoS asked of ``offered`` if given)."""
+        cid, msgtype, profiles = self._channels[name]
+        offered = self._offered.pop(name, None)
+        if offered is not None:
+            profiles = list(offered() or profiles)
+            self._channels[name] = (cid, msgtype, profiles)
+        qos_text = yaml.safe_dump(profiles, sort_keys=False)
+        self._writer.add_channel(cid, self._schemas[msgtype], name, 'cdr',
+                                 {'offered_qos_profiles': qos_text})
 
     def write(self, name, stamp_ns, data):
         """Write one CDR message (bytes) on a registered topic at ``stamp_ns``."""
+        if name in self._offered:
+            self._add_channel(name)
         cid = self._channels[name][0]
         self._writer.add_message(cid, stamp_ns, data, stamp_ns, self._counts[name])
         self._counts[name] += 1
@@ -415,6 +466,8 @@ class BagWriter:
         prepared = []
         total = 0
         for name, stamps, data in columns:
+            if name in self._offered:
+                self._add_channel(name)
             cid = self._channels[name][0]
             stamps = np.asarray(stamps, dtype=np.int64)
             data = np.ascontiguousarray(data, dtype=np.uint8)
@@ -474,12 +527,25 @@ class BagWriter:
             exc, self._io_error = self._io_error, None
             raise OSError(f'bag {self.path}: writing failed: {exc}') from exc
 
+    def _topics(self):
+        counts = self._writer.flushed_counts
+        return [(name, msgtype, qos, counts.get(cid, 0))
+                for name, (cid, msgtype, qos) in self._channels.items()]
+
+    def _rosbag2_record(self):
+        """The ``rosbag2`` Metadata record: metadata.yaml's content, as rosbag2 writes it."""
+        topics = self._topics()
+        key = tuple((name, str(qos)) for name, _m, qos, _n in topics)
+        if self._inner_template is None or self._inner_template[0] != key:
+            self._inner_template = (key, MetadataTemplate(self.mcap_path.name, topics,
+                                                          wrapped=False))
+        return {'serialized_metadata': self._inner_template[1].render(
+            [n for *_x, n in topics], self._writer.start_time, self._writer.end_time)}
+
     def _write_metadata(self):
         self._metadata_written = time.monotonic()
-        counts = self._writer.flushed_counts
-        topics = [(name, msgtype, qos, counts.get(cid, 0))
-                  for name, (cid, msgtype, qos) in self._channels.items()]
-        key = tuple(self._channels)
+        topics = self._topics()
+        key = tuple((name, str(qos)) for name, _m, qos, _n in topics)
         if self._template is None or self._template[0] != key:
             self._template = (key, MetadataTemplate(self.mcap_path.name, topics))
         text = self._template[1].render([n for *_x, n in topics], self._writer.start_time,
@@ -498,6 +564,8 @@ class BagWriter:
         """Finish the MCAP file (summary, index) and write metadata.yaml."""
         if self._closed:
             return
+        for name in list(self._offered):  # topics without messages: their QoS as now known
+            self._add_channel(name)
         self._writer.finish(self._submit if self._io else None)
         self._write_metadata()
         if self._io is not None:
@@ -517,7 +585,8 @@ class BagWriter:
 def bag_info(mcap_name, topics, first, last):
     """
     The rosbag2 ``metadata.yaml`` content of a one-file bag: ``topics`` as
-    ``(name, msgtype, qos dict, message count)``, ``first`` / ``last`` stamps (ns) or None.
+    ``(name, msgtype, qos, message count)`` (``qos`` one profile dict, a list of them, one
+    per publisher, or None), ``first`` / ``last`` stamps (ns) or None.
     """
     first = first or 0
     duration = (last - first) if last is not None else 0
@@ -532,7 +601,7 @@ def bag_info(mcap_name, topics, first, last):
         'topics_with_message_count': [{
             'topic_metadata': {
                 'name': name, 'type': msgtype, 'serialization_format': 'cdr',
-                'offered_qos_profiles': [qos] if qos is not None else [],
+                'offered_qos_profiles': _profiles(qos),
                 'type_description_hash': '',
             },
             'message_count': n,
@@ -547,6 +616,12 @@ def bag_info(mcap_name, topics, first, last):
     }}
 
 
+def _profiles(qos):
+    if qos is None:
+        return []
+    return list(qos) if isinstance(qos, (list, tuple)) else [qos]
+
+
 class MetadataTemplate:
     """
     ``metadata.yaml`` text of one set of topics with the counts and times left open: the
@@ -556,7 +631,7 @@ class MetadataTemplate:
 
     _BASE = 7_340_000_000_000_000_000  # sentinel numbers no real count or stamp reaches
 
-    def __init__(self, mcap_name, topics):
+    def __init__(self, mcap_name, topics, wrapped=True):
         n = len(topics)
         marked = [(name, msgtype, qos, self._BASE + i) for i, (name, msgtype, qos, _c)
                   in enumerate(topics)]
@@ -566,7 +641,8 @@ class MetadataTemplate:
         inner['message_count'] = self._BASE + n + 4
         inner['files'][0]['duration']['nanoseconds'] = self._BASE + n + 3
         inner['files'][0]['message_count'] = self._BASE + n + 4
-        text = yaml.dump(info, Dumper=_DUMPER, sort_keys=False)
+        # wrapped=False: the content alone, as rosbag2 serializes it into the MCAP file
+        text = yaml.dump(info if wrapped else inner, Dumper=_DUMPER, sort_keys=False)
         text = text.replace('{', '{{').replace('}', '}}')
         for i in range(n + 5):
             text = text.replace(str(self._BASE + i), '{%d}' % i)

@@ -25,6 +25,7 @@ process; the padding is dropped, so every bag holds the 5-byte form that
 :func:`~kaplan_fcr_ros.bag.writer.write_run` and rosbags write, whatever the layout.
 """
 
+import functools
 import json
 import struct
 import time
@@ -38,6 +39,7 @@ from ..bag.writer import BagWriter
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, FREQUENCY, GV_SETPOINT, POWER, RESULTS,
                       RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING, absolute, qos_profile)
 from .common import declare, finished_future, mark_done, qos, spin_node
+from .offered_qos import offered_profiles
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
 NS_PER_TICK = 10_000_000
@@ -102,7 +104,9 @@ class McapRecorderNode(Node):
         self.subs = []
         for topic in ALL_TOPICS:
             full = absolute(topic.name, ns)
-            self.bag.add_topic(full, topic.msgtype, qos_profile(topic))
+            # the publishers' own QoS, asked of the graph when the first sample is written
+            self.bag.add_topic(full, topic.msgtype, qos_profile(topic),
+                               offered=functools.partial(offered_profiles, self.tap, full))
             self.counts[full] = 0
             self.arrived[full] = 0
             self.relative[full] = topic.name
