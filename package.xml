@@ -10,7 +10,7 @@
 
   <!-- Every runtime dependency (setup.cfg install_requires; requirements.txt pins the tested
        versions). Keys ending in -pip install from PyPI through rosdep. rosdep has no key for
-       zstandard or the mcap library: rosdep/kaplan_fcr_ros.yaml defines them
+       zstandard, the mcap library or foxglove-sdk: rosdep/kaplan_fcr_ros.yaml defines them
        (docs/install.md says how to add it to rosdep's sources). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
@@ -28,11 +28,13 @@
   <exec_depend>python3-fpdf2-pip</exec_depend>
   <exec_depend>python3-zstandard-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

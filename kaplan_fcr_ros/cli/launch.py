@@ -1,8 +1,10 @@
 """``kaplan-fcr launch``: run one test on the ROS 2 node graph (also ``run --backend ros``)."""
 
+import argparse
 import sys
 
 from ..core.status import exit_code, with_status
+from ..live import DEFAULT_HOST, DEFAULT_PORT
 from .options import (T_FME, add_graph_options, add_test_options, bag_name, check_run_outputs,
                       run_request, write_json)
 from .output import print_result, report_incomplete
@@ -15,7 +17,24 @@ def configure(subparsers):
     add_graph_options(p)
     p.add_argument('--json', metavar='FILE', help='write the final results JSON here')
     p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.add_argument('--live', type=live_port, nargs='?', const=DEFAULT_PORT, default=0,
+                   metavar='PORT', help='serve every topic to Foxglove over its WebSocket '
+                   f'protocol while the run goes on (default port {DEFAULT_PORT})')
+    p.add_argument('--live-host', default=DEFAULT_HOST, metavar='ADDR',
+                   help=f'address the live view listens on (default {DEFAULT_HOST}: this '
+                   'machine only; 0.0.0.0 opens it to the network)')
     p.set_defaults(func=execute)
+
+
+def live_port(text):
+    """``--live PORT``: a TCP port, 1 to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected a TCP port from 1 to 65535')
+    return port
 
 
 def execute(args):
@@ -30,7 +49,8 @@ def execute(args):
                     watchdog_s=args.watchdog,
                     start_timeout_s=args.start_timeout,
                     t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
-                    network_interface=args.network_interface)
+                    network_interface=args.network_interface,
+                    live_port=args.live, live_host=args.live_host)
     status = result.status or {}
     if status.get('real_time_factor'):
         print(f'{request.test.name}: {status["ticks"]} ticks, {args.mode} {args.layout}, '

@@ -218,7 +218,7 @@ class _Watch:
 def launch(request, mode='stepped', layout='single', governor='builtin', namespace='',
            domain_id=None, out='runs', bag_name=None, unit_file='', overrides=(),
            watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0, network_interface='loopback',
-           progress=True, claim_wait_s=CLAIM_WAIT_S):
+           progress=True, claim_wait_s=CLAIM_WAIT_S, live_port=0, live_host='127.0.0.1'):
     """
     Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`, or a
     :class:`~kaplan_fcr_ros.sim.spec.RunSpec`) on the node graph. Every node is handed the
@@ -228,7 +228,8 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     ``network_interface``: ``'loopback'`` (default: every DDS socket on 127.0.0.1), an IPv4
     address of this machine (that interface too, for a governor on another machine) or
     ``'all'`` (DDS as the environment configures it). ``progress``: expected wall time, then
-    progress lines, on stderr.
+    progress lines, on stderr. ``live_port``: serve the run to Foxglove on this WebSocket port
+    from the recorder (0: no live view; kaplan_fcr_ros/live.py), on ``live_host``.
     """
     if mode not in ('stepped', 'realtime'):
         raise ValueError(f'--mode {mode!r}: expected stepped or realtime')
@@ -255,7 +256,8 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     Path(out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
     params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
-    params.update({'run_id': run_id, 'governor': governor})
+    params.update({'run_id': run_id, 'governor': governor, 'live_port': int(live_port),
+                   'live_host': str(live_host)})
     # Discovery is per pair of processes: the injector seeing every peer does not mean that
     # the governor and the plant (or recorder) see each other yet, and a setpoint sent
     # before they do is lost. One process: no such pairs; else give discovery time.

@@ -36,6 +36,7 @@ from std_msgs.msg import Bool, Float64, String
 
 from ..bag import cdr
 from ..bag.writer import BagWriter
+from ..live import LiveView
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, FREQUENCY, GV_SETPOINT, POWER, RESULTS,
                       RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING, absolute, qos_profile)
 from .common import declare, finished_future, mark_done, qos, spin_node
@@ -79,6 +80,13 @@ class McapRecorderNode(Node):
         self.drops = parse_drops(declare(self, 'drop_samples', ['none'], '',
                                          'test only: TOPIC:FIRST:COUNT samples to discard'))
         self.bag = BagWriter(self.bag_path, background=True)
+        # The live view (launch --live): every recorded sample also goes to Foxglove.
+        live_port = declare(self, 'live_port', 0, '', 'serve the topics to Foxglove on this '
+                            'WebSocket port (0: no live view)')
+        live_host = declare(self, 'live_host', '127.0.0.1', '', 'address the live view '
+                            'listens on (loopback unless opened)')
+        self.live = LiveView(live_port, live_host, namespace=self.get_namespace()) \
+            if live_port else None
         self.counts = {}
         self.arrived = {}  # samples that arrived, per topic (counts: the ones recorded)
         self.first_seq = {}  # per topic: publication sequence number of its first sample
@@ -107,6 +115,8 @@ class McapRecorderNode(Node):
             # the publishers' own QoS, asked of the graph when the first sample is written
             self.bag.add_topic(full, topic.msgtype, qos_profile(topic),
                                offered=functools.partial(offered_profiles, self.tap, full))
+            if self.live is not None:
+                self.live.add_topic(full, topic.msgtype, topic.latched)
             self.counts[full] = 0
             self.arrived[full] = 0
             self.relative[full] = topic.name
@@ -173,6 +183,8 @@ class McapRecorderNode(Node):
             if msgtype == BOOL and len(raw) == 8 and raw[5:] == b'\x00\x00\x00':
                 raw = raw[:5]  # trailing CDR alignment padding (see the module docstring)
             self.bag.write(full, stamp, raw)
+            if self.live is not None:
+                self.live.log(full, stamp, raw)
             self.counts[full] += 1
             if full.endswith(RUN_STATUS.name):
                 state = json.loads(cdr.decode_string(raw)).get('state')
@@ -246,6 +258,8 @@ class McapRecorderNode(Node):
                 self.bag.write(name, self.last_stamp, cdr.encode_string(json.dumps(
                     self.report)))
             self.bag.close()
+            if self.live is not None:
+                self.live.close()
         mark_done(self)
 
     def on_stop(self):

@@ -1,0 +1,86 @@
+"""
+Live-view benchmark: the stepped speed of one graph run (single layout) without and with
+``--live`` (the recorder serving every topic over the Foxglove WebSocket protocol), with a
+client subscribed to every topic as the shipped layout is, reading as fast as it can.
+
+    python bench/bench_live.py [--stop 120] [--repeats 3]
+
+Prints ticks per second and the ratio; no pass/fail (target: --live slows a stepped run by
+at most 10 %). Runs alternate (off, on, off, on, ...) so that the machine's load drifts
+into both alike; the median of each is compared.
+"""
+
+import argparse
+import os
+import socket
+import statistics
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test'))
+
+from foxglove_client import FoxgloveClient  # noqa: E402
+
+from kaplan_fcr_ros.ros.launcher import launch  # noqa: E402
+from kaplan_fcr_ros.sim import make_request  # noqa: E402
+
+DOMAIN = 150 + os.getpid() % 40
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def watch(port, namespace, counts):
+    """Subscribe to every advertised topic and read until the server goes away."""
+    client = FoxgloveClient(f'ws://127.0.0.1:{port}', timeout_s=120)
+    client.wait_for([f'/{namespace}/plant/power'])
+    client.subscribe(*client.channels)
+    client.read()
+    counts['messages'] = sum(len(v) for v in client.received.values())
+
+
+def one(stop_s, live, n):
+    port = free_port() if live else 0
+    counts = {}
+    namespace = f'bench_live_{n}'  # a namespace of its own: the last run's claim lingers
+    thread = threading.Thread(target=watch, args=(port, namespace, counts), daemon=True) \
+        if live else None
+    if thread:
+        thread.start()
+    with tempfile.TemporaryDirectory() as out:
+        result = launch(make_request('fcr-n-sine:40', 0.75, 0.04, stop_s=stop_s),
+                        namespace=namespace, domain_id=DOMAIN, out=out, progress=False,
+                        claim_wait_s=0.3, live_port=port)
+    if thread:
+        thread.join(60)
+    status = result.status or {}
+    # the injector's figure: ticks over the run's own time (graph start-up aside)
+    rate = status['real_time_factor'] * 100
+    print(f'run {n}: live {"on " if live else "off"}  {status["ticks"]} ticks at '
+          f'{rate:.0f} ticks/s ({result.wall_s:.1f} s with start-up)'
+          + (f', client got {counts.get("messages", 0)} messages' if live else ''), flush=True)
+    return rate
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--stop', type=float, default=120.0, help='sim seconds per run')
+    parser.add_argument('--repeats', type=int, default=3)
+    args = parser.parse_args()
+    rates = {False: [], True: []}
+    for n in range(args.repeats):
+        for live in (False, True):
+            rates[live].append(one(args.stop, live, 2 * n + live + 1))
+    off, on = statistics.median(rates[False]), statistics.median(rates[True])
+    print(f'stepped speed, median of {args.repeats}: without --live {off:.0f} ticks/s '
+          f'({off / 100:.1f}x real time), with --live {on:.0f} ticks/s ({on / 100:.1f}x); '
+          f'with/without = {on / off:.3f} (slowdown {100 * (1 - on / off):.1f} %)')
+
+
+if __name__ == '__main__':
+    main()
