@@ -43,6 +43,17 @@ def _foxglove():
     return foxglove, ServerListener
 
 
+def check_port(port, host=DEFAULT_HOST, option='--live'):
+    """Refuse (InputError) a port the live view could not listen on, before a run starts."""
+    import socket
+    try:
+        with socket.socket(socket.AF_INET6 if ':' in host else socket.AF_INET) as probe:
+            probe.bind((host, int(port)))
+    except OSError as exc:
+        raise InputError(f'{option} {port}: cannot listen on {host}:{port} '
+                         f'({exc.strerror or exc}); choose another port or address') from None
+
+
 class LiveView:
     """A Foxglove WebSocket server publishing one run's topics (``log`` them as recorded)."""
 
@@ -272,4 +283,4 @@ def write_layout(path, namespace='', edition='2025'):
     return path
 
 
-__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'LiveView', 'layout', 'serve_bag', 'write_layout']
+__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'LiveView', 'check_port', 'layout', 'serve_bag', 'write_layout']

@@ -150,3 +150,16 @@ def test_bad_input(capsys, args, message):
         raise SystemExit(code)
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_port_in_use_is_refused_before_the_run(capsys, tmp_path):
+    with socket.socket() as busy:
+        busy.bind(('127.0.0.1', 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        code = main(['launch', 'fcr-n-step', '--stop', '2', '--live', str(port),
+                     '--namespace', 'lv_busy', '--out', str(tmp_path)])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert f'--live {port}: cannot listen on 127.0.0.1:{port} (Address already in use)' in err
+    assert not list(tmp_path.iterdir())  # nothing started, nothing recorded

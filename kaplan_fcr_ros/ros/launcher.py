@@ -240,6 +240,9 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     if domain_id is not None and not 0 <= int(domain_id) <= 232:
         raise ValueError(f'--domain-id {domain_id}: expected 0 to 232')
     interface = dds.check_interface(network_interface)
+    if live_port:
+        from ..live import check_port
+        check_port(live_port, live_host)  # a port in use: refused before any node starts
     from ..sim.spec import RunSpec
     if isinstance(request, RunSpec):
         # A spec runs as given: the nodes are handed it whole (not turned into a request and
