@@ -79,7 +79,6 @@ setup(
     description='Nordic FCR prequalification test bench: ROS 2 nodes around a simulated '
                 'Kaplan unit',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'kaplan-fcr = kaplan_fcr_ros.cli:main',
