@@ -1,7 +1,9 @@
 """
 Live-view benchmark: the stepped speed of one graph run (single layout) without and with
 ``--live`` (the recorder serving every topic over the Foxglove WebSocket protocol), with a
-client subscribed to every topic as the shipped layout is, reading as fast as it can.
+client subscribed to every topic as the shipped layout is, reading as fast as it can in a
+process of its own (as the Foxglove app would be; in the launcher's process it would take
+the GIL from the graph).
 
     python bench/bench_live.py [--stop 120] [--repeats 3]
 
@@ -11,12 +13,12 @@ into both alike; the median of each is compared.
 """
 
 import argparse
+import multiprocessing
 import os
 import socket
 import statistics
 import sys
 import tempfile
-import threading
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test'))
@@ -41,30 +43,61 @@ def watch(port, namespace, counts):
     client.wait_for([f'/{namespace}/plant/power'])
     client.subscribe(*client.channels)
     client.read()
-    counts['messages'] = sum(len(v) for v in client.received.values())
+    counts.put(sum(len(v) for v in client.received.values()))
 
 
 def one(stop_s, live, n):
     port = free_port() if live else 0
-    counts = {}
+    spawn = multiprocessing.get_context('spawn')  # a fresh interpreter, no rclpy state
+    counts = spawn.Queue()
     namespace = f'bench_live_{n}'  # a namespace of its own: the last run's claim lingers
-    thread = threading.Thread(target=watch, args=(port, namespace, counts), daemon=True) \
-        if live else None
-    if thread:
-        thread.start()
+    client = spawn.Process(
+        target=watch, args=(port, namespace, counts), daemon=True) if live else None
+    if client:
+        client.start()
     with tempfile.TemporaryDirectory() as out:
         result = launch(make_request('fcr-n-sine:40', 0.75, 0.04, stop_s=stop_s),
                         namespace=namespace, domain_id=DOMAIN, out=out, progress=False,
                         claim_wait_s=0.3, live_port=port)
-    if thread:
-        thread.join(60)
+    got = counts.get(timeout=120) if client else 0
+    if client:
+        client.join(60)
     status = result.status or {}
     # the injector's figure: ticks over the run's own time (graph start-up aside)
     rate = status['real_time_factor'] * 100
     print(f'run {n}: live {"on " if live else "off"}  {status["ticks"]} ticks at '
           f'{rate:.0f} ticks/s ({result.wall_s:.1f} s with start-up)'
-          + (f', client got {counts.get("messages", 0)} messages' if live else ''), flush=True)
+          + (f', client got {got} messages' if live else ''), flush=True)
     return rate
+
+
+def log_cost(n=100_000):
+    """CPU time of LiveView.log per message, a client in another process subscribed to the
+    topic (what --live adds to the recorder's work per sample)."""
+    import time
+
+    from kaplan_fcr_ros.bag import cdr
+    from kaplan_fcr_ros.live import LiveView
+    view = LiveView(free_port(), namespace='bench_cost')
+    view.add_topic('/bench_cost/plant/power', 'std_msgs/msg/Float64')
+    spawn = multiprocessing.get_context('spawn')
+    counts = spawn.Queue()
+    client = spawn.Process(target=watch, args=(view.port, 'bench_cost', counts), daemon=True)
+    client.start()
+    data = cdr.encode_float64(1.0)
+    import foxglove  # noqa: F401 - wait until the client has subscribed
+    while not view._channels['/bench_cost/plant/power'].has_sinks():
+        time.sleep(0.01)
+    start = time.process_time()
+    for k in range(n):
+        view.log('/bench_cost/plant/power', k * 10_000_000, data)
+    cpu = time.process_time() - start
+    view.close()
+    got = counts.get(timeout=120)
+    client.join(60)
+    print(f'LiveView.log: {1e6 * cpu / n:.1f} us CPU per message with a client subscribed '
+          f'({got} of {n} received); 10 per-tick topics: {10e6 * cpu / n:.0f} us per tick')
+    return cpu / n
 
 
 def main():
@@ -72,6 +105,7 @@ def main():
     parser.add_argument('--stop', type=float, default=120.0, help='sim seconds per run')
     parser.add_argument('--repeats', type=int, default=3)
     args = parser.parse_args()
+    log_cost()
     rates = {False: [], True: []}
     for n in range(args.repeats):
         for live in (False, True):
