@@ -13,7 +13,7 @@ from io import BytesIO
 
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import (Channel, Chunk, ChunkIndex, Footer, Message, MessageIndex, Metadata,
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Message, MessageIndex, Metadata,
                           MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 from mcap_ros2.decoder import DecoderFactory
@@ -50,9 +50,16 @@ def check_mcap(path):
     # 1. Linear pass over the whole file: magic, every record, chunk and data CRCs.
     schemas, channels, metadata, messages = {}, {}, {}, Counter()
     footer = None
+    in_data = True  # the records before DataEnd; the summary section follows it
     with open(path, 'rb') as fh:
         for record in StreamReader(fh, validate_crcs=True).records:
-            if isinstance(record, Schema):
+            if isinstance(record, DataEnd):
+                in_data = False
+            elif not in_data:
+                if isinstance(record, Footer):
+                    footer = record
+                continue
+            elif isinstance(record, Schema):
                 assert schemas.setdefault(record.id, record) == record, f'schema {record.id}'
             elif isinstance(record, Channel):
                 assert record.schema_id in schemas, f'channel {record.topic}: no schema first'
@@ -62,8 +69,6 @@ def check_mcap(path):
                 messages[record.channel_id] += 1
             elif isinstance(record, Metadata):
                 metadata[record.name] = record
-            elif isinstance(record, Footer):
-                footer = record
     assert footer is not None, f'{path}: no footer'
     # 2. The summary, as the seeking reader finds it through the footer.
     summary = make_reader(open(path, 'rb')).get_summary()

@@ -122,3 +122,34 @@ def test_graph_bag(graph_bag):
               for t in inner['topics_with_message_count']}
     assert listed['/sd_graph/plant/power'][0]['durability'] == 'volatile'
     assert listed['/sd_graph/evaluator/results'][0]['durability'] == 'transient_local'
+
+
+def test_offered_qos_asked_late_and_a_graph_that_is_gone(tmp_path):
+    """The recorder's channels take their QoS when the first message is written (or at
+    close); when the graph cannot answer any more (its context shut down), the bag still
+    closes whole, with the profile the topic declares."""
+    from kaplan_fcr_ros.bag import cdr
+    from kaplan_fcr_ros.bag.writer import BagWriter
+    from kaplan_fcr_ros.topics import FLOW
+    asked = []
+    offered = [{'history': 'unknown', 'depth': 0, 'reliability': 'best_effort'}]
+
+    def graph():
+        asked.append('power')
+        return offered
+
+    def gone():
+        raise RuntimeError('context is not valid')
+    bag = tmp_path / 'late'
+    with BagWriter(bag) as writer:
+        writer.add_topic('/plant/power', POWER.msgtype, qos_profile(POWER), offered=graph)
+        writer.add_topic('/plant/flow', FLOW.msgtype, qos_profile(FLOW), offered=gone)
+        assert asked == []  # nothing asked before a message
+        writer.write('/plant/power', 0, cdr.encode_float64(1.0))
+        assert asked == ['power']
+    found, inner = _carries_itself(bag)
+    by_name = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+               for t in inner['topics_with_message_count']}
+    assert by_name == {'/plant/power': offered, '/plant/flow': [qos_profile(FLOW)]}
+    assert yaml.safe_load(found['channels']['/plant/flow'].metadata['offered_qos_profiles']) \
+        == [qos_profile(FLOW)]

@@ -344,6 +344,13 @@ class McapFile:
 
     def finish(self, io=None):
         if not self.finished:
+            self._close_chunk()
+            # Schemas and channels of topics without messages go into the data section
+            # outside any chunk, so that every record of the summary has its original there.
+            if self._buf:
+                self._pending.append(bytes(self._buf))
+                self._pending_bytes += len(self._buf)
+                self._buf = bytearray()
             self.flush(io)
             self.finished = True
 
@@ -432,7 +439,11 @@ class BagWriter:
         cid, msgtype, profiles = self._channels[name]
         offered = self._offered.pop(name, None)
         if offered is not None:
-            profiles = list(offered() or profiles)
+            try:
+                found = offered()
+            except Exception:  # noqa: BLE001 - the graph gone (a context shut down at Ctrl-C):
+                found = None   # the QoS is a description, the bag closes whatever happens
+            profiles = list(found or profiles)
             self._channels[name] = (cid, msgtype, profiles)
         qos_text = yaml.safe_dump(profiles, sort_keys=False)
         self._writer.add_channel(cid, self._schemas[msgtype], name, 'cdr',
