@@ -85,7 +85,6 @@ def log_cost(n=100_000):
     client = spawn.Process(target=watch, args=(view.port, 'bench_cost', counts), daemon=True)
     client.start()
     data = cdr.encode_float64(1.0)
-    import foxglove  # noqa: F401 - wait until the client has subscribed
     while not view._channels['/bench_cost/plant/power'].has_sinks():
         time.sleep(0.01)
     start = time.process_time()

@@ -283,4 +283,5 @@ def write_layout(path, namespace='', edition='2025'):
     return path
 
 
-__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'LiveView', 'check_port', 'layout', 'serve_bag', 'write_layout']
+__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'LIMITS_TOPIC', 'LiveView', 'check_port',
+           'frequency_limits', 'layout', 'serve_bag', 'write_layout']

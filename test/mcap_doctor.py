@@ -13,8 +13,8 @@ from io import BytesIO
 
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Message, MessageIndex, Metadata,
-                          MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Message, MessageIndex,
+                          Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 from mcap_ros2.decoder import DecoderFactory
 
