@@ -69,9 +69,25 @@ ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS, RUN_STATUS
 #: Topics of the run that are not recorded (the operating point is in ``run/metadata`` too).
 CONTROL_TOPICS = (OPERATING_POINT, RUN_CLAIM)
 
+#: Topics of the PLC bridge (``--governor modbus``, kaplan_fcr_ros/ros/modbus_bridge.py):
+#: recorded in the runs that have one (the recorder's ``extra_topics``), absent elsewhere.
+PLC_IO_LATENCY = Topic('plc/io_latency', FLOAT64, 's', 'Modbus write+read round trip of each '
+                       'tick, measured by the bridge (NaN: the PLC did not answer)')
+PLC_IO_TIMING = Topic('plc/io_timing', STRING, 'JSON', "the bridge's round-trip figures at the "
+                      'end of the run (count, failed, median, p99, max)', latched=True)
+PLC_STATUS = Topic('plc/status', STRING, 'JSON', "the bridge's link: connected, or failed with "
+                   'the reason', latched=True)
+PLC_TOPICS = (PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS)
+#: Topics a run may record beside ALL_TOPICS, by name (the recorder's ``extra_topics``).
+EXTRA_TOPICS = {t.name: t for t in PLC_TOPICS}
+#: Latency records (evaluation/latency.py) by the latched topic that carries them.
+LATENCY_RECORDS = {PLC_IO_TIMING.name: 'plc_io'}
+
 #: Node names of the graph (the governor is replaceable: an external one has its own name).
 INJECTOR, GOVERNOR, PLANT, EVALUATOR, RECORDER = (
     'fcr_injector', 'fcr_governor', 'kaplan_plant', 'fcr_evaluator', 'mcap_recorder')
+#: The PLC bridge, the governor of a ``--governor modbus`` run.
+PLC_BRIDGE = 'plc_bridge'
 #: Prefix of the launcher's own node (``fcr_launcher_<pid>``), which publishes ``run/claim``.
 LAUNCHER_PREFIX = 'fcr_launcher'
 #: The one node that may publish each topic of a run (``GOVERNOR`` stands for whatever node

@@ -27,7 +27,7 @@ from ..errors import EXIT_INCOMPLETE, EXIT_INPUT
 from ..paths import claim_dir, unique_dir  # noqa: F401  (kaplan_fcr_ros.cli.unique_dir)
 from ..unit_config import UnitConfig, parse_set  # noqa: F401
 from . import (bag, check_governor, compare, export_csv, identify, import_csv, launch, prequal,
-               run, score, sweep, tune, unit)
+               run, score, soft_plc, sweep, tune, unit)
 from .launch import launch_complete  # noqa: F401
 from .options import (AREA, CAPACITY, DOMAIN_ID, DROOP, LOAD, NAMESPACE,  # noqa: F401
                       PERIOD, SECONDS, T_FME, TEST_DEFAULTS, Parser, area, bag_name,
@@ -36,7 +36,7 @@ from .output import print_result  # noqa: F401
 
 #: The command modules in the order ``kaplan-fcr --help`` lists them.
 COMMANDS = (run, launch, check_governor, score, prequal, compare, tune, sweep, identify,
-            import_csv, export_csv, bag, unit)
+            import_csv, export_csv, bag, unit, soft_plc)
 
 
 def build_parser():

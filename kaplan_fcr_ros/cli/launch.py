@@ -12,7 +12,7 @@ def configure(subparsers):
     """Add the ``launch`` parser and its options."""
     p = subparsers.add_parser('launch', help='run one test on the ROS 2 node graph')
     add_test_options(p)
-    add_graph_options(p)
+    add_graph_options(p, plc=True)
     p.add_argument('--json', metavar='FILE', help='write the final results JSON here')
     p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
     p.set_defaults(func=execute)
@@ -30,7 +30,9 @@ def execute(args):
                     watchdog_s=args.watchdog,
                     start_timeout_s=args.start_timeout,
                     t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
-                    network_interface=args.network_interface)
+                    network_interface=args.network_interface, plc_map=args.map,
+                    plc_host=args.plc_host, plc_port=args.plc_port,
+                    plc_timeout_s=args.plc_timeout, plc_limits=args.plc_io_limits)
     status = result.status or {}
     if status.get('real_time_factor'):
         print(f'{request.test.name}: {status["ticks"]} ticks, {args.mode} {args.layout}, '
@@ -40,6 +42,11 @@ def execute(args):
         print(f'real time: {timing["late_ticks"]} of {timing["ticks"]} ticks more than '
               f'{timing["late_threshold_s"] * 1000:g} ms late, max lateness '
               f'{timing["lateness_max_s"] * 1000:.1f} ms')
+    plc = ((result.results or {}).get('timing') or {}).get('latency', {}).get('plc_io')
+    if plc and plc.get('median_s') is not None:
+        print(f'PLC I/O round trip: median {plc["median_s"] * 1000:.2f} ms, p99 '
+              f'{plc["p99_s"] * 1000:.2f} ms, max {plc["max_s"] * 1000:.2f} ms over '
+              f'{plc["count"]} ticks ({plc["failed"]} unanswered)')
     if not launch_complete(result):
         reason = result.message or ('interrupted' if result.returncode == 130 else
                                     'the final result never arrived')

@@ -148,13 +148,21 @@ def add_test_options(p):
     add_strict(p)
 
 
-def add_graph_options(p):
-    """How a run goes on the ROS 2 node graph (``launch``, ``run --backend ros``)."""
+def add_graph_options(p, plc=False):
+    """How a run goes on the ROS 2 node graph (``launch``, ``run --backend ros``); ``plc``:
+    also ``--governor modbus`` and its options (``launch``)."""
     p.add_argument('--mode', default='stepped', choices=('stepped', 'realtime'))
     p.add_argument('--layout', default='single', choices=('single', 'multi'),
                    help='all nodes in one process, or one process per node')
-    p.add_argument('--governor', default='builtin', choices=('builtin', 'external'),
-                   help='external: wait for your own governor node instead')
+    if plc:
+        p.add_argument('--governor', default='builtin',
+                       choices=('builtin', 'external', 'modbus'),
+                       help='external: wait for your own governor node instead; modbus: a '
+                       'governor PLC over Modbus TCP (--map, real time only)')
+        add_plc_options(p)
+    else:
+        p.add_argument('--governor', default='builtin', choices=('builtin', 'external'),
+                       help='external: wait for your own governor node instead')
     p.add_argument('--namespace', default='', type=namespace,
                    help='namespace isolating this run')
     p.add_argument('--domain-id', type=DOMAIN_ID, default=None, help='ROS_DOMAIN_ID of this run')
@@ -165,6 +173,36 @@ def add_graph_options(p):
     p.add_argument('--network-interface', default='loopback', metavar='ADDR|all',
                    help='DDS sockets on loopback only (default), also on the interface with '
                    'this IPv4 address (a governor on another machine), or "all"')
+
+
+def plc_io_limits(text):
+    """``--plc-io-limits MEDIAN,P99,MAX`` (ms) -> the evaluator's ``plc_io_max_*`` (s)."""
+    parts = text.split(',')
+    try:
+        values = [float(x) for x in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(0 < v < 1e6 for v in values):
+        raise argparse.ArgumentTypeError(f'{text!r}: expected three numbers of ms > 0, '
+                                         'MEDIAN,P99,MAX, e.g. 5,20,100')
+    return dict(zip(('plc_io_max_median_s', 'plc_io_max_p99_s', 'plc_io_max_s'),
+                    (v / 1000 for v in values)))
+
+
+def add_plc_options(p):
+    """The PLC of ``--governor modbus`` (docs/plc.md)."""
+    p.add_argument('--map', default=None, metavar='FILE',
+                   help='--governor modbus: the PLC\'s register map (config/plc/example_map.yaml)')
+    p.add_argument('--plc-host', default='127.0.0.1', metavar='ADDR',
+                   help='the PLC\'s address (default 127.0.0.1: loopback, e.g. kaplan-fcr '
+                   'soft-plc)')
+    p.add_argument('--plc-port', type=int, default=None, metavar='N',
+                   help='the PLC\'s Modbus TCP port (default: the map\'s port)')
+    p.add_argument('--plc-timeout', type=SECONDS, default=0.5, metavar='S',
+                   help='fail the run when the PLC has not answered for this long')
+    p.add_argument('--plc-io-limits', type=plc_io_limits, default=None, metavar='MS,MS,MS',
+                   help='I/O round-trip gate: largest median, p99 and max in ms (default '
+                   '5,20,100)')
 
 
 def add_csv_options(p):

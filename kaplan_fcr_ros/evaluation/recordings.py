@@ -99,7 +99,8 @@ def load_bag(path, plausibility=None):
         if not meta.get('timing'):
             meta['timing'] = timing_from_stamps(t_ns, meta.get('dt_s') or 0.01)
         t = np.arange(len(t_ns)) * (meta.get('dt_s') or 0.01)
-    incomplete = _incomplete_run(bag, meta, len(t))
+    _latency_records(bag, meta)
+    incomplete = meta.get('incomplete') or _incomplete_run(bag, meta, len(t))
     if incomplete:
         meta['incomplete'] = incomplete
     if meta.get('mode') != 'field data':
@@ -110,6 +111,21 @@ def load_bag(path, plausibility=None):
     t, signals, _lines, more, meta['plausibility'] = apply_plausibility(
         t, signals, meta, plausibility)
     return t, signals, meta, notes + more
+
+
+def _latency_records(bag, meta):
+    """The latency records of the bag (``meta['latency']``, evaluation/latency.py), as the
+    live evaluator gated them: a PLC bridge's ``plc/io_timing`` (None when the bag has the
+    bridge's topics but not its figures); a bridge that failed makes the run incomplete."""
+    from ..topics import LATENCY_RECORDS, PLC_STATUS
+    try:
+        bag.find_topic(PLC_STATUS.name)
+    except ValueError:
+        return
+    meta['latency'] = {name: bag._json(topic) for topic, name in LATENCY_RECORDS.items()}
+    status = bag._json(PLC_STATUS.name)
+    if isinstance(status, dict) and status.get('state') == 'failed':
+        meta['incomplete'] = f'PLC link failed: {status.get("reason")}'
 
 
 def _incomplete_run(bag, meta, ticks_recorded):

@@ -50,6 +50,14 @@ def _num(x):
     return round(value, 6) if value == value else None
 
 
+def _timing(v):
+    """A timing figure for the JSON: flags, counts and names as they are, numbers rounded,
+    nested records (``latency``) likewise."""
+    if isinstance(v, dict):
+        return {k: _timing(x) for k, x in v.items()}
+    return v if isinstance(v, (bool, int, str)) else _num(v)
+
+
 @dataclass
 class TestResult:
     __test__ = False
@@ -103,8 +111,7 @@ class TestResult:
             out['assumptions'] = {k: dict(v) if isinstance(v, dict) else v
                                   for k, v in self.assumptions.items()}
         if self.timing:
-            out['timing'] = {k: v if isinstance(v, (bool, int, str)) else _num(v)
-                             for k, v in self.timing.items()}
+            out['timing'] = {k: _timing(v) for k, v in self.timing.items()}
         if self.endurance is not None:
             out['endurance'] = bool(self.endurance)
         return out

@@ -11,6 +11,7 @@ import numpy as np
 from ..kinds import KIND_RECORDS
 from ..signals.editions import load_edition, reduction_range
 from .events import endurance_of
+from .latency import check_latencies
 from .results import TestResult
 from .settings import EvaluationSettings
 from .series import NotEvaluable, check_series
@@ -66,11 +67,13 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     rejected = meta.get('incomplete') or (meta.get('plausibility') or {}).get('not_evaluable')
     # The real-time gate comes first and its figures are always given (``result.timing``),
     # also when the run is rejected for another reason: the live evaluator gives them too.
-    reasons = [rejected] if rejected else []
-    try:
-        check_timing(result, meta, settings, partial)
-    except NotEvaluable as exc:
-        reasons.insert(0, str(exc))
+    reasons = []
+    for check in (check_timing, check_latencies):  # the tick gate, then the latency gates
+        try:
+            check(result, meta, settings, partial)
+        except NotEvaluable as exc:
+            reasons.append(str(exc))
+    reasons += [rejected] if rejected else []
     if reasons:
         result.evaluable = False
         result.notes.extend(reasons)

@@ -31,6 +31,13 @@ ticks, and 0.1 s (1 % of the shortest sine period tested, 10 s: at most 3.6 degr
 on one sample; what the scores are sensitive to is the size of the delays, which the worst
 bounds, more than the number of ticks a few ms late). Stepped and in-process runs have no
 wall clock to keep and are not gated.
+
+Latency gates (:mod:`kaplan_fcr_ros.evaluation.latency`): a delay measured in the loop, per
+named record. ``plc_io``, the PLC bridge's Modbus write+read round trip per tick, is within
+limits when its median is at most ``plc_io_max_median_s`` (5 ms: half a tick), its 99th
+percentile at most ``plc_io_max_p99_s`` (20 ms: two ticks) and its worst at most
+``plc_io_max_s`` (0.1 s, the real-time gate's worst tick lateness), with at most
+``plc_io_max_failed`` ticks without an answer (0). A run over a limit is not evaluable.
 """
 
 from dataclasses import asdict, dataclass, replace
@@ -50,6 +57,10 @@ class EvaluationSettings:
     performance_extension_decades: float = 0.0
     realtime_max_late_share: float = 0.05
     realtime_max_lateness_s: float = 0.1
+    plc_io_max_median_s: float = 0.005
+    plc_io_max_p99_s: float = 0.02
+    plc_io_max_s: float = 0.1
+    plc_io_max_failed: int = 0
 
     @property
     def applied_t_fme_s(self):
@@ -67,6 +78,18 @@ class EvaluationSettings:
                             f'1/({self.t_fme_s:g} s + 1)'}
         return {'fme_in_loop': False, 't_fme_s': 0.0,
                 'note': 'no F_FME correction (T_FME = 0)'}
+
+    def latency_limits(self, name):
+        """The :class:`~kaplan_fcr_ros.evaluation.latency.LatencyLimits` of a latency record
+        (``plc_io``; fields ``<name>_max_median_s``, ``_max_p99_s``, ``_max_s``, ``_max_failed``)."""
+        from .latency import LatencyLimits
+        try:
+            return LatencyLimits(getattr(self, f'{name}_max_median_s'),
+                                 getattr(self, f'{name}_max_p99_s'),
+                                 getattr(self, f'{name}_max_s'),
+                                 getattr(self, f'{name}_max_failed'))
+        except AttributeError:
+            raise ValueError(f'latency record {name!r}: no limits in EvaluationSettings') from None
 
     def with_(self, **changes):
         return replace(self, **{k: v for k, v in changes.items() if v is not None})

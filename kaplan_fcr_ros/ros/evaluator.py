@@ -25,8 +25,8 @@ from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
-from ..topics import (BOOL, FREQUENCY, POWER, RESULTS, RUN_METADATA, RUN_STATUS,
-                      TOPIC_OF_SIGNAL)
+from ..topics import (BOOL, FREQUENCY, LATENCY_RECORDS, POWER, RESULTS, RUN_METADATA,
+                      RUN_STATUS, TOPIC_OF_SIGNAL)
 from .common import LATCHED, declare, qos, spin_node
 
 
@@ -48,9 +48,26 @@ class FcrEvaluatorNode(Node):
                             '', 'real-time gate: largest share of ticks more than 5 ms late')
         max_late = declare(self, 'realtime_max_lateness_s', defaults.realtime_max_lateness_s,
                            's', 'real-time gate: largest lateness of any tick')
+        # Latency records to wait for and gate (evaluation/latency.py): a PLC bridge's
+        # plc/io_timing in a --governor modbus run.
+        self.latency_topics = [n for n in declare(
+            self, 'latency_topics', ['none'], '', 'latched topics with latency records to '
+            'gate (plc/io_timing)') if n and n != 'none']
+        for name in self.latency_topics:
+            if name not in LATENCY_RECORDS:
+                raise ValueError(f'latency_topics: {name!r}: expected one of '
+                                 f'{", ".join(LATENCY_RECORDS)}')
+        limits = {key: declare(self, key, getattr(defaults, key), unit, text) for key, unit, text
+                  in (('plc_io_max_median_s', 's', 'PLC I/O gate: largest median round trip'),
+                      ('plc_io_max_p99_s', 's', 'PLC I/O gate: largest 99th percentile'),
+                      ('plc_io_max_s', 's', 'PLC I/O gate: largest round trip'),
+                      ('plc_io_max_failed', '', 'PLC I/O gate: most ticks without an answer'))}
         self.settings = EvaluationSettings(t_fme_s=self.t_fme,
                                            realtime_max_late_share=max_share,
-                                           realtime_max_lateness_s=max_late)
+                                           realtime_max_lateness_s=max_late, **limits)
+        self.latency = {}
+        for name in self.latency_topics:
+            self.create_subscription(String, name, self._latency_setter(name), LATCHED)
         topics = [TOPIC_OF_SIGNAL[key] for key in SCORED_TOPICS]  # what the scorers read
         self.data = {t.key: [] for t in topics}
         for topic in topics:
@@ -67,6 +84,17 @@ class FcrEvaluatorNode(Node):
         self.expected_ticks = None
         self.done_at = None
         self.create_timer(0.5, self._final_timeout)
+
+    def _latency_setter(self, topic):
+        def store(msg):
+            try:
+                record = json.loads(msg.data)
+            except ValueError:
+                record = None
+            self.latency[LATENCY_RECORDS[topic]] = record if isinstance(record, dict) else None
+            if self.expected_ticks is not None:
+                self._try_final()
+        return store
 
     def _appender(self, key):
         store = self.data[key]
@@ -131,6 +159,9 @@ class FcrEvaluatorNode(Node):
         meta = self.metadata
         if self.timing and not meta.get('timing'):  # "done" can overtake the metadata
             meta = dict(meta, timing=self.timing)
+        if self.latency_topics:  # a record that never arrived is None: not evaluable
+            meta = dict(meta, latency={LATENCY_RECORDS[n]: self.latency.get(LATENCY_RECORDS[n])
+                                       for n in self.latency_topics})
         return score_run(t, signals, meta, self.settings, partial=partial).to_dict()
 
     def publish(self, partial):
@@ -157,6 +188,8 @@ class FcrEvaluatorNode(Node):
     def _try_final(self):
         if self.final is not None or self.metadata is None:
             return
+        if any(LATENCY_RECORDS[n] not in self.latency for n in self.latency_topics):
+            return  # the latency records come just after "done" (or the timeout scores)
         # An optional topic nobody published (a governor without performance modes) is not
         # waited for.
         if self.mode_realtime or all(len(v) >= self.expected_ticks for k, v in

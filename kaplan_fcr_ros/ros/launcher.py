@@ -218,7 +218,8 @@ class _Watch:
 def launch(request, mode='stepped', layout='single', governor='builtin', namespace='',
            domain_id=None, out='runs', bag_name=None, unit_file='', overrides=(),
            watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0, network_interface='loopback',
-           progress=True, claim_wait_s=CLAIM_WAIT_S):
+           progress=True, claim_wait_s=CLAIM_WAIT_S, plc_map=None, plc_host='127.0.0.1',
+           plc_port=None, plc_timeout_s=0.5, plc_limits=None):
     """
     Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`, or a
     :class:`~kaplan_fcr_ros.sim.spec.RunSpec`) on the node graph. Every node is handed the
@@ -229,13 +230,25 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     address of this machine (that interface too, for a governor on another machine) or
     ``'all'`` (DDS as the environment configures it). ``progress``: expected wall time, then
     progress lines, on stderr.
+
+    ``governor='modbus'``: a governor PLC over Modbus TCP (real time only): the bridge node
+    (:mod:`.modbus_bridge`) polls the PLC at ``plc_host`` (loopback by default) and
+    ``plc_port`` (default: the map's) with the register map ``plc_map``; ``plc_timeout_s``
+    of silence fails the run naming the PLC; ``plc_limits`` overrides the I/O gate's limits
+    (``{'plc_io_max_p99_s': 0.05, ...}``, EvaluationSettings).
     """
     if mode not in ('stepped', 'realtime'):
         raise ValueError(f'--mode {mode!r}: expected stepped or realtime')
     if layout not in ('single', 'multi'):
         raise ValueError(f'--layout {layout!r}: expected single or multi')
-    if governor not in ('builtin', 'external'):
-        raise ValueError(f'--governor {governor!r}: expected builtin or external')
+    if governor not in ('builtin', 'external', 'modbus'):
+        raise ValueError(f'--governor {governor!r}: expected builtin, external or modbus')
+    bridge = None
+    if governor == 'modbus':  # the PLC's bridge stands in for an external governor
+        from .modbus_bridge import BridgeLaunch
+        bridge = BridgeLaunch(plc_map, plc_host, plc_port, plc_timeout_s, mode)
+        governor = 'external'
+    
     if domain_id is not None and not 0 <= int(domain_id) <= 232:
         raise ValueError(f'--domain-id {domain_id}: expected 0 to 232')
     interface = dds.check_interface(network_interface)
@@ -256,6 +269,8 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     run_id = uuid.uuid4().hex[:12]
     params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
     params.update({'run_id': run_id, 'governor': governor})
+    if bridge is not None:
+        params.update(bridge.graph_parameters(plc_limits))
     # Discovery is per pair of processes: the injector seeing every peer does not mean that
     # the governor and the plant (or recorder) see each other yet, and a setpoint sent
     # before they do is lost. One process: no such pairs; else give discovery time.
@@ -270,10 +285,10 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
         localhost_only()
         if layout == 'single':
             code, message = _run_single(params, governor, namespace, domain_id, run_id, info,
-                                        shown, claim_wait_s)
+                                        shown, claim_wait_s, bridge)
         else:
             code, message = _run_multi(params, governor, namespace, domain_id, bag, run_id,
-                                       info, shown, claim_wait_s)
+                                       info, shown, claim_wait_s, bridge)
     return _finish(bag, code, message, time.monotonic() - started, run_id)
 
 
@@ -293,7 +308,8 @@ def _check_signal(request, spec):
             '(stop_s to cut it) or replay the frequency (replay:PATH)')
 
 
-def _run_single(params, governor, namespace, domain_id, run_id, info, shown, claim_wait_s):
+def _run_single(params, governor, namespace, domain_id, run_id, info, shown, claim_wait_s,
+                bridge=None):
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -318,6 +334,9 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
         if problems:
             return 1, watch.claim.refusal(problems)
         watch.claim.publish()
+        if bridge is not None:  # its own process: its socket I/O stays off this executor
+            bridge.attach(watch.node)
+            bridge.start(str(params['bag_path']) + '_logs', namespace, domain_id)
         shown.announce()
         classes = [McapRecorderNode, FcrEvaluatorNode, KaplanPlantNode]
         if governor == 'builtin':
@@ -328,7 +347,10 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
             nodes.append(cls(context, namespace=namespace, parameter_overrides=overrides))
             executor.add_node(nodes[-1])
         recorder, injector = nodes[0], nodes[-1]
-        spin_until(executor, context, recorder.finished, stop)
+        spin_until(executor, context, recorder.finished, stop, parent=bridge)
+        if bridge is not None and bridge.failure():
+            recorder.close()
+            return 1, bridge.failure()
         if stop.requested:
             recorder.close()
             return 130, 'interrupted'
@@ -336,6 +358,8 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
             return 1, injector.reason
         return 0, ''
     finally:
+        if bridge is not None:
+            bridge.stop()
         for node in nodes:
             if hasattr(node, 'close'):
                 node.close()
@@ -349,7 +373,7 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
 
 
 def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
-               claim_wait_s):
+               claim_wait_s, bridge=None):
     import rclpy
     logs = Path(str(bag) + '_logs')
     env = dict(os.environ)
@@ -395,8 +419,13 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
             out = open(logs / f'{name}.log', 'w')
             children[name] = (subprocess.Popen(cmd, env=env, stdout=out,
                                                stderr=subprocess.STDOUT), out)
-        return _supervise(children, stop, logs, watch)
+        if bridge is not None:
+            bridge.attach(watch.node)
+            bridge.start(logs, namespace, domain_id)
+        return _supervise(children, stop, logs, watch, bridge)
     finally:
+        if bridge is not None:
+            bridge.stop()
         _stop_all(children)
         if watch is not None:
             watch.destroy()
@@ -445,7 +474,7 @@ def _blame(reason, children):
     return reason + (' [' + '; '.join(notes) + ']' if notes else '')
 
 
-def _supervise(children, stop, logs, watch):
+def _supervise(children, stop, logs, watch, bridge=None):
     """
     Wait for the run; the first failure is blamed: a node process that exits during the
     run, or the injector's watchdog / isolation verdict on ``run/status`` (naming the node it
@@ -459,7 +488,7 @@ def _supervise(children, stop, logs, watch):
         if stop.requested:
             _close_recorder(recorder)
             return 130, 'interrupted'
-        reason = watch.failed_reason()
+        reason = (bridge.failure() if bridge is not None else None) or watch.failed_reason()
         if reason:
             failure = _blame(reason, children)
             break

@@ -35,8 +35,9 @@ from std_msgs.msg import Bool, Float64, String
 
 from ..bag import cdr
 from ..bag.writer import BagWriter
-from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, FREQUENCY, GV_SETPOINT, POWER, RESULTS,
-                      RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING, absolute, qos_profile)
+from ..topics import (ALL_TOPICS, BOOL, CLOCK, EXTRA_TOPICS, FLOAT64, FREQUENCY, GV_SETPOINT,
+                      POWER, RESULTS, RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING, absolute,
+                      qos_profile)
 from .common import declare, finished_future, mark_done, qos, spin_node
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
@@ -76,6 +77,16 @@ class McapRecorderNode(Node):
                                          'close this long after the run ends at the latest')
         self.drops = parse_drops(declare(self, 'drop_samples', ['none'], '',
                                          'test only: TOPIC:FIRST:COUNT samples to discard'))
+        extra = [n for n in declare(self, 'extra_topics', ['none'], '',
+                                    'topics recorded beside the run\'s (EXTRA_TOPICS names)')
+                 if n and n != 'none']
+        self.awaited = [n for n in declare(self, 'await_topics', ['none'], '',
+                                           'latched topics to have before closing')
+                        if n and n != 'none']
+        for name in extra + self.awaited:
+            if name not in EXTRA_TOPICS:
+                raise ValueError(f'extra_topics / await_topics: {name!r}: expected one of '
+                                 f'{", ".join(EXTRA_TOPICS)}')
         self.bag = BagWriter(self.bag_path, background=True)
         self.counts = {}
         self.arrived = {}  # samples that arrived, per topic (counts: the ones recorded)
@@ -100,7 +111,7 @@ class McapRecorderNode(Node):
         self.tap = Node('mcap_recorder_tap', namespace=self.get_namespace(), context=context,
                         enable_rosout=False, start_parameter_services=False)
         self.subs = []
-        for topic in ALL_TOPICS:
+        for topic in ALL_TOPICS + tuple(EXTRA_TOPICS[n] for n in extra):
             full = absolute(topic.name, ns)
             self.bag.add_topic(full, topic.msgtype, qos_profile(topic))
             self.counts[full] = 0
@@ -180,9 +191,15 @@ class McapRecorderNode(Node):
                 if json.loads(cdr.decode_string(raw)).get('partial') is False:
                     self.have_final = True
             if self.ended_at is not None and (self.have_final or not self.expect_results
-                                              or self.failed) and self._caught_up():
+                                              or self.failed) and self._caught_up() and \
+                    self._have_awaited():
                 self.close()
         return write
+
+    def _have_awaited(self):
+        """The awaited latched topics (a bridge's end-of-run figures) are in the bag."""
+        ns = self.get_namespace()
+        return self.failed or all(self.counts.get(absolute(n, ns)) for n in self.awaited)
 
     def _caught_up(self):
         """Stepped: every signal topic heard from has its last tick (a peer's queue may lag)."""
