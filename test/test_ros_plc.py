@@ -1,0 +1,173 @@
+"""
+A governor PLC over Modbus TCP on the graph: ``launch(governor='modbus')`` against
+``kaplan-fcr soft-plc`` on loopback.
+
+Domain ids: offsets 68-69 of test_ros_graph's scheme (KFR_TEST_DOMAIN_BASE); namespaces
+plc_*. The soft PLC listens on a free loopback port of its own per test.
+
+Limits: the machine the suite runs on is shared (2 cores, other sessions' tests beside; a
+tick was seen 0.74 s late there), so the full sine test gates the I/O round trip at median
+20 ms, p99 100 ms, max 0.5 s instead of the defaults (5, 20, 100 ms, a quiet machine's:
+docs/plc.md). It asserts unconditionally that the run completes, that the bag holds one
+measured round trip per tick, that the live gate judged the bag's figures against those
+limits; the verdict is compared with the built-in governor's only when both gates passed
+(else the test is skipped, saying so).
+"""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import claim_wait
+from kaplan_fcr_ros.bag.reader import read_bag
+from kaplan_fcr_ros.errors import InputError
+from kaplan_fcr_ros.ros.launcher import launch
+from kaplan_fcr_ros.sim import make_request, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / 'config' / 'plc' / 'example_map.yaml'
+BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+LOOSE = {'plc_io_max_median_s': 0.02, 'plc_io_max_p99_s': 0.1, 'plc_io_max_s': 0.5}
+
+
+def domain(offset):
+    return BASE_DOMAIN + offset
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+class SoftPlcProcess:
+    """``kaplan-fcr soft-plc`` on a free loopback port, started and ended by the test."""
+
+    def __init__(self):
+        self.port = free_port()
+        self.proc = subprocess.Popen(
+            [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'soft-plc', '--port', str(self.port)],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        line = self.proc.stdout.readline()
+        assert line.startswith('soft PLC: ') and f'127.0.0.1:{self.port}' in line, line
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(10)
+        self.proc.stdout.close()
+
+
+@pytest.fixture
+def soft_plc():
+    plc = SoftPlcProcess()
+    yield plc
+    plc.stop()
+
+
+def test_modbus_needs_real_time_and_a_map():
+    request = make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=5)
+    with pytest.raises(InputError, match='--governor modbus with --mode stepped: expected '
+                                         '--mode realtime'):
+        launch(request, governor='modbus', plc_map=EXAMPLE)
+    with pytest.raises(InputError, match='--governor modbus: expected --map FILE'):
+        launch(request, mode='realtime', governor='modbus')
+
+
+def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
+    request = make_request('fcr-n-sine:20', 0.75, 0.04)  # 140 s, the shortest FCR-N sine
+    ticks = len(request.signal.f)
+    result = launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
+                    plc_port=soft_plc.port, plc_limits=LOOSE, namespace='plc_sine',
+                    domain_id=domain(68), out=tmp_path, claim_wait_s=claim_wait(),
+                    progress=False)
+    assert result.returncode == 0, result.message
+    assert result.complete
+    bag = read_bag(result.bag)
+    _t, latency = bag.series('plc/io_latency')
+    _t, setpoints = bag.series('governor/gv_setpoint')
+    assert len(latency) == ticks and len(setpoints) == ticks  # one exchange per tick
+    assert np.all(np.isfinite(latency)) and np.all((latency > 0) & (latency < 0.5))
+    record = bag._json('plc/io_timing')
+    assert record['count'] == ticks and record['failed'] == 0
+    assert record['requests_per_tick'] == 2  # the example map: one write, one read
+    assert record['median_s'] == pytest.approx(float(np.median(latency)), rel=1e-12)
+    assert record['max_s'] == pytest.approx(float(latency.max()), rel=1e-12)
+    gated = result.results['timing']['latency']['plc_io']
+    assert gated['max_median_s'] == 0.02 and gated['max_p99_s'] == 0.1  # the test's limits
+    for key in ('median_s', 'p99_s', 'max_s'):
+        assert gated[key] == pytest.approx(record[key], abs=1e-6)  # the JSON rounds to 1e-6
+    within = record['median_s'] <= 0.02 and record['p99_s'] <= 0.1 and record['max_s'] <= 0.5
+    assert gated['within_limits'] is within
+    notes = ' '.join(result.results['notes'])
+    assert ('PLC I/O round trip' in notes) is (not within)
+    assert bag._json('plc/status')['state'] == 'connected'
+    print(f'PLC I/O round trip: median {record["median_s"] * 1000:.3f} ms, p99 '
+          f'{record["p99_s"] * 1000:.3f} ms, max {record["max_s"] * 1000:.3f} ms; tick gate '
+          f'{result.results["timing"]["late_share"]:.2%} late, worst '
+          f'{result.results["timing"]["lateness_max_s"] * 1000:.1f} ms')
+    if not (within and result.results['timing']['within_limits']):
+        pytest.skip('the machine did not keep real time (tick or I/O gate, figures above): '
+                    'the verdict is not comparable')
+    # The soft PLC runs the model's FCR-N PI-droop: the sine's gain and phase agree with the
+    # built-in governor in-process (the PLC adds up to a scan and the round trip of delay:
+    # at 20 s, 20 ms is 0.36 degrees).
+    assert result.results['evaluable'], result.results['notes']
+    reference = simulate(request)
+    from kaplan_fcr_ros.evaluation.score import score_run
+    expected = score_run(reference.t, reference.signals, reference.metadata).to_dict()
+    live = {r['quantity']: r['value'] for r in result.results['sine']}
+    ref = {r['quantity']: r['value'] for r in expected['sine']}
+    assert live.keys() == ref.keys()
+    for key in live:
+        if 'phase' in key:
+            assert live[key] == pytest.approx(ref[key], abs=2.0), key
+        elif isinstance(ref[key], float):
+            assert live[key] == pytest.approx(ref[key], rel=0.05, abs=1e-3), key
+
+
+def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc):
+    request = make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=40)
+    killed = {}
+
+    def kill_after_ticks():
+        log = Path(str(tmp_path / 'plc_kill') + '_logs') / 'plc_bridge.log'
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if log.exists() and 'setup written' in log.read_text():
+                break
+            time.sleep(0.1)
+        time.sleep(4.0)  # the first tick comes within the settling time (2 s), then ticks
+        soft_plc.proc.send_signal(signal.SIGKILL)
+        killed['at'] = time.monotonic()
+
+    killer = threading.Thread(target=kill_after_ticks, daemon=True)
+    killer.start()
+    result = launch(request, mode='realtime', layout='multi', governor='modbus',
+                    plc_map=EXAMPLE, plc_port=soft_plc.port, plc_timeout_s=0.5,
+                    namespace='plc_kill', domain_id=domain(69), out=tmp_path,
+                    bag_name='plc_kill', claim_wait_s=claim_wait(), progress=False)
+    ended = time.monotonic()
+    killer.join(5)
+    assert 'at' in killed
+    after = ended - killed['at']
+    # detected after 0.5 s of silence; the launcher then closes the bag and stops the nodes
+    assert after < 4.0, (after, result.message)
+    assert result.returncode == 1 and not result.complete
+    assert result.message.startswith(f'plc_bridge: PLC 127.0.0.1:{soft_plc.port} (unit 1): '
+                                     'no answer for 0.5'), result.message
+    bag = read_bag(result.bag)
+    status = bag._json('plc/status')
+    assert status['state'] == 'failed' and 'no answer for' in status['reason']
+    record = bag._json('plc/io_timing')
+    assert record['failed'] >= 1 and 300 <= record['count'] < 4000
+    print(f'kill to launch end: {after:.2f} s; {result.message}')
