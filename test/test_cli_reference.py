@@ -32,8 +32,8 @@ def test_the_reference_does_not_depend_on_the_terminal_width(monkeypatch):
 def test_every_command_and_option_has_its_entry_with_its_help():
     text = markdown()
     sections = {s.split('\n', 1)[0]: s for s in text.split('\n## ')[1:]}
-    # 1 top level + 13 commands + bag recover + unit show and capacity (kaplan-fcr --help)
-    assert len(sections) == 17
+    # 1 top level + 14 commands (soft-plc the last) + bag recover + unit show and capacity
+    assert len(sections) == 18
     for parser, _summary, _children in commands(build_parser()):
         section = sections[parser.prog]
         assert f'usage: {parser.prog} ' in section

@@ -7,7 +7,7 @@ plc_*. The soft PLC listens on a free loopback port of its own per test.
 
 Limits: the machine the suite runs on is shared (2 cores, other sessions' tests beside; a
 tick was seen 0.74 s late there), so the full sine test gates the I/O round trip at median
-20 ms, p99 100 ms, max 0.5 s instead of the defaults (5, 20, 100 ms, a quiet machine's:
+20 ms, p99 100 ms, max 0.5 s, 14 ticks unanswered, instead of the defaults (5, 20, 100 ms, a quiet machine's:
 docs/plc.md). It asserts unconditionally that the run completes, that the bag holds one
 measured round trip per tick, that the live gate judged the bag's figures against those
 limits; the verdict is compared with the built-in governor's only when both gates passed
@@ -36,7 +36,10 @@ ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / 'config' / 'plc' / 'example_map.yaml'
 BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-LOOSE = {'plc_io_max_median_s': 0.02, 'plc_io_max_p99_s': 0.1, 'plc_io_max_s': 0.5}
+LOOSE = {'plc_io_max_median_s': 0.02, 'plc_io_max_p99_s': 0.1, 'plc_io_max_s': 0.5,
+         'plc_io_max_failed': 14}  # 0.1 % of the 14 000 ticks
+# A process of the loaded machine was seen to stall 0.6 s: the soft PLC's scan too (its
+# heartbeat then stops), which fails a run at the default --plc-timeout of 0.5 s.
 
 
 def domain(offset):
@@ -87,7 +90,8 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     request = make_request('fcr-n-sine:20', 0.75, 0.04)  # 140 s, the shortest FCR-N sine
     ticks = len(request.signal.f)
     result = launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
-                    plc_port=soft_plc.port, plc_limits=LOOSE, namespace='plc_sine',
+                    plc_port=soft_plc.port, plc_limits=LOOSE, plc_timeout_s=3.0,
+                    namespace='plc_sine',
                     domain_id=domain(68), out=tmp_path, claim_wait_s=claim_wait(),
                     progress=False)
     assert result.returncode == 0, result.message
@@ -95,18 +99,21 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     bag = read_bag(result.bag)
     _t, latency = bag.series('plc/io_latency')
     _t, setpoints = bag.series('governor/gv_setpoint')
-    assert len(latency) == ticks and len(setpoints) == ticks  # one exchange per tick
-    assert np.all(np.isfinite(latency)) and np.all((latency > 0) & (latency < 0.5))
+    assert len(latency) == ticks  # one exchange per tick, measured
+    answered = latency[np.isfinite(latency)]  # NaN: a tick the PLC did not answer in time
+    assert np.all(answered > 0) and len(answered) >= 0.99 * ticks
+    assert len(setpoints) == len(answered)  # a setpoint per answer, none held over
     record = bag._json('plc/io_timing')
-    assert record['count'] == ticks and record['failed'] == 0
+    assert record['count'] == ticks and record['failed'] == ticks - len(answered)
     assert record['requests_per_tick'] == 2  # the example map: one write, one read
-    assert record['median_s'] == pytest.approx(float(np.median(latency)), rel=1e-12)
-    assert record['max_s'] == pytest.approx(float(latency.max()), rel=1e-12)
+    assert record['median_s'] == pytest.approx(float(np.median(answered)), rel=1e-12)
+    assert record['max_s'] == pytest.approx(float(answered.max()), rel=1e-12)
     gated = result.results['timing']['latency']['plc_io']
     assert gated['max_median_s'] == 0.02 and gated['max_p99_s'] == 0.1  # the test's limits
     for key in ('median_s', 'p99_s', 'max_s'):
         assert gated[key] == pytest.approx(record[key], abs=1e-6)  # the JSON rounds to 1e-6
-    within = record['median_s'] <= 0.02 and record['p99_s'] <= 0.1 and record['max_s'] <= 0.5
+    within = record['median_s'] <= 0.02 and record['p99_s'] <= 0.1 and \
+        record['max_s'] <= 0.5 and record['failed'] <= 14
     assert gated['within_limits'] is within
     notes = ' '.join(result.results['notes'])
     assert ('PLC I/O round trip' in notes) is (not within)

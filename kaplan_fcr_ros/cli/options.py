@@ -194,8 +194,8 @@ def add_plc_options(p):
     p.add_argument('--map', default=None, metavar='FILE',
                    help='--governor modbus: the PLC\'s register map (config/plc/example_map.yaml)')
     p.add_argument('--plc-host', default='127.0.0.1', metavar='ADDR',
-                   help='the PLC\'s address (default 127.0.0.1: loopback, e.g. kaplan-fcr '
-                   'soft-plc)')
+                   help='the PLC\'s address (loopback unless given: kaplan-fcr soft-plc on this '
+                   'machine)')
     p.add_argument('--plc-port', type=int, default=None, metavar='N',
                    help='the PLC\'s Modbus TCP port (default: the map\'s port)')
     p.add_argument('--plc-timeout', type=SECONDS, default=0.5, metavar='S',

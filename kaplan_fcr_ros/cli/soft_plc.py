@@ -13,7 +13,7 @@ def configure(subparsers):
     p.add_argument('--map', default=None, metavar='FILE',
                    help='register map (default: the shipped config/plc/example_map.yaml)')
     p.add_argument('--host', default='127.0.0.1', metavar='ADDR',
-                   help='address to listen on (default 127.0.0.1: this machine only)')
+                   help='address to listen on (this machine only unless given)')
     p.add_argument('--port', type=int, default=None, metavar='N',
                    help="TCP port (default: the map's port)")
     p.add_argument('--load', type=LOAD, default=0.6, metavar='Y0',
