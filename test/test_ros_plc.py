@@ -7,14 +7,15 @@ plc_*. The soft PLC listens on a free loopback port of its own per test.
 
 Limits: the machine the suite runs on is shared (2 cores, other sessions' tests beside; a
 tick was seen 0.74 s late there), so the full sine test gates the I/O round trip at median
-20 ms, p99 100 ms, max 0.5 s, 14 ticks unanswered, instead of the defaults (5, 20, 100 ms, a quiet machine's:
-docs/plc.md). It asserts unconditionally that the run completes, that the bag holds one
+20 ms, p99 100 ms, max 0.5 s and 14 ticks unanswered instead of the defaults (5, 20, 100 ms
+and none: a quiet machine's, docs/plc.md). It asserts unconditionally that the run completes, that the bag holds one
 measured round trip per tick, that the live gate judged the bag's figures against those
 limits; the verdict is compared with the built-in governor's only when both gates passed
 (else the test is skipped, saying so).
 """
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -29,6 +30,9 @@ import pytest
 from conftest import claim_wait
 from kaplan_fcr_ros.bag.reader import read_bag
 from kaplan_fcr_ros.errors import InputError
+from kaplan_fcr_ros.evaluation.latency import gate
+from kaplan_fcr_ros.evaluation.recordings import _latency_records
+from kaplan_fcr_ros.evaluation.settings import EvaluationSettings
 from kaplan_fcr_ros.ros.launcher import launch
 from kaplan_fcr_ros.sim import make_request, simulate
 
@@ -117,6 +121,12 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     assert gated['within_limits'] is within
     notes = ' '.join(result.results['notes'])
     assert ('PLC I/O round trip' in notes) is (not within)
+    # Offline, the bag's record gives the same gate (what `score` reads: load_bag's step).
+    meta = {}
+    _latency_records(bag, meta)
+    offline, _reason = gate('plc_io', meta['latency']['plc_io'],
+                            EvaluationSettings(**LOOSE).latency_limits('plc_io'))
+    assert {k: round(v, 6) if isinstance(v, float) else v for k, v in offline.items()} == gated
     assert bag._json('plc/status')['state'] == 'connected'
     print(f'PLC I/O round trip: median {record["median_s"] * 1000:.3f} ms, p99 '
           f'{record["p99_s"] * 1000:.3f} ms, max {record["max_s"] * 1000:.3f} ms; tick gate '
@@ -150,10 +160,10 @@ def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc)
         log = Path(str(tmp_path / 'plc_kill') + '_logs') / 'plc_bridge.log'
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            if log.exists() and 'setup written' in log.read_text():
+            if log.exists() and 'first exchange at tick' in log.read_text():
                 break
             time.sleep(0.1)
-        time.sleep(4.0)  # the first tick comes within the settling time (2 s), then ticks
+        time.sleep(2.0)  # 200 ticks into the run
         soft_plc.proc.send_signal(signal.SIGKILL)
         killed['at'] = time.monotonic()
 
@@ -167,14 +177,20 @@ def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc)
     killer.join(5)
     assert 'at' in killed
     after = ended - killed['at']
-    # detected after 0.5 s of silence; the launcher then closes the bag and stops the nodes
-    assert after < 4.0, (after, result.message)
     assert result.returncode == 1 and not result.complete
-    assert result.message.startswith(f'plc_bridge: PLC 127.0.0.1:{soft_plc.port} (unit 1): '
-                                     'no answer for 0.5'), result.message
+    # Detected after the 0.5 s limit of silence (the bridge says how long it was: the next
+    # tick after the limit, so 0.5 s and a tick or a late tick more); the launcher then lets
+    # the recorder take the reports, closes the bag and stops the nodes (seconds on a busy
+    # machine: 4.3 s seen under a load average of 14).
+    found = re.match(rf'plc_bridge: PLC 127.0.0.1:{soft_plc.port} \(unit 1\): no answer for '
+                     r'([0-9.]+) s \(limit 0.5 s; last good exchange at tick (\d+);',
+                     result.message)
+    assert found, result.message
+    assert 0.5 < float(found.group(1)) < 1.0
+    assert after < 10.0, (after, result.message)
     bag = read_bag(result.bag)
     status = bag._json('plc/status')
     assert status['state'] == 'failed' and 'no answer for' in status['reason']
     record = bag._json('plc/io_timing')
-    assert record['failed'] >= 1 and 300 <= record['count'] < 4000
+    assert record['failed'] >= 1 and 100 <= record['count'] - record['failed'] < 4000
     print(f'kill to launch end: {after:.2f} s; {result.message}')

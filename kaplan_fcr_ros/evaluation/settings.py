@@ -81,7 +81,8 @@ class EvaluationSettings:
 
     def latency_limits(self, name):
         """The :class:`~kaplan_fcr_ros.evaluation.latency.LatencyLimits` of a latency record
-        (``plc_io``; fields ``<name>_max_median_s``, ``_max_p99_s``, ``_max_s``, ``_max_failed``)."""
+        (``plc_io``): the fields ``<name>_max_median_s``, ``_max_p99_s``, ``_max_s`` and
+        ``_max_failed``."""
         from .latency import LatencyLimits
         try:
             return LatencyLimits(getattr(self, f'{name}_max_median_s'),

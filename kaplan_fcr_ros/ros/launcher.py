@@ -349,6 +349,7 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
         recorder, injector = nodes[0], nodes[-1]
         spin_until(executor, context, recorder.finished, stop, parent=bridge)
         if bridge is not None and bridge.failure():
+            bridge.settle(lambda t: executor.spin_once(timeout_sec=t))
             recorder.close()
             return 1, bridge.failure()
         if stop.requested:
@@ -506,6 +507,8 @@ def _supervise(children, stop, logs, watch, bridge=None):
                            f'log ({logs / (name + ".log")}):\n{_tail(logs / (name + ".log"))}')
             break
     if failure is not None:
+        if bridge is not None and bridge.failure():
+            bridge.settle(watch.spin)
         _close_recorder(recorder)
         return 1, failure
     # The recorder closed the bag: a finished run, or one the injector failed (its status

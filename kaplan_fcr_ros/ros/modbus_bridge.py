@@ -40,7 +40,7 @@ from std_msgs.msg import Float64, String
 
 from ..topics import (FREQUENCY, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS, OPERATING_POINT,
                       PLC_BRIDGE, PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS, POWER,
-                      RUNNER_ANGLE, RUN_STATUS, absolute)
+                      RUNNER_ANGLE, RUN_STATUS)
 from .common import LATCHED, declare, finished_future, mark_done, qos, spin_node
 
 #: Default silence of the PLC that fails the run (s): 50 ticks.
@@ -49,6 +49,8 @@ PLC_TIMEOUT_S = 0.5
 CONNECT_TIMEOUT_S = 5.0
 #: A failed bridge stays this long before it exits, so its latched reports are delivered.
 LINGER_S = 1.0
+#: The launcher lets the recorder take those reports this long before it closes the bag.
+REPORT_WAIT_S = 0.5
 
 
 class ModbusBridgeNode(Node):
@@ -175,6 +177,9 @@ class ModbusBridgeNode(Node):
             self.last_error = str(exc)
             return self._missed(str(exc))
         now = time.monotonic()
+        if self.last_good is None:
+            self.get_logger().info(f'{self.link.name}: first exchange at tick {self.ticks - 1}, '
+                                   f'round trip {exchange.round_trip_s * 1000:.2f} ms')
         self.last_good, self.last_good_tick = now, self.ticks - 1
         self.samples.append(exchange.round_trip_s)
         self.latency_pub.publish(Float64(data=exchange.round_trip_s))
@@ -250,9 +255,9 @@ class ModbusBridgeNode(Node):
         self.failed_at = time.monotonic()
         self.reason = reason
         self.get_logger().error(reason)
+        self._report()  # the figures first: the launcher ends the run on the status
         self.status_pub.publish(String(data=json.dumps(
             {'state': 'failed', 'plc': self.link.name, 'reason': reason, 'ticks': self.ticks})))
-        self._report()
 
     def close(self):
         self.link.close()
@@ -363,6 +368,13 @@ class BridgeLaunch:
     def gone(self):
         """For ``spin_until``'s ``parent``: True once the bridge failed (ends the spin)."""
         return self.failure() is not None
+
+    def settle(self, spin):
+        """After a failure, before the bag is closed: ``spin(timeout)`` for REPORT_WAIT_S, so
+        that the recorder takes the bridge's latched reports (its figures, its status)."""
+        end = time.monotonic() + REPORT_WAIT_S
+        while time.monotonic() < end:
+            spin(0.05)
 
     def stop(self):
         if self.proc is not None and self.proc.poll() is None:
