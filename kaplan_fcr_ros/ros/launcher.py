@@ -6,7 +6,8 @@ finalized bag, and hand back its path and results.
 ``multi``: one process per node, as a hardware-in-the-loop rig would run them.
 ``governor='external'``: the built-in governor is not started; the injector waits (with a
 timeout and a message saying what is missing) for a node that subscribes ``fcr/frequency``
-and publishes ``governor/gv_setpoint``.
+and publishes ``governor/gv_setpoint``. ``governor='modbus'``: a governor PLC over Modbus TCP
+through the ``plc_bridge`` node (:mod:`.modbus_bridge`, its own process in either layout).
 
 Python API::
 
@@ -248,7 +249,6 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
         from .modbus_bridge import BridgeLaunch
         bridge = BridgeLaunch(plc_map, plc_host, plc_port, plc_timeout_s, mode)
         governor = 'external'
-    
     if domain_id is not None and not 0 <= int(domain_id) <= 232:
         raise ValueError(f'--domain-id {domain_id}: expected 0 to 232')
     interface = dds.check_interface(network_interface)
