@@ -188,7 +188,7 @@ def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc)
                      r'([0-9.]+) s \(limit 0.5 s; last good exchange at tick (\d+);',
                      result.message)
     assert found, result.message
-    assert 0.5 < float(found.group(1)) < 1.0
+    assert 0.5 <= float(found.group(1)) < 1.0  # printed to 10 ms
     assert after < 10.0, (after, result.message)
     bag = read_bag(result.bag)
     status = bag._json('plc/status')

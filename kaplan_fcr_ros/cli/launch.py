@@ -30,9 +30,8 @@ def execute(args):
                     watchdog_s=args.watchdog,
                     start_timeout_s=args.start_timeout,
                     t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
-                    network_interface=args.network_interface, plc_map=args.map,
-                    plc_host=args.plc_host, plc_port=args.plc_port,
-                    plc_timeout_s=args.plc_timeout, plc_limits=args.plc_io_limits)
+                    network_interface=args.network_interface,
+                    **plc_options(args))
     status = result.status or {}
     if status.get('real_time_factor'):
         print(f'{request.test.name}: {status["ticks"]} ticks, {args.mode} {args.layout}, '
@@ -63,6 +62,14 @@ def execute(args):
         write_json(args.json, [final])
     print(f'bag: {result.bag}')
     return exit_code([final], args.strict)
+
+
+def plc_options(args):
+    """The ``--governor modbus`` options of ``launch`` (``run --backend ros`` has none)."""
+    if getattr(args, 'governor', None) != 'modbus':
+        return {}
+    return {'plc_map': args.map, 'plc_host': args.plc_host, 'plc_port': args.plc_port,
+            'plc_timeout_s': args.plc_timeout, 'plc_limits': args.plc_io_limits}
 
 
 def launch_complete(result):
