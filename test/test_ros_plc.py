@@ -183,13 +183,13 @@ def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc)
     # Detected after the 0.5 s limit of silence (the bridge says how long it was: the next
     # tick after the limit, so 0.5 s and a tick or a late tick more); the launcher then lets
     # the recorder take the reports, closes the bag and stops the nodes (seconds on a busy
-    # machine: 4.3 s seen under a load average of 14).
+    # machine: 3.9 to 8.5 s seen under load averages of 14 to 24; the process teardown).
     found = re.match(rf'plc_bridge: PLC 127.0.0.1:{soft_plc.port} \(unit 1\): no answer for '
                      r'([0-9.]+) s \(limit 0.5 s; last good exchange at tick (\d+);',
                      result.message)
     assert found, result.message
     assert 0.5 <= float(found.group(1)) < 1.0  # printed to 10 ms
-    assert after < 10.0, (after, result.message)
+    assert after < 15.0, (after, result.message)
     bag = read_bag(result.bag)
     status = bag._json('plc/status')
     assert status['state'] == 'failed' and 'no answer for' in status['reason']
