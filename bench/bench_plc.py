@@ -40,26 +40,28 @@ def main():
                             args.map, '--port', str(port)], cwd=ROOT, stdout=subprocess.PIPE,
                            text=True)
     plc.stdout.readline()
-    link = PlcLink(load_map(args.map), '127.0.0.1', port)
-    link.connect()
-    link.setup({'load_gv': 0.75, 'droop': 0.04, 'fcr-n': True, 'fcr-d-up': False,
-                'fcr-d-down': False})
-    samples = []
-    first = time.monotonic()
-    k = 0
-    while time.monotonic() - first < args.seconds:
-        due = first + k * 0.01
-        time.sleep(max(0.0, due - time.monotonic()))
-        f = 50.0 + 0.1 * np.sin(2 * np.pi * k * 0.01 / 20.0)
-        try:
-            exchange = link.exchange({'frequency': f, 'power': 30.0, 'gv_position': 0.75,
-                                      'runner_angle': 0.5})
-            samples.append(exchange.round_trip_s)
-        except PlcError:
-            samples.append(float('nan'))  # no answer within the request timeout
-        k += 1
-    link.close()
-    plc.terminate()
+    try:
+        link = PlcLink(load_map(args.map), '127.0.0.1', port)
+        link.connect()
+        link.setup({'load_gv': 0.75, 'droop': 0.04, 'fcr-n': True, 'fcr-d-up': False,
+                    'fcr-d-down': False})
+        samples = []
+        first = time.monotonic()
+        k = 0
+        while time.monotonic() - first < args.seconds:
+            due = first + k * 0.01
+            time.sleep(max(0.0, due - time.monotonic()))
+            f = 50.0 + 0.1 * np.sin(2 * np.pi * k * 0.01 / 20.0)
+            try:
+                exchange = link.exchange({'frequency': f, 'power': 30.0, 'gv_position': 0.75,
+                                          'runner_angle': 0.5})
+                samples.append(exchange.round_trip_s)
+            except PlcError:
+                samples.append(float('nan'))  # no answer within the request timeout
+            k += 1
+        link.close()
+    finally:
+        plc.terminate()
     tail = plc.communicate(timeout=10)[0].strip().splitlines()
     s = summarize(samples)
     print(f'Modbus round trip, {s["count"]} ticks at 100 Hz, {len(link.tick_requests)} '
