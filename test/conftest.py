@@ -59,7 +59,7 @@ if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DO
 GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
                'test_cli_exit.py', 'test_ros_recorder.py', 'test_readme.py',
                'test_install.py', 'test_live.py', 'test_bag_selfdescribing.py',
-               'test_launch_file.py'}
+               'test_launch_file.py', 'test_ros_plc.py'}
 
 
 def pytest_collection_modifyitems(config, items):

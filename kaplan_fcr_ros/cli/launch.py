@@ -14,7 +14,7 @@ def configure(subparsers):
     """Add the ``launch`` parser and its options."""
     p = subparsers.add_parser('launch', help='run one test on the ROS 2 node graph')
     add_test_options(p)
-    add_graph_options(p)
+    add_graph_options(p, plc=True)
     p.add_argument('--json', metavar='FILE', help='write the final results JSON here')
     p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
     p.add_argument('--live', type=live_port, nargs='?', const=DEFAULT_PORT, default=0,
@@ -50,7 +50,7 @@ def execute(args):
                     start_timeout_s=args.start_timeout,
                     t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
                     network_interface=args.network_interface,
-                    live_port=args.live, live_host=args.live_host)
+                    **live_options(args), **plc_options(args))
     status = result.status or {}
     if status.get('real_time_factor'):
         print(f'{request.test.name}: {status["ticks"]} ticks, {args.mode} {args.layout}, '
@@ -60,6 +60,11 @@ def execute(args):
         print(f'real time: {timing["late_ticks"]} of {timing["ticks"]} ticks more than '
               f'{timing["late_threshold_s"] * 1000:g} ms late, max lateness '
               f'{timing["lateness_max_s"] * 1000:.1f} ms')
+    plc = ((result.results or {}).get('timing') or {}).get('latency', {}).get('plc_io')
+    if plc and plc.get('median_s') is not None:
+        print(f'PLC I/O round trip: median {plc["median_s"] * 1000:.2f} ms, p99 '
+              f'{plc["p99_s"] * 1000:.2f} ms, max {plc["max_s"] * 1000:.2f} ms over '
+              f'{plc["count"]} ticks ({plc["failed"]} unanswered)')
     if not launch_complete(result):
         reason = result.message or ('interrupted' if result.returncode == 130 else
                                     'the final result never arrived')
@@ -76,6 +81,20 @@ def execute(args):
         write_json(args.json, [final])
     print(f'bag: {result.bag}')
     return exit_code([final], args.strict)
+
+
+def live_options(args):
+    """The ``--live`` options of ``launch`` (``run --backend ros`` has none: no live view)."""
+    return {'live_port': getattr(args, 'live', None) or 0,
+            'live_host': getattr(args, 'live_host', None) or '127.0.0.1'}
+
+
+def plc_options(args):
+    """The ``--governor modbus`` options of ``launch`` (``run --backend ros`` has none)."""
+    if getattr(args, 'governor', None) != 'modbus':
+        return {}
+    return {'plc_map': args.map, 'plc_host': args.plc_host, 'plc_port': args.plc_port,
+            'plc_timeout_s': args.plc_timeout, 'plc_limits': args.plc_io_limits}
 
 
 def launch_complete(result):
