@@ -24,3 +24,12 @@ python3-foxglove-sdk-pip:
   ubuntu:
     pip:
       packages: [foxglove-sdk]
+# python3-pymodbus exists in rosdistro, but as the distributions' package (2.x or 3.0 on
+# Ubuntu 22.04/24.04): the PLC bridge needs pymodbus 3.16's API, so from pip.
+python3-pymodbus-pip:
+  debian:
+    pip:
+      packages: [pymodbus]
+  ubuntu:
+    pip:
+      packages: [pymodbus]
