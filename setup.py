@@ -22,7 +22,7 @@ HERE = Path(__file__).resolve().parent
 SHIPPED_FOLDERS = ('config', 'bags', 'launch')
 #: Node executables for ``ros2 run`` (ros2_run/: the same entry points as below).
 NODES = ('fcr_injector', 'fcr_governor', 'kaplan_plant', 'fcr_evaluator', 'mcap_recorder',
-         'kaplan-fcr')
+         'plc_bridge', 'kaplan-fcr')
 
 
 def shipped_files(folder):
@@ -87,6 +87,7 @@ setup(
             'kaplan_plant = kaplan_fcr_ros.ros.plant:main',
             'fcr_evaluator = kaplan_fcr_ros.ros.evaluator:main',
             'mcap_recorder = kaplan_fcr_ros.ros.recorder:main',
+            'plc_bridge = kaplan_fcr_ros.ros.modbus_bridge:main',
         ],
     },
 )

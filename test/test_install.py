@@ -162,7 +162,7 @@ def test_wheel_ships_every_data_file(installed, tmp_path):
     assert (venv / 'share' / 'ament_index' / 'resource_index' / 'packages' /
             'kaplan_fcr_ros').is_file()
     for node in ('fcr_injector', 'fcr_governor', 'kaplan_plant', 'fcr_evaluator',
-                 'mcap_recorder', 'kaplan-fcr'):
+                 'mcap_recorder', 'plc_bridge', 'kaplan-fcr'):
         assert os.access(venv / 'lib' / 'kaplan_fcr_ros' / node, os.X_OK), node
 
 
