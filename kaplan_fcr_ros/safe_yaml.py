@@ -13,6 +13,7 @@ line.
 import yaml
 
 from .errors import InputError
+from .input_files import read_text
 
 #: Largest file read (bytes); unit and programme files are a few kB.
 MAX_BYTES = 1_000_000
@@ -96,23 +97,11 @@ def loads(text, source='YAML'):
 
 
 def load(path, what='file'):
-    """Read and parse the YAML file ``path``; ``what`` says what it is (``unit file``)."""
+    """Read and parse the YAML file ``path``; ``what`` says what it is (``unit file``).
+
+    Only a regular file of at most :data:`MAX_BYTES` is read (``/dev/zero``, a FIFO or a
+    directory is refused with one line, :mod:`kaplan_fcr_ros.input_files`)."""
     from pathlib import Path
     path = Path(path)
     source = f'{what} {path}'
-    try:
-        if path.is_dir():
-            raise InputError(f'{source}: is a directory, expected a YAML file')
-        size = path.stat().st_size
-        if size > MAX_BYTES:
-            raise InputError(f'{source}: {size} bytes, expected at most {MAX_BYTES}')
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f'{source}: cannot be read ({exc.strerror})') from None
-    try:
-        text = raw.decode('utf-8-sig')
-    except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b'\n') + 1
-        raise InputError(f'{source}, line {line}: not UTF-8 text (byte '
-                         f'0x{raw[exc.start]:02x})') from None
-    return loads(text, source)
+    return loads(read_text(path, source, MAX_BYTES, 'a YAML file'), source)

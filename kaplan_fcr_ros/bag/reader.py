@@ -26,6 +26,7 @@ import numpy as np
 import zstandard
 
 from ..errors import InputError
+from ..input_files import MCAP_BYTES, check_file, read_bytes
 from ..topics import BOOL, CLOCK, FLOAT64, RESULTS, RUN_METADATA, STRING
 from . import cdr
 
@@ -448,7 +449,7 @@ def scan_mcap(file, collector, lenient=False):
     ``lenient``, a chunk that is corrupt in any other way (a torn write leaves one at the end)
     ends the scan like a cut-off record instead.
     """
-    buf = memoryview(Path(file).read_bytes())
+    buf = memoryview(read_bytes(file, str(file), MCAP_BYTES, 'an .mcap file'))
     if len(buf) < len(MAGIC):
         return False, 0, f'{len(buf)} bytes, shorter than the MCAP magic'
     if bytes(buf[:8]) != MAGIC:
@@ -507,6 +508,8 @@ def _mcap_files(path):
     files = sorted(path.glob('*.mcap'))
     if not files:
         raise ValueError(f'bag {path}: holds no .mcap file')
+    for file in files:  # a link to /dev/zero or a FIFO is refused before anything reads it
+        check_file(file, f'bag {path}: {file.name}', MCAP_BYTES, 'an .mcap file')
     return files
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import InputError
+from ..input_files import CONFIG_BYTES, read_text
 from .reader import MAGIC, _Collector, _mcap_files, scan_mcap
 from .writer import McapFile, bag_info
 
@@ -107,16 +108,23 @@ def _rewrite(file, collector, library):
     return len(merged)
 
 
+def _metadata_text(bag_dir):
+    """A bag's ``metadata.yaml`` text; InputError when it is no regular file of at most
+    1 MB (a FIFO there would block the read, /dev/zero never end it)."""
+    return read_text(bag_dir / 'metadata.yaml', f'bag {bag_dir}: metadata.yaml', CONFIG_BYTES,
+                     'a rosbag2 metadata.yaml')
+
+
 def _metadata_agrees(path, files, topics, first, last):
     try:
-        info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        info = yaml.safe_load(_metadata_text(path))['rosbag2_bagfile_information']
         have = {t['topic_metadata']['name']: t['message_count']
                 for t in info['topics_with_message_count']}
         duration = info['duration']['nanoseconds']
         start = info['starting_time']['nanoseconds_since_epoch']
         paths = info['relative_file_paths']
         total = info['message_count']
-    except (OSError, yaml.YAMLError, KeyError, TypeError):
+    except (OSError, InputError, yaml.YAMLError, KeyError, TypeError):
         return False
     want = {name: n for name, _t, _q, n in topics}
     return (have == want and total == sum(want.values())
@@ -194,9 +202,9 @@ def _summary_message_count(file):
 
 def _metadata_message_count(bag_dir):
     try:
-        info = yaml.load((Path(bag_dir) / 'metadata.yaml').read_text(), Loader=_LOADER)
+        info = yaml.load(_metadata_text(Path(bag_dir)), Loader=_LOADER)
         return int(info['rosbag2_bagfile_information']['message_count'])
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):  # InputError too
         return None
 
 

@@ -14,6 +14,7 @@ with ``Service`` one of ``Fcrn``, ``FcrdUp``, ``FcrdDo``.
 """
 
 import csv
+import io
 import re
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta, timezone
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..input_files import CSV_BYTES, read_bytes
 
 SERVICES = {'fcr-n': 'Fcrn', 'fcr-d-up': 'FcrdUp', 'fcr-d-down': 'FcrdDo'}
 PRODUCTS = {v.lower(): k for k, v in SERVICES.items()}
@@ -355,9 +357,8 @@ def read_tso_csv(path, power_unit=None, tz=None):
     logger kept on CET without summer time); default the file name's, else UTC.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f'{path}: no such file')
-    lines, notes, complete_end = _decode(path, path.read_bytes())
+    lines, notes, complete_end = _decode(path, read_bytes(path, str(path), CSV_BYTES,
+                                                          'a TSO CSV log'))
     numbered = [(i, x) for i, x in enumerate(lines, start=1) if x.strip(' \t,;"')]
     if not numbered:
         raise InputError(f'{path}: empty file; expected a header and at least two records')
@@ -503,21 +504,23 @@ def read_frequency_csv(path):
     columns ``time_s,frequency_hz`` with an optional header.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f'{path}: no such file')
-    with open(path, 'rb') as fh:
-        first = fh.readline(4096).decode('utf-8', errors='replace').lstrip('\ufeff')
+    raw = read_bytes(path, str(path), CSV_BYTES, 'a CSV of frequency')
+    first = raw[:4096].split(b'\n', 1)[0].decode('utf-8', errors='replace').lstrip('\ufeff')
     if first.lstrip('"').startswith('DateTime'):
         log = read_tso_csv(path)
         for name in ('ApplFreqSig', 'GridFreq'):
             if name in log.columns and np.isfinite(log.columns[name]).any():
                 return log.t, log.columns[name]
         raise ValueError(f'{path}: no ApplFreqSig or GridFreq column with values')
+    skip = 0 if first[:1].isdigit() or first[:1] == '-' else 1
     try:
-        table = np.loadtxt(path, delimiter=',', ndmin=2,
-                           skiprows=0 if first[:1].isdigit() or first[:1] == '-' else 1)
+        table = np.loadtxt(io.BytesIO(raw), delimiter=',', ndmin=2, skiprows=skip)
     except ValueError as exc:
-        raise ValueError(f'{path}: expected time_s,frequency_hz rows ({exc})') from None
+        # numpy's message quotes the cell; say only where (the file may be anyone's)
+        where = re.search(r'at row (\d+), column (\d+)', str(exc))
+        at = (f'line {int(where[1]) + 1 + skip}, column {where[2]} is not a number' if where
+              else 'rows of equal length')
+        raise ValueError(f'{path}: expected time_s,frequency_hz rows ({at})') from None
     if table.shape[1] < 2:
         raise ValueError(f'{path}: expected two columns time_s,frequency_hz')
     return table[:, 0], table[:, 1]

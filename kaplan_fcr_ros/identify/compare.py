@@ -16,15 +16,15 @@ import json
 from pathlib import Path
 
 from ..errors import InputError
+from ..input_files import RESULTS_BYTES, read_text
 
 
 def load_measured(path):
     """Test results from ``score --json`` (a list) or a results document (``tests``)."""
     path = Path(path)
+    text = read_text(path, f'--measured {path}', RESULTS_BYTES, 'a results JSON')
     try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f'--measured {path}: cannot be read ({exc.strerror})') from None
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f'--measured {path}: not JSON (line {exc.lineno}: {exc.msg}); '
                          'expected the results JSON of `kaplan-fcr score --json`') from None
@@ -118,8 +118,9 @@ def add_to_report(out, document, measured_path):
     comparison = compare(document['tests'], measured)
     comparison['measured'] = str(measured_path)
     try:
-        whole = json.loads(Path(measured_path).read_text())
-    except (OSError, ValueError):
+        whole = json.loads(read_text(measured_path, f'--measured {measured_path}',
+                                     RESULTS_BYTES))
+    except (OSError, ValueError):  # InputError too
         whole = None
     comparison['products'] = product_verdicts(document, whole)
     document['comparison'] = comparison

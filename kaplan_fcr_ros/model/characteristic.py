@@ -15,11 +15,15 @@ File formats a user can load (``load_characteristic``):
   (rows = GV 0..1, columns = alpha 0..1); lines starting with ``#`` are comments.
 """
 
+import io
+import re
 import zipfile
 import zlib
 from pathlib import Path
 
 import numpy as np
+
+from ..input_files import CHARACTERISTIC_BYTES, check_file, read_bytes, read_text
 
 GRID = 101
 AXIS = np.linspace(0.0, 1.0, GRID)
@@ -148,10 +152,16 @@ class TurbineCharacteristic:
 
 
 def _load_csv(path):
+    text = read_text(path, f'characteristic {path}', CHARACTERISTIC_BYTES,
+                     'a CSV table of numbers')
     try:
-        table = np.loadtxt(path, delimiter=',', comments='#', ndmin=2)
+        table = np.loadtxt(io.StringIO(text), delimiter=',', comments='#', ndmin=2)
     except ValueError as exc:
-        raise ValueError(f'characteristic {path}: not a table of numbers ({exc})') from None
+        # numpy's message quotes the cell; name only where it is (the file may be anyone's)
+        where = re.search(r'at row (\d+), column (\d+)', str(exc))
+        at = (f' (row {int(where[1]) + 1}, column {where[2]} is not a number)' if where
+              else ' (rows of equal length expected)')
+        raise ValueError(f'characteristic {path}: not a table of numbers{at}') from None
     return table
 
 
@@ -162,8 +172,7 @@ def load_characteristic(path, nominal_head_m):
     Raises ValueError naming the file, the table and what was expected when it is malformed.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f'characteristic {path}: no such file')
+    check_file(path, f'characteristic {path}', CHARACTERISTIC_BYTES, 'an .npz or .csv file')
     suffix = path.suffix.lower()
     if suffix == '.npz':
         try:
@@ -179,7 +188,8 @@ def load_characteristic(path, nominal_head_m):
 
 
 def _load_npz(path, nominal_head_m):
-    with np.load(path) as npz:
+    data = read_bytes(path, f'characteristic {path}', CHARACTERISTIC_BYTES, 'an .npz file')
+    with np.load(io.BytesIO(data)) as npz:
         keys = set(npz.files)
         if {'M', 'P0'} <= keys:
             return TurbineCharacteristic(npz['M'], npz['P0'], path)

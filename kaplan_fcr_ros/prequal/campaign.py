@@ -40,6 +40,7 @@ from ..bag.tso_csv import read_tso_csv
 from ..core.document import build_document, score_recordings
 from ..core.recording import Recording
 from ..errors import InputError
+from ..input_files import CONFIG_BYTES, read_text
 from ..evaluation.plausibility import apply_plausibility
 from ..evaluation.recordings import csv_metadata, csv_signals, is_bag, load_bag
 from ..evaluation.series import NotEvaluable
@@ -134,10 +135,7 @@ def _entry(raw, where, folder):
 def load_manifest(path):
     """``(name, [Entry])`` of a YAML or CSV manifest; errors name the manifest line and key."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f'manifest {path}: cannot be read ({exc.strerror})') from None
+    text = read_text(path, f'manifest {path}', CONFIG_BYTES, 'a YAML or CSV manifest')
     folder = path.resolve().parent
     name = path.stem
     entries = []

@@ -184,10 +184,9 @@ class RunSpec:
             raise InputError(f'--spec {path}: no such file or bag')
         if path.is_dir() or path.suffix == '.mcap':
             return cls.from_bag(path)
-        try:
-            text = path.read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f'--spec {path}: cannot read it ({exc})') from None
+        from ..input_files import CONFIG_BYTES, read_text
+        text = read_text(path, f'--spec {path}', CONFIG_BYTES,
+                         'a spec JSON, a run/metadata JSON or a bag')
         return cls.from_json(text, f'--spec {path}')
 
     def with_(self, **changes):
