@@ -10,20 +10,26 @@ results core, :mod:`kaplan_fcr_ros.core.status`.
 
 Every command ends with one exit code of :mod:`kaplan_fcr_ros.errors`: 0 work completed and
 scored (whatever the verdict), 1 with ``--strict`` a requirement failed, 2 usage or input error
-(one line on stderr), 3 run incomplete (interrupted, failed, crashed) or not evaluable.
+(one line on stderr), 3 run incomplete (interrupted, failed, crashed) or not evaluable, 4 the
+work ran but writing its results failed (full disk, file size limit, read-only). A standard
+output closed by its reader (``| head``) is not an error of the run: what is still printed is
+dropped and the command ends with its own code.
 
 The names that code outside the command line imports from ``kaplan_fcr_ros.cli`` (``main``,
 the verdict functions, ``launch_complete``, ``bag_name``, ``unique_dir``...) stay importable
 from here.
 """
 
+import io
+import os
 import sys
 import traceback
 
 from .. import __version__
 from ..core.status import (exit_code, incomplete_result, prequal_exit_code,  # noqa: F401
                            status_of, unchecked, with_status)
-from ..errors import EXIT_INCOMPLETE, EXIT_INPUT
+from ..errors import EXIT_INCOMPLETE, EXIT_INPUT, EXIT_OUTPUT, OutputError
+from ..output_files import last_written, output_errno, track_writes
 from ..paths import claim_dir, unique_dir  # noqa: F401  (kaplan_fcr_ros.cli.unique_dir)
 from ..unit_config import UnitConfig, parse_set  # noqa: F401
 from . import (bag, check_governor, compare, export_csv, identify, import_csv, launch, prequal,
@@ -62,6 +68,9 @@ def main(argv=None):
         too deeply nested input is one line on stderr and 2; Ctrl-C is 3; a bug prints its
         traceback and is 3.
     """
+    if sys.stdout is sys.__stdout__ and sys.stdout is not None:
+        sys.stdout = ClosedPipeTolerant(sys.stdout)
+    track_writes()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -69,10 +78,19 @@ def main(argv=None):
         return exc.code if isinstance(exc.code, int) else EXIT_INPUT
     try:
         return args.func(args)
+    except OutputError as exc:
+        print(f'kaplan-fcr: error: {_one_line(exc)}', file=sys.stderr)
+        return EXIT_OUTPUT
     except ValueError as exc:  # InputError and the modules' own checks
         print(f'kaplan-fcr: error: {_one_line(exc)}', file=sys.stderr)
         return EXIT_INPUT
     except OSError as exc:
+        if output_errno(exc):  # only a write gives these: the work ran, its output failed
+            path = exc.filename or last_written() or 'a result file'
+            print(f'kaplan-fcr: error: cannot write {path}: {exc.strerror or exc}; the '
+                  'results of this command are not complete: free space (or raise the file '
+                  'size limit) and run it again', file=sys.stderr)
+            return EXIT_OUTPUT
         where = f'{exc.filename}: ' if exc.filename else ''
         print(f'kaplan-fcr: error: {where}{exc.strerror or exc}', file=sys.stderr)
         return EXIT_INPUT
@@ -87,6 +105,59 @@ def main(argv=None):
         print(f'kaplan-fcr: internal error (a bug, please report it): '
               f'{type(exc).__name__}: {_one_line(exc)}', file=sys.stderr)
         return EXIT_INCOMPLETE
+
+
+class ClosedPipeTolerant(io.TextIOBase):
+    """
+    ``sys.stdout`` that a reader closing the pipe (``kaplan-fcr ... | head``) does not stop:
+    the first ``BrokenPipeError`` points the descriptor at ``/dev/null`` (so that the
+    interpreter's last flush cannot fail either) and everything after it is dropped.
+    """
+
+    def __init__(self, stream):
+        super().__init__()
+        self._stream = stream
+        self._gone = False
+
+    def _closed_by_reader(self):
+        self._gone = True
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, self._stream.fileno())
+            os.close(null)
+        except (OSError, ValueError, io.UnsupportedOperation):
+            pass
+
+    def write(self, text):
+        if not self._gone:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._closed_by_reader()
+        return len(text)
+
+    def flush(self):
+        if not self._gone:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._closed_by_reader()
+
+    def writable(self):
+        return True
+
+    def isatty(self):
+        return self._stream.isatty()
+
+    def fileno(self):
+        return self._stream.fileno()
+
+    @property
+    def encoding(self):
+        return self._stream.encoding
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
 
 
 def _one_line(exc):

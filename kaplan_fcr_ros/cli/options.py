@@ -223,11 +223,14 @@ def check_run_outputs(args):
     check_out_file(getattr(args, 'json', None))
 
 
-def write_json(path, data):
-    """Write ``data`` as JSON to a checked output file, creating its folder."""
+def write_json(path, data, done='the work is done, its results are not kept'):
+    """Write ``data`` as JSON to a checked output file, creating its folder; a failed write
+    is an OutputError (exit 4) naming it, with ``done``, and leaves no partial file."""
+    from ..output_files import write_atomic
     path = check_out_file(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(data, indent=1))
+    write_atomic(path, json.dumps(data, indent=1), done,
+                 'free space (or raise the file size limit) and run the command again')
 
 
 def slug(text):

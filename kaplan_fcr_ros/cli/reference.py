@@ -31,7 +31,10 @@ this file with the parser). Every command also takes `-h`/`--help`.
 Exit codes (every command): 0 the work completed and was scored, whatever the verdict; 1 with
 `--strict`, a requirement failed (or a product did not prequalify, or the governor does not
 conform); 2 a usage or input error, nothing was run; 3 a run is incomplete (interrupted,
-crashed, watchdog) or its data are not evaluable.
+crashed, watchdog) or its data are not evaluable; 4 an output error: the work ran but writing
+its results failed (full disk, file size limit, read-only), the message names the file, what
+was completed and how to go on. A standard output closed by its reader (`| head`) is not an
+error.
 """
 
 

@@ -3,6 +3,7 @@
 import time
 
 from ..core.status import exit_code, with_status
+from ..errors import OutputError
 from ..paths import claim_dir
 from . import launch
 from .options import (T_FME, add_graph_options, add_test_options, bag_name, check_run_outputs,
@@ -44,9 +45,15 @@ def execute(args):
         path = claim_dir(args.out, bag_name(unit, request.test, request.op))
         try:
             write_run(path, result, results=score)
-        except BaseException:  # (a Ctrl-C after the bag was finished leaves it whole)
+        except BaseException as exc:  # (a Ctrl-C after the bag was finished leaves it whole)
             if not any(path.iterdir()):
                 path.rmdir()  # write_run removed the part it wrote: no empty bag left
+            if isinstance(exc, OSError):  # the run is done: only its bag failed
+                raise OutputError(path, exc.strerror or str(exc),
+                                  f'{request.test.name} was simulated and scored '
+                                  f'({score["status"]}); no part of its bag is kept',
+                                  'free space (or raise the file size limit) and run it '
+                                  'again') from None
             raise
     except KeyboardInterrupt:
         # write_run finishes a bag it has begun (or removes it on a second Ctrl-C)
@@ -58,6 +65,7 @@ def execute(args):
           f'dP_theo {result.metadata["capacity_mw"]:.3f} MW')
     print_result(score)
     if args.json:
-        write_json(args.json, [score])
+        write_json(args.json, [score], f'{request.test.name} was scored ({score["status"]}) '
+                   f'and its bag written to {path}')
     print(f'bag: {path}')
     return exit_code([score], args.strict)

@@ -23,6 +23,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import InputError
+from ..output_files import write_atomic, writing
 from ..prequal.programme import build_requests
 from ..progress import format_duration
 from ..unit_config import field as unit_field
@@ -73,9 +74,7 @@ def _cell(value):
 
 
 def _write_atomic(path, text):
-    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_atomic(path, text)  # the temporary file is removed when the write fails
 
 
 def chunk_path(out, chunk):
@@ -87,9 +86,13 @@ def write_chunk(path, rows):
     columns = list(dict.fromkeys(key for row in rows for key in row))
     lines = [columns] + [[_cell(row.get(c)) for c in columns] for row in rows]
     tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
-    with open(tmp, 'w', newline='') as fh:
-        csv.writer(fh, lineterminator='\n').writerows(lines)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, 'w', newline='') as fh:
+            csv.writer(fh, lineterminator='\n').writerows(lines)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _read_csv(path):
@@ -118,6 +121,17 @@ def write_table(out, spec):
     sets passing every test, sets not evaluable)``.
     """
     out = Path(out)
+    table, parquet = out / TABLE, out / PARQUET
+    tmps = [table.with_name(f'.{TABLE}.tmp'), out / f'.{PARQUET}.tmp']
+    try:
+        return _write_table(out, spec, tmps)
+    except BaseException:  # a full disk, a file size limit, Ctrl-C: no temporary file left
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
+        raise
+
+
+def _write_table(out, spec, tmps):
     paths = [chunk_path(out, k) for k, _a, _b in spec.chunks()]
     columns, kinds = {}, {}
     text_keys = {k for k in spec.keys if unit_field(k).kind is str}
@@ -131,7 +145,7 @@ def write_table(out, spec):
                     kinds.setdefault(c, set()).add(_kind(c, text, text_keys))
     order = list(columns)
     table = out / TABLE
-    tmp = table.with_name(f'.{TABLE}.tmp')
+    tmp, parquet_tmp = tmps
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -140,8 +154,42 @@ def write_table(out, spec):
     schema = writer = None
     if pa is not None:
         schema = pa.schema([(c, _arrow_type(pa, kinds.get(c, set()))) for c in order])
-        parquet_tmp = out / f'.{PARQUET}.tmp'
-        writer = pq.ParquetWriter(parquet_tmp, schema)
+        with _naming(out / PARQUET):
+            writer = pq.ParquetWriter(parquet_tmp, schema)
+    try:
+        passed, not_evaluable = _fill_table(tmp, order, paths, writer, schema, pa, out)
+    except BaseException:
+        if writer is not None:
+            try:
+                writer.close()
+            except OSError:
+                pass
+        raise
+    os.replace(tmp, table)
+    if writer is not None:
+        with _naming(out / PARQUET):
+            writer.close()
+        os.replace(parquet_tmp, out / PARQUET)
+        return table, out / PARQUET, passed, not_evaluable
+    return table, None, passed, not_evaluable
+
+
+class _naming:
+    """Mark an OSError in the block as a failure to write ``path`` (output_files.writing)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, _tb):
+        if isinstance(exc, OSError) and not hasattr(exc, 'output_path'):
+            exc.output_path = self.path
+        return False
+
+
+def _fill_table(tmp, order, paths, writer, schema, pa, out):
     passed = not_evaluable = 0
     with open(tmp, 'w', newline='') as fh:
         w = csv.writer(fh, lineterminator='\n')
@@ -159,13 +207,9 @@ def write_table(out, spec):
             if writer is not None:
                 arrays = [pa.array([_typed(r[i], schema.field(c).type, pa) for r in cells],
                                    type=schema.field(c).type) for i, c in enumerate(order)]
-                writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
-    os.replace(tmp, table)
-    if writer is not None:
-        writer.close()
-        os.replace(parquet_tmp, out / PARQUET)
-        return table, out / PARQUET, passed, not_evaluable
-    return table, None, passed, not_evaluable
+                with _naming(out / PARQUET):
+                    writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
+    return passed, not_evaluable
 
 
 def _kind(column, text, text_keys):
@@ -340,6 +384,12 @@ def _run(spec, out, workers, client, scheduler, keep_results, record, progress, 
                            lane_steps=lane_steps * sum(b - a for _k, a, b in todo))
     width = max(6, len(str(len(spec) - 1)))
     results = run_tasks(evaluate_chunk, tasks, workers, client, report.update)
+    then = 'free space (or raise the file size limit) and run the same command with --resume'
+    sets_done = sum(b - a for k, a, b in chunks if (k, a, b) not in todo)
+
+    def done():
+        return (f'{sets_done} of {len(spec)} sets done, their chunks kept in {out / CHUNKS}'
+                if sets_done else f'0 of {len(spec)} sets written')
     try:
         for key, result, error in results:
             if error is not None:
@@ -348,14 +398,17 @@ def _run(spec, out, workers, client, scheduler, keep_results, record, progress, 
                 continue
             rows, documents = result
             for doc in documents or ():
-                _write_atomic(out / 'results' / f'{doc["set"]:0{width}d}.json',
-                              json.dumps(doc, indent=1))
-            write_chunk(chunk_path(out, key), rows)
+                target = out / 'results' / f'{doc["set"]:0{width}d}.json'
+                write_atomic(target, json.dumps(doc, indent=1), done(), then)
+            with writing(chunk_path(out, key), done(), then):
+                write_chunk(chunk_path(out, key), rows)
+            sets_done += len(rows)
             report.chunk_done(key)
     finally:
         results.close()
     if not outcome.failed:
-        outcome.table, outcome.parquet, outcome.passed, outcome.not_evaluable = \
-            write_table(out, spec)
+        with writing(out / TABLE, done() + ' (the table is made from them)', then):
+            outcome.table, outcome.parquet, outcome.passed, outcome.not_evaluable = \
+                write_table(out, spec)
     outcome.elapsed_s = time.monotonic() - started
     return outcome
