@@ -3,15 +3,20 @@
 as it finishes, then one table sorted by set.
 
 The output folder holds ``spec.yaml`` (the resolved spec), ``chunks/NNNN.csv`` (the rows of
-chunk N, written atomically when it finishes: a chunk file that exists is complete, and
-``resume`` skips it), ``table.csv`` (and ``table.parquet`` when pyarrow is installed),
+chunk N, written atomically when it finishes) with its seal ``chunks/NNNN.seal.json`` (the
+spec's SHA-256, the sets, the columns and the file's SHA-256: ``resume`` keeps a chunk only
+when file, seal and spec agree, and names and runs again any other), ``table.csv`` (and ``table.parquet`` when pyarrow is installed),
 ``results/NNNNNN.json`` per set with ``keep_results`` and ``bags/set_NNNNNN/`` with
 ``record``. The table is assembled from the chunk files in set order, one chunk in memory at a
 time, so neither the run nor the table needs memory that grows with the number of sets beyond
-the rows themselves (the main process keeps none: they go to disk as chunks finish).
+the rows themselves (the main process keeps none: they go to disk as chunks finish). One
+sweep runs in a folder at a time (:class:`FolderLock`, ``.sweep.lock``).
 """
 
 import csv
+import fcntl
+import hashlib
+import io
 import json
 import math
 import os
@@ -23,6 +28,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import InputError
+from ..input_files import CONFIG_BYTES, RESULTS_BYTES, read_bytes, read_text
 from ..output_files import write_atomic, writing
 from ..prequal.programme import build_requests
 from ..progress import format_duration
@@ -34,6 +40,7 @@ from .execute import check_scheduler, connect, default_workers, run_tasks
 CHUNKS = 'chunks'
 TABLE = 'table.csv'
 PARQUET = 'table.parquet'
+LOCK = '.sweep.lock'
 
 
 @dataclass
@@ -96,22 +103,86 @@ def write_chunk(path, rows):
 
 
 def _read_csv(path):
-    with open(path, newline='') as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        return header or [], list(reader)
+    text = read_text(path, f'chunk {path}', RESULTS_BYTES, 'a chunk CSV of this sweep')
+    reader = csv.reader(io.StringIO(text, newline=''))
+    header = next(reader, None)
+    return header or [], list(reader)
 
 
-def _chunk_finished(path, start, stop):
-    """A chunk file is finished when it holds exactly sets ``start`` to ``stop - 1``."""
-    if not path.is_file():
-        return False
+def spec_digest(spec):
+    """SHA-256 of the resolved spec (what ``spec.yaml`` holds): the sweep a chunk belongs to."""
+    text = json.dumps(spec.resolved(), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def seal_path(path):
+    """The seal of the chunk file ``path`` (``chunks/NNNN.seal.json``)."""
+    return path.with_name(path.name.removesuffix('.csv') + '.seal.json')
+
+
+def seal_chunk(path, spec, start, stop):
+    """
+    Write the seal of a finished chunk file: the spec's digest, the sets it holds, its columns
+    and the SHA-256 of its bytes. ``resume`` keeps a chunk only when its seal agrees with the
+    spec and with the file (:func:`check_chunk`); the seal is written after the file, so a
+    crash between the two leaves a chunk that is run again.
+    """
+    data = path.read_bytes()
+    header = next(csv.reader(io.StringIO(data.decode(), newline='')), [])
+    seal = {'schema': 'kaplan_fcr_ros/sweep-chunk/1', 'spec_sha256': spec_digest(spec),
+            'sets': [start, stop], 'columns': header,
+            'sha256': hashlib.sha256(data).hexdigest()}
+    write_atomic(seal_path(path), json.dumps(seal, indent=1))
+
+
+def check_chunk(path, spec, start, stop):
+    """
+    ``None`` when the chunk file ``path`` is a finished chunk of ``spec`` holding sets
+    ``start`` to ``stop - 1``; else why not (``'not written'`` when there is no file).
+
+    A finished chunk has a seal (:func:`seal_chunk`) naming this spec and these sets, its
+    bytes hash to the seal's, its columns are the seal's, its ``set`` column counts
+    ``start`` .. ``stop - 1`` and every parameter column holds the spec's values for the set.
+    """
+    if not path.exists():
+        return 'not written'
+    seal_file = seal_path(path)
+    if not seal_file.exists():
+        return 'it has no seal (written by an older version, or cut off before its seal)'
     try:
-        header, rows = _read_csv(path)
-        k = header.index('set')
-        return [int(r[k]) for r in rows] == list(range(start, stop))
-    except (OSError, ValueError, IndexError, csv.Error):
-        return False
+        seal = json.loads(read_text(seal_file, f'seal {seal_file}', CONFIG_BYTES))
+        data = read_bytes(path, f'chunk {path}', RESULTS_BYTES, 'a chunk CSV of this sweep')
+    except (InputError, ValueError) as exc:
+        return f'not readable ({exc})'
+    if not isinstance(seal, dict):
+        return 'its seal is not a seal'
+    if seal.get('spec_sha256') != spec_digest(spec):
+        return "its seal is another spec's (another sweep wrote it)"
+    if seal.get('sets') != [start, stop]:
+        return f'its seal is for the sets {seal.get("sets")}, expected [{start}, {stop}]'
+    if seal.get('sha256') != hashlib.sha256(data).hexdigest():
+        return 'its content changed after it was written (the SHA-256 of its seal differs)'
+    try:
+        rows = list(csv.reader(io.StringIO(data.decode(), newline='')))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        return f'not a CSV ({type(exc).__name__})'
+    header, rows = (rows[0], rows[1:]) if rows else ([], [])
+    if header != seal.get('columns'):
+        return 'its columns are not those of its seal'
+    missing = [k for k in ['set', *spec.keys] if k not in header]
+    if missing:
+        return f'it lacks the column(s) {", ".join(missing)} of this sweep'
+    if any(len(r) != len(header) for r in rows):
+        return 'a row has another number of fields than the header'
+    at = {c: i for i, c in enumerate(header)}
+    if [r[at['set']] for r in rows] != [str(i) for i in range(start, stop)]:
+        return f'its sets are not {start} to {stop - 1}'
+    for row, values in zip(rows, spec.sets(start, stop)):
+        for key, value in values.items():
+            if row[at[key]] != _cell(value):
+                return (f'set {row[at["set"]]}: {key} is {row[at[key]][:40]!r}, the spec '
+                        f'gives {_cell(value)}')
+    return None
 
 
 def write_table(out, spec):
@@ -304,16 +375,63 @@ class SweepProgress:
                  + ('' if final else f', ETA {format_duration(eta)}'))
 
 
-def _check_resume(out, spec, resume):
-    """Refuse an output folder in use (without ``resume``) or holding another spec."""
+def _check_out_path(out):
     for candidate in [out, *out.parents]:
         if candidate.exists():
             if not candidate.is_dir():
                 raise InputError(f'--out {out}: {"is" if candidate == out else "lies under"} '
                                  f'a file; expected a directory')
             break
+
+
+class FolderLock:
+    """
+    One sweep per output folder at a time: an exclusive ``flock`` on ``DIR/.sweep.lock``, held
+    from before the folder is checked until the sweep ends (released by the system however
+    the process ends). A second sweep into the folder, with or without ``--resume``, is an
+    input error naming the process that holds it. A folder this lock created and nothing else
+    was written to is removed again on release.
+    """
+
+    def __init__(self, out):
+        self.out = Path(out)
+        self.created = not self.out.exists()
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.path = self.out / LOCK
+        self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, 'O_CLOEXEC', 0),
+                          0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                holder = os.pread(self.fd, 32, 0).decode(errors='replace').strip()
+            except OSError:
+                holder = ''
+            os.close(self.fd)
+            raise InputError(f'--out {self.out}: another sweep is running in this folder'
+                             + (f' (process {holder})' if holder.isdigit() else '')
+                             + '; wait for it to end, or choose another --out') from None
+        os.ftruncate(self.fd, 0)
+        os.pwrite(self.fd, f'{os.getpid()}\n'.encode(), 0)
+
+    def release(self):
+        if self.fd is None:
+            return
+        if self.created and [p.name for p in self.out.iterdir()] == [LOCK]:
+            self.path.unlink(missing_ok=True)
+            try:
+                self.out.rmdir()
+            except OSError:
+                pass
+        os.close(self.fd)
+        self.fd = None
+
+
+def _check_resume(out, spec, resume):
+    """Refuse an output folder in use (without ``resume``) or holding another spec."""
+    _check_out_path(out)
     stored = out / 'spec.yaml'
-    if not out.is_dir() or not any(out.iterdir()):
+    if not out.is_dir() or not any(p.name != LOCK for p in out.iterdir()):
         return
     if not resume:
         raise InputError(f'--out {out}: already holds files; add --resume to finish the '
@@ -352,25 +470,36 @@ def run_sweep(spec, out, workers=None, scheduler=None, resume=False, keep_result
     if workers < 1:
         raise InputError(f'--workers {workers}: expected at least 1')
     out = Path(out)
-    _check_resume(out, spec, resume)
-    client = connect(scheduler) if scheduler else None  # before anything is written
+    _check_out_path(out)
+    lock = FolderLock(out)  # one sweep per folder, whatever the flags
+    client = None
     try:
+        _check_resume(out, spec, resume)
+        client = connect(scheduler) if scheduler else None  # before anything is written
         return _run(spec, out, workers, client, scheduler, keep_results, record, progress,
                     stream, started)
     finally:
         if client is not None:
             client.close()
+        lock.release()
 
 
 def _run(spec, out, workers, client, scheduler, keep_results, record, progress, stream,
          started):
     _prepare_out(out, spec)
     chunks = spec.chunks()
-    todo = [(k, a, b) for k, a, b in chunks if not _chunk_finished(chunk_path(out, k), a, b)]
+    report = SweepProgress(spec.name, enabled=progress, stream=stream)
+    todo = []
+    for k, a, b in chunks:
+        why = check_chunk(chunk_path(out, k), spec, a, b)
+        if why is not None:
+            todo.append((k, a, b))
+            if why != 'not written':  # always said, with or without progress
+                print(f'sweep {spec.name}: chunk {chunk_path(out, k)} rejected: {why}; it is '
+                      'run again', file=stream or sys.stderr, flush=True)
     skipped = len(chunks) - len(todo)
     lane_steps = sum(len(r.signal.f) for _e, r in build_requests(spec.tests, spec.unit,
                                                                   spec.edition))
-    report = SweepProgress(spec.name, enabled=progress, stream=stream)
     where = (f'the Dask scheduler {scheduler}' if scheduler else
              f'{min(workers, len(todo)) or 1} local worker process(es)'
              if workers > 1 and len(todo) > 1 else 'this process')
@@ -385,6 +514,7 @@ def _run(spec, out, workers, client, scheduler, keep_results, record, progress, 
     width = max(6, len(str(len(spec) - 1)))
     results = run_tasks(evaluate_chunk, tasks, workers, client, report.update)
     then = 'free space (or raise the file size limit) and run the same command with --resume'
+    bounds = {k: (a, b) for k, a, b in chunks}
     sets_done = sum(b - a for k, a, b in chunks if (k, a, b) not in todo)
 
     def done():
@@ -400,8 +530,12 @@ def _run(spec, out, workers, client, scheduler, keep_results, record, progress, 
             for doc in documents or ():
                 target = out / 'results' / f'{doc["set"]:0{width}d}.json'
                 write_atomic(target, json.dumps(doc, indent=1), done(), then)
-            with writing(chunk_path(out, key), done(), then):
+            a, b = bounds[key]
+            with writing(chunk_path(out, key), done(), then,
+                         remove=[seal_path(chunk_path(out, key))]):
+                seal_path(chunk_path(out, key)).unlink(missing_ok=True)  # an old chunk's
                 write_chunk(chunk_path(out, key), rows)
+                seal_chunk(chunk_path(out, key), spec, a, b)
             sets_done += len(rows)
             report.chunk_done(key)
     finally:
