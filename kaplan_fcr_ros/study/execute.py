@@ -15,6 +15,10 @@ import os
 import queue
 import re
 import signal
+import socket
+import struct
+import threading
+import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -24,6 +28,10 @@ from ..procs import die_with_parent
 SCHEDULER = re.compile(r'(tcp|tls)://[A-Za-z0-9.\-\[\]:]+:\d{1,5}')
 #: How long to wait for a Dask scheduler to answer (s).
 CONNECT_TIMEOUT_S = 15
+#: Largest first message a Dask scheduler sends (its handshake is a few hundred bytes).
+MAX_GREETING = 1 << 20
+#: How long past the timeout the client is waited for before it is given up (s).
+GRACE_S = 5
 
 _QUEUE = None
 
@@ -63,19 +71,91 @@ def _pool_call(fn, key, args):
     return fn(*args, progress=report)
 
 
-def connect(scheduler):
-    """A ``distributed.Client`` of the Dask scheduler at ``scheduler`` (InputError if none)."""
+def _host_port(address):
+    rest = address.split('://', 1)[1]
+    host, port = rest.rsplit(':', 1)
+    return host.strip('[]'), int(port)
+
+
+def _receive(sock, n, deadline, address):
+    data = b''
+    while len(data) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise socket.timeout
+        sock.settimeout(left)
+        part = sock.recv(n - len(data))
+        if not part:
+            raise InputError(f'--scheduler {address}: the connection was closed before a '
+                             'Dask scheduler\'s greeting; expected a Dask scheduler address')
+        data += part
+    return data
+
+
+def probe(address, timeout_s=None):
+    """
+    Check within ``timeout_s`` that a Dask scheduler answers at the ``tcp://`` ``address``:
+    connect, then read the greeting a Dask scheduler sends first on every connection (an
+    8-byte little-endian length, at most :data:`MAX_GREETING` bytes, then that many bytes).
+    A port that accepts and never answers, or answers anything else (an HTTP server's bytes
+    read as a length ask for exabytes), is an InputError naming the address; nothing here
+    waits without a deadline or allocates from what the peer sends.
+    """
+    timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
+    host, port = _host_port(address)
+    deadline = time.monotonic() + timeout_s
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s) as sock:
+            (length,) = struct.unpack('<Q', _receive(sock, 8, deadline, address))
+            if not 0 < length <= MAX_GREETING:
+                raise InputError(f'--scheduler {address}: answers, but not as a Dask '
+                                 'scheduler (its first bytes are no Dask message); expected '
+                                 'the address of a Dask scheduler')
+            _receive(sock, length, deadline, address)
+    except (socket.timeout, TimeoutError):
+        raise InputError(f'--scheduler {address}: no Dask scheduler answered within '
+                         f'{timeout_s:g} s (the port accepts but sends nothing); expected '
+                         'the address of a Dask scheduler') from None
+    except OSError as exc:
+        raise InputError(f'--scheduler {address}: no Dask scheduler answered '
+                         f'({exc.strerror or type(exc).__name__})') from None
+
+
+def connect(scheduler, timeout_s=None):
+    """
+    A ``distributed.Client`` of the Dask scheduler at ``scheduler`` (InputError if none
+    answers as one within ``timeout_s``): :func:`probe` first (``tcp://``), then the client
+    made in a thread that is given up after the same deadline, whatever distributed does
+    (a handshake that never ends, a MemoryError from a non-Dask peer).
+    """
     check_scheduler(scheduler)
+    timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
     try:
         from distributed import Client
     except ImportError:  # pragma: no cover - pinned in requirements.txt
         raise InputError('--scheduler needs dask.distributed (pip install distributed)') \
             from None
-    try:
-        return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError) as exc:
-        raise InputError(f'--scheduler {scheduler}: no Dask scheduler answered within '
-                         f'{CONNECT_TIMEOUT_S} s ({exc})') from None
+    started = time.monotonic()
+    if scheduler.startswith('tcp://'):
+        probe(scheduler, timeout_s)
+    left = max(1.0, timeout_s - (time.monotonic() - started))
+    made = {}
+
+    def make():
+        try:
+            made['client'] = Client(scheduler, timeout=left, set_as_default=False)
+        except BaseException as exc:  # reported below, as an input error
+            made['error'] = exc
+    thread = threading.Thread(target=make, name='kaplan-fcr-dask-connect', daemon=True)
+    thread.start()
+    thread.join(left + GRACE_S)
+    if 'client' in made:
+        return made['client']
+    error = made.get('error')
+    why = (f'{type(error).__name__}' if error is not None else f'no answer within '
+           f'{timeout_s:g} s')
+    raise InputError(f'--scheduler {scheduler}: no Dask scheduler answered ({why}); '
+                     'expected the address of a running Dask scheduler')
 
 
 def run_tasks(fn, tasks, workers=1, client=None, on_progress=None):
