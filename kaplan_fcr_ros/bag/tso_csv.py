@@ -349,7 +349,8 @@ def read_tso_csv(path, power_unit=None, tz=None):
     ``kW`` for power, ``Hz`` for frequency); ``DateTime`` in the file name's time zone (UTC,
     ``UTC+hh:mm``, or CET/EET/WET with summer time: time stays monotonic across the switch);
     dropped records and a sampling interval off the name's rate (scored on the actual time
-    stamps); ``NaN`` fields as blanks; an incomplete last record (a logger cut off) dropped.
+    stamps; more than 1 % off makes the test not evaluable where field logs are scored,
+    evaluation/consistency.py); ``NaN`` fields as blanks; an incomplete last record (a logger cut off) dropped.
 
     ``power_unit``: ``'MW'`` or ``'kW'`` for files without a units row (the format's MW by
     default; a kW file is never guessed: a median power above 2000 MW is refused).

@@ -14,6 +14,7 @@ from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
 from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RUN_STATUS
+from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
 
 #: Signals the scorers read, by the topic that carries them.
@@ -342,7 +343,19 @@ def load_csv(path, test=None, capacity_mw=None, period_s=None, fcr_n_capacity_mw
     except (ValueError, ArithmeticError, IndexError) as exc:
         raise InputError(f'{path}: {exc}') from None
     meta['plausibility'] = report
-    return t, clean, meta, log.notes + notes
+    consistency = field_log_consistency(log, signals, meta)
+    return t, clean, meta, log.notes + notes + consistency['notes']
+
+
+def field_log_consistency(log, signals, meta):
+    """The consistency report of a TSO log (:mod:`.consistency`: causality, sampling interval
+    against the file name, ramp rates against the edition), stored as ``meta['consistency']``
+    (the scorer marks the test not evaluable when it gives a reason). Every path that reads a
+    field log calls it: ``score`` (:func:`load_csv`), campaigns and ``identify``."""
+    from ..bag.tso_csv import name_fields
+    report = check_field_log(log.t, signals, meta, log.lines, name_fields(log.path)[1])
+    meta['consistency'] = report
+    return report
 
 
 def load_recording(path, **csv_options):
@@ -369,6 +382,8 @@ def import_csv(path, out, **csv_options):
         notes = [n for n in notes if not n.startswith('implausible:')]
     meta = dict(meta, import_notes=notes)
     meta.pop('plausibility', None)
+    if not (meta.get('consistency') or {}).get('not_evaluable'):
+        meta.pop('consistency', None)  # an inconsistent log stays not evaluable as a bag
     stamps = np.rint((t - t[0]) * 1e9).astype(np.int64)
     topics = (FREQUENCY, POWER, GV_POSITION, PERF_UP, PERF_DOWN)
     with BagWriter(out) as bag:

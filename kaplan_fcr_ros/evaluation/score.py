@@ -62,8 +62,10 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     data = load_edition(edition)
     result = _base(meta, edition)
     # An interrupted or failed run found on loading (recordings.load_bag), or implausible
-    # samples (evaluation/plausibility.py): the data remaining are no verdict.
-    rejected = meta.get('incomplete') or (meta.get('plausibility') or {}).get('not_evaluable')
+    # samples (evaluation/plausibility.py), or a field log inconsistent with itself, its file
+    # name or the edition (evaluation/consistency.py): the data remaining are no verdict.
+    rejected = meta.get('incomplete') or (meta.get('plausibility') or {}).get('not_evaluable') \
+        or (meta.get('consistency') or {}).get('not_evaluable')
     # The real-time gate comes first and its figures are always given (``result.timing``),
     # also when the run is rejected for another reason: the live evaluator gives them too.
     reasons = [rejected] if rejected else []

@@ -161,6 +161,24 @@ def _csv_test(log, name):
     return parse_test(found)
 
 
+def _check_consistency(path, log, signals, test, options):
+    """The field-log consistency checks of ``score`` (evaluation/consistency.py): a log that
+    fails them is not fitted (InputError with the reason and the times)."""
+    from ..evaluation.recordings import csv_metadata, field_log_consistency
+    from ..evaluation.series import NotEvaluable
+    if test.kind not in ('step', 'ramp'):
+        meta = {'kind': test.kind, 'events': {}}
+    else:
+        try:
+            meta = csv_metadata(log, log.t, signals, test.name, 1.0,
+                                edition=str(options.get('edition') or '2025'))
+        except (NotEvaluable, ValueError):
+            meta = {'kind': test.kind, 'events': {}}  # no events: only the interval checked
+    reason = field_log_consistency(log, signals, meta)['not_evaluable']
+    if reason:
+        raise InputError(f'{path}: {reason}')
+
+
 def _from_csv(path, unit, options):
     from ..bag.tso_csv import read_tso_csv
     from ..evaluation.recordings import csv_signals
@@ -172,6 +190,7 @@ def _from_csv(path, unit, options):
     except ValueError as exc:
         raise InputError(str(exc)) from None
     test = _csv_test(log, options.get('test'))
+    _check_consistency(path, log, signals, test, options)
     droop = options.get('droop')
     if droop is None:
         raise InputError(f'{path}: a CSV does not say the droop; give --droop EP (the tested '

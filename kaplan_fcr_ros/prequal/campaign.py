@@ -42,7 +42,8 @@ from ..core.recording import Recording
 from ..errors import InputError
 from ..input_files import CONFIG_BYTES, read_text
 from ..evaluation.plausibility import apply_plausibility
-from ..evaluation.recordings import csv_metadata, csv_signals, is_bag, load_bag
+from ..evaluation.recordings import (csv_metadata, csv_signals, field_log_consistency, is_bag,
+                                     load_bag)
 from ..evaluation.series import NotEvaluable
 from ..evaluation.settings import EvaluationSettings
 from ..kinds import kind_of, names_a_set
@@ -370,6 +371,8 @@ def _load_entry(entry, edition, unit, options):
     t, clean, _lines, notes, report = apply_plausibility(
         log.t, signals, meta, options.get('plausibility'), log.lines, field_data=True)
     meta['plausibility'] = report
+    if not meta.get('not_evaluable'):  # its events were found: check the log's consistency
+        notes = notes + field_log_consistency(log, signals, meta)['notes']
     return t, clean, meta, log.notes + notes, source
 
 
