@@ -434,6 +434,18 @@ def _process_state(pid):
             'D': 'blocked in I/O'}.get(state)
 
 
+def _injector_failed(proc, logs):
+    """Why the injector failed, never empty: its state (stopped, a zombie) or how it exited,
+    then its log's last lines (or that its log is empty)."""
+    code = proc.poll()
+    state = _process_state(proc.pid) if code is None else None
+    how = f'is {state}' if state else _exit_text(code) if code is not None else 'failed'
+    tail = _tail(logs / 'fcr_injector.log', 3)
+    return (f'fcr_injector failed: fcr_injector (pid {proc.pid}) {how}; '
+            + (f'its log ends: {tail}' if tail else f'its log {logs / "fcr_injector.log"} is '
+               'empty'))
+
+
 def _blame(reason, children):
     """Add the process state of the nodes a failure names (a stopped plant says so)."""
     notes = []
@@ -470,8 +482,7 @@ def _supervise(children, stop, logs, watch):
             if code is None or name == RECORDER or (name == INJECTOR and code == 0):
                 continue
             if name == INJECTOR:
-                failure = (watch.failed_reason() or
-                           f'fcr_injector failed: {_tail(logs / "fcr_injector.log", 3)}')
+                failure = watch.failed_reason() or _injector_failed(proc, logs)
             else:
                 failure = (f'{name} (pid {proc.pid}) {_exit_text(code)} during the run; its '
                            f'log ({logs / (name + ".log")}):\n{_tail(logs / (name + ".log"))}')
@@ -492,7 +503,7 @@ def _supervise(children, stop, logs, watch):
     if reason:
         return 1, _blame(reason, children)
     if injector.returncode not in (0, None):
-        return 1, f'fcr_injector failed: {_tail(logs / "fcr_injector.log", 3)}'
+        return 1, _injector_failed(injector, logs)
     if recorder.returncode not in (0, None):
         return 1, (f'mcap_recorder {_exit_text(recorder.returncode)}: '
                    + _tail(logs / 'mcap_recorder.log'))
