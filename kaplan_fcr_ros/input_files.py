@@ -109,5 +109,13 @@ def read_text(path, source, max_bytes=CONFIG_BYTES, expected='a text file'):
                          f'0x{raw[exc.start]:02x}); expected {expected}') from None
 
 
+def shown_name(text):
+    """`` 'text'`` when ``text`` looks like a column or key name (a letter, then letters,
+    digits or ``_.-``, at most 30), else ``''``: error messages quote a name a user wrote, never
+    a line of a file that is not ours (``/etc/passwd`` given as a manifest or a log)."""
+    import re
+    return f' {text!r}' if re.fullmatch(r'[A-Za-z][A-Za-z0-9_.\-]{0,29}', text or '') else ''
+
+
 __all__ = ['CHARACTERISTIC_BYTES', 'CONFIG_BYTES', 'CSV_BYTES', 'MCAP_BYTES', 'RESULTS_BYTES', 'check_file',
-           'open_file', 'read_bytes', 'read_text']
+           'open_file', 'read_bytes', 'read_text', 'shown_name']

@@ -31,6 +31,16 @@ def die_with_parent(sig=signal.SIGTERM, parent=None):
 
 
 
+def stopped(pid):
+    """True when the process ``pid`` is stopped (SIGSTOP, SIGTSTP; Linux ``/proc``)."""
+    try:
+        with open(f'/proc/{pid}/stat') as fh:
+            stat = fh.read()
+    except OSError:
+        return False
+    return stat[stat.rindex(')') + 2:].split()[:1] == ['T']
+
+
 def _quiet_worker(parent):
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(signal.SIGTERM, parent)

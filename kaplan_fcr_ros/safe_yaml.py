@@ -71,6 +71,18 @@ class LimitedSafeLoader(yaml.SafeLoader):
         return node
 
 
+def yaml_error(exc, source):
+    """An InputError for a PyYAML error naming ``source``, line and column and the problem,
+    never quoting the text (PyYAML's own message shows the offending line, which in a file
+    that is no YAML of ours may be anyone's secret)."""
+    if isinstance(exc, yaml.MarkedYAMLError):
+        mark = exc.problem_mark or exc.context_mark
+        line = f', line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+        problem = exc.problem or exc.context or 'invalid YAML'
+        return InputError(f'{source}{line}: not valid YAML ({problem})')
+    return InputError(f'{source}: not valid YAML ({type(exc).__name__})')
+
+
 def loads(text, source='YAML'):
     """Parse YAML ``text`` within the limits; ``source`` names it in error messages."""
     if len(text) > MAX_BYTES:
@@ -81,13 +93,8 @@ def loads(text, source='YAML'):
         return loader.get_single_data()
     except InputError:
         raise
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        line = f', line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
-        problem = exc.problem or exc.context or 'invalid YAML'
-        raise InputError(f'{source}{line}: not valid YAML ({problem})') from None
     except yaml.YAMLError as exc:
-        raise InputError(f'{source}: not valid YAML ({exc})') from None
+        raise yaml_error(exc, source) from None
     except RecursionError:
         raise InputError(f'{source}: nested too deeply; expected a flat configuration '
                          'file') from None

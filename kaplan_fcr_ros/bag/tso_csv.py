@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..input_files import CSV_BYTES, read_bytes
+from ..input_files import CSV_BYTES, read_bytes, shown_name
 
 SERVICES = {'fcr-n': 'Fcrn', 'fcr-d-up': 'FcrdUp', 'fcr-d-down': 'FcrdDo'}
 PRODUCTS = {v.lower(): k for k, v in SERVICES.items()}
@@ -262,8 +262,10 @@ def _header(path, line_no, cells):
     header = [h.strip() for h in cells]
     match = re.fullmatch(r'DateTime(\d+(?:\.\d+)?)?', header[0])
     if not match:
-        raise _error(path, line_no, '1', f'first column is {header[0][:40]!r}, expected '
-                     'DateTime (or DateTime<period> in a sine file)')
+        # Not quoted: a file that is no TSO log may be anyone's (a password file, a key).
+        shown = shown_name(header[0])
+        raise _error(path, line_no, '1', f'the first column{shown} is not DateTime; expected '
+                     'a TSO log (DateTime, or DateTime<period> in a sine file)')
     period = float(match.group(1)) if match.group(1) else 0.0
     suffix = match.group(1) or ''
     names = []

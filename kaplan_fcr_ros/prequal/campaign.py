@@ -39,8 +39,9 @@ import yaml
 from ..bag.tso_csv import read_tso_csv
 from ..core.document import build_document, score_recordings
 from ..core.recording import Recording
+from .. import safe_yaml
 from ..errors import InputError
-from ..input_files import CONFIG_BYTES, read_text
+from ..input_files import CONFIG_BYTES, read_text, shown_name
 from ..evaluation.plausibility import apply_plausibility
 from ..evaluation.recordings import (csv_metadata, csv_signals, field_log_consistency, is_bag,
                                      load_bag)
@@ -151,8 +152,8 @@ def load_manifest(path):
         keys = [k.strip() for k in next(csv.reader([header], delimiter=delimiter))]
         for k in keys:
             if ALIASES.get(k, k) not in KEYS:
-                raise InputError(f'manifest {path}, line {header_line}: unknown column {k!r} '
-                                 f'(expected {", ".join(KEYS)})')
+                raise InputError(f'manifest {path}, line {header_line}: unknown column'
+                                 f'{shown_name(k)} (expected {", ".join(KEYS)})')
         for number, line in lines[1:]:
             cells = next(csv.reader(io.StringIO(line), delimiter=delimiter))
             where = f'manifest {path}, line {number}'
@@ -163,8 +164,8 @@ def load_manifest(path):
     else:
         try:
             data = yaml.compose(text)
-        except yaml.YAMLError as exc:
-            raise InputError(f'manifest {path}: not valid YAML ({exc})') from None
+        except yaml.YAMLError as exc:  # PyYAML's message quotes the line: say where only
+            raise safe_yaml.yaml_error(exc, f'manifest {path}') from None
         node = data
         if isinstance(data, yaml.MappingNode):
             found = {k.value: v for k, v in data.value}
@@ -189,7 +190,24 @@ def load_manifest(path):
     for e in entries:
         if ids.count(e.id) > 1:
             raise InputError(f'{e.where}, key id: {e.id!r} is used by more than one entry')
+    seen = {}
+    for e in entries:  # one log listed twice would be scored, and counted, twice
+        key = (_same_file(e.file), e.test, e.period)
+        if key in seen:
+            raise InputError(f'{e.where}, key file: {e.file} is already listed '
+                             f'({seen[key].where.removeprefix(f"manifest {path}, ")}) for the '
+                             'same test; list each log once')
+        seen[key] = e
     return name, entries
+
+
+def _same_file(path):
+    """A key that is equal for two names of one file (links, ``..``, another spelling)."""
+    try:
+        st = os.stat(path)
+        return (st.st_dev, st.st_ino)
+    except OSError:
+        return str(Path(path).resolve())
 
 
 def pre_test_state(t, f, column, name, path):

@@ -17,13 +17,14 @@ import re
 import signal
 import socket
 import struct
+import sys
 import threading
 import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 from ..errors import InputError
-from ..procs import die_with_parent
+from ..procs import die_with_parent, stopped
 
 SCHEDULER = re.compile(r'(tcp|tls)://[A-Za-z0-9.\-\[\]:]+:\d{1,5}')
 #: How long to wait for a Dask scheduler to answer (s).
@@ -158,7 +159,7 @@ def connect(scheduler, timeout_s=None):
                      'expected the address of a running Dask scheduler')
 
 
-def run_tasks(fn, tasks, workers=1, client=None, on_progress=None):
+def run_tasks(fn, tasks, workers=1, client=None, on_progress=None, on_note=None):
     """
     Call ``fn(*args, progress=...)`` for every ``(key, args)`` of ``tasks``.
 
@@ -166,6 +167,9 @@ def run_tasks(fn, tasks, workers=1, client=None, on_progress=None):
     when it raised). ``on_progress(key, done, total)`` is called with a chunk's progress when
     it runs in this process or in a local worker. With ``client`` (see :func:`connect`) the
     chunks go to its Dask cluster; else to ``workers`` local processes (1: this process).
+    ``on_note(text)`` is told of a local worker that is stopped (SIGSTOP): while chunks run
+    the sweep waits for it (a stopped worker may hold its chunk, or a lock of the pool's
+    queues); once every chunk is done it is continued (SIGCONT), so that the pool can end.
     """
     tasks = list(tasks)
     if not tasks:
@@ -182,24 +186,45 @@ def run_tasks(fn, tasks, workers=1, client=None, on_progress=None):
             else:
                 yield key, result, None
     else:
-        yield from _run_pool(fn, tasks, min(workers, len(tasks)), on_progress)
+        yield from _run_pool(fn, tasks, min(workers, len(tasks)), on_progress, on_note)
 
 
-def _run_pool(fn, tasks, workers, on_progress):
+def _stopped_workers(pool):
+    return sorted(pid for pid in list((getattr(pool, '_processes', None) or {}))
+                  if stopped(pid))
+
+
+def _run_pool(fn, tasks, workers, on_progress, on_note=None):
     ctx = multiprocessing.get_context('spawn')
     progress_queue = ctx.Queue()
     pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                initargs=(progress_queue, os.getpid()))
+    note = on_note or (lambda text: print(text, file=sys.stderr, flush=True))
+    told = set()
     try:
         pending = {pool.submit(_pool_call, fn, key, args): key for key, args in tasks}
         while pending:
             finished, _rest = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
             _drain(progress_queue, on_progress)
+            for pid in set(_stopped_workers(pool)) - told:
+                told.add(pid)
+                note(f'worker process {pid} is stopped (SIGSTOP?): the sweep waits for it to '
+                     f'be continued (kill -CONT {pid})')
+            told &= set(_stopped_workers(pool))
             for future in finished:
                 key = pending.pop(future)
                 error = future.exception()
                 yield key, None if error else future.result(), error
     finally:
+        # A worker stopped after its last chunk would hold up the shutdown (it cannot take
+        # its exit sentinel): every chunk is done, so it is continued to exit, and said so.
+        for pid in _stopped_workers(pool):
+            note(f'worker process {pid} is stopped (SIGSTOP?) with no chunk left: continued '
+                 'so that it can exit')
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except OSError:
+                pass
         pool.shutdown(wait=True, cancel_futures=True)
         progress_queue.close()
 

@@ -512,7 +512,9 @@ def _run(spec, out, workers, client, scheduler, keep_results, record, progress, 
     outcome = SweepOutcome(out, len(spec), len(chunks), skipped,
                            lane_steps=lane_steps * sum(b - a for _k, a, b in todo))
     width = max(6, len(str(len(spec) - 1)))
-    results = run_tasks(evaluate_chunk, tasks, workers, client, report.update)
+    results = run_tasks(evaluate_chunk, tasks, workers, client, report.update,
+                        on_note=lambda text: print(f'sweep {spec.name}: {text}',
+                                                   file=stream or sys.stderr, flush=True))
     then = 'free space (or raise the file size limit) and run the same command with --resume'
     bounds = {k: (a, b) for k, a, b in chunks}
     sets_done = sum(b - a for k, a, b in chunks if (k, a, b) not in todo)
