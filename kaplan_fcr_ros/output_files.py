@@ -47,14 +47,15 @@ def reason(exc):
 @contextmanager
 def writing(path, done='', then='', remove=()):
     """Run the block; an ``OSError`` in it removes ``remove`` and becomes an OutputError for
-    ``path`` (or the exception's ``output_path``, set where several files are written) with
-    ``done`` and ``then``."""
+    ``path`` (or the exception's ``output_path``, set where several files are written; with
+    ``path`` None, the file the error names or the last one opened for writing) with ``done``
+    and ``then``."""
     try:
         yield
     except OSError as exc:
         _remove(remove)
-        raise OutputError(getattr(exc, 'output_path', None) or path, reason(exc), done,
-                          then) from None
+        path = getattr(exc, 'output_path', None) or path or exc.filename or last_written()
+        raise OutputError(path or 'a result file', reason(exc), done, then) from None
 
 
 def write_atomic(path, data, done='', then=''):

@@ -53,6 +53,11 @@ def execute(args):
           f'test, {outcome.not_evaluable} not evaluable')
     print(f'table: {outcome.table}' + (f' (and {outcome.parquet.name})' if outcome.parquet
                                         else ''))
+    from ..output_files import writing
     from ..study.report import write_study_report
-    print(f'report: {write_study_report(out)}')
+    with writing(None, f'the table is written ({outcome.table}), its report is not',
+                 'free space (or raise the file size limit) and run the same command with '
+                 '--resume (nothing is run again, the report is made anew)'):
+        report = write_study_report(out)
+    print(f'report: {report}')
     return EXIT_OK
