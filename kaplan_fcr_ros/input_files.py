@@ -7,7 +7,7 @@ characteristic, TSO CSV, bag ``.mcap`` and ``metadata.yaml``) goes through here,
 instead of being read without end (a character device never ends, a FIFO without a writer
 blocks the open), and a regular file larger than its kind's limit is refused before it is
 read. The limits bound what a command holds in memory: a reader keeps at most its file's bytes
-plus what it decodes from them (see docs/field_data.md, "Limits").
+plus what it decodes from them (docs/field_data.md, "Limits").
 
 Files are opened with ``O_NONBLOCK`` (an open of a FIFO that appears between the check and the
 open returns at once) and checked again on the open descriptor.
