@@ -237,7 +237,8 @@ def test_a_failed_chunk_exits_3_keeps_the_others_and_resume_runs_it(tmp_path, mo
     monkeypatch.setattr(sweep, 'evaluate_chunk', failing)
     assert cli.main(['sweep', str(spec), '--out', str(out), '--workers', '1']) == 3
     assert 'chunk 1 failed: RuntimeError: worker lost' in capsys.readouterr().out
-    assert sorted(p.name for p in (out / 'chunks').iterdir()) == ['0000.csv', '0002.csv']
+    assert sorted(p.name for p in (out / 'chunks').iterdir()) == [
+        '0000.csv', '0000.seal.json', '0002.csv', '0002.seal.json']  # each with its seal
     assert not (out / 'table.csv').exists()
     monkeypatch.setattr(sweep, 'evaluate_chunk', real)
     assert cli.main(['sweep', str(spec), '--out', str(out), '--workers', '1',
