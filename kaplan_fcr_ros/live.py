@@ -22,6 +22,7 @@ from pathlib import Path
 
 from .bag import cdr
 from .errors import InputError
+from .input_files import MCAP_BYTES, check_file, open_file
 from .signals.editions import load_edition
 
 DEFAULT_PORT = 8765
@@ -169,15 +170,17 @@ def serve_bag(path, port=DEFAULT_PORT, host=DEFAULT_HOST, speed=1.0, ready=None,
     from mcap.reader import make_reader
     path = Path(path)
     files = sorted(path.glob('*.mcap')) if path.is_dir() else [path]
-    if not files or not all(f.is_file() for f in files):
+    if not files or not path.exists():
         raise InputError(f'serve: {path}: not a bag (no .mcap file)')
+    for file in files:  # a device, a FIFO or an oversized file: refused before serving
+        check_file(file, f'serve: {file}', MCAP_BYTES, 'an MCAP file')
     if speed < 0:
         raise InputError(f'serve: --speed {speed}: expected a factor >= 0 (0 = no waiting)')
     view = LiveView(port, host)
     sent = 0
     try:
         for file in files:
-            with open(file, 'rb') as fh:
+            with open_file(file, f'serve: {file}', MCAP_BYTES, 'an MCAP file') as fh:
                 reader = make_reader(fh)
                 summary = reader.get_summary()
                 for channel in (summary.channels.values() if summary else ()):
@@ -190,7 +193,7 @@ def serve_bag(path, port=DEFAULT_PORT, host=DEFAULT_HOST, speed=1.0, ready=None,
         start_wall = time.monotonic()
         first = None
         for file in files:
-            with open(file, 'rb') as fh:
+            with open_file(file, f'serve: {file}', MCAP_BYTES, 'an MCAP file') as fh:
                 for _schema, channel, message in make_reader(fh).iter_messages(
                         log_time_order=True):
                     if stop is not None and stop.is_set():

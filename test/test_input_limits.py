@@ -21,7 +21,7 @@ import pytest
 
 from kaplan_fcr_ros.errors import EXIT_INPUT
 from kaplan_fcr_ros.input_files import (CHARACTERISTIC_BYTES, CONFIG_BYTES, CSV_BYTES,
-                                        MCAP_BYTES)
+                                        MCAP_BYTES, RESULTS_BYTES)
 
 LIMIT_BYTES = 2_500_000 * 1024  # the issue's `ulimit -v 2500000` (KiB)
 TIMEOUT_S = 60
@@ -48,7 +48,8 @@ def targets(tmp_path):
     out = {'zero': ('/dev/zero', 'is a character device, not a regular file'),
            'fifo': (fifo, 'is a FIFO (named pipe), not a regular file')}
     for name, size in (('big.yaml', CONFIG_BYTES), ('big.csv', CSV_BYTES),
-                       ('big.npz', CHARACTERISTIC_BYTES), ('big.mcap', MCAP_BYTES)):
+                       ('big.npz', CHARACTERISTIC_BYTES), ('big.mcap', MCAP_BYTES),
+                       ('big.json', RESULTS_BYTES)):
         path = tmp_path / name
         with open(path, 'wb') as fh:  # sparse: no disk used
             fh.truncate(size + 1)
@@ -84,6 +85,15 @@ def commands(tmp_path, source, target):
                                                     target).parent],
         'bag (run --spec)': ['run', '--spec', linked(tmp_path, 'bag_c/bag_c_0.mcap',
                                                      target).parent, '--out', out],
+        # the readers merged after the attack round: index tests (issue 18), a test report
+        # to fit (issue 18), a bag played to the live view (issue 17), a PLC register map
+        # (issue 15)
+        'index tests': ['characteristic', linked(tmp_path, 'idx/points.csv', target),
+                        '--out', out],
+        'report': ['identify', '--report', linked(tmp_path, 'rep/report.json', target),
+                   '--out', out],
+        'bag (serve)': ['serve', linked(tmp_path, 'bag_d/bag_d_0.mcap', target)],
+        'register map': ['soft-plc', '--map', source, '--duration', '1'],
     }
 
 
@@ -105,7 +115,9 @@ def test_every_reader_refuses_a_file_over_its_limit(tmp_path, targets):
     kinds = {'unit': 'big.yaml', 'run --spec': 'big.yaml', 'sweep spec': 'big.yaml',
              'programme': 'big.yaml', 'manifest': 'big.yaml', 'characteristic': 'big.npz',
              'TSO CSV': 'big.csv', 'replay': 'big.csv', 'bag (score)': 'big.mcap',
-             'bag (recover)': 'big.mcap', 'bag (run --spec)': 'big.mcap'}
+             'bag (recover)': 'big.mcap', 'bag (run --spec)': 'big.mcap',
+             'index tests': 'big.csv', 'report': 'big.json', 'bag (serve)': 'big.mcap',
+             'register map': 'big.yaml'}
     for name, big in kinds.items():
         path, expected = targets[big]
         sub = tmp_path / name.replace(' ', '_').replace('(', '').replace(')', '')

@@ -218,11 +218,10 @@ def _from_csv(path, text):
 
 def load_report(path):
     """``(entries, targets)``: programme entries (by test) and the measured quantities."""
+    from ..input_files import RESULTS_BYTES, read_text
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f'--report {path}: cannot be read ({exc.strerror})') from None
+    text = read_text(path, f'--report {path}', RESULTS_BYTES,
+                     'a results JSON or a CSV table of measured quantities')
     if path.suffix.lower() == '.json':
         try:
             data = json.loads(text)

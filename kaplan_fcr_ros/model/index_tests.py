@@ -92,11 +92,9 @@ def _pick(header, names, path, what):
 
 def read_points(path):
     """:class:`IndexPoints` from a CSV with a header (see ``GV_COLUMNS`` and the others)."""
+    from ..input_files import CSV_BYTES, read_text
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f'{path}: cannot be read ({exc.strerror})') from None
+    text = read_text(path, str(path), CSV_BYTES, 'an index-test CSV file')
     rows = [r for r in csv.reader(line for line in text.splitlines()
                                   if line.strip() and not line.lstrip().startswith('#'))]
     if not rows:

@@ -264,7 +264,7 @@ def load_map(path):
     """Read and check a register-map file."""
     from .. import safe_yaml
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():  # anything else there (a device, a FIFO): the reader names it
         raise InputError(f'--map {path}: no such file; expected a register-map YAML file '
                          '(config/plc/example_map.yaml is one)')
     return parse_map(safe_yaml.load(path, 'register map'), f'register map {path}')
