@@ -163,7 +163,11 @@ def load_manifest(path):
             entries.append(_entry(raw, where, folder))
     else:
         try:
-            data = yaml.compose(text)
+            loader = safe_yaml.LimitedSafeLoader(text, f'manifest {path}')  # alias limits
+            try:
+                data = loader.get_single_node()
+            finally:
+                loader.dispose()
         except yaml.YAMLError as exc:  # PyYAML's message quotes the line: say where only
             raise safe_yaml.yaml_error(exc, f'manifest {path}') from None
         node = data
@@ -182,7 +186,7 @@ def load_manifest(path):
                              'test, initial_gv, droop, capacity...)')
         for item in node.value:
             where = f'manifest {path}, line {item.start_mark.line + 1}'
-            raw = yaml.safe_load(yaml.serialize(item))
+            raw = safe_yaml.loads(yaml.serialize(item), where)
             entries.append(_entry(raw, where, folder))
     for i, entry in enumerate(entries):
         entry.id = entry.id or str(i + 1)
