@@ -44,12 +44,25 @@ import pytest
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
+#: The highest offset a test file adds to the base (test_ros_graph.py lists the blocks) and
+#: the number of bases from 100 that keep base + offset <= 232, the highest domain id Fast DDS
+#: has ports for (a base of 159 gave domain 233 once the live view's block reached 79).
+MAX_DOMAIN_OFFSET = 79
+DOMAIN_BASES = 232 - MAX_DOMAIN_OFFSET - 100 + 1
+
+
+def domain_base():
+    """The base of this session's ROS domain ids: ``KFR_TEST_DOMAIN_BASE``, else one from
+    the process id (a session of its own, away from another on this machine)."""
+    return int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % DOMAIN_BASES))
+
+
 # Run in parallel (pytest-xdist, `make test`): every worker takes the same base of ROS domain
 # ids, so that the files' blocks of ids (test_ros_graph.domain) stay apart whichever worker
 # runs a file; a fixed KFR_TEST_DOMAIN_BASE still wins.
 if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DOMAIN_BASE'):
     os.environ['KFR_TEST_DOMAIN_BASE'] = str(
-        100 + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % 60)
+        100 + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % DOMAIN_BASES)
 
 #: Test files that run ROS graphs (the README's examples launch some too): one after another
 #: in one worker (``--dist loadgroup``), so that at most one graph runs at a time. With the

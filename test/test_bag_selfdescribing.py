@@ -11,13 +11,12 @@ The rosbag2 record is what rosbag2's MCAP storage plugin writes (rosbag2_storage
 ROS domain ids: ``KFR_TEST_DOMAIN_BASE`` + 73 (test_ros_graph's scheme).
 """
 
-import os
 import shutil
 
 import pytest
 import yaml
 
-from conftest import claim_wait
+from conftest import claim_wait, domain_base
 from mcap_doctor import check_mcap
 
 from kaplan_fcr_ros.bag.recover import recover_bag
@@ -25,7 +24,7 @@ from kaplan_fcr_ros.resources import shipped_file
 from kaplan_fcr_ros.sim import make_request
 from kaplan_fcr_ros.topics import ALL_TOPICS, POWER, absolute, qos_profile
 
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 
 
 def _mcap(bag):

@@ -13,8 +13,9 @@ import time
 from kaplan_fcr_ros.bag.reader import read_bag
 from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.errors import EXIT_INCOMPLETE
+from conftest import domain_base
 
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 

@@ -27,12 +27,12 @@ from pathlib import Path
 
 import pytest
 
-from conftest import claim_env, metadata_counts
+from conftest import claim_env, domain_base, metadata_counts
 
 from kaplan_fcr_ros.resources import SHIPPED_FOLDERS
 
 ROOT = Path(__file__).resolve().parent.parent
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 WHEELHOUSE_ROOT = Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache')) / \
     'kaplan_fcr_ros' / 'test_wheelhouse'
 

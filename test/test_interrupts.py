@@ -21,7 +21,7 @@ from conftest import message_counts, metadata_counts
 
 from kaplan_fcr_ros.bag import writer
 from kaplan_fcr_ros.bag.reader import read_bag
-from kaplan_fcr_ros.errors import EXIT_INCOMPLETE
+from kaplan_fcr_ros.errors import EXIT_INCOMPLETE, EXIT_OUTPUT
 from kaplan_fcr_ros.sim.runner import make_request, simulate
 from kaplan_fcr_ros.topics import SIGNAL_TOPICS
 
@@ -220,6 +220,7 @@ def test_a_run_whose_bag_fails_leaves_no_empty_folder(tmp_path, monkeypatch, cap
     def full_disk():
         raise OSError(28, 'No space left on device')
     _columns_then(monkeypatch, full_disk)
-    assert main(['run', 'fcr-n-sine:10', '--out', str(tmp_path / 'runs')]) == 2
+    # A write that fails after the work is an output error, exit 4 (issue 16; errors.py).
+    assert main(['run', 'fcr-n-sine:10', '--out', str(tmp_path / 'runs')]) == EXIT_OUTPUT
     assert 'No space left on device' in capsys.readouterr().err
     assert list((tmp_path / 'runs').iterdir()) == []

@@ -20,7 +20,6 @@ sections, so the checks see what a real ``ros2 launch`` would start:
 ROS domain ids: ``KFR_TEST_DOMAIN_BASE`` + 74 (test_ros_graph's scheme); nothing spins.
 """
 
-import os
 import runpy
 import sys
 import types
@@ -34,11 +33,12 @@ from kaplan_fcr_ros.ros.governor import FcrGovernorNode
 from kaplan_fcr_ros.ros.injector import FcrInjector
 from kaplan_fcr_ros.ros.plant import KaplanPlantNode
 from kaplan_fcr_ros.ros.recorder import McapRecorderNode
+from conftest import domain_base
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = ROOT / 'launch' / 'kaplan_fcr.launch.py'
 PARAMS = ROOT / 'config' / 'ros' / 'study_params.yaml'
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 #: The node class each executable runs (ros/<module>.main), and its console scripts.
 CLASSES = {'fcr_injector': FcrInjector, 'fcr_governor': FcrGovernorNode,
            'kaplan_plant': KaplanPlantNode, 'fcr_evaluator': FcrEvaluatorNode,

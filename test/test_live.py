@@ -18,7 +18,7 @@ import threading
 
 import pytest
 
-from conftest import claim_env
+from conftest import claim_env, domain_base
 from foxglove_client import FoxgloveClient
 
 from kaplan_fcr_ros.bag import cdr
@@ -26,7 +26,7 @@ from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.live import LIMITS_TOPIC, serve_bag
 from kaplan_fcr_ros.topics import ALL_TOPICS, absolute
 
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 
 
 def free_port():

@@ -56,7 +56,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import claim_env
+from conftest import claim_env, domain_base
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / 'README.md'
@@ -68,7 +68,7 @@ PAGES = ('programme.md', 'studies.md', 'field_data.md', 'identify.md', 'unit_fil
 #: Pages whose fenced blocks are not examples (the reference generated from the parser).
 NOT_EXAMPLES = ('cli.md',)
 
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 README_DOMAIN = BASE_DOMAIN + 70       # ROS_DOMAIN_ID of every command
 EXPLICIT_DOMAIN = BASE_DOMAIN + 71     # replaces a domain id written in an example
 NS_PREFIX = os.environ.get('KFR_TEST_NS_PREFIX', 'r_')

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import claim_env, claim_wait
+from conftest import claim_env, claim_wait, domain_base
 
 from kaplan_fcr_ros.bag.reader import read_bag
 from kaplan_fcr_ros.evaluation.score import score_run
@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # 68-69 test_ros_plc, 70-71 test_readme, 72 test_install, 73 test_bag_selfdescribing,
 # 74 test_launch_file, 75-79 test_live; base + 79 must stay <= 232, the highest domain id Fast
 # DDS has ports for.
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 

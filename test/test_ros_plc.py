@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import claim_wait
+from conftest import claim_wait, domain_base
 from kaplan_fcr_ros.bag.reader import read_bag
 from kaplan_fcr_ros.errors import InputError
 from kaplan_fcr_ros.evaluation.latency import gate
@@ -39,7 +39,7 @@ from kaplan_fcr_ros.sim import make_request, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / 'config' / 'plc' / 'example_map.yaml'
-BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
+BASE_DOMAIN = domain_base()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 LOOSE = {'plc_io_max_median_s': 0.02, 'plc_io_max_p99_s': 0.1, 'plc_io_max_s': 0.5,
          'plc_io_max_failed': 14}  # 0.1 % of the 14 000 ticks
