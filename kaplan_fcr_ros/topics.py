@@ -54,6 +54,14 @@ RUN_STATUS = Topic('run/status', STRING, 'JSON', "the injector's running / done 
 OPERATING_POINT = Topic('run/operating_point', STRING, 'JSON',
                         'what a governor needs to configure itself: test, product, initial GV, '
                         'droops per product, edition, mode shifting', latched=True)
+TICK_TIMES = Topic('fcr/tick_times', STRING, 'JSON', 'real time: when each frequency tick left '
+                   'the injector (monotonic clock), written at the end of the run',
+                   latched=True)
+PLANT_TIMING = Topic('plant/timing', STRING, 'JSON', 'real time: per plant tick its lateness '
+                     'and the setpoint it used, per setpoint its arrival (monotonic clock), '
+                     'written at the end of the run', latched=True)
+GOVERNOR_TICK = Topic('governor/tick', CLOCK, 's', 'optional echo: the clock value of the '
+                      'frequency tick the governor answers, published before each setpoint')
 RUN_CLAIM = Topic('run/claim', STRING, 'JSON', "the launcher's claim on the namespace: run id, "
                   'pid, host, bag', latched=True)
 
@@ -65,9 +73,11 @@ SIGNAL_KEYS = tuple(t.key for t in SIGNAL_TOPICS)
 #: The per-tick topic of each signal name.
 TOPIC_OF_SIGNAL = {t.key: t for t in SIGNAL_TOPICS}
 #: Every topic a run records.
-ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS, RUN_STATUS)
-#: Topics of the run that are not recorded (the operating point is in ``run/metadata`` too).
-CONTROL_TOPICS = (OPERATING_POINT, RUN_CLAIM)
+ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS, RUN_STATUS, TICK_TIMES,
+                                               PLANT_TIMING)
+#: Topics of the run that are not recorded (the operating point is in ``run/metadata`` too;
+#: the governor's tick echo is in ``plant/timing``).
+CONTROL_TOPICS = (OPERATING_POINT, RUN_CLAIM, GOVERNOR_TICK)
 
 #: Node names of the graph (the governor is replaceable: an external one has its own name).
 INJECTOR, GOVERNOR, PLANT, EVALUATOR, RECORDER = (
@@ -80,7 +90,8 @@ PUBLISHER_OF = {CLOCK_TOPIC: INJECTOR, FREQUENCY: INJECTOR, RUN_METADATA: INJECT
                 RUN_STATUS: INJECTOR, OPERATING_POINT: INJECTOR, GV_SETPOINT: GOVERNOR,
                 PERF_UP: GOVERNOR, PERF_DOWN: GOVERNOR, GV_POSITION: PLANT,
                 RUNNER_ANGLE: PLANT, POWER: PLANT, FLOW: PLANT, HEAD: PLANT,
-                RESULTS: EVALUATOR, RUN_CLAIM: LAUNCHER_PREFIX}
+                RESULTS: EVALUATOR, RUN_CLAIM: LAUNCHER_PREFIX, TICK_TIMES: INJECTOR,
+                PLANT_TIMING: PLANT, GOVERNOR_TICK: GOVERNOR}
 
 #: Reliable, keep-last depth for the 100 Hz signals on every node of the graph (publishers and
 #: subscriptions): 100 s of samples, so a recorder or evaluator starved of CPU can fall that far

@@ -28,6 +28,7 @@ def execute(args):
                     namespace=args.namespace, domain_id=args.domain_id, out=args.out,
                     bag_name='ros_' + bag_name(unit, request.test, request.op),
                     watchdog_s=args.watchdog,
+                    governor_timeout_s=args.governor_timeout,
                     start_timeout_s=args.start_timeout,
                     t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
                     network_interface=args.network_interface)

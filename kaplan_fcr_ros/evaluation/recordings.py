@@ -13,7 +13,8 @@ from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
-from ..topics import FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, POWER, RUN_STATUS
+from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, PLANT_TIMING, POWER,
+                      RUN_STATUS, TICK_TIMES)
 from .plausibility import apply_plausibility, frequency_flags
 
 #: Signals the scorers read, by the topic that carries them.
@@ -96,8 +97,10 @@ def load_bag(path, plausibility=None):
         # in the timing record): time is the tick's, as the live evaluator counts it, not the
         # arrival stamp. A run cut short has no timing record: estimate it from the stamps.
         from .score import timing_from_stamps
+        from .timing import with_loop_timing
         if not meta.get('timing'):
             meta['timing'] = timing_from_stamps(t_ns, meta.get('dt_s') or 0.01)
+        meta = with_loop_timing(meta, bag._json(TICK_TIMES.name), bag._json(PLANT_TIMING.name))
         t = np.arange(len(t_ns)) * (meta.get('dt_s') or 0.01)
     incomplete = _incomplete_run(bag, meta, len(t))
     if incomplete:
@@ -218,6 +221,8 @@ def _pair_by_index(bag, t_ns, realtime):
             stamps, values = bag.topics[bag.find_topic(topic)]
         except ValueError:
             continue  # an optional topic the bag does not have
+        if key in OPTIONAL_SIGNALS and not len(stamps):
+            continue  # a topic the governor does not publish (its performance modes)
         if key in OPTIONAL_SIGNALS and len(t_ns) and len(stamps) != len(t_ns):
             n = min(len(stamps), len(t_ns))
             same_ticks = realtime or (n > 0 and np.array_equal(stamps[:n], t_ns[:n]))

@@ -36,6 +36,12 @@ class Result:
         return out
 
 
+def _timing_dict(timing):
+    return {k: _timing_dict(v) if isinstance(v, dict) else
+            v if isinstance(v, (bool, int, str)) or v is None else _num(v)
+            for k, v in timing.items()}
+
+
 def _num(x):
     if isinstance(x, (list, tuple)):
         return [_num(v) for v in x]
@@ -103,8 +109,7 @@ class TestResult:
             out['assumptions'] = {k: dict(v) if isinstance(v, dict) else v
                                   for k, v in self.assumptions.items()}
         if self.timing:
-            out['timing'] = {k: v if isinstance(v, (bool, int, str)) else _num(v)
-                             for k, v in self.timing.items()}
+            out['timing'] = _timing_dict(self.timing)
         if self.endurance is not None:
             out['endurance'] = bool(self.endurance)
         return out

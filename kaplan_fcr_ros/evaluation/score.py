@@ -116,12 +116,74 @@ def check_timing(result, meta, settings, partial=False):
                      'within_limits': bool(ok)}
     if timing.get('source'):
         result.timing['source'] = timing['source']
+    problems = []
     if not ok:
-        raise NotEvaluable(
+        problems.append(
             f'real time not kept: {late} of {ticks} ticks more than {threshold * 1000:g} ms '
             f'late ({share:.2%}; at most {settings.realtime_max_late_share:.2%} allowed), the '
             f'worst {worst * 1000:.1f} ms late (at most '
             f'{settings.realtime_max_lateness_s * 1000:g} ms allowed)')
+    problems += _loop_problems(result, meta, settings, partial)
+    if problems:
+        raise NotEvaluable('; '.join(problems))
+
+
+def _loop_problems(result, meta, settings, partial):
+    """The governor's and the plant's part of the real-time gate (``meta['loop_timing']``:
+    :func:`~kaplan_fcr_ros.evaluation.timing.loop_timing` of the run's records). A bag of a
+    bench that did not write them yet (``timing`` without ``loop_records``) is gated on the
+    injector alone, with a note."""
+    loop = meta.get('loop_timing')
+    expected = bool((meta.get('timing') or {}).get('loop_records'))
+    if not isinstance(loop, dict) or loop.get('plant') is None:
+        if partial:
+            return []
+        if expected:
+            return ['real-time run without the plant\'s timing record (plant/timing): cannot '
+                    'tell whether the plant and the governor kept time']
+        result.timing['loop'] = 'not recorded (a bag of an older bench): injector only'
+        return []
+    gov, plant = loop['governor'], loop['plant']
+    name = (meta.get('governor') or {}).get('name') or 'the governor'
+    problems = []
+    p_ok = plant['ticks'] > 0 and plant['late_share'] <= settings.realtime_max_late_share \
+        and (plant['lateness_max_s'] or 0.0) <= settings.realtime_max_lateness_s
+    age = gov.get('age_max_s')
+    latency = gov.get('latency_max_s')
+    g_ok = gov['setpoints'] > 0 and age is not None and \
+        age <= settings.realtime_max_setpoint_age_s and \
+        (latency is None or latency <= settings.realtime_max_setpoint_latency_s)
+    result.timing['plant'] = dict(plant, within_limits=bool(p_ok))
+    result.timing['governor'] = dict(
+        gov, name=name, max_setpoint_age_s=settings.realtime_max_setpoint_age_s,
+        max_setpoint_latency_s=settings.realtime_max_setpoint_latency_s,
+        within_limits=bool(g_ok))
+    if not p_ok:
+        worst = plant['lateness_max_s']
+        problems.append(
+            f'kaplan_plant did not keep real time: {plant["late_ticks"]} of {plant["ticks"]} '
+            f'plant ticks more than {plant["late_threshold_s"] * 1000:g} ms late '
+            f'({plant["late_share"]:.2%}), the worst '
+            f'{(worst or 0.0) * 1000:.1f} ms late (at most '
+            f'{settings.realtime_max_lateness_s * 1000:g} ms allowed)')
+    if not g_ok:
+        if not gov['setpoints']:
+            problems.append(f'{name}: no setpoint reached the plant')
+        else:
+            problems.append(
+                f'{name} did not keep real time: a plant tick used a setpoint '
+                f'{(age or 0.0) * 1000:.1f} ms old (at most '
+                f'{settings.realtime_max_setpoint_age_s * 1000:g} ms allowed), setpoint '
+                f'latency median {_ms(gov["latency_median_s"])}, p99 '
+                f'{_ms(gov["latency_p99_s"])}, max {_ms(latency)} (at most '
+                f'{settings.realtime_max_setpoint_latency_s * 1000:g} ms allowed; paired by '
+                f'{gov["pairing"]}); {gov["ticks_without_fresh_setpoint"]} of '
+                f'{plant["ticks"]} plant ticks without a fresh setpoint')
+    return problems
+
+
+def _ms(value):
+    return 'n/a' if value is None else f'{value * 1000:.1f} ms'
 
 
 def timing_from_stamps(stamps_ns, dt=0.01, threshold_s=0.005):

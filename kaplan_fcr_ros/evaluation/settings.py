@@ -31,6 +31,14 @@ ticks, and 0.1 s (1 % of the shortest sine period tested, 10 s: at most 3.6 degr
 on one sample; what the scores are sensitive to is the size of the delays, which the worst
 bounds, more than the number of ticks a few ms late). Stepped and in-process runs have no
 wall clock to keep and are not gated.
+
+The same gate covers the governor and the plant (their records, ``fcr/tick_times`` and
+``plant/timing``, :mod:`kaplan_fcr_ros.evaluation.timing`): the plant's ticks are held to the
+same two limits as the injector's, and the setpoint each plant tick used may be at most
+``realtime_max_setpoint_age_s`` old (since it arrived; default 0.1 s, as the worst lateness)
+and have arrived at most ``realtime_max_setpoint_latency_s`` after its frequency tick left
+(default 0.1 s). Ticks without a fresh setpoint and duplicated answers are reported, not
+gated: the plant holds the latest setpoint, which is the rule of the real-time mode.
 """
 
 from dataclasses import asdict, dataclass, replace
@@ -50,6 +58,8 @@ class EvaluationSettings:
     performance_extension_decades: float = 0.0
     realtime_max_late_share: float = 0.05
     realtime_max_lateness_s: float = 0.1
+    realtime_max_setpoint_age_s: float = 0.1
+    realtime_max_setpoint_latency_s: float = 0.1
 
     @property
     def applied_t_fme_s(self):

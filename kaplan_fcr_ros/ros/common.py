@@ -292,3 +292,21 @@ def spin_node(node_factory, args=None):
         if context.ok():
             rclpy.shutdown(context=context)
     return code
+
+
+def endpoints(infos, kind=None):
+    """Graph endpoint infos (``get_publishers_info_by_topic``...) as plain dicts: node, its
+    namespace and the QoS policies (lower-case names, as rosbag2 writes them)."""
+    out = []
+    for info in infos:
+        q = info.qos_profile
+
+        def name(policy):
+            return getattr(policy, 'name', str(policy)).lower()
+        entry = {'node': info.node_name, 'namespace': info.node_namespace,
+                 'reliability': name(q.reliability), 'durability': name(q.durability),
+                 'history': name(q.history), 'depth': int(q.depth)}
+        if kind:
+            entry['endpoint'] = kind
+        out.append(entry)
+    return out

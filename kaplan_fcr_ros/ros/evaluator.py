@@ -25,8 +25,9 @@ from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
-from ..topics import (BOOL, FREQUENCY, POWER, RESULTS, RUN_METADATA, RUN_STATUS,
-                      TOPIC_OF_SIGNAL)
+from ..evaluation.timing import with_loop_timing
+from ..topics import (BOOL, FREQUENCY, PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS,
+                      TICK_TIMES, TOPIC_OF_SIGNAL)
 from .common import LATCHED, declare, qos, spin_node
 
 
@@ -48,9 +49,17 @@ class FcrEvaluatorNode(Node):
                             '', 'real-time gate: largest share of ticks more than 5 ms late')
         max_late = declare(self, 'realtime_max_lateness_s', defaults.realtime_max_lateness_s,
                            's', 'real-time gate: largest lateness of any tick')
+        max_age = declare(self, 'realtime_max_setpoint_age_s',
+                          defaults.realtime_max_setpoint_age_s, 's',
+                          'real-time gate: oldest setpoint a plant tick may use')
+        max_latency = declare(self, 'realtime_max_setpoint_latency_s',
+                              defaults.realtime_max_setpoint_latency_s, 's',
+                              'real-time gate: largest setpoint latency')
         self.settings = EvaluationSettings(t_fme_s=self.t_fme,
                                            realtime_max_late_share=max_share,
-                                           realtime_max_lateness_s=max_late)
+                                           realtime_max_lateness_s=max_late,
+                                           realtime_max_setpoint_age_s=max_age,
+                                           realtime_max_setpoint_latency_s=max_latency)
         topics = [TOPIC_OF_SIGNAL[key] for key in SCORED_TOPICS]  # what the scorers read
         self.data = {t.key: [] for t in topics}
         for topic in topics:
@@ -58,6 +67,10 @@ class FcrEvaluatorNode(Node):
                                      self._appender(topic.key), qos(topic))
         self.create_subscription(String, RUN_METADATA.name, self._on_metadata, LATCHED)
         self.create_subscription(String, RUN_STATUS.name, self._on_status, LATCHED)
+        self.records = {}  # real time: fcr/tick_times and plant/timing, as they arrive
+        for topic in (TICK_TIMES, PLANT_TIMING):
+            self.create_subscription(String, topic.name, self._recorder_of(topic.name),
+                                     LATCHED)
         self.results_pub = self.create_publisher(String, RESULTS.name, LATCHED)
         self.metadata = None
         self.metadata_error = None
@@ -106,6 +119,17 @@ class FcrEvaluatorNode(Node):
             times += [ramp['start_s'] + at_s, ramp['hold_until_s']]
         self.checkpoints = sorted(int(round(x / DT)) for x in times)
 
+    def _recorder_of(self, name):
+        def on_record(msg):
+            try:
+                self.records[name] = json.loads(msg.data)
+            except ValueError:
+                self.get_logger().error(f'{name}: not valid JSON; the run is judged without it')
+                self.records[name] = None
+            if self.expected_ticks is not None:
+                self._try_final()
+        return on_record
+
     def _maybe_partial(self, n):
         if self.metadata is None or self.final is not None or not self.partial_results:
             return
@@ -131,6 +155,8 @@ class FcrEvaluatorNode(Node):
         meta = self.metadata
         if self.timing and not meta.get('timing'):  # "done" can overtake the metadata
             meta = dict(meta, timing=self.timing)
+        meta = with_loop_timing(meta, self.records.get(TICK_TIMES.name),
+                                self.records.get(PLANT_TIMING.name))
         return score_run(t, signals, meta, self.settings, partial=partial).to_dict()
 
     def publish(self, partial):
@@ -159,7 +185,15 @@ class FcrEvaluatorNode(Node):
             return
         # An optional topic nobody published (a governor without performance modes) is not
         # waited for.
-        if self.mode_realtime or all(len(v) >= self.expected_ticks for k, v in
+        if self.mode_realtime:
+            # Real time: the injector's and the plant's timing records are part of the
+            # verdict (the real-time gate); they come at the end of the run.
+            timing = self.timing or (self.metadata or {}).get('timing') or {}
+            if timing.get('loop_records') and not all(
+                    name in self.records for name in (TICK_TIMES.name, PLANT_TIMING.name)):
+                return
+            self.publish(partial=False)
+        elif all(len(v) >= self.expected_ticks for k, v in
                                      self.data.items() if v or k not in OPTIONAL_SIGNALS):
             self.publish(partial=False)
 

@@ -13,9 +13,10 @@ from collections import deque
 
 import numpy as np
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64
 
-from ..topics import FREQUENCY, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
+from ..topics import FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
 from .common import declare_run, load_run, qos, spin_node
 
 
@@ -32,6 +33,9 @@ class FcrGovernorNode(Node):
         self.setpoint_pub = self.create_publisher(Float64, GV_SETPOINT.name, qos(GV_SETPOINT))
         self.up_pub = self.create_publisher(Bool, PERF_UP.name, qos(PERF_UP))
         self.down_pub = self.create_publisher(Bool, PERF_DOWN.name, qos(PERF_DOWN))
+        # The optional tick echo (docs/governor.md): the k-th frequency message is tick k.
+        self.echo_pub = self.create_publisher(Clock, GOVERNOR_TICK.name, qos(GOVERNOR_TICK)) \
+            if not self.stepped else None
         self.create_subscription(Float64, FREQUENCY.name, self._on_frequency, qos(FREQUENCY))
         self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
         self.pending = deque()
@@ -55,6 +59,11 @@ class FcrGovernorNode(Node):
                 return  # wait for the plant sample of the previous tick
             f = np.array([self.pending.popleft()])
             u, performance = self.side.tick(f, self.power_mw)
+            if self.echo_pub is not None:
+                echo = Clock()
+                stamp = self.ticks * 10_000_000
+                echo.clock.sec, echo.clock.nanosec = stamp // 10**9, stamp % 10**9
+                self.echo_pub.publish(echo)
             self.ticks += 1
             self.up_pub.publish(Bool(data=bool(performance[0, 0])))
             self.down_pub.publish(Bool(data=bool(performance[0, 1])))

@@ -21,9 +21,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
 from .. import DT
+from ..core.contract import (GOVERNOR_TIMEOUT_S, ContractBroken, OneForOne, check_finite,
+                             qos_problems)
 from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, OPERATING_POINT, POWER,
-                      RUN_METADATA, RUN_STATUS, absolute)
-from .common import (LATCHED, PacedTicker, declare, declare_run, finished_future,
+                      RUN_METADATA, RUN_STATUS, TICK_TIMES, absolute)
+from .common import (LATCHED, PacedTicker, declare, declare_run, endpoints, finished_future,
                      load_run, mark_done, operating_point, qos, spin_node, status)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
 
@@ -53,6 +55,9 @@ class FcrInjector(Node):
         self.governor_kind = declare(self, 'governor', '', '',
                                      'builtin, external or "" (unknown): who may publish the '
                                      'governor topics')
+        self.governor_timeout_s = declare(self, 'governor_timeout_s', GOVERNOR_TIMEOUT_S, 's',
+                                          'real time: fail when the governor has published '
+                                          'nothing for this long')
         self.spec, self.request = load_run(self.params)  # the run, resolved once
         self.mode = self.spec.mode
         self.frequency = np.asarray(self.request.signal.f, dtype=float)
@@ -60,6 +65,7 @@ class FcrInjector(Node):
         self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC.name, qos(CLOCK_TOPIC))
         self.freq_pub = self.create_publisher(Float64, FREQUENCY.name, qos(FREQUENCY))
         self.meta_pub = self.create_publisher(String, RUN_METADATA.name, LATCHED)
+        self.tick_times_pub = self.create_publisher(String, TICK_TIMES.name, LATCHED)
         self.status_pub = self.create_publisher(String, RUN_STATUS.name, LATCHED)
         self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
@@ -84,6 +90,13 @@ class FcrInjector(Node):
         self.ready_since = None
         self.last_progress = None
         self.lateness = []
+        self.sent_at = []  # real time: monotonic time each tick's frequency left
+        self.contract = None  # stepped: the one-for-one rule (core/contract.py), from start
+        self.early_setpoints = 0  # setpoints before the first tick
+        self.pausing = False
+        self.gov_name = None
+        self.last_setpoint = None
+        self.last_setpoint_tick = None
         self.control = self.create_timer(0.1, self._supervise)
         self.ticker = None
 
@@ -106,7 +119,41 @@ class FcrInjector(Node):
             missing.append(f'kaplan_plant publishing {absolute(POWER.name, ns)}')
         return missing
 
+    def _governor_record(self):
+        """Which governor runs (into run/metadata): built-in or external, its nodes and the
+        QoS its setpoint writers offer."""
+        ns = self.get_namespace()
+        pubs = endpoints(self.get_publishers_info_by_topic(absolute(GV_SETPOINT.name, ns)))
+        subs = [e for e in endpoints(self.get_subscriptions_info_by_topic(
+            self.freq_pub.topic_name)) if e['node'] not in ('fcr_evaluator', 'mcap_recorder',
+                                                           'mcap_recorder_tap')]
+        kind = self.governor_kind or 'unknown'
+        return {'kind': kind, 'name': self.governor_name(),
+                'nodes': sorted({e['node'] for e in pubs}),
+                'setpoint_publishers': pubs, 'frequency_subscribers': subs,
+                'settings': ("the unit's governor keys" if kind == 'builtin' else
+                             "not the unit's governor keys (they describe the built-in one)")}
+
     def _start(self):
+        record = self._governor_record()
+        self.gov_name = record['name']
+        problems = qos_problems(record['setpoint_publishers'], record['frequency_subscribers'],
+                                absolute(GV_SETPOINT.name, self.get_namespace()),
+                                self.freq_pub.topic_name)
+        if problems:
+            self._fail('; '.join(problems))
+            return
+        self.metadata['governor'] = record
+        if not self.realtime:
+            self.contract = OneForOne(self.gov_name,
+                                      absolute(GV_SETPOINT.name, self.get_namespace()))
+            if self.early_setpoints:
+                self.contract.answers = self.early_setpoints - 1
+                try:
+                    self.contract.setpoint(0.0)
+                except ContractBroken as exc:
+                    self._fail(f'governor contract: {exc}')
+                    return
         self.meta_pub.publish(String(data=json.dumps(self.metadata)))
         self.status_pub.publish(String(data=status('running', ticks=len(self.frequency))))
         self.state = 'running'
@@ -177,14 +224,20 @@ class FcrInjector(Node):
                                'foreign node in this namespace and domain)')
                     return
                 self._start()
+        if self.state == 'running' and self.count_publishers(GV_SETPOINT.name) == 0:
+            ns = self.get_namespace()
+            self._fail(f'{self.gov_name} exited: its node left the graph at tick {self.sent} '
+                       f'(no publisher of {absolute(GV_SETPOINT.name, ns)} any more; '
+                       f'{self._last_setpoint_text(now)})')
         elif self.state == 'running' and self.realtime:
             # Real time: each peer keeps its own schedule; one that goes quiet is named.
             ns = self.get_namespace()
-            quiet_governor = now - (getattr(self, 'last_setpoint', None) or self.started)
-            if quiet_governor > self.watchdog_s:
-                self._fail(f'watchdog: {self.governor_name()} published nothing on '
+            quiet_governor = now - (self.last_setpoint or self.started)
+            if quiet_governor > self.governor_timeout_s:
+                self._fail(f'watchdog: {self.gov_name} published nothing on '
                            f'{absolute(GV_SETPOINT.name, ns)} for {quiet_governor:.1f} s '
-                           f'(real time, tick {self.sent})')
+                           f'(limit {self.governor_timeout_s:g} s, --governor-timeout; real '
+                           f'time, tick {self.sent}; {self._last_setpoint_text(now)})')
             elif now - self.last_progress > self.watchdog_s:
                 self._fail(f'watchdog: kaplan_plant published nothing on '
                            f'{absolute(POWER.name, ns)} for {now - self.last_progress:.1f} s '
@@ -212,12 +265,52 @@ class FcrInjector(Node):
         self.freq_pub.publish(Float64(data=float(self.frequency[k])))
 
     def _send(self):
+        pause = self.contract.pause_before(self.sent) if self.contract is not None else 0.0
+        if pause and not self.pausing:
+            self.pausing = True
+            holder = []
+
+            def resume():
+                holder[0].cancel()
+                self.destroy_timer(holder[0])
+                self.pausing = False
+                if self.state == 'running':
+                    self._send_now()
+            holder.append(self.create_timer(pause, resume))
+            return
+        self._send_now()
+
+    def _send_now(self):
+        if self.contract is not None:
+            self.contract.frequency()
         self._publish_tick(self.sent)
         self.sent += 1
 
-    def _on_setpoint(self, _msg):
+    def _last_setpoint_text(self, now):
+        if self.last_setpoint is None:
+            return 'it published no setpoint since the first tick'
+        k = self.last_setpoint_tick
+        return (f'last setpoint {now - self.last_setpoint:.2f} s ago, at tick {k} '
+                f'(t = {k * DT:.2f} s)')
+
+    def _on_setpoint(self, msg):
         self.setpoints += 1
+        if self.state == 'waiting':
+            self.early_setpoints += 1
+            return
+        if self.state != 'running':
+            return
         self.last_setpoint = time.monotonic()
+        self.last_setpoint_tick = max(0, self.sent - 1)
+        try:
+            if self.contract is not None:
+                self.contract.setpoint(msg.data, self.pausing)
+            else:
+                check_finite(msg.data, self.gov_name, absolute(GV_SETPOINT.name,
+                                                               self.get_namespace()),
+                             self.last_setpoint_tick)
+        except ContractBroken as exc:
+            self._fail(f'governor contract: {exc}')
 
     def _on_power(self, _msg):
         self.powers += 1
@@ -236,6 +329,7 @@ class FcrInjector(Node):
         if k == 0:
             self.start_delay_s = time.monotonic() - self.started
         self.lateness.append(lateness_s)  # ticks are due every 10 ms from the first one
+        self.sent_at.append(time.monotonic())
         self._publish_tick(k)
         self.sent += 1
         return True
@@ -246,7 +340,7 @@ class FcrInjector(Node):
             return None
         late = np.asarray(self.lateness)
         jitter = np.diff(late) if len(late) > 1 else np.zeros(1)
-        return {'ticks': int(len(late)), 'late_threshold_s': LATE_S,
+        return {'ticks': int(len(late)), 'late_threshold_s': LATE_S, 'loop_records': True,
                 'start_delay_s': float(self.start_delay_s),
                 'late_ticks': int(np.count_nonzero(late > LATE_S)),
                 'late_share': float(np.mean(late > LATE_S)),
@@ -260,6 +354,11 @@ class FcrInjector(Node):
         self.state = 'done'
         elapsed = time.monotonic() - self.started
         timing = self.timing()
+        if self.sent_at:
+            epoch = self.sent_at[0]
+            self.tick_times_pub.publish(String(data=json.dumps({
+                'schema': 1, 'epoch_s': epoch, 'dt_s': DT,
+                'sent_us': [int(round((x - epoch) * 1e6)) for x in self.sent_at]})))
         if timing is not None:
             self.metadata['timing'] = timing
             self.meta_pub.publish(String(data=json.dumps(self.metadata)))
@@ -270,6 +369,8 @@ class FcrInjector(Node):
         mark_done(self)
 
     def _fail(self, reason):
+        if self.state in ('done', 'failed'):
+            return
         self.state = 'failed'
         self.failed = True
         self.reason = reason

@@ -218,7 +218,7 @@ class _Watch:
 def launch(request, mode='stepped', layout='single', governor='builtin', namespace='',
            domain_id=None, out='runs', bag_name=None, unit_file='', overrides=(),
            watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0, network_interface='loopback',
-           progress=True, claim_wait_s=CLAIM_WAIT_S):
+           progress=True, claim_wait_s=CLAIM_WAIT_S, governor_timeout_s=None):
     """
     Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`, or a
     :class:`~kaplan_fcr_ros.sim.spec.RunSpec`) on the node graph. Every node is handed the
@@ -228,7 +228,8 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     ``network_interface``: ``'loopback'`` (default: every DDS socket on 127.0.0.1), an IPv4
     address of this machine (that interface too, for a governor on another machine) or
     ``'all'`` (DDS as the environment configures it). ``progress``: expected wall time, then
-    progress lines, on stderr.
+    progress lines, on stderr. ``governor_timeout_s``: real time, fail when the governor has
+    published nothing for this long (default ``core.contract.GOVERNOR_TIMEOUT_S``, 1 s).
     """
     if mode not in ('stepped', 'realtime'):
         raise ValueError(f'--mode {mode!r}: expected stepped or realtime')
@@ -255,7 +256,10 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     Path(out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
     params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
-    params.update({'run_id': run_id, 'governor': governor})
+    from ..core.contract import GOVERNOR_TIMEOUT_S
+    params.update({'run_id': run_id, 'governor': governor,
+                   'governor_timeout_s': float(GOVERNOR_TIMEOUT_S if governor_timeout_s is None
+                                               else governor_timeout_s)})
     # Discovery is per pair of processes: the injector seeing every peer does not mean that
     # the governor and the plant (or recorder) see each other yet, and a setpoint sent
     # before they do is lost. One process: no such pairs; else give discovery time.

@@ -5,17 +5,27 @@ Each tick is one tick of the lockstep stepper's plant side (sim/stepper.PlantSid
 ``simulate()`` runs: stepped mode answers each ``governor/gv_setpoint`` with one sample of every
 output (Moore form: the outputs of the current state), then the state advances with that
 setpoint; the first setpoint sets the steady state. Real-time mode: a 100 Hz timer ticks with
-the latest setpoint held. Outputs are published in ``PLANT_OUTPUTS`` order, ``plant/power``
-last in each tick.
+the latest setpoint received by then (the real-time rule, docs/governor.md). Outputs are
+published in ``PLANT_OUTPUTS`` order, ``plant/power`` last in each tick.
+
+Real time: the plant stamps every setpoint's arrival and every tick (when due, when run,
+which setpoint it used) with the monotonic clock, and the governor's optional tick echo
+(``governor/tick``); when the injector reports the run over it publishes them on
+``plant/timing`` (latched, recorded), which the real-time gate judges
+(:mod:`kaplan_fcr_ros.evaluation.timing`).
 """
+
+import json
+import time
 
 import numpy as np
 from rclpy.node import Node
-from std_msgs.msg import Float64
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64, String
 
 from .. import DT
-from ..topics import GV_SETPOINT, TOPIC_OF_SIGNAL
-from .common import PacedTicker, declare_run, load_run, qos, spin_node
+from ..topics import GOVERNOR_TICK, GV_SETPOINT, PLANT_TIMING, RUN_STATUS, TOPIC_OF_SIGNAL
+from .common import LATCHED, PacedTicker, declare_run, load_run, qos, spin_node
 
 
 class KaplanPlantNode(Node):
@@ -35,12 +45,54 @@ class KaplanPlantNode(Node):
         self.setpoint = None
         self.realtime = self.spec.mode == 'realtime'
         if self.realtime:
-            self.ticker = PacedTicker(self, DT, lambda _k, _late: self._tick())
+            self.epoch = time.monotonic()
+            self.arrivals, self.echoes = [], []
+            self.tick_due, self.tick_ran, self.used = [], [], []
+            self.timing_sent = False
+            self.timing_pub = self.create_publisher(String, PLANT_TIMING.name, LATCHED)
+            self.create_subscription(String, RUN_STATUS.name, self._on_status, LATCHED)
+            self.create_subscription(Clock, GOVERNOR_TICK.name, self._on_echo,
+                                     qos(GOVERNOR_TICK))
+            self.ticker = PacedTicker(self, DT, self._realtime_tick)
 
     def _on_setpoint(self, msg):
         self.setpoint = np.array([msg.data])
         if not self.realtime:
             self._tick()
+        else:
+            self.arrivals.append(time.monotonic())
+
+    def _on_echo(self, msg):
+        self.echoes.append(int(round((msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+                                     / 10_000_000)))
+
+    def _realtime_tick(self, _k, lateness_s):
+        """One tick on the 100 Hz schedule; its lateness and setpoint are kept."""
+        if self.setpoint is None:
+            return
+        now = time.monotonic()
+        self.tick_ran.append(now)
+        self.tick_due.append(now - lateness_s)
+        self.used.append(len(self.arrivals) - 1)
+        self._tick()
+
+    def _on_status(self, msg):
+        try:
+            state = json.loads(msg.data).get('state')
+        except (ValueError, AttributeError):
+            return
+        if state in ('done', 'failed') and not self.timing_sent:
+            self.timing_sent = True
+            self.timing_pub.publish(String(data=json.dumps(self.timing_record())))
+
+    def timing_record(self):
+        def us(values):
+            return [int(round((x - self.epoch) * 1e6)) for x in values]
+        n = len(self.arrivals)
+        echo = self.echoes[:n] if len(self.echoes) >= n else [-1] * n
+        return {'schema': 1, 'epoch_s': self.epoch, 'setpoint_us': us(self.arrivals),
+                'echo': echo, 'echoes': len(self.echoes), 'tick_due_us': us(self.tick_due),
+                'tick_us': us(self.tick_ran), 'used': list(self.used)}
 
     def _tick(self):
         if self.setpoint is None:

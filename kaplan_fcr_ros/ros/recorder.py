@@ -35,8 +35,9 @@ from std_msgs.msg import Bool, Float64, String
 
 from ..bag import cdr
 from ..bag.writer import BagWriter
-from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, FREQUENCY, GV_SETPOINT, POWER, RESULTS,
-                      RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING, absolute, qos_profile)
+from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, FREQUENCY, GV_SETPOINT, PLANT_TIMING,
+                      POWER, RESULTS, RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING,
+                      TICK_TIMES, absolute, qos_profile)
 from .common import declare, finished_future, mark_done, qos, spin_node
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
@@ -90,6 +91,7 @@ class McapRecorderNode(Node):
         self.t0 = None
         self.ended_at = None
         self.have_final = False
+        self.timing_records = set()  # real time: fcr/tick_times and plant/timing recorded
         finished_future(self)
         self.failed = False
         self.closed = False
@@ -179,10 +181,19 @@ class McapRecorderNode(Node):
             elif full.endswith(RESULTS.name):
                 if json.loads(cdr.decode_string(raw)).get('partial') is False:
                     self.have_final = True
+            elif full.endswith(TICK_TIMES.name) or full.endswith(PLANT_TIMING.name):
+                self.timing_records.add(self.relative[full])
             if self.ended_at is not None and (self.have_final or not self.expect_results
-                                              or self.failed) and self._caught_up():
+                                              or self.failed) and self._caught_up() \
+                    and self._have_timing():
                 self.close()
         return write
+
+    def _have_timing(self):
+        """Real time: the injector's and the plant's timing records are in (the verdict
+        judges them, and ``score`` of the bag must see what the evaluator saw)."""
+        return not self.realtime or self.failed or \
+            self.timing_records >= {TICK_TIMES.name, PLANT_TIMING.name}
 
     def _caught_up(self):
         """Stepped: every signal topic heard from has its last tick (a peer's queue may lag)."""

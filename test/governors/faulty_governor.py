@@ -13,8 +13,8 @@ class Faulty(Node):
         super().__init__('faulty_governor')
         self.fault = fault
         self.k = 0
-        self.pub = self.create_publisher(Float64, 'governor/gv_setpoint', 10)
-        self.create_subscription(Float64, 'fcr/frequency', self.on_frequency, 10)
+        self.pub = self.create_publisher(Float64, 'governor/gv_setpoint', 1000)
+        self.create_subscription(Float64, 'fcr/frequency', self.on_frequency, 1000)
 
     def on_frequency(self, msg):
         self.k += 1
@@ -28,6 +28,8 @@ class Faulty(Node):
         self.pub.publish(Float64(data=value))
         if self.fault == 'double':
             self.pub.publish(Float64(data=value))
+        if self.fault == 'extra_nan' and self.k == 501:
+            self.pub.publish(Float64(data=float('nan')))  # one more, at tick 500
 
 
 def main():
