@@ -71,7 +71,7 @@ class OneForOne:
 def check_finite(value, governor, topic, tick):
     """A setpoint must be a finite number (either mode)."""
     if not math.isfinite(value):
-        raise ContractBroken(f'{governor} published a setpoint that is not a number '
+        raise ContractBroken(f'{governor} published a setpoint that is NaN or inf '
                              f'({value!r}) on {topic} at tick {tick} (t = {tick * 0.01:.2f} s): '
                              'a setpoint must be finite, 0 to 1 pu')
 

@@ -35,8 +35,9 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from .. import DT, F_NOMINAL
+from ..core.contract import PROBE_S, ContractBroken, OneForOne, qos_problems
 from ..topics import FREQUENCY, GV_POSITION, GV_SETPOINT, POWER, absolute
-from .common import localhost_only, qos
+from .common import endpoints, localhost_only, qos
 
 #: The fixed parts of the sequence: (duration s, start Hz, end Hz).
 START = (3.0, 50.0, 50.0)
@@ -65,11 +66,20 @@ class GovernorCheck(Node):
         self.freq_pub = self.create_publisher(Float64, FREQUENCY.name, qos(FREQUENCY))
         self.power_pub = self.create_publisher(Float64, POWER.name, qos(POWER))
         self.gv_pub = self.create_publisher(Float64, GV_POSITION.name, qos(GV_POSITION))
-        self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, 10)
+        self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
         self.answers = []
+        # The stepped mode's rule, as launch applies it (core/contract.py).
+        self.contract = OneForOne(topic=absolute(GV_SETPOINT.name, self.get_namespace()))
+        self.pausing = False
+        self.broken = None
 
     def _on_setpoint(self, msg):
         self.answers.append(msg.data)
+        if self.broken is None:
+            try:
+                self.contract.setpoint(msg.data, self.pausing)
+            except ContractBroken as exc:
+                self.broken = exc
 
 
 class _NoAnswer(Exception):
@@ -84,8 +94,21 @@ class _Lockstep:
         self.f, self.u, self.p = [], [], []
         self.applied = 0.5  # the setpoint the plant follows: the last finite one, in [0, 1]
 
+    def spin_for(self, seconds):
+        until = time.monotonic() + seconds
+        while time.monotonic() < until:
+            self.executor.spin_once(timeout_sec=0.01)
+
     def tick(self, fk):
         node, k = self.node, len(self.u)
+        pause = node.contract.pause_before(k)
+        if pause:
+            node.pausing = True
+            self.spin_for(pause)
+            node.pausing = False
+        if node.broken is not None:
+            raise node.broken
+        node.contract.frequency()
         node.freq_pub.publish(Float64(data=float(fk)))
         wait_until = time.monotonic() + (self.answer_timeout_s * (3 if k == 0 else 1))
         while len(node.answers) <= k and time.monotonic() < wait_until:
@@ -188,7 +211,20 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
             return problems, stats
         for _ in range(5):
             executor.spin_once(timeout_sec=0.1)  # let both sides match
+        name = ', '.join(sorted({i.node_name for i in node.get_publishers_info_by_topic(
+            absolute(GV_SETPOINT.name, ns))})) or 'the governor'
+        node.contract.governor = name
+        subs = [e for e in endpoints(node.get_subscriptions_info_by_topic(
+            absolute(FREQUENCY.name, ns)))]
+        problems += qos_problems(endpoints(node.get_publishers_info_by_topic(
+            absolute(GV_SETPOINT.name, ns))), subs, absolute(GV_SETPOINT.name, ns),
+            absolute(FREQUENCY.name, ns))
+        if problems:
+            return problems, stats
         run = _Lockstep(node, executor, answer_timeout_s)
+        node.pausing = True
+        run.spin_for(3 * PROBE_S)  # before the first message: a governor on its own clock
+        node.pausing = False
         started = time.monotonic()
         levels, held, settled, powers = {}, {}, {}, {}
         restored, restore_s, no_answer = False, None, False
@@ -217,9 +253,13 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
             no_answer = True
             problems.append(f'no answer on {absolute(GV_SETPOINT.name, ns)} to frequency '
                             f'message {exc.args[0]} within {answer_timeout_s:g} s')
+        except ContractBroken as exc:
+            problems.append(f'governor contract: {exc}')
         elapsed = time.monotonic() - started
         for _ in range(20):
             executor.spin_once(timeout_sec=0.01)  # late extra answers
+        if node.broken is not None and not any('governor contract' in p for p in problems):
+            problems.append(f'governor contract: {node.broken}')
         sent = len(run.u) + (1 if no_answer else 0)
         stats = {'frequency_messages': sent, 'setpoints': len(node.answers),
                  'answers_per_second': len(run.u) / elapsed if elapsed > 0 else None}

@@ -214,12 +214,18 @@ class PacedTicker:
         now = time.monotonic()
         if self.first is None:
             self.first = now
-        while now >= self.first + self.k * self.period_s:
+        while now >= self.due(self.k):
             k = self.k
             self.k += 1
-            if self.callback(k, now - (self.first + k * self.period_s)) is False:
+            # Lateness when the tick runs, not when the poll began: a poll that catches up
+            # several ticks (after a stall, a SIGSTOP) must not report them on time.
+            if self.callback(k, time.monotonic() - self.due(k)) is False:
                 self.cancel()
                 return
+
+    def due(self, k):
+        """When tick ``k`` is due (``time.monotonic()`` seconds)."""
+        return self.first + k * self.period_s
 
     def cancel(self):
         self.timer.cancel()

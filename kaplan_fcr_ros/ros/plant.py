@@ -66,13 +66,13 @@ class KaplanPlantNode(Node):
         self.echoes.append(int(round((msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
                                      / 10_000_000)))
 
-    def _realtime_tick(self, _k, lateness_s):
-        """One tick on the 100 Hz schedule; its lateness and setpoint are kept."""
+    def _realtime_tick(self, k, _lateness_s):
+        """One tick on the 100 Hz schedule; when it was due, when it ran and its setpoint
+        are kept (its lateness: the difference)."""
         if self.setpoint is None:
             return
-        now = time.monotonic()
-        self.tick_ran.append(now)
-        self.tick_due.append(now - lateness_s)
+        self.tick_ran.append(time.monotonic())
+        self.tick_due.append(self.ticker.due(k))
         self.used.append(len(self.arrivals) - 1)
         self._tick()
 
