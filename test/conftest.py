@@ -58,7 +58,7 @@ if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DO
 #: own: its module fixtures are made once.
 GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
                'test_cli_exit.py', 'test_ros_recorder.py', 'test_readme.py',
-               'test_ros_governors.py'}
+               'test_ros_governors.py', 'test_ros_supervisor.py'}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -13,6 +13,7 @@ on ``run/status`` (``running`` with ``sent`` of ``ticks``) every 10 % or 30 s.
 """
 
 import json
+import os
 import time
 
 import numpy as np
@@ -55,6 +56,10 @@ class FcrInjector(Node):
         self.governor_kind = declare(self, 'governor', '', '',
                                      'builtin, external or "" (unknown): who may publish the '
                                      'governor topics')
+        self.heartbeat_file = declare(self, 'heartbeat_file', '', '',
+                                      'touched twice a second while the injector supervises '
+                                      'the run (the launcher watches it; "" = none)')
+        self.heartbeat = time.monotonic()  # when the supervision timer last ran
         self.governor_timeout_s = declare(self, 'governor_timeout_s', GOVERNOR_TIMEOUT_S, 's',
                                           'real time: fail when the governor has published '
                                           'nothing for this long')
@@ -195,6 +200,13 @@ class FcrInjector(Node):
     def _supervise(self):
         now = time.monotonic()
         self.supervised += 1
+        self.heartbeat = now
+        if self.heartbeat_file and self.supervised % 5 == 0:
+            try:
+                os.utime(self.heartbeat_file) if os.path.exists(self.heartbeat_file) else \
+                    open(self.heartbeat_file, 'w').close()
+            except OSError:
+                pass
         if self.state in ('waiting', 'running') and self.supervised % GUARD_EVERY == 0:
             problems = self._isolation_problems()
             unnamed = any(UNKNOWN in p for p in problems)

@@ -57,6 +57,54 @@ CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S') or 2.0)
 SETTLE_S = {'single': 0.5, 'multi': 2.0}
 
 
+#: How long past the watchdog a loop may be silent before the launcher's supervisor, which
+#: does not share it, ends the run (s).
+HANG_GRACE_S = 3.0
+
+
+class HangGuard:
+    """
+    The launcher's supervisor: a thread that shares no executor with the run. ``beats`` maps
+    a part's name to a function giving when it last showed life (``time.monotonic()``); when
+    one is older than ``limit_s``, ``on_hang(reason)`` is called once, from the thread, with a
+    reason naming the part and for how long it stopped.
+    """
+
+    def __init__(self, beats, limit_s, on_hang, period_s=0.2):
+        import threading
+        self.beats, self.limit_s, self.on_hang = beats, limit_s, on_hang
+        self.period_s = period_s
+        self.reason = None
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name='kfr-hang-guard', daemon=True)
+
+    def start(self):
+        self.thread.start()
+        return self
+
+    def stop(self):
+        self._stop.set()
+
+    def check(self, now=None):
+        """The reason of a hang, or None (also what the thread calls)."""
+        now = time.monotonic() if now is None else now
+        for name, beat in self.beats.items():
+            last = beat()
+            if last is not None and now - last > self.limit_s:
+                return (f'supervisor: {name} stopped: no sign of life for {now - last:.1f} s '
+                        f'(limit: watchdog + {HANG_GRACE_S:g} s); the run is ended without '
+                        'its final result')
+        return None
+
+    def _run(self):
+        while not self._stop.wait(self.period_s):
+            reason = self.check()
+            if reason:
+                self.reason = reason
+                self.on_hang(reason)
+                return
+
+
 @dataclass
 class LaunchResult:
     """What a launched run left: the bag, its final results, and how it ended."""
@@ -332,7 +380,23 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
             nodes.append(cls(context, namespace=namespace, parameter_overrides=overrides))
             executor.add_node(nodes[-1])
         recorder, injector = nodes[0], nodes[-1]
-        spin_until(executor, context, recorder.finished, stop)
+
+        def hang(_reason):
+            # The shared executor stopped: wake it (a shut-down context ends its wait) and
+            # stop the spin loop, so that the bag is closed and the reason returned.
+            stop.requested = True
+            context.try_shutdown()
+        guard = HangGuard({'the single-process executor (every node of the run)':
+                           lambda: injector.heartbeat if injector.state == 'running'
+                           else None},
+                          float(params['watchdog_s']) + HANG_GRACE_S, hang).start()
+        try:
+            spin_until(executor, context, recorder.finished, stop)
+        finally:
+            guard.stop()
+        if guard.reason:
+            recorder.close()
+            return 1, guard.reason
         if stop.requested:
             recorder.close()
             return 130, 'interrupted'
@@ -385,7 +449,8 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         logs.mkdir(parents=True, exist_ok=True)
         spec_file = logs / 'run_spec.json'
         spec_file.write_text(params['run_spec'])
-        params = dict(params, run_spec=str(spec_file.resolve()))
+        heartbeat = logs / 'fcr_injector.heartbeat'
+        params = dict(params, run_spec=str(spec_file.resolve()), heartbeat_file=str(heartbeat))
         params_file = logs / 'params.yaml'
         params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}))
         shown.announce()
@@ -399,7 +464,8 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
             out = open(logs / f'{name}.log', 'w')
             children[name] = (subprocess.Popen(cmd, env=env, stdout=out,
                                                stderr=subprocess.STDOUT), out)
-        return _supervise(children, stop, logs, watch)
+        return _supervise(children, stop, logs, watch,
+                          float(params['watchdog_s']) + HANG_GRACE_S)
     finally:
         _stop_all(children)
         if watch is not None:
@@ -449,7 +515,17 @@ def _blame(reason, children):
     return reason + (' [' + '; '.join(notes) + ']' if notes else '')
 
 
-def _supervise(children, stop, logs, watch):
+def _beat_of(path):
+    """When the file at ``path`` was last touched, on the monotonic clock (None until it
+    exists: the injector creates it once it supervises the run)."""
+    try:
+        age = time.time() - path.stat().st_mtime
+    except OSError:
+        return None
+    return time.monotonic() - max(0.0, age)
+
+
+def _supervise(children, stop, logs, watch, hang_limit_s=None):
     """
     Wait for the run; the first failure is blamed: a node process that exits during the
     run, or the injector's watchdog / isolation verdict on ``run/status`` (naming the node it
@@ -458,8 +534,17 @@ def _supervise(children, stop, logs, watch):
     recorder = children[RECORDER][0]
     injector = children[INJECTOR][0]
     failure = None
+    # The injector's supervision (its watchdog) runs in its own process: when that process
+    # stops, nothing of the run notices it but this loop (the injector touches the file).
+    guard = HangGuard({f'fcr_injector (pid {injector.pid})':
+                       lambda: _beat_of(logs / 'fcr_injector.heartbeat')},
+                      hang_limit_s or 1e9, lambda _reason: None)
     while failure is None:
         watch.spin(0.05)
+        hung = guard.check()
+        if hung and injector.poll() is None:
+            failure = _blame(hung, children)
+            break
         if stop.requested:
             _close_recorder(recorder)
             return 130, 'interrupted'
