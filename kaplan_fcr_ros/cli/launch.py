@@ -41,6 +41,23 @@ def execute(args):
         print(f'real time: {timing["late_ticks"]} of {timing["ticks"]} ticks more than '
               f'{timing["late_threshold_s"] * 1000:g} ms late, max lateness '
               f'{timing["lateness_max_s"] * 1000:.1f} ms')
+    loop = (result.results or {}).get('timing') or {}
+    if loop.get('plant'):
+        p = loop['plant']
+        print(f'plant: {p["late_ticks"]} of {p["ticks"]} ticks more than '
+              f'{p["late_threshold_s"] * 1000:g} ms late, max lateness '
+              f'{(p["lateness_max_s"] or 0.0) * 1000:.1f} ms')
+    if loop.get('governor'):
+        g = loop['governor']
+
+        def ms(x):
+            return 'n/a' if x is None else f'{x * 1000:.1f} ms'
+        print(f'governor {g.get("name")}: setpoint latency median {ms(g["latency_median_s"])}, '
+              f'p99 {ms(g["latency_p99_s"])}, max {ms(g["latency_max_s"])} (paired by '
+              f'{g["pairing"]}); setpoint age max {ms(g["age_max_s"])}; '
+              f'{g["setpoints"]} setpoints for {g["ticks"]} ticks, '
+              f'{g["ticks_without_fresh_setpoint"]} plant ticks without a fresh one, '
+              f'{g["duplicates"]} duplicates')
     if not launch_complete(result):
         reason = result.message or ('interrupted' if result.returncode == 130 else
                                     'the final result never arrived')
