@@ -51,49 +51,59 @@ def _pids_of(text, module):
             if text in line and module in line]
 
 
-def test_a_stopped_injector_ends_the_run_within_watchdog_and_grace_named(tmp_path):
-    # Before: the injector's watchdog stops with it, and the launcher waited for ever (the
-    # CI hang of issue 15: no verdict, no progress). Watchdog 2 s: the verdict is due 5 s
-    # after the stop; 30 s allowed for a loaded machine.
-    out = tmp_path / 'hang'
+def _stop_node_mid_run(tmp_path, node, module, ns, test_args):
+    """`kaplan-fcr launch TEST --layout multi --watchdog 2`, ``node`` SIGSTOPped 3 s into
+    its run: ``(returncode, stderr, seconds from the stop to the verdict, pid)``."""
+    out = tmp_path / ns
     env = dict(os.environ, ROS_DOMAIN_ID=str(D1), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                **claim_env())
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', 'fcr-d-up-ramp', '--load',
-         '0.45', '--layout', 'multi', '--watchdog', '2', '--domain-id', str(D1),
-         '--namespace', 'g_hang', '--out', str(out)],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    injector = []
+        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', *test_args, '--layout',
+         'multi', '--watchdog', '2', '--domain-id', str(D1), '--namespace', ns, '--out',
+         str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=ROOT)
+    pids = []
     try:
         deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and not injector:
+        while time.monotonic() < deadline and not pids:
             logs = list(out.glob('*_logs'))
-            beat = logs[0] / 'fcr_injector.heartbeat' if logs else None
-            if beat is not None and beat.exists() and \
-                    any(p.name == 'fcr_injector.log' for p in logs[0].iterdir()):
+            if logs and (logs[0] / f'{node}.heartbeat').exists():
                 time.sleep(3.0)  # the run is under way
-                injector = _pids_of(str(logs[0]), 'kaplan_fcr_ros.ros.injector')
+                pids = _pids_of(str(logs[0]), module)
             time.sleep(0.2)
-        assert injector, 'the run did not start'
+        assert pids, 'the run did not start'
         stopped_at = time.monotonic()
-        os.kill(injector[0], signal.SIGSTOP)
+        os.kill(pids[0], signal.SIGSTOP)
         _stdout, stderr = proc.communicate(timeout=60)
-        took = time.monotonic() - stopped_at
+        return proc.returncode, stderr, time.monotonic() - stopped_at, pids[0]
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        for pid in injector:
+        for pid in pids:
             try:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-    assert proc.returncode == 3
+
+
+@pytest.mark.parametrize('node,module', [('fcr_injector', 'kaplan_fcr_ros.ros.injector'),
+                                         ('mcap_recorder', 'kaplan_fcr_ros.ros.recorder')])
+def test_a_stopped_injector_or_recorder_ends_the_run_within_watchdog_and_grace_named(
+        tmp_path, node, module):
+    # Before: a stopped injector takes its own watchdog with it, and a stopped recorder
+    # leaves the launcher waiting for its bag once the run is over: either way the launcher
+    # waited for ever (the CI hang of issue 15: no verdict, no progress). Watchdog 2 s: the
+    # verdict is due 5 s after the stop; 30 s allowed for a loaded machine.
+    code, stderr, took, pid = _stop_node_mid_run(
+        tmp_path, node, module, f'g_hang_{node}',
+        ['fcr-n-sine:10', '--load', '0.75', '--stop', '40'])
+    assert code == 3
     assert took < 30.0
     failure = stderr[stderr.index('launch failed:'):]
-    assert failure.startswith(f'launch failed: supervisor: fcr_injector (pid {injector[0]}) '
-                              'stopped: no sign of life for')
-    assert f'fcr_injector (pid {injector[0]}) is stopped' in failure  # the process state
+    assert failure.startswith(f'launch failed: supervisor: {node} (pid {pid}) stopped: no '
+                              'sign of life for'), failure
+    assert f'{node} (pid {pid}) is stopped' in failure  # the process state
 
 
 @pytest.mark.parametrize('layout', ['single', 'multi'])

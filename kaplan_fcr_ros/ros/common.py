@@ -300,6 +300,19 @@ def spin_node(node_factory, args=None):
     return code
 
 
+def touch(path):
+    """Mark ``path`` as alive now (a heartbeat the launcher's supervisor reads); '' = none."""
+    if not path:
+        return
+    try:
+        if os.path.exists(path):
+            os.utime(path)
+        else:
+            open(path, 'w').close()
+    except OSError:
+        pass
+
+
 def endpoints(infos, kind=None):
     """Graph endpoint infos (``get_publishers_info_by_topic``...) as plain dicts: node, its
     namespace and the QoS policies (lower-case names, as rosbag2 writes them)."""

@@ -13,7 +13,6 @@ on ``run/status`` (``running`` with ``sent`` of ``ticks``) every 10 % or 30 s.
 """
 
 import json
-import os
 import time
 
 import numpy as np
@@ -27,7 +26,7 @@ from ..core.contract import (GOVERNOR_TIMEOUT_S, ContractBroken, OneForOne, chec
 from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, OPERATING_POINT, POWER,
                       RUN_METADATA, RUN_STATUS, TICK_TIMES, absolute)
 from .common import (LATCHED, PacedTicker, declare, declare_run, endpoints, finished_future,
-                     load_run, mark_done, operating_point, qos, spin_node, status)
+                     load_run, mark_done, operating_point, qos, spin_node, status, touch)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
 
 LATE_S = 0.005
@@ -201,12 +200,8 @@ class FcrInjector(Node):
         now = time.monotonic()
         self.supervised += 1
         self.heartbeat = now
-        if self.heartbeat_file and self.supervised % 5 == 0:
-            try:
-                os.utime(self.heartbeat_file) if os.path.exists(self.heartbeat_file) else \
-                    open(self.heartbeat_file, 'w').close()
-            except OSError:
-                pass
+        if self.supervised % 5 == 0:
+            touch(self.heartbeat_file)
         if self.state in ('waiting', 'running') and self.supervised % GUARD_EVERY == 0:
             problems = self._isolation_problems()
             unnamed = any(UNKNOWN in p for p in problems)

@@ -449,10 +449,13 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         logs.mkdir(parents=True, exist_ok=True)
         spec_file = logs / 'run_spec.json'
         spec_file.write_text(params['run_spec'])
-        heartbeat = logs / 'fcr_injector.heartbeat'
-        params = dict(params, run_spec=str(spec_file.resolve()), heartbeat_file=str(heartbeat))
+        params = dict(params, run_spec=str(spec_file.resolve()))
         params_file = logs / 'params.yaml'
-        params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}))
+        # Each node process its own heartbeat file (the injector and the recorder touch it).
+        node_params = {f'/**/{name}': {'ros__parameters': {
+            'heartbeat_file': str(logs / f'{name}.heartbeat')}} for name in (INJECTOR, RECORDER)}
+        params_file.write_text(yaml.safe_dump(dict({'/**': {'ros__parameters': params}},
+                                                   **node_params)))
         shown.announce()
         for name, module in NODES:
             if name == GOVERNOR and governor == 'external':
@@ -536,13 +539,17 @@ def _supervise(children, stop, logs, watch, hang_limit_s=None):
     failure = None
     # The injector's supervision (its watchdog) runs in its own process: when that process
     # stops, nothing of the run notices it but this loop (the injector touches the file).
-    guard = HangGuard({f'fcr_injector (pid {injector.pid})':
-                       lambda: _beat_of(logs / 'fcr_injector.heartbeat')},
-                      hang_limit_s or 1e9, lambda _reason: None)
+    # The recorder's likewise: a recorder that stops leaves the launcher waiting for its bag
+    # once the injector is done.
+    beats = {f'{name} (pid {children[name][0].pid})':
+             (lambda n=name: _beat_of(logs / f'{n}.heartbeat')
+              if children[n][0].poll() is None else None)
+             for name in (INJECTOR, RECORDER)}
+    guard = HangGuard(beats, hang_limit_s or 1e9, lambda _reason: None)
     while failure is None:
         watch.spin(0.05)
         hung = guard.check()
-        if hung and injector.poll() is None:
+        if hung:
             failure = _blame(hung, children)
             break
         if stop.requested:

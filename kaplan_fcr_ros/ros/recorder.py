@@ -38,7 +38,7 @@ from ..bag.writer import BagWriter
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, FLOAT64, FREQUENCY, GV_SETPOINT, PLANT_TIMING,
                       POWER, RESULTS, RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING,
                       TICK_TIMES, absolute, qos_profile)
-from .common import declare, finished_future, mark_done, qos, spin_node
+from .common import declare, finished_future, mark_done, qos, spin_node, touch
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
 NS_PER_TICK = 10_000_000
@@ -75,6 +75,9 @@ class McapRecorderNode(Node):
                                       'wait for the evaluator final result before closing')
         self.results_timeout_s = declare(self, 'results_timeout_s', 10.0, 's',
                                          'close this long after the run ends at the latest')
+        self.heartbeat_file = declare(self, 'heartbeat_file', '', '',
+                                      'touched after each flush of the bag (the launcher '
+                                      'watches it; "" = none)')
         self.drops = parse_drops(declare(self, 'drop_samples', ['none'], '',
                                          'test only: TOPIC:FIRST:COUNT samples to discard'))
         self.bag = BagWriter(self.bag_path, background=True)
@@ -242,6 +245,7 @@ class McapRecorderNode(Node):
             self.close()
             return
         self.bag.flush()
+        touch(self.heartbeat_file)  # the executor and the bag's writer both got this far
 
     def close(self):
         if not self.closed:
