@@ -132,7 +132,7 @@ def _loop_problems(result, meta, settings, partial):
     """The governor's and the plant's part of the real-time gate (``meta['loop_timing']``:
     :func:`~kaplan_fcr_ros.evaluation.timing.loop_timing` of the run's records). A bag of a
     bench that did not write them yet (``timing`` without ``loop_records``) is gated on the
-    injector alone, with a note."""
+    injector alone, and scores as it did (its result unchanged)."""
     loop = meta.get('loop_timing')
     expected = bool((meta.get('timing') or {}).get('loop_records'))
     if not isinstance(loop, dict) or loop.get('plant') is None:
@@ -141,7 +141,6 @@ def _loop_problems(result, meta, settings, partial):
         if expected:
             return ['real-time run without the plant\'s timing record (plant/timing): cannot '
                     'tell whether the plant and the governor kept time']
-        result.timing['loop'] = 'not recorded (a bag of an older bench): injector only'
         return []
     gov, plant = loop['governor'], loop['plant']
     name = (meta.get('governor') or {}).get('name') or 'the governor'
