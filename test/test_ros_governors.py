@@ -376,7 +376,7 @@ def test_loop_timing_of_a_50_hz_governor_and_of_a_stall():
     g = loop_timing(*_records(sent, arrivals, ticks, used))['governor']
     assert g['setpoints'] == 50 and g['pairing'] == 'arrival order'
     assert g['latency_max_s'] == pytest.approx(0.003, abs=1e-6)  # 3 ms after its tick
-    assert g['ticks_without_fresh_setpoint'] == 49  # every odd tick reuses (tick 0: fresh)
+    assert g['ticks_without_fresh_setpoint'] == 50  # ticks 1, 3, ..., 99 reuse the one before
     assert g['age_max_s'] == pytest.approx(0.012, abs=1e-6)  # odd ticks: 10 + 5 - 3 ms
     assert g['duplicates'] == 0
     # the same with the tick id echoed: paired by id, same latency

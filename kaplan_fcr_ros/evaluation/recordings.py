@@ -78,6 +78,7 @@ def load_bag(path, plausibility=None):
         raise ValueError(f'bag {path}: holds no run/metadata; import field data with '
                          '`kaplan-fcr import-csv`')
     t_ns, _f = bag.topics[bag.find_topic(FREQUENCY.name)]
+    sent = len(t_ns)  # the frequency ticks the injector sent (and the recorder received)
     dt_ns = int(round((meta.get('dt_s') or 0.01) * 1e9))
     if meta.get('mode') not in ('realtime', 'field data') and len(t_ns) and \
             not np.any((t_ns - t_ns[0]) % dt_ns):
@@ -102,7 +103,10 @@ def load_bag(path, plausibility=None):
             meta['timing'] = timing_from_stamps(t_ns, meta.get('dt_s') or 0.01)
         meta = with_loop_timing(meta, bag._json(TICK_TIMES.name), bag._json(PLANT_TIMING.name))
         t = np.arange(len(t_ns)) * (meta.get('dt_s') or 0.01)
-    incomplete = _incomplete_run(bag, meta, len(t))
+    # Real time: the plant keeps its own clock (it starts with its first setpoint), so its
+    # topics may hold a few samples fewer than the frequency; the run is complete when the
+    # injector's ticks are all there (as the live evaluator scores it).
+    incomplete = _incomplete_run(bag, meta, sent if meta.get('mode') == 'realtime' else len(t))
     if incomplete:
         meta['incomplete'] = incomplete
     if meta.get('mode') != 'field data':

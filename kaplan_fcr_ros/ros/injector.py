@@ -98,6 +98,7 @@ class FcrInjector(Node):
         self.contract = None  # stepped: the one-for-one rule (core/contract.py), from start
         self.early_setpoints = 0  # setpoints before the first tick
         self.pausing = False
+        self.contract_broken = None  # the first break of the contract, failed on supervision
         self.gov_name = None
         self.last_setpoint = None
         self.last_setpoint_tick = None
@@ -200,6 +201,18 @@ class FcrInjector(Node):
         now = time.monotonic()
         self.supervised += 1
         self.heartbeat = now
+        if self.contract_broken and self.state == 'running':
+            problems = self._isolation_problems()
+            if problems and any(UNKNOWN in p for p in problems) and \
+                    self.naming_grace < NAMING_CHECKS:
+                self.naming_grace += 1
+                return
+            if problems:
+                self._fail('isolation: ' + '; '.join(problems) + ' (another run or a foreign '
+                           'node in this namespace and domain; nothing of it is scored)')
+            else:
+                self._fail(self.contract_broken)
+            return
         if self.supervised % 5 == 0:
             touch(self.heartbeat_file)
         if self.state in ('waiting', 'running') and self.supervised % GUARD_EVERY == 0:
@@ -317,13 +330,17 @@ class FcrInjector(Node):
                                                                self.get_namespace()),
                              self.last_setpoint_tick)
         except ContractBroken as exc:
-            self._fail(f'governor contract: {exc}')
+            # Judged at the next supervision tick: a foreign publisher in the namespace (an
+            # extra frequency the governor answered) is the cause, and is named instead.
+            self.contract_broken = self.contract_broken or f'governor contract: {exc}'
 
     def _on_power(self, _msg):
         self.powers += 1
         self.last_progress = time.monotonic()
         if self.state != 'running' or self.realtime:
             return
+        if self.contract_broken:
+            return  # the run fails on the next supervision tick
         if self.powers >= len(self.frequency):
             self._finish()
         elif self.powers == self.sent:
