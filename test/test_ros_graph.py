@@ -33,7 +33,8 @@ ROOT = Path(__file__).resolve().parent.parent
 # issue 9 equivalence tests, each reusing its domain run after run in its own namespace;
 # 27: node processes import the launcher's package),
 # 40-49 test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder,
-# 70-71 test_readme; base + 71 must stay <= 232, the highest domain id Fast DDS has ports for.
+# 70-71 test_readme, 72-73 test_ros_governors and test_ros_supervisor; base + 73 must stay
+# <= 232, the highest domain id Fast DDS has ports for.
 BASE_DOMAIN = int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % 60))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
