@@ -47,7 +47,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 #: The highest offset a test file adds to the base (test_ros_graph.py lists the blocks) and
 #: the number of bases from 100 that keep base + offset <= 232, the highest domain id Fast DDS
 #: has ports for (a base of 159 gave domain 233 once the live view's block reached 79).
-MAX_DOMAIN_OFFSET = 79
+MAX_DOMAIN_OFFSET = 81
 DOMAIN_BASES = 232 - MAX_DOMAIN_OFFSET - 100 + 1
 
 
@@ -72,7 +72,8 @@ if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DO
 GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
                'test_cli_exit.py', 'test_ros_recorder.py', 'test_readme.py',
                'test_install.py', 'test_live.py', 'test_bag_selfdescribing.py',
-               'test_launch_file.py', 'test_ros_plc.py'}
+               'test_launch_file.py', 'test_ros_plc.py', 'test_ros_governors.py',
+               'test_ros_supervisor.py'}
 
 
 def pytest_collection_modifyitems(config, items):

@@ -47,6 +47,7 @@ def execute(args):
                     namespace=args.namespace, domain_id=args.domain_id, out=args.out,
                     bag_name='ros_' + bag_name(unit, request.test, request.op),
                     watchdog_s=args.watchdog,
+                    governor_timeout_s=args.governor_timeout,
                     start_timeout_s=args.start_timeout,
                     t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
                     network_interface=args.network_interface,
@@ -60,6 +61,23 @@ def execute(args):
         print(f'real time: {timing["late_ticks"]} of {timing["ticks"]} ticks more than '
               f'{timing["late_threshold_s"] * 1000:g} ms late, max lateness '
               f'{timing["lateness_max_s"] * 1000:.1f} ms')
+    loop = (result.results or {}).get('timing') or {}
+    if loop.get('plant'):
+        p = loop['plant']
+        print(f'plant: {p["late_ticks"]} of {p["ticks"]} ticks more than '
+              f'{p["late_threshold_s"] * 1000:g} ms late, max lateness '
+              f'{(p["lateness_max_s"] or 0.0) * 1000:.1f} ms')
+    if loop.get('governor'):
+        g = loop['governor']
+
+        def ms(x):
+            return 'n/a' if x is None else f'{x * 1000:.1f} ms'
+        print(f'governor {g.get("name")}: setpoint latency median {ms(g["latency_median_s"])}, '
+              f'p99 {ms(g["latency_p99_s"])}, max {ms(g["latency_max_s"])} (paired by '
+              f'{g["pairing"]}); setpoint age max {ms(g["age_max_s"])}; '
+              f'{g["setpoints"]} setpoints for {g["ticks"]} ticks, '
+              f'{g["ticks_without_fresh_setpoint"]} plant ticks without a fresh one, '
+              f'{g["duplicates"]} duplicates')
     plc = ((result.results or {}).get('timing') or {}).get('latency', {}).get('plc_io')
     if plc and plc.get('median_s') is not None:
         print(f'PLC I/O round trip: median {plc["median_s"] * 1000:.2f} ms, p99 '

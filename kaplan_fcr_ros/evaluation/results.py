@@ -36,6 +36,12 @@ class Result:
         return out
 
 
+def _timing_dict(timing):
+    return {k: _timing_dict(v) if isinstance(v, dict) else
+            v if isinstance(v, (bool, int, str)) or v is None else _num(v)
+            for k, v in timing.items()}
+
+
 def _num(x):
     if isinstance(x, (list, tuple)):
         return [_num(v) for v in x]
@@ -48,14 +54,6 @@ def _num(x):
     except (TypeError, ValueError):
         return x
     return round(value, 6) if value == value else None
-
-
-def _timing(v):
-    """A timing figure for the JSON: flags, counts and names as they are, numbers rounded,
-    nested records (``latency``) likewise."""
-    if isinstance(v, dict):
-        return {k: _timing(x) for k, x in v.items()}
-    return v if isinstance(v, (bool, int, str)) else _num(v)
 
 
 @dataclass
@@ -111,7 +109,7 @@ class TestResult:
             out['assumptions'] = {k: dict(v) if isinstance(v, dict) else v
                                   for k, v in self.assumptions.items()}
         if self.timing:
-            out['timing'] = {k: _timing(v) for k, v in self.timing.items()}
+            out['timing'] = _timing_dict(self.timing)
         if self.endurance is not None:
             out['endurance'] = bool(self.endurance)
         return out

@@ -32,6 +32,14 @@ on one sample; what the scores are sensitive to is the size of the delays, which
 bounds, more than the number of ticks a few ms late). Stepped and in-process runs have no
 wall clock to keep and are not gated.
 
+The same gate covers the governor and the plant (their records, ``fcr/tick_times`` and
+``plant/timing``, :mod:`kaplan_fcr_ros.evaluation.timing`): the plant's ticks are held to the
+same two limits as the injector's, and the setpoint each plant tick used may be at most
+``realtime_max_setpoint_age_s`` old (since it arrived; default 0.1 s, as the worst lateness)
+and have arrived at most ``realtime_max_setpoint_latency_s`` after its frequency tick left
+(default 0.1 s). Ticks without a fresh setpoint and duplicated answers are reported, not
+gated: the plant holds the latest setpoint, which is the rule of the real-time mode.
+
 Latency gates (:mod:`kaplan_fcr_ros.evaluation.latency`): a delay measured in the loop, per
 named record. ``plc_io``, the PLC bridge's Modbus write+read round trip per tick, is within
 limits when its median is at most ``plc_io_max_median_s`` (5 ms: half a tick), its 99th
@@ -57,6 +65,8 @@ class EvaluationSettings:
     performance_extension_decades: float = 0.0
     realtime_max_late_share: float = 0.05
     realtime_max_lateness_s: float = 0.1
+    realtime_max_setpoint_age_s: float = 0.1
+    realtime_max_setpoint_latency_s: float = 0.1
     plc_io_max_median_s: float = 0.005
     plc_io_max_p99_s: float = 0.02
     plc_io_max_s: float = 0.1

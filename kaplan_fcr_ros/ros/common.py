@@ -214,12 +214,18 @@ class PacedTicker:
         now = time.monotonic()
         if self.first is None:
             self.first = now
-        while now >= self.first + self.k * self.period_s:
+        while now >= self.due(self.k):
             k = self.k
             self.k += 1
-            if self.callback(k, now - (self.first + k * self.period_s)) is False:
+            # Lateness when the tick runs, not when the poll began: a poll that catches up
+            # several ticks (after a stall, a SIGSTOP) must not report them on time.
+            if self.callback(k, time.monotonic() - self.due(k)) is False:
                 self.cancel()
                 return
+
+    def due(self, k):
+        """When tick ``k`` is due (``time.monotonic()`` seconds)."""
+        return self.first + k * self.period_s
 
     def cancel(self):
         self.timer.cancel()
@@ -292,3 +298,34 @@ def spin_node(node_factory, args=None):
         if context.ok():
             rclpy.shutdown(context=context)
     return code
+
+
+def touch(path):
+    """Mark ``path`` as alive now (a heartbeat the launcher's supervisor reads); '' = none."""
+    if not path:
+        return
+    try:
+        if os.path.exists(path):
+            os.utime(path)
+        else:
+            open(path, 'w').close()
+    except OSError:
+        pass
+
+
+def endpoints(infos, kind=None):
+    """Graph endpoint infos (``get_publishers_info_by_topic``...) as plain dicts: node, its
+    namespace and the QoS policies (lower-case names, as rosbag2 writes them)."""
+    out = []
+    for info in infos:
+        q = info.qos_profile
+
+        def name(policy):
+            return getattr(policy, 'name', str(policy)).lower()
+        entry = {'node': info.node_name, 'namespace': info.node_namespace,
+                 'reliability': name(q.reliability), 'durability': name(q.durability),
+                 'history': name(q.history), 'depth': int(q.depth)}
+        if kind:
+            entry['endpoint'] = kind
+        out.append(entry)
+    return out

@@ -58,6 +58,54 @@ CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S') or 2.0)
 SETTLE_S = {'single': 0.5, 'multi': 2.0}
 
 
+#: How long past the watchdog a loop may be silent before the launcher's supervisor, which
+#: does not share it, ends the run (s).
+HANG_GRACE_S = 3.0
+
+
+class HangGuard:
+    """
+    The launcher's supervisor: a thread that shares no executor with the run. ``beats`` maps
+    a part's name to a function giving when it last showed life (``time.monotonic()``); when
+    one is older than ``limit_s``, ``on_hang(reason)`` is called once, from the thread, with a
+    reason naming the part and for how long it stopped.
+    """
+
+    def __init__(self, beats, limit_s, on_hang, period_s=0.2):
+        import threading
+        self.beats, self.limit_s, self.on_hang = beats, limit_s, on_hang
+        self.period_s = period_s
+        self.reason = None
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name='kfr-hang-guard', daemon=True)
+
+    def start(self):
+        self.thread.start()
+        return self
+
+    def stop(self):
+        self._stop.set()
+
+    def check(self, now=None):
+        """The reason of a hang, or None (also what the thread calls)."""
+        now = time.monotonic() if now is None else now
+        for name, beat in self.beats.items():
+            last = beat()
+            if last is not None and now - last > self.limit_s:
+                return (f'supervisor: {name} stopped: no sign of life for {now - last:.1f} s '
+                        f'(limit: watchdog + {HANG_GRACE_S:g} s); the run is ended without '
+                        'its final result')
+        return None
+
+    def _run(self):
+        while not self._stop.wait(self.period_s):
+            reason = self.check()
+            if reason:
+                self.reason = reason
+                self.on_hang(reason)
+                return
+
+
 @dataclass
 class LaunchResult:
     """What a launched run left: the bag, its final results, and how it ended."""
@@ -221,7 +269,7 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
            watchdog_s=5.0, start_timeout_s=30.0, t_fme_s=1.0, network_interface='loopback',
            progress=True, claim_wait_s=CLAIM_WAIT_S, live_port=0, live_host='127.0.0.1',
            plc_map=None, plc_host='127.0.0.1', plc_port=None, plc_timeout_s=0.5,
-           plc_limits=None):
+           plc_limits=None, governor_timeout_s=None):
     """
     Run ``request`` (a :class:`~kaplan_fcr_ros.sim.runner.RunRequest`, or a
     :class:`~kaplan_fcr_ros.sim.spec.RunSpec`) on the node graph. Every node is handed the
@@ -233,6 +281,8 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     ``'all'`` (DDS as the environment configures it). ``progress``: expected wall time, then
     progress lines, on stderr. ``live_port``: serve the run to Foxglove on this WebSocket port
     from the recorder (0: no live view; kaplan_fcr_ros/live.py), on ``live_host``.
+    ``governor_timeout_s``: real time, fail when the governor has published nothing for
+    this long (default ``core.contract.GOVERNOR_TIMEOUT_S``, 1 s).
 
     ``governor='modbus'``: a governor PLC over Modbus TCP (real time only): the bridge node
     (:mod:`.modbus_bridge`) polls the PLC at ``plc_host`` (loopback by default) and
@@ -273,8 +323,11 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     Path(out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
     params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
+    from ..core.contract import GOVERNOR_TIMEOUT_S
     params.update({'run_id': run_id, 'governor': governor, 'live_port': int(live_port),
-                   'live_host': str(live_host)})
+                   'live_host': str(live_host),
+                   'governor_timeout_s': float(GOVERNOR_TIMEOUT_S if governor_timeout_s is None
+                                               else governor_timeout_s)})
     if bridge is not None:
         params.update(bridge.graph_parameters(plc_limits))
     # Discovery is per pair of processes: the injector seeing every peer does not mean that
@@ -353,7 +406,23 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
             nodes.append(cls(context, namespace=namespace, parameter_overrides=overrides))
             executor.add_node(nodes[-1])
         recorder, injector = nodes[0], nodes[-1]
-        spin_until(executor, context, recorder.finished, stop, parent=bridge)
+
+        def hang(_reason):
+            # The shared executor stopped: wake it (a shut-down context ends its wait) and
+            # stop the spin loop, so that the bag is closed and the reason returned.
+            stop.requested = True
+            context.try_shutdown()
+        guard = HangGuard({'the single-process executor (every node of the run)':
+                           lambda: injector.heartbeat if injector.state == 'running'
+                           else None},
+                          float(params['watchdog_s']) + HANG_GRACE_S, hang).start()
+        try:
+            spin_until(executor, context, recorder.finished, stop, parent=bridge)
+        finally:
+            guard.stop()
+        if guard.reason:
+            recorder.close()
+            return 1, guard.reason
         if bridge is not None and bridge.failure():
             bridge.settle(lambda t: executor.spin_once(timeout_sec=t))
             recorder.close()
@@ -414,7 +483,11 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         spec_file.write_text(params['run_spec'])
         params = dict(params, run_spec=str(spec_file.resolve()))
         params_file = logs / 'params.yaml'
-        params_file.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}))
+        # Each node process its own heartbeat file (the injector and the recorder touch it).
+        node_params = {f'/**/{name}': {'ros__parameters': {
+            'heartbeat_file': str(logs / f'{name}.heartbeat')}} for name in (INJECTOR, RECORDER)}
+        params_file.write_text(yaml.safe_dump(dict({'/**': {'ros__parameters': params}},
+                                                   **node_params)))
         shown.announce()
         for name, module in NODES:
             if name == GOVERNOR and governor == 'external':
@@ -429,7 +502,8 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         if bridge is not None:
             bridge.attach(watch.node)
             bridge.start(logs, namespace, domain_id)
-        return _supervise(children, stop, logs, watch, bridge)
+        return _supervise(children, stop, logs, watch,
+                          float(params['watchdog_s']) + HANG_GRACE_S, bridge)
     finally:
         if bridge is not None:
             bridge.stop()
@@ -493,7 +567,17 @@ def _blame(reason, children):
     return reason + (' [' + '; '.join(notes) + ']' if notes else '')
 
 
-def _supervise(children, stop, logs, watch, bridge=None):
+def _beat_of(path):
+    """When the file at ``path`` was last touched, on the monotonic clock (None until it
+    exists: the injector creates it once it supervises the run)."""
+    try:
+        age = time.time() - path.stat().st_mtime
+    except OSError:
+        return None
+    return time.monotonic() - max(0.0, age)
+
+
+def _supervise(children, stop, logs, watch, hang_limit_s=None, bridge=None):
     """
     Wait for the run; the first failure is blamed: a node process that exits during the
     run, or the injector's watchdog / isolation verdict on ``run/status`` (naming the node it
@@ -502,8 +586,21 @@ def _supervise(children, stop, logs, watch, bridge=None):
     recorder = children[RECORDER][0]
     injector = children[INJECTOR][0]
     failure = None
+    # The injector's supervision (its watchdog) runs in its own process: when that process
+    # stops, nothing of the run notices it but this loop (the injector touches the file).
+    # The recorder's likewise: a recorder that stops leaves the launcher waiting for its bag
+    # once the injector is done.
+    beats = {f'{name} (pid {children[name][0].pid})':
+             (lambda n=name: _beat_of(logs / f'{n}.heartbeat')
+              if children[n][0].poll() is None else None)
+             for name in (INJECTOR, RECORDER)}
+    guard = HangGuard(beats, hang_limit_s or 1e9, lambda _reason: None)
     while failure is None:
         watch.spin(0.05)
+        hung = guard.check()
+        if hung:
+            failure = _blame(hung, children)
+            break
         if stop.requested:
             _close_recorder(recorder)
             return 130, 'interrupted'

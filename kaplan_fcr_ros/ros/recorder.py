@@ -38,9 +38,9 @@ from ..bag import cdr
 from ..bag.writer import BagWriter
 from ..live import LiveView
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, EXTRA_TOPICS, FLOAT64, FREQUENCY, GV_SETPOINT,
-                      POWER, RESULTS, RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS, STRING, absolute,
-                      qos_profile)
-from .common import declare, finished_future, mark_done, qos, spin_node
+                      PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS,
+                      STRING, TICK_TIMES, absolute, qos_profile)
+from .common import declare, finished_future, mark_done, qos, spin_node, touch
 from .offered_qos import offered_profiles
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
@@ -78,6 +78,9 @@ class McapRecorderNode(Node):
                                       'wait for the evaluator final result before closing')
         self.results_timeout_s = declare(self, 'results_timeout_s', 10.0, 's',
                                          'close this long after the run ends at the latest')
+        self.heartbeat_file = declare(self, 'heartbeat_file', '', '',
+                                      'touched after each flush of the bag (the launcher '
+                                      'watches it; "" = none)')
         self.drops = parse_drops(declare(self, 'drop_samples', ['none'], '',
                                          'test only: TOPIC:FIRST:COUNT samples to discard'))
         extra = [n for n in declare(self, 'extra_topics', ['none'], '',
@@ -111,6 +114,7 @@ class McapRecorderNode(Node):
         self.t0 = None
         self.ended_at = None
         self.have_final = False
+        self.timing_records = set()  # real time: fcr/tick_times and plant/timing recorded
         finished_future(self)
         self.failed = False
         self.closed = False
@@ -206,9 +210,11 @@ class McapRecorderNode(Node):
             elif full.endswith(RESULTS.name):
                 if json.loads(cdr.decode_string(raw)).get('partial') is False:
                     self.have_final = True
+            elif full.endswith(TICK_TIMES.name) or full.endswith(PLANT_TIMING.name):
+                self.timing_records.add(self.relative[full])
             if self.ended_at is not None and (self.have_final or not self.expect_results
-                                              or self.failed) and self._caught_up() and \
-                    self._have_awaited():
+                                              or self.failed) and self._caught_up() \
+                    and self._have_timing() and self._have_awaited():
                 self.close()
         return write
 
@@ -216,6 +222,12 @@ class McapRecorderNode(Node):
         """The awaited latched topics (a bridge's end-of-run figures) are in the bag."""
         ns = self.get_namespace()
         return self.failed or all(self.counts.get(absolute(n, ns)) for n in self.awaited)
+
+    def _have_timing(self):
+        """Real time: the injector's and the plant's timing records are in (the verdict
+        judges them, and ``score`` of the bag must see what the evaluator saw)."""
+        return not self.realtime or self.failed or \
+            self.timing_records >= {TICK_TIMES.name, PLANT_TIMING.name}
 
     def _caught_up(self):
         """Stepped: every signal topic heard from has its last tick (a peer's queue may lag)."""
@@ -264,6 +276,7 @@ class McapRecorderNode(Node):
             self.close()
             return
         self.bag.flush()
+        touch(self.heartbeat_file)  # the executor and the bag's writer both got this far
 
     def close(self):
         if not self.closed:
