@@ -10,6 +10,7 @@ stopped with SIGSTOP, one killed, one that exited with code 1 after writing its 
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from kaplan_fcr_ros.ros.launcher import _injector_failed
@@ -52,3 +53,48 @@ def test_a_killed_or_failed_injector_says_how(tmp_path):
     assert _injector_failed(proc, tmp_path) == (
         f'fcr_injector failed: fcr_injector (pid {proc.pid}) exited with code 1; its log '
         'ends: start\nwatchdog: plant silent for 5 s')
+
+
+class _Watch:
+    """The launcher's watch of run/status, here one that never hears the run end."""
+    status = {'state': 'running', 'ticks': 500}
+
+    def spin(self, timeout_s):
+        time.sleep(timeout_s)
+
+    def failed_reason(self):
+        return None
+
+
+def test_a_recorder_never_told_the_run_ended_is_named_not_waited_for(tmp_path, monkeypatch):
+    # Issue 15, item 5 (seen in the suite under load): the injector ended well (exit 0) but
+    # its final "done" never reached the recorder, which went on beating (its heartbeat file
+    # touched after each flush) with the bag open; _supervise waited without end. Now the
+    # recorder gets its own results wait plus the hang limit, then the run fails naming it.
+    from kaplan_fcr_ros.ros import launcher
+    monkeypatch.setattr(launcher, 'RECORDER_RESULTS_TIMEOUT_S', 1.0)
+    injector = subprocess.Popen([sys.executable, '-c', 'pass'])
+    injector.wait()
+    recorder = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])
+    beat = tmp_path / f'{launcher.RECORDER}.heartbeat'
+    beating = threading.Event()
+
+    def beat_on():  # the recorder's flushes: the hang guard alone never fires
+        while not beating.wait(0.1):
+            beat.touch()
+    beat.touch()
+    threading.Thread(target=beat_on, daemon=True).start()
+    try:
+        children = {launcher.INJECTOR: (injector, None), launcher.RECORDER: (recorder, None)}
+        started = time.monotonic()
+        code, reason = launcher._supervise(children, type('S', (), {'requested': False})(),
+                                           tmp_path, _Watch(), hang_limit_s=1.0)
+        elapsed = time.monotonic() - started
+    finally:
+        beating.set()
+        recorder.kill()
+        recorder.wait()
+    assert code == 1
+    assert reason.startswith(f'mcap_recorder (pid {recorder.pid}) did not close the bag within '
+                             '2 s of fcr_injector ending (exit 0)'), reason
+    assert 2.0 <= elapsed < 12  # 1 + 1 s, then the recorder is asked to close (SIGINT ends it)

@@ -262,6 +262,33 @@ def make_executor(context):
     return EventsExecutor(context=context)
 
 
+#: How long a node process that ends waits for its last messages to be acknowledged.
+FLUSH_S = 2.0
+
+
+def flush_publishers(node, timeout_s=FLUSH_S):
+    """
+    Wait, at most ``timeout_s`` in all, until every reliable publisher of ``node`` has its
+    messages acknowledged by the readers matched now. A node process that ends right after
+    its last message would otherwise take it with it: seen under load, the injector's final
+    ``run/status`` ("done") never reached the recorder, which then held the bag open for
+    good (500 of 500 ticks recorded, the last status "running"). Best-effort publishers
+    return at once.
+    """
+    from rclpy.duration import Duration
+    deadline = time.monotonic() + timeout_s
+    for pub in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        try:
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                return False
+        except Exception:  # noqa: BLE001 (a publisher already gone: nothing left to wait for)
+            continue
+    return True
+
+
 def spin_node(node_factory, args=None):
     """
     Standalone node process: init a context, build the node, spin with timeouts until the
@@ -287,6 +314,8 @@ def spin_node(node_factory, args=None):
         if stop.requested and hasattr(node, 'on_stop'):
             node.on_stop()
         code = 1 if getattr(node, 'failed', False) else 0
+        if not parent.gone():
+            flush_publishers(node)
     except ValueError as exc:
         print(f'{getattr(node, "name", "node")}: error: {exc}', flush=True)
         code = 2

@@ -577,6 +577,11 @@ def _beat_of(path):
     return time.monotonic() - max(0.0, age)
 
 
+#: The recorder's own wait for the evaluator's final result after the run ended (its
+#: ``results_timeout_s`` default, ros/recorder.py).
+RECORDER_RESULTS_TIMEOUT_S = 10.0
+
+
 def _supervise(children, stop, logs, watch, hang_limit_s=None, bridge=None):
     """
     Wait for the run; the first failure is blamed: a node process that exits during the
@@ -595,11 +600,25 @@ def _supervise(children, stop, logs, watch, hang_limit_s=None, bridge=None):
               if children[n][0].poll() is None else None)
              for name in (INJECTOR, RECORDER)}
     guard = HangGuard(beats, hang_limit_s or 1e9, lambda _reason: None)
+    # Once the injector has ended well, the recorder closes the bag when its "done" status
+    # arrives (and the final result, within its results_timeout_s): give it that and the hang
+    # limit, then name it. A recorder still beating but never told the run ended would
+    # otherwise be waited for without end (seen under load: a lost final status).
+    injector_ended = None
+    recorder_limit_s = RECORDER_RESULTS_TIMEOUT_S + (hang_limit_s or HANG_GRACE_S)
     while failure is None:
         watch.spin(0.05)
         hung = guard.check()
         if hung:
             failure = _blame(hung, children)
+            break
+        if injector_ended is None and injector.poll() == 0:
+            injector_ended = time.monotonic()
+        if injector_ended is not None and recorder.poll() is None and \
+                time.monotonic() - injector_ended > recorder_limit_s:
+            failure = (f'mcap_recorder (pid {recorder.pid}) did not close the bag within '
+                       f'{recorder_limit_s:.0f} s of fcr_injector ending (exit 0): the run\'s '
+                       'final status never reached it; the bag holds what was recorded')
             break
         if stop.requested:
             _close_recorder(recorder)
