@@ -295,9 +295,23 @@ def isolate(text):
     return text
 
 
+def without_comment(command):
+    """``command`` without a trailing shell comment (a ``#`` after a blank, outside quotes;
+    the comment itself may hold quotes: "# the map's port")."""
+    quote = None
+    for i, c in enumerate(command):
+        if quote:
+            quote = None if c == quote else quote
+        elif c in '\'"':
+            quote = c
+        elif c == '#' and (i == 0 or command[i - 1].isspace()):
+            return command[:i].rstrip()
+    return command.rstrip()
+
+
 def background(command):
     """The command without its trailing `&` when it is a background line, else None."""
-    stripped = re.sub(r'\s+#[^\'"]*$', '', command).rstrip()
+    stripped = without_comment(command)
     if stripped.endswith('&') and not stripped.endswith('&&'):
         return stripped[:-1].rstrip()
     return None
@@ -677,6 +691,12 @@ def test_sh_parsing():
     assert sh_commands(body, 10) == [(10, 'a    b  # note'), (14, 'c --ros-args -r __ns:=/g1 &')]
     assert background('c --ros-args -r __ns:=/g1 &') == 'c --ros-args -r __ns:=/g1'
     assert background('a && b') is None
+    # docs/plc.md: a comment with an apostrophe after the `&` (was run in the foreground,
+    # and the line waited for the soft PLC, which runs until stopped)
+    assert background("kaplan-fcr soft-plc &   # on 127.0.0.1:5020 (the map's port)") == \
+        'kaplan-fcr soft-plc'
+    assert background("echo '#x' &") == "echo '#x'"
+    assert background("echo 'a & # b'") is None
     assert isolate('x --namespace g1 y') == f'x --namespace {NS_PREFIX}g1 y'
     assert isolate("launch(r, namespace='g1', domain_id=42)") == (
         f"launch(r, namespace='{NS_PREFIX}g1', domain_id={EXPLICIT_DOMAIN})")
