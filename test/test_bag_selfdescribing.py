@@ -107,6 +107,13 @@ def test_graph_bag(graph_bag):
     for topic in ALL_TOPICS:
         name = absolute(topic.name, 'sd_graph')
         offered = yaml.safe_load(found['channels'][name].metadata['offered_qos_profiles'])
+        if not found['messages'].get(name):
+            # Nothing published on it in this run (the real-time timing records, plant/timing
+            # and fcr/tick_times, in a stepped run): no publisher was asked of the graph; the
+            # bag keeps the profile the topic is declared with (topics.qos_profile).
+            assert [(p['reliability'], p['durability']) for p in offered] == [
+                ('reliable', 'transient_local' if topic.latched else 'volatile')], name
+            continue
         # One publisher per topic (topics.PUBLISHER_OF), as DDS discovery reports it: the
         # history is not part of discovery (rmw: unknown, depth 0, as in rosbag2's own
         # bags); reliability and durability are the publisher's (topics.qos_profile);

@@ -102,9 +102,10 @@ def _normalised(document):
     # commit differ from run to run; test_provenance.py checks them).
     doc.pop('provenance')
     doc['unit_source'] = Path(doc['unit_source']).name
-    # Added after the reference too: the real-time gates' limits (a PLC's I/O round trip;
-    # issue 15), settings a simulated programme never applies.
-    for key in [k for k in doc['settings'] if k.startswith('plc_io_max_')]:
+    # Added after the reference too: the real-time gates' limits (a PLC's I/O round trip,
+    # the setpoint's age and latency; issue 15), settings a simulated programme never applies.
+    for key in [k for k in doc['settings'] if k.startswith(('plc_io_max_',
+                                                             'realtime_max_setpoint_'))]:
         doc['settings'].pop(key)
     for test in doc['tests']:
         assert test.pop('origin') == 'simulation', test['id']
