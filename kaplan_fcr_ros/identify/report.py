@@ -179,6 +179,19 @@ def _plain_axes(am, ap, responses):
     ap.xaxis.set_minor_formatter(NullFormatter())
 
 
+def _parameter_rows(parameters):
+    """The report's table rows of the fitted parameters: start, value, interval, unit,
+    whether determined and why."""
+    rows = []
+    for key, p in parameters.items():
+        det = 'yes' if p['determined'] else 'no'
+        rows.append(f'<tr><td class="l">{html.escape(key)}</td><td>{_fmt(p["start"])}</td>'
+                    f'<td>{_fmt(p["value"])}</td><td>{_fmt(p["ci"][0])} .. {_fmt(p["ci"][1])}'
+                    f'</td><td>{html.escape(p["unit"])}</td><td class="{det}">{det}</td>'
+                    f'<td class="l">{html.escape(p.get("reason") or "")}</td></tr>')
+    return rows
+
+
 def _fmt(x, digits=4):
     if x is None:
         return '&ndash;'
@@ -214,13 +227,7 @@ def write_outputs(out, base, logs, result, options=None):
     }
     json_path = out / 'identify.json'
     json_path.write_text(json.dumps(document, indent=1))
-    rows = []
-    for key, p in result['parameters'].items():
-        det = 'yes' if p['determined'] else 'no'
-        rows.append(f'<tr><td class="l">{html.escape(key)}</td><td>{_fmt(p["start"])}</td>'
-                    f'<td>{_fmt(p["value"])}</td><td>{_fmt(p["ci"][0])} .. {_fmt(p["ci"][1])}'
-                    f'</td><td>{html.escape(p["unit"])}</td><td class="{det}">{det}</td>'
-                    f'<td class="l">{html.escape(p.get("reason") or "")}</td></tr>')
+    rows = _parameter_rows(result['parameters'])
     tests = []
     for t in result['tests']:
         tests.append(f'<tr><td class="l">{html.escape(t["name"])}</td><td class="l">'
@@ -301,13 +308,7 @@ def write_report_outputs(out, base, result, options=None):
     }
     json_path = out / 'identify.json'
     json_path.write_text(json.dumps(document, indent=1))
-    rows = []
-    for key, p in result['parameters'].items():
-        det = 'yes' if p['determined'] else 'no'
-        rows.append(f'<tr><td class="l">{html.escape(key)}</td><td>{_fmt(p["start"])}</td>'
-                    f'<td>{_fmt(p["value"])}</td><td>{_fmt(p["ci"][0])} .. {_fmt(p["ci"][1])}'
-                    f'</td><td>{html.escape(p["unit"])}</td><td class="{det}">{det}</td>'
-                    f'<td class="l">{html.escape(p.get("reason") or "")}</td></tr>')
+    rows = _parameter_rows(result['parameters'])
     quantities = []
     for q in result['quantities']:
         ok = 'yes' if q['within_uncertainty'] else 'no'
