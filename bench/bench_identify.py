@@ -19,12 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
-from kaplan_fcr_ros import DT
 from kaplan_fcr_ros.identify import identify
-from kaplan_fcr_ros.identify.synthetic import write_log
-from kaplan_fcr_ros.signals.sequences import Signal
+from kaplan_fcr_ros.identify.synthetic import steps_signal, write_log
 from kaplan_fcr_ros.signals.sequences import sine as sine_signal
 from kaplan_fcr_ros.unit_config import UnitConfig
 
@@ -50,15 +46,6 @@ CASES = {
                 'runner_servo.time_constant_s': 1.1, 'runner_servo.delay_s': 0.8,
                 'waterway.water_time_constant_s': 1.5}, {}, 8, 'both'),
 }
-
-
-def steps_signal(seconds=80.0):
-    t = np.arange(int(round(seconds / DT))) * DT
-    f = np.full_like(t, 50.0)
-    f[t >= 0.1 * seconds - DT / 2] = 49.9
-    f[t >= 0.4 * seconds - DT / 2] = 50.1
-    f[t >= 0.7 * seconds - DT / 2] = 50.0
-    return Signal(t, f, {'kind': 'replay'})
 
 
 def run_case(name, folder, all_keys=False):

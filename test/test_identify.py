@@ -19,7 +19,7 @@ from kaplan_fcr_ros.identify import identify
 from kaplan_fcr_ros.identify.compare import compare, verdicts
 from kaplan_fcr_ros.identify.fit import parameters
 from kaplan_fcr_ros.identify.logs import load_log, reconstruct
-from kaplan_fcr_ros.identify.synthetic import write_log
+from kaplan_fcr_ros.identify.synthetic import steps_signal, write_log
 from kaplan_fcr_ros.signals.sequences import Signal, fcr_n_step
 from kaplan_fcr_ros.signals.sequences import sine as sine_signal
 from kaplan_fcr_ros.sim.runner import make_request, simulate
@@ -31,16 +31,6 @@ BASE = UnitConfig.load()
 #: The unit the logs are generated with (the fit starts from BASE, the study unit).
 TRUTH = {'guide_vane_servo.time_constant_s': 0.6, 'guide_vane_servo.delay_s': 0.3,
          'waterway.water_time_constant_s': 1.5, 'guide_vane_servo.backlash_pu': 0.006}
-
-
-def steps_signal(seconds=80.0):
-    """A short FCR-N step sequence: 50, 49.9, 50.1, 50 Hz (steps at whole seconds)."""
-    t = np.arange(int(round(seconds / DT))) * DT
-    f = np.full_like(t, 50.0)
-    f[t >= 0.1 * seconds - DT / 2] = 49.9
-    f[t >= 0.4 * seconds - DT / 2] = 50.1
-    f[t >= 0.7 * seconds - DT / 2] = 50.0
-    return Signal(t, f, {'kind': 'replay'})
 
 
 @pytest.fixture(scope='module')

@@ -15,26 +15,14 @@ import math
 import numpy as np
 import pytest
 
-from kaplan_fcr_ros import DT
 from kaplan_fcr_ros.identify import identify
 from kaplan_fcr_ros.identify.honesty import (check_log, ljung_box, misfit_ranges,
                                              noise_estimate)
-from kaplan_fcr_ros.identify.synthetic import write_log
-from kaplan_fcr_ros.signals.sequences import Signal
+from kaplan_fcr_ros.identify.synthetic import steps_signal, write_log
 from kaplan_fcr_ros.signals.sequences import sine as sine_signal
 from kaplan_fcr_ros.unit_config import UnitConfig
 
 BASE = UnitConfig.load()
-
-
-def steps_signal(seconds=80.0):
-    """FCR-N steps 50 -> 49.9 -> 50.1 -> 50 Hz at 10, 40 and 70 % of the log."""
-    t = np.arange(int(round(seconds / DT))) * DT
-    f = np.full_like(t, 50.0)
-    f[t >= 0.1 * seconds - DT / 2] = 49.9
-    f[t >= 0.4 * seconds - DT / 2] = 50.1
-    f[t >= 0.7 * seconds - DT / 2] = 50.0
-    return Signal(t, f, {'kind': 'replay'})
 
 
 def logs_of(folder, truth):

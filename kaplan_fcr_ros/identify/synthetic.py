@@ -70,3 +70,16 @@ def write_log(out_dir, test, load, droop, unit, fcr_n_droop=None, rate_hz=10.0,
     decimals = {'InsAcPow': 2, 'GridFreq': 3, 'ApplFreqSig': 3, 'GuideVane': 3,
                 'BladeAng': 3, 'ContSetP': 3}
     return write_tso_csv(out_dir / name, t, columns, DEFAULT_START, period, decimals)
+
+
+def steps_signal(seconds=80.0):
+    """A short FCR-N step sequence for synthetic logs: 50 -> 49.9 -> 50.1 -> 50 Hz at 10, 40
+    and 70 % of the log (steps on whole ticks), as a replay signal for :func:`write_log`."""
+    from .. import DT
+    from ..signals.sequences import Signal
+    t = np.arange(int(round(seconds / DT))) * DT
+    f = np.full_like(t, 50.0)
+    f[t >= 0.1 * seconds - DT / 2] = 49.9
+    f[t >= 0.4 * seconds - DT / 2] = 50.1
+    f[t >= 0.7 * seconds - DT / 2] = 50.0
+    return Signal(t, f, {'kind': 'replay'})
