@@ -79,6 +79,10 @@ ALL_TOPICS = (CLOCK_TOPIC,) + SIGNAL_TOPICS + (RUN_METADATA, RESULTS, RUN_STATUS
 #: the governor's tick echo is in ``plant/timing``).
 CONTROL_TOPICS = (OPERATING_POINT, RUN_CLAIM, GOVERNOR_TICK)
 
+#: Signals the scorers read (evaluation/), by the topic that carries them.
+SCORED_TOPICS = {t.key: t.name for t in (FREQUENCY, POWER, PERF_UP, PERF_DOWN, GV_POSITION,
+                                          FLOW)}
+
 #: Topics of the PLC bridge (``--governor modbus``, kaplan_fcr_ros/ros/modbus_bridge.py):
 #: recorded in the runs that have one (the recorder's ``extra_topics``), absent elsewhere.
 PLC_IO_LATENCY = Topic('plc/io_latency', FLOAT64, 's', 'Modbus write+read round trip of each '

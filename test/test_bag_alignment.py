@@ -169,6 +169,42 @@ def test_realtime_count_mismatch_is_noted(run, tmp_path):
                             'first 19990 (real time: paired by index') for n in notes), notes
 
 
+def test_realtime_pairing_is_the_live_evaluators(run, tmp_path):
+    """
+    Real time, as the bench records it: the plant keeps ticking after the injector's last
+    tick, so its topics are longer than the frequency (here by 30 samples): cut to the
+    frequency's 19 970 ticks without a note. A guide-vane topic 5 samples short of them is
+    left out with a note, not scored with every other signal cut to its length. The live
+    evaluator pairs its received samples by the same rule (pair_by_count): what it scored
+    is what ``score`` of the bag scores (the CI run of 2026-12-20 found the two 0.08 %
+    apart on power_std_mw when the evaluator scored before the plant's last samples came).
+    """
+    from types import SimpleNamespace
+    from kaplan_fcr_ros.ros.evaluator import FcrEvaluatorNode
+    freq = np.ones(20000, dtype=bool)
+    freq[19970:] = False
+    gv = np.ones(20000, dtype=bool)
+    gv[19965:] = False
+    arrival = np.arange(20000, dtype=np.int64) * NS + 3_000_000
+    t, signals, _meta, notes = load_bag(write_bag(
+        tmp_path / 'rt', run, {'frequency': freq, 'gv_position': gv}, mode='realtime',
+        stamps=arrival))
+    assert len(t) == 19970 and t[-1] == pytest.approx(199.69, abs=1e-9)
+    np.testing.assert_array_equal(signals['power_mw'], run.signals['power_mw'][:19970])
+    assert 'gv_position' not in signals and 'flow' in signals
+    assert notes == ['plant/gv_position: 19965 messages for 19970 scored ticks (expected one '
+                     'per tick): not scored'], notes
+    received = {'frequency': list(run.signals['frequency'][:19970]),
+                'gv_position': list(run.signals['gv_position'][:19965])}
+    for key in ('power_mw', 'flow', 'performance_up', 'performance_down'):
+        received[key] = list(run.signals[key])
+    live_t, live = FcrEvaluatorNode._arrays(SimpleNamespace(data=received))
+    assert sorted(live) == sorted(signals)
+    np.testing.assert_allclose(live_t, t, rtol=0, atol=1e-9)
+    for key in live:
+        np.testing.assert_array_equal(live[key], signals[key])
+
+
 def test_recorder_report_reaches_the_notes(run, tmp_path):
     """The recorder's end-of-run report (lost samples) is carried into the notes."""
     report = {'complete': False, 'error': '/fcr/frequency: 19991 of 20000 ticks recorded'}

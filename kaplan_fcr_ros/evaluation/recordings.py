@@ -13,14 +13,9 @@ from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
-from ..topics import (FLOW, FREQUENCY, GV_POSITION, PERF_DOWN, PERF_UP, PLANT_TIMING, POWER,
-                      RUN_STATUS, TICK_TIMES)
+from ..topics import FREQUENCY, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS, TICK_TIMES
 from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
-
-#: Signals the scorers read, by the topic that carries them.
-SCORED_TOPICS = {t.key: t.name for t in (FREQUENCY, POWER, PERF_UP, PERF_DOWN, GV_POSITION,
-                                          FLOW)}
 
 
 def is_bag(path):
@@ -235,31 +230,65 @@ def _align_by_stamp(bag, dt_ns):
     return grid, signals, notes
 
 
+def pair_by_count(series):
+    """
+    Real time: sample i of every per-tick topic belongs to tick i (stamps are arrival
+    times), the rule the live evaluator and ``score`` of the bag share.
+
+    ``series`` maps signal keys to their samples in arrival order. Scored: the first ``n``
+    ticks, ``n`` the smaller count of frequency and power. A topic with at least ``n``
+    samples is cut to ``n`` (the plant and an own-clock governor keep ticking after the
+    injector's last tick); an optional one with fewer is left out, with a note. Returns
+    ``(n, signals, notes)``.
+    """
+    n_freq = len(series['frequency'])
+    n_power = len(series['power_mw']) if 'power_mw' in series else n_freq
+    n = min(n_freq, n_power)
+    notes = []
+    if n_power < n_freq:
+        notes.append(f'{SCORED_TOPICS["power_mw"]}: {n_power} samples, frequency has '
+                     f'{n_freq}; scoring the first {n} (real time: paired by index; samples '
+                     'lost or the run cut short)')
+    signals = {}
+    for key, values in series.items():
+        if len(values) >= n:
+            arr = np.asarray(values[:n])
+            signals[key] = arr.astype(bool) if key.startswith('performance') else arr
+        elif len(values):
+            notes.append(f'{SCORED_TOPICS[key]}: {len(values)} messages for {n} scored ticks '
+                         '(expected one per tick): not scored')
+    return n, signals, notes
+
+
 def _pair_by_index(bag, t_ns, realtime):
     """Signals paired by sample index (real-time and field-data bags): counts are checked."""
-    signals, notes = {}, []
+    present = {}
     for key, topic in SCORED_TOPICS.items():
         try:
-            stamps, values = bag.topics[bag.find_topic(topic)]
+            present[key] = bag.topics[bag.find_topic(topic)]
         except ValueError:
             continue  # an optional topic the bag does not have
+    if realtime:
+        n, signals, notes = pair_by_count({k: v for k, (_s, v) in present.items()})
+        return t_ns[:n], signals, notes
+    signals, notes = {}, []
+    for key, (stamps, values) in present.items():
+        topic = SCORED_TOPICS[key]
         if key in OPTIONAL_SIGNALS and not len(stamps):
             continue  # a topic the governor does not publish (its performance modes)
         if key in OPTIONAL_SIGNALS and len(t_ns) and len(stamps) != len(t_ns):
             n = min(len(stamps), len(t_ns))
-            same_ticks = realtime or (n > 0 and np.array_equal(stamps[:n], t_ns[:n]))
+            same_ticks = n > 0 and np.array_equal(stamps[:n], t_ns[:n])
             if not same_ticks or (t_ns[-1] - stamps[n - 1]) * 1e-9 > OPTIONAL_CUT_S:
                 if len(stamps):
                     notes.append(f'{topic}: {len(stamps)} messages for {len(t_ns)} frequency '
                                  'ticks (expected one per tick): not scored')
                 continue
-        if len(stamps) != len(t_ns) or (not realtime and not np.array_equal(stamps, t_ns)):
+        if len(stamps) != len(t_ns) or not np.array_equal(stamps, t_ns):
             common = min(len(stamps), len(t_ns))
-            if key in ('frequency', 'power_mw') or realtime:
-                why = (' (real time: paired by index; samples lost or the run cut short)'
-                       if realtime else '')
+            if key in ('frequency', 'power_mw'):
                 notes.append(f'{topic}: {len(stamps)} samples, frequency has {len(t_ns)}; '
-                             f'scoring the first {common}{why}')
+                             f'scoring the first {common}')
             t_ns, values = t_ns[:common], values[:common]
             for k in signals:
                 signals[k] = signals[k][:common]

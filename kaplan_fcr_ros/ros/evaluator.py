@@ -21,7 +21,7 @@ from std_msgs.msg import Bool, Float64, String
 from .. import DT
 from ..bag.reader import check_run_metadata
 from ..errors import InputError
-from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS
+from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS, pair_by_count
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -171,12 +171,8 @@ class FcrEvaluatorNode(Node):
         self.publish(partial=True)
 
     def _arrays(self):
-        n = min(len(self.data[FREQUENCY.key]), len(self.data[POWER.key]))
-        signals = {}
-        for key, values in self.data.items():
-            if len(values) >= n:
-                arr = np.asarray(values[:n])
-                signals[key] = arr.astype(bool) if key.startswith('performance') else arr
+        # The pairing ``score`` of a real-time bag uses too (sample i is tick i).
+        n, signals, _notes = pair_by_count(self.data)
         return np.arange(n) * DT, signals
 
     def score(self, partial=False):
@@ -226,9 +222,11 @@ class FcrEvaluatorNode(Node):
             if timing.get('loop_records') and not all(
                     name in self.records for name in (TICK_TIMES.name, PLANT_TIMING.name)):
                 return
-            self.publish(partial=False)
-        elif all(len(v) >= self.expected_ticks for k, v in
-                                     self.data.items() if v or k not in OPTIONAL_SIGNALS):
+        # Every topic heard from has every tick: a real-time plant's last samples may still be
+        # in flight when "done" arrives (it keeps ticking, so they come; the recorder waits for
+        # them too, and ``score`` of the bag scores what this scores).
+        if all(len(v) >= self.expected_ticks for k, v in self.data.items()
+               if v or k not in OPTIONAL_SIGNALS):
             self.publish(partial=False)
 
     def _final_timeout(self):

@@ -38,8 +38,8 @@ from ..bag import cdr
 from ..bag.writer import BagWriter
 from ..live import LiveView
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, EXTRA_TOPICS, FLOAT64, FREQUENCY, GV_SETPOINT,
-                      PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS, SIGNAL_TOPICS,
-                      STRING, TICK_TIMES, absolute, qos_profile)
+                      PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS, SCORED_TOPICS,
+                      SIGNAL_TOPICS, STRING, TICK_TIMES, absolute, qos_profile)
 from .common import declare, finished_future, mark_done, qos, spin_node, touch
 from .offered_qos import offered_profiles
 
@@ -110,6 +110,7 @@ class McapRecorderNode(Node):
         self.report = None
         self.relative = {}
         self.per_tick = {absolute(t.name, self.get_namespace()) for t in SIGNAL_TOPICS}
+        self.scored = {absolute(name, self.get_namespace()) for name in SCORED_TOPICS.values()}
         self.last_stamp = 0
         self.t0 = None
         self.ended_at = None
@@ -230,10 +231,17 @@ class McapRecorderNode(Node):
             self.timing_records >= {TICK_TIMES.name, PLANT_TIMING.name}
 
     def _caught_up(self):
-        """Stepped: every signal topic heard from has its last tick (a peer's queue may lag)."""
+        """
+        Every signal topic heard from has its last tick (a peer's queue may lag). Real time:
+        every scored topic heard from holds as many samples as the injector sent ticks (the
+        plant's last ones may still be in flight at "done"; it keeps ticking, so they come),
+        so the bag holds what the live evaluator scored.
+        """
         ticks = self.expected_ticks
-        if self.realtime or self.failed or not isinstance(ticks, int):
+        if self.failed or not isinstance(ticks, int):
             return True
+        if self.realtime:
+            return all(self.counts[full] >= ticks for full in self.scored if self.counts[full])
         return all(self.next_tick[full] >= ticks for full, n in self.counts.items()
                    if n and full in self.next_tick and full in self.per_tick)
 
