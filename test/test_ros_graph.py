@@ -7,6 +7,7 @@ tests and parallel runs cannot see each other.
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -208,10 +209,26 @@ def test_check_governor_reports_faults(fault, expected):
     assert expected in check.stdout
 
 
+def test_check_governor_says_where_a_governor_saturates():
+    # Before: a governor limited to 0.75 pu passed with no word of it. The test governor
+    # answers 0.6 - (f - 50) pu and stops at 0.75 pu: on the ramp from 49.9 to 49.5 Hz it
+    # reaches its limit at 49.85 Hz (0.6 + 0.15). A limit is no fault: it still conforms.
+    check = check_against([sys.executable, str(ROOT / 'test' / 'governors' /
+                                               'faulty_governor.py'), 'saturate'],
+                          domain(14), '--strict')
+    assert check.returncode == 0, check.stdout
+    assert 'saturated: yes' in check.stdout
+    line = re.search(r'saturated: stopped at 0\.7500 pu at (49\.8\d\d) Hz', check.stdout)
+    assert line and float(line.group(1)) == pytest.approx(49.85, abs=0.0025), check.stdout
+    assert 'governor conforms' in check.stdout
+
+
 def test_check_governor_passes_the_example_and_flags_silence():
     ok = check_against([sys.executable, str(ROOT / 'examples' / 'simple_governor.py')],
                        domain(20))
     assert ok.returncode == 0, ok.stdout
+    # 4 % droop from 0.6 pu: 0.85 pu at 49.5 Hz, below its limits: never saturated
+    assert 'saturated: no' in ok.stdout, ok.stdout
     silent = check_against(None, domain(21), '--timeout', '2')
     assert silent.returncode == 3 and 'no node publishes' in silent.stdout  # not evaluable
 

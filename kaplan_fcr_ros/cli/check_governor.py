@@ -29,6 +29,11 @@ def execute(args):
     problems, stats = check_governor(args.namespace, args.domain_id, args.timeout,
                                      droop=args.droop, hold_max_s=args.hold_max)
     for key, value in stats.items():
+        if key == 'saturated':
+            print(f'saturated: {"yes" if value else "no"}')
+            for note in value:
+                print(f'  saturated: {note}')
+            continue
         print(f'{key}: {value:.4g}' if isinstance(value, float) else f'{key}: {value}')
     if problems:
         for problem in problems:

@@ -6,7 +6,10 @@ The checker plays injector and plant (the shipped study unit on the lockstep ste
 side, sim/stepper.PlantSide, so governors that use power feedback see realistic values): it
 sends frequency in lockstep, one message at a time, and reports what is wrong: no answer,
 more or fewer than one setpoint per frequency message, NaN, setpoints outside [0, 1], a
-response of the wrong sign, a static droop other than the one configured.
+response of the wrong sign, a static droop other than the one configured. A governor whose
+setpoint saturates (stops at a limit of its own while the frequency still moves, or sits at
+0 or 1 pu) is said so (``saturated``, notes: a limit is no fault, but the droop and the FCR-D
+response are then the limit's; see ``saturation``).
 
 The sequence (sim time, 10 ms per message):
 
@@ -227,6 +230,7 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
         node.pausing = False
         started = time.monotonic()
         levels, held, settled, powers = {}, {}, {}, {}
+        ramp = None
         restored, restore_s, no_answer = False, None, False
         try:
             run.play(*START)
@@ -237,7 +241,10 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
                     f_hold, HOLD_MIN_S, hold_max_s, lambda ref=reference: _settled(run, ref))
                 levels[f_hold], powers[f_hold] = run.level(), run.level(of=run.p)
                 reference = levels[f_hold]
-            for part in FCR_D_PART:
+            ramp_start = len(run.u)
+            run.play(*FCR_D_PART[0])
+            ramp = (ramp_start, len(run.u))
+            for part in FCR_D_PART[1:]:
                 run.play(*part)
             start_level = levels[50.0]
             half_step = abs(levels[HOLDS[0]] - levels[HOLDS[1]]) / 2
@@ -275,6 +282,7 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
         if outside.any():
             problems.append(f'{int(outside.sum())} setpoints outside [0, 1] pu (e.g. '
                             f'{values[outside][0]:g} at message {int(np.argmax(outside))})')
+        stats['saturated'] = saturation(run.f, values, ramp, levels.get(50.0))
         if len(levels) == 1 + len(HOLDS) and not bad.any():
             _judge(problems, stats, levels, powers, held, settled, node.rated, droop,
                    droop_tolerance, hold_max_s)
@@ -292,6 +300,46 @@ def check_governor(namespace='', domain_id=None, timeout_s=10.0, answer_timeout_
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+#: A setpoint this close to 0 or 1 pu is at the guide vanes' limit.
+BOUND_PU = 1e-9
+#: Setpoints that stay within ``FLAT_PU`` for ``FLAT_S`` while the frequency ramps have
+#: stopped at a limit: a linear governor, however slow, keeps moving on a ramp.
+FLAT_S, FLAT_PU = 0.3, 1e-9
+
+
+def saturation(f, u, ramp=None, start_level=None):
+    """
+    Where the setpoints ``u`` (one per frequency message ``f``) saturate, as notes (a list,
+    empty when they never do): at 0 or 1 pu for 0.1 s or more, and on the ramp
+    ``ramp = (first, end)`` (message indices; 49.9 to 49.5 Hz) the first ``FLAT_S`` in which
+    the setpoint stays within ``FLAT_PU`` while the frequency keeps changing.
+    """
+    u = np.asarray(u, dtype=float)
+    f = np.asarray(f, dtype=float)[:len(u)]
+    notes = []
+    for bound, word in ((1.0, 'fully open'), (0.0, 'closed')):
+        at = np.isfinite(u) & (np.abs(u - bound) <= BOUND_PU)
+        if at.sum() * DT >= 0.1 - 1e-9:
+            first = int(np.argmax(at))
+            notes.append(f'at {bound:g} pu (guide vanes {word}) for {at.sum() * DT:.2f} s, '
+                         f'first at message {first} ({f[first]:.3f} Hz)')
+    window = int(round(FLAT_S / DT))
+    if ramp is not None and ramp[1] - ramp[0] > window:
+        seg, fseg = u[ramp[0]:ramp[1]], f[ramp[0]:ramp[1]]
+        views = np.lib.stride_tricks.sliding_window_view
+        flat = (np.ptp(views(seg, window), axis=1) <= FLAT_PU) & \
+            (np.ptp(views(fseg, window), axis=1) > 0)
+        if flat.any():
+            i = int(np.argmax(flat))
+            moved = '' if start_level is None or not math.isfinite(start_level) else \
+                f', {seg[i] - start_level:+.4f} pu from its 50 Hz level'
+            notes.append(f'stopped at {seg[i]:.4f} pu at {fseg[i]:.3f} Hz (message '
+                         f'{ramp[0] + i}{moved}) while the frequency fell on to '
+                         f'{fseg[-1]:.1f} Hz: a limit in the governor; its response beyond '
+                         'that frequency is the limit\'s, not its droop\'s')
+    return notes
 
 
 def _judge(problems, stats, levels, powers, held, settled, rated_mw, droop, tolerance,

@@ -25,6 +25,8 @@ class Faulty(Node):
             value = 1.5
         if self.fault == 'sign':
             value = 0.6 + (msg.data - 50.0)
+        if self.fault == 'saturate':
+            value = min(value, 0.75)  # a limit of its own: reached at 49.85 Hz
         self.pub.publish(Float64(data=value))
         if self.fault == 'double':
             self.pub.publish(Float64(data=value))
