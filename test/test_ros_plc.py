@@ -41,8 +41,6 @@ ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / 'config' / 'plc' / 'example_map.yaml'
 BASE_DOMAIN = domain_base()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-LOOSE = {'plc_io_max_median_s': 0.02, 'plc_io_max_p99_s': 0.1, 'plc_io_max_s': 0.5,
-         'plc_io_max_failed': 14}  # 0.1 % of the 14 000 ticks
 # A process of the loaded machine was seen to stall 0.6 s: the soft PLC's scan too (its
 # heartbeat then stops), which fails a run at the default --plc-timeout of 0.5 s.
 
@@ -95,7 +93,7 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     request = make_request('fcr-n-sine:20', 0.75, 0.04)  # 140 s, the shortest FCR-N sine
     ticks = len(request.signal.f)
     result = launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
-                    plc_port=soft_plc.port, plc_limits=LOOSE, plc_timeout_s=3.0,
+                    plc_port=soft_plc.port, plc_timeout_s=3.0,
                     namespace='plc_sine',
                     domain_id=domain(68), out=tmp_path, claim_wait_s=claim_wait(),
                     progress=False)
@@ -114,11 +112,13 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     assert record['median_s'] == pytest.approx(float(np.median(answered)), rel=1e-12)
     assert record['max_s'] == pytest.approx(float(answered.max()), rel=1e-12)
     gated = result.results['timing']['latency']['plc_io']
-    assert gated['max_median_s'] == 0.02 and gated['max_p99_s'] == 0.1  # the test's limits
+    limits = EvaluationSettings().latency_limits('plc_io')  # the defaults: the gate users get
+    assert gated['max_median_s'] == limits.median_s == 0.005  # EvaluationSettings defaults
+    assert gated['max_p99_s'] == limits.p99_s == 0.02
     for key in ('median_s', 'p99_s', 'max_s'):
         assert gated[key] == pytest.approx(record[key], abs=1e-6)  # the JSON rounds to 1e-6
-    within = record['median_s'] <= 0.02 and record['p99_s'] <= 0.1 and \
-        record['max_s'] <= 0.5 and record['failed'] <= 14
+    within = record['median_s'] <= 0.005 and record['p99_s'] <= 0.02 and \
+        record['max_s'] <= 0.1 and record['failed'] == 0
     assert gated['within_limits'] is within
     notes = ' '.join(result.results['notes'])
     assert ('PLC I/O round trip' in notes) is (not within)
@@ -126,11 +126,12 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     meta = {}
     _latency_records(bag, meta)
     offline, _reason = gate('plc_io', meta['latency']['plc_io'],
-                            EvaluationSettings(**LOOSE).latency_limits('plc_io'))
+                            limits)
     assert {k: round(v, 6) if isinstance(v, float) else v for k, v in offline.items()} == gated
     assert bag._json('plc/status')['state'] == 'connected'
     print(f'PLC I/O round trip: median {record["median_s"] * 1000:.3f} ms, p99 '
-          f'{record["p99_s"] * 1000:.3f} ms, max {record["max_s"] * 1000:.3f} ms; tick gate '
+          f'{record["p99_s"] * 1000:.3f} ms, max {record["max_s"] * 1000:.3f} ms, '
+          f'{record["failed"]} unanswered; tick gate '
           f'{result.results["timing"]["late_share"]:.2%} late, worst '
           f'{result.results["timing"]["lateness_max_s"] * 1000:.1f} ms')
     if not (within and result.results['timing']['within_limits']):
