@@ -22,7 +22,7 @@ from kaplan_fcr_ros.ros.launcher import launch
 from kaplan_fcr_ros.sim import make_request
 from kaplan_fcr_ros.topics import ALL_TOPICS
 
-DOMAIN = 150 + os.getpid() % 40
+DOMAIN = 90 + os.getpid() % 10  # within 0-101: no DDS port in the ephemeral range
 
 
 def deliveries_per_tick(namespace, domain_id, stop):

@@ -28,7 +28,7 @@ from foxglove_client import FoxgloveClient  # noqa: E402
 from kaplan_fcr_ros.ros.launcher import launch  # noqa: E402
 from kaplan_fcr_ros.sim import make_request  # noqa: E402
 
-DOMAIN = 150 + os.getpid() % 40
+DOMAIN = 90 + os.getpid() % 10  # within 0-101: no DDS port in the ephemeral range
 
 
 def free_port():

@@ -44,17 +44,30 @@ import pytest
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-#: The highest offset a test file adds to the base (test_ros_graph.py lists the blocks) and
-#: the number of bases from 100 that keep base + offset <= 232, the highest domain id Fast DDS
-#: has ports for (a base of 159 gave domain 233 once the live view's block reached 79).
+#: The highest offset a test file adds to the base (test_ros_graph.py lists the blocks).
 MAX_DOMAIN_OFFSET = 81
-DOMAIN_BASES = 232 - MAX_DOMAIN_OFFSET - 100 + 1
+#: Every domain id the suite uses stays within 1-101. A participant of domain d listens on
+#: UDP ports 7400 + 250 d + 10 ... (+ 2 per participant); for d from 102 to 214 they fall in
+#: Linux's ephemeral range (32768-60999), where any process's outgoing socket may already hold
+#: one (ROS 2's "About Domain ID" page gives 0-101 as the safe choice for this reason). The
+#: suite used 100-232 until a run of 20 rounds of two graphs at once failed in round 8: an
+#: evaluator and the injector of one graph never discovered each other within 30 s.
+#: Bases 1 to 20 keep base + offset <= 101; domain 0, every ROS user's default, is left alone.
+LOWEST_DOMAIN = 1
+DOMAIN_BASES = 101 - MAX_DOMAIN_OFFSET - LOWEST_DOMAIN + 1
 
 
 def domain_base():
     """The base of this session's ROS domain ids: ``KFR_TEST_DOMAIN_BASE``, else one from
     the process id (a session of its own, away from another on this machine)."""
-    return int(os.environ.get('KFR_TEST_DOMAIN_BASE', 100 + os.getpid() % DOMAIN_BASES))
+    base = int(os.environ.get('KFR_TEST_DOMAIN_BASE',
+                              LOWEST_DOMAIN + os.getpid() % DOMAIN_BASES))
+    if not LOWEST_DOMAIN <= base < LOWEST_DOMAIN + DOMAIN_BASES:
+        raise pytest.UsageError(
+            f'KFR_TEST_DOMAIN_BASE {base}: expected {LOWEST_DOMAIN} to '
+            f'{LOWEST_DOMAIN + DOMAIN_BASES - 1} (the suite adds up to {MAX_DOMAIN_OFFSET} and '
+            'keeps its domain ids within 1-101)')
+    return base
 
 
 # Run in parallel (pytest-xdist, `make test`): every worker takes the same base of ROS domain
@@ -62,25 +75,19 @@ def domain_base():
 # runs a file; a fixed KFR_TEST_DOMAIN_BASE still wins.
 if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DOMAIN_BASE'):
     os.environ['KFR_TEST_DOMAIN_BASE'] = str(
-        100 + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % DOMAIN_BASES)
+        LOWEST_DOMAIN + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % DOMAIN_BASES)
 
-#: Test files that run ROS graphs (the README's examples launch some too): one after another
-#: in one worker (``--dist loadgroup``), so that at most one graph runs at a time. With the
-#: README's beside the others, a graph run once stalled for good in CI (an external governor,
-#: tick 1267 of 5991, no watchdog verdict within 120 s). Every other file is a group of its
-#: own: its module fixtures are made once.
-GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
-               'test_cli_exit.py', 'test_ros_recorder.py', 'test_readme.py',
-               'test_install.py', 'test_live.py', 'test_bag_selfdescribing.py',
-               'test_launch_file.py', 'test_ros_plc.py', 'test_ros_governors.py',
-               'test_ros_supervisor.py'}
-
-
+#: Every test file is a group of its own (``--dist loadgroup``): its module fixtures are made
+#: once, and its tests run one after another in one worker, so the tests of a file that share
+#: a domain id never overlap. Two files that run ROS graphs may run at once, one per worker:
+#: each file has its own block of domain ids (test_ros_graph.py lists them) and its own
+#: namespaces. They ran one after another until the domain ids moved out of the ephemeral
+#: port range (above); a graph run had once stalled in CI beside another (an external
+#: governor, tick 1267 of 5991, no verdict within 120 s; the launcher's supervisor now ends
+#: any such hang with a verdict naming what stopped).
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        name = item.path.name
-        item.add_marker(pytest.mark.xdist_group('ros_graphs' if name in GRAPH_FILES
-                                                else name))
+        item.add_marker(pytest.mark.xdist_group(item.path.name))
 
 
 #: Listening time of a test launch before it claims its namespace (see the docstring).

@@ -165,7 +165,9 @@ def add_graph_options(p, plc=False):
                        help='external: wait for your own governor node instead')
     p.add_argument('--namespace', default='', type=namespace,
                    help='namespace isolating this run')
-    p.add_argument('--domain-id', type=DOMAIN_ID, default=None, help='ROS_DOMAIN_ID of this run')
+    p.add_argument('--domain-id', type=DOMAIN_ID, default=None,
+                   help='ROS_DOMAIN_ID of this run (0-232; 0-101 keeps its DDS ports '
+                   "out of Linux's ephemeral port range)")
     p.add_argument('--watchdog', type=SECONDS, default=5.0, metavar='S',
                    help='fail when a peer does not answer a tick for this long (stepped)')
     p.add_argument('--governor-timeout', type=SECONDS, default=1.0, metavar='S',
