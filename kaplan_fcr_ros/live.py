@@ -33,6 +33,8 @@ LIMITS_TOPIC = 'live/limits'
 #: Messages queued per client before the oldest is dropped (the SDK's default is 1024, 1 s of
 #: one topic in a fast stepped run): a client that falls 64 s of one topic behind loses data.
 BACKLOG = 1 << 16
+#: How long a subscribed client is given to receive its queue when the view closes (s).
+CLOSE_GRACE_S = 1.0
 
 
 def _foxglove():
@@ -71,9 +73,17 @@ class LiveView:
         self._next_limits = 0
         view = self
 
+        self._subscriptions = 0
+
         class _Replay(listener_base):
             def on_subscribe(self, client, channel):
+                with view._lock:
+                    view._subscriptions += 1
                 view._replay(client, channel)
+
+            def on_unsubscribe(self, client, channel):
+                with view._lock:
+                    view._subscriptions -= 1
 
         try:
             self._server = foxglove.start_server(name=name, host=host, port=int(port),
@@ -149,6 +159,13 @@ class LiveView:
             by_id[channel.id].log(last[1], log_time=last[0], sink_id=client.id)
 
     def close(self):
+        """Stop serving; a subscribed client first gets ``CLOSE_GRACE_S`` to receive what is
+        still queued for it (stopping the server drops a client's queue: a client of `serve`
+        at full speed, on a loaded machine, missed the bag's last 10 power samples)."""
+        with self._lock:
+            subscribed = self._subscriptions > 0
+        if subscribed:
+            time.sleep(CLOSE_GRACE_S)
         for channel in self._channels.values():
             channel.close()
         self._server.stop()

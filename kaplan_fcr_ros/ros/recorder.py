@@ -280,7 +280,16 @@ class McapRecorderNode(Node):
             return
         if self.ended_at is not None and time.monotonic() - self.ended_at > \
                 self.results_timeout_s:
-            self.get_logger().warning('no final evaluator result; closing the bag without it')
+            if self.have_final or not self.expect_results:
+                ticks = self.expected_ticks
+                short = [f'{full}: {self.counts[full]} of {ticks}' for full in sorted(self.scored)
+                         if isinstance(ticks, int) and 0 < self.counts[full] < ticks]
+                self.get_logger().warning(
+                    f'closing the bag after {self.results_timeout_s:g} s without every tick'
+                    + (f' ({"; ".join(short)} samples)' if short else ''))
+            else:
+                self.get_logger().warning('no final evaluator result; closing the bag without '
+                                          'it')
             self.close()
             return
         self.bag.flush()
