@@ -26,7 +26,7 @@ from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..evaluation.timing import with_loop_timing
-from ..topics import (BOOL, FREQUENCY, LATENCY_RECORDS, PLANT_TIMING, POWER, RESULTS,
+from ..topics import (BOOL, LATENCY_RECORDS, PLANT_TIMING, POWER, RESULTS,
                       RUN_METADATA, RUN_STATUS, TICK_TIMES, TOPIC_OF_SIGNAL)
 from .common import LATCHED, declare, qos, spin_node
 
