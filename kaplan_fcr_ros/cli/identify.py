@@ -67,12 +67,7 @@ def execute(args):
         load=args.load, test=args.test, edition=args.edition, offset=not args.no_offset,
         max_nfev=args.max_nfev, global_samples=args.global_samples, manifest=args.manifest,
         positions=not args.no_positions, profile_points=args.profile_points)
-    for key, p in result['parameters'].items():
-        state = 'determined' if p['determined'] else f'NOT determined ({p["value_rule"]})'
-        print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} CI '
-              f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}]  {state}')
-        if p.get('reason'):
-            print(f'    why: {p["reason"]}')
+    _print_parameters(result)
     for t in result['tests']:
         ratios = ', '.join(f'{name} {c["ratio"]:.2f}' for name, c in t['check'].items())
         print(f'{t["name"]}: {t["test"]}, rms error {t["rms_start_mw"]:.3f} -> '
@@ -86,6 +81,16 @@ def execute(args):
     return EXIT_OK
 
 
+def _print_parameters(result):
+    """One line per fitted parameter: value, interval, determined or why not."""
+    for key, p in result['parameters'].items():
+        state = 'determined' if p['determined'] else f'NOT determined ({p["value_rule"]})'
+        print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} CI '
+              f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}]  {state}')
+        if p.get('reason'):
+            print(f'    why: {p["reason"]}')
+
+
 def _report(args, unit, keys, out):
     """``identify --report FILE``."""
     from ..errors import InputError
@@ -96,12 +101,7 @@ def _report(args, unit, keys, out):
     result, (unit_path, json_path, html_path) = identify_report(
         args.report, unit, keys, out, edition=args.edition, max_nfev=args.max_nfev,
         global_samples=args.global_samples, profile_points=args.profile_points)
-    for key, p in result['parameters'].items():
-        state = 'determined' if p['determined'] else f'NOT determined ({p["value_rule"]})'
-        print(f'{key:<40} {p["value"]:>10.4g} {p["unit"]:<3} CI '
-              f'[{p["ci"][0]:.4g}, {p["ci"][1]:.4g}]  {state}')
-        if p.get('reason'):
-            print(f'    why: {p["reason"]}')
+    _print_parameters(result)
     inside = sum(q['within_uncertainty'] for q in result['quantities'])
     print(f'{inside} of {len(result["quantities"])} quantities within their uncertainty')
     print(result['model_check']['text'])
