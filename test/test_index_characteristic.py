@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from kaplan_fcr_ros.cli import main
-from kaplan_fcr_ros.model.index_tests import IndexPoints, SparseDataError, build, read_points
-from kaplan_fcr_ros.model.synthetic import STUDY_CAM, synthetic_kaplan
+from kaplan_fcr_ros.model.index_tests import (IndexPoints, SparseDataError, build, read_points,
+                                              write_points)
+from kaplan_fcr_ros.model.synthetic import index_test_points
 from kaplan_fcr_ros.model.unit import UnitModel
 from kaplan_fcr_ros.prequal.programme import build_requests, load_programme
 from kaplan_fcr_ros.sim.spec import tested_capacity_mw as capacity_of
@@ -28,19 +29,13 @@ NOISE_MW = 0.1
 
 
 def index_points(n=300, seed=7):
-    rng = np.random.default_rng(seed)
-    gv = rng.uniform(0.3, 1.0, n)
-    blade = np.clip(np.clip(np.polyval(STUDY_CAM, gv), 0, 1) + rng.uniform(-0.25, 0.25, n),
-                    0, 1)
-    head_ratio = BASE.get('unit.head_m') / BASE.get('unit.nominal_head_m')
-    power = synthetic_kaplan().power(gv, blade, head_ratio) * BASE.get('unit.rated_power_mw')
-    return gv, blade, power + rng.normal(0, NOISE_MW, n)
+    return index_test_points(BASE.get('unit.rated_power_mw'),
+                             BASE.get('unit.head_m') / BASE.get('unit.nominal_head_m'),
+                             n=n, seed=seed, noise_mw=NOISE_MW)
 
 
 def write_csv(path, gv, blade, power):
-    rows = '\n'.join(f'{g * 100:.3f},{b * 100:.3f},{p:.3f}' for g, b, p in zip(gv, blade, power))
-    path.write_text('# index tests at 33.4 m\ngv_pct,blade_pct,power_mw\n' + rows + '\n')
-    return path
+    return write_points(path, gv, blade, power, comment='index tests at 33.4 m')
 
 
 @pytest.fixture(scope='module')

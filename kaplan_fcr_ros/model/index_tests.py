@@ -134,6 +134,16 @@ def read_points(path):
     return IndexPoints(gv, blade, np.array(columns[p_i]), flow, str(path))
 
 
+def write_points(path, gv, blade, power_mw, comment=''):
+    """Index tests as the CSV ``read_points`` reads: ``gv_pct,blade_pct,power_mw`` (GV and
+    blade in %), after a ``# comment`` line when one is given; returns ``path``."""
+    rows = '\n'.join(f'{g * 100:.3f},{b * 100:.3f},{p:.3f}'
+                     for g, b, p in zip(gv, blade, power_mw))
+    head = f'# {comment}\n' if comment else ''
+    Path(path).write_text(head + 'gv_pct,blade_pct,power_mw\n' + rows + '\n')
+    return path
+
+
 def _spline(x, y, smoothing):
     from scipy.interpolate import RBFInterpolator
     return RBFInterpolator(x, y, kernel='thin_plate_spline', smoothing=smoothing)

@@ -44,3 +44,19 @@ def synthetic_kaplan():
     M = np.maximum(m_cam, 0.0) * (1.0 - OFF_CAM_LOSS * (alpha - cam_alpha) ** 2)
     P0 = np.full_like(M, -NO_LOAD_LOSS_PU)
     return TurbineCharacteristic(M, P0, 'synthetic_kaplan')
+
+
+def index_test_points(rated_power_mw, head_ratio, n=300, seed=7, noise_mw=0.1):
+    """
+    ``(gv, blade, power_mw)`` of ``n`` index tests on the synthetic characteristic, as they
+    would sample a unit: GV uniform on [0.3, 1] pu, blade angle within +-0.25 pu of the study
+    cam, power at ``head_ratio`` (h_act / h_nom) with Gaussian noise of ``noise_mw``
+    (``tools/make_index_tests.py`` writes examples/index_tests.csv from them; the tests of
+    ``kaplan-fcr characteristic`` draw the same points).
+    """
+    rng = np.random.default_rng(seed)
+    gv = rng.uniform(0.3, 1.0, n)
+    blade = np.clip(np.clip(np.polyval(STUDY_CAM, gv), 0, 1) + rng.uniform(-0.25, 0.25, n),
+                    0, 1)
+    power = synthetic_kaplan().power(gv, blade, head_ratio) * rated_power_mw
+    return gv, blade, power + rng.normal(0, noise_mw, n)
