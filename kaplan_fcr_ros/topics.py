@@ -83,6 +83,13 @@ CONTROL_TOPICS = (OPERATING_POINT, RUN_CLAIM, GOVERNOR_TICK)
 SCORED_TOPICS = {t.key: t.name for t in (FREQUENCY, POWER, PERF_UP, PERF_DOWN, GV_POSITION,
                                           FLOW)}
 
+def plant_ticks(record):
+    """The ticks the plant had run when the injector said "done": the length of its timing
+    record's ``tick_us`` (``plant/timing``), None without a usable record."""
+    ticks = record.get('tick_us') if isinstance(record, dict) else None
+    return len(ticks) if isinstance(ticks, list) else None
+
+
 #: Topics of the PLC bridge (``--governor modbus``, kaplan_fcr_ros/ros/modbus_bridge.py):
 #: recorded in the runs that have one (the recorder's ``extra_topics``), absent elsewhere.
 PLC_IO_LATENCY = Topic('plc/io_latency', FLOAT64, 's', 'Modbus write+read round trip of each '

@@ -198,11 +198,29 @@ def test_realtime_pairing_is_the_live_evaluators(run, tmp_path):
                 'gv_position': list(run.signals['gv_position'][:19965])}
     for key in ('power_mw', 'flow', 'performance_up', 'performance_down'):
         received[key] = list(run.signals[key])
-    live_t, live = FcrEvaluatorNode._arrays(SimpleNamespace(data=received))
+    live_t, live = FcrEvaluatorNode._arrays(SimpleNamespace(data=received,
+                                                            _plant_ticks=lambda: None))
     assert sorted(live) == sorted(signals)
     np.testing.assert_allclose(live_t, t, rtol=0, atol=1e-9)
     for key in live:
         np.testing.assert_array_equal(live[key], signals[key])
+
+
+def test_realtime_scores_the_ticks_the_plant_had_run_at_the_end():
+    """With the plant's timing record (it had run 19 950 ticks at "done"), the plant's later
+    samples are not scored, live or offline: n = min(frequency, power, 19 950), no note; a
+    power topic short of those ticks is noted."""
+    from kaplan_fcr_ros.evaluation.recordings import pair_by_count
+    from kaplan_fcr_ros.topics import plant_ticks
+    series = {'frequency': np.zeros(20000), 'power_mw': np.ones(20030)}
+    ran = plant_ticks({'tick_us': list(range(19950))})
+    assert ran == 19950 and plant_ticks({}) is None and plant_ticks(None) is None
+    n, signals, notes = pair_by_count(series, ran)
+    assert n == 19950 and len(signals['power_mw']) == 19950 and notes == []
+    n, _signals, notes = pair_by_count(dict(series, power_mw=np.ones(19940)), ran)
+    assert n == 19940 and notes[0].startswith('plant/power: 19940 samples, frequency has '
+                                              '20000; scoring the first 19940'), notes
+    assert pair_by_count(series)[0] == 20000  # no record: the frequency's count
 
 
 def test_recorder_report_reaches_the_notes(run, tmp_path):

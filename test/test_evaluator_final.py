@@ -23,6 +23,7 @@ def evaluator(power_samples, ticks=500):
               'gv_position': [0.5] * power_samples, 'flow': [], 'performance_up': [],
               'performance_down': []},
         publish=lambda partial: published.append(partial))
+    node._plant_ticks = lambda: FcrEvaluatorNode._plant_ticks(node)
     return node, published
 
 
@@ -46,3 +47,20 @@ def test_the_final_result_waits_for_the_timing_records():
     node.records[PLANT_TIMING.name] = {}
     FcrEvaluatorNode._try_final(node)
     assert published == [False]
+
+
+def test_it_waits_only_for_the_ticks_the_plant_had_run():
+    # A starved plant had run 480 of 500 ticks when the injector said "done" (its timing
+    # record). Those 480 samples are published; what the plant ticks after the end is not
+    # waited for (under a CPU hog that took longer than the recorder's 10 s results wait, and
+    # the run ended without a final result: CI check of this stop). Scored: 480 ticks.
+    node, published = evaluator(power_samples=479)
+    node.records[PLANT_TIMING.name] = {'tick_us': list(range(480))}
+    FcrEvaluatorNode._try_final(node)
+    assert published == []  # one of the plant's 480 still in flight
+    node.data['power_mw'].append(1.0)
+    node.data['gv_position'].append(0.5)
+    FcrEvaluatorNode._try_final(node)
+    assert published == [False]
+    t, signals = FcrEvaluatorNode._arrays(node)
+    assert len(t) == 480 and len(signals['frequency']) == len(signals['power_mw']) == 480

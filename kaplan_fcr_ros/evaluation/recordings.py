@@ -13,7 +13,8 @@ from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
-from ..topics import FREQUENCY, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS, TICK_TIMES
+from ..topics import (FREQUENCY, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS, TICK_TIMES,
+                      plant_ticks)
 from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
 
@@ -230,22 +231,24 @@ def _align_by_stamp(bag, dt_ns):
     return grid, signals, notes
 
 
-def pair_by_count(series):
+def pair_by_count(series, ticks_run=None):
     """
     Real time: sample i of every per-tick topic belongs to tick i (stamps are arrival
     times), the rule the live evaluator and ``score`` of the bag share.
 
     ``series`` maps signal keys to their samples in arrival order. Scored: the first ``n``
-    ticks, ``n`` the smaller count of frequency and power. A topic with at least ``n``
-    samples is cut to ``n`` (the plant and an own-clock governor keep ticking after the
-    injector's last tick); an optional one with fewer is left out, with a note. Returns
-    ``(n, signals, notes)``.
+    ticks, ``n`` the smaller count of frequency and power, and at most ``ticks_run``, the
+    plant's ticks by the end of the run (``plant_ticks``; the plant keeps ticking after it,
+    so what a reader holds beyond it depends on when it stopped listening). A topic with at
+    least ``n`` samples is cut to ``n``; an optional one with fewer is left out, with a note.
+    Returns ``(n, signals, notes)``.
     """
     n_freq = len(series['frequency'])
     n_power = len(series['power_mw']) if 'power_mw' in series else n_freq
-    n = min(n_freq, n_power)
+    target = n_freq if ticks_run is None else min(n_freq, ticks_run)
+    n = min(target, n_power)
     notes = []
-    if n_power < n_freq:
+    if n_power < target:
         notes.append(f'{SCORED_TOPICS["power_mw"]}: {n_power} samples, frequency has '
                      f'{n_freq}; scoring the first {n} (real time: paired by index; samples '
                      'lost or the run cut short)')
@@ -269,7 +272,8 @@ def _pair_by_index(bag, t_ns, realtime):
         except ValueError:
             continue  # an optional topic the bag does not have
     if realtime:
-        n, signals, notes = pair_by_count({k: v for k, (_s, v) in present.items()})
+        n, signals, notes = pair_by_count({k: v for k, (_s, v) in present.items()},
+                                          plant_ticks(bag._json(PLANT_TIMING.name)))
         return t_ns[:n], signals, notes
     signals, notes = {}, []
     for key, (stamps, values) in present.items():

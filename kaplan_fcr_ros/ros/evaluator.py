@@ -21,7 +21,7 @@ from std_msgs.msg import Bool, Float64, String
 from .. import DT
 from ..bag.reader import check_run_metadata
 from ..errors import InputError
-from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS, pair_by_count
+from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS, pair_by_count, plant_ticks
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -172,7 +172,7 @@ class FcrEvaluatorNode(Node):
 
     def _arrays(self):
         # The pairing ``score`` of a real-time bag uses too (sample i is tick i).
-        n, signals, _notes = pair_by_count(self.data)
+        n, signals, _notes = pair_by_count(self.data, self._plant_ticks())
         return np.arange(n) * DT, signals
 
     def score(self, partial=False):
@@ -222,12 +222,21 @@ class FcrEvaluatorNode(Node):
             if timing.get('loop_records') and not all(
                     name in self.records for name in (TICK_TIMES.name, PLANT_TIMING.name)):
                 return
-        # Every topic heard from has every tick: a real-time plant's last samples may still be
-        # in flight when "done" arrives (it keeps ticking, so they come; the recorder waits for
-        # them too, and ``score`` of the bag scores what this scores).
-        if all(len(v) >= self.expected_ticks for k, v in self.data.items()
+        # Every topic heard from has every tick to be scored: in real time the plant's last
+        # samples may still be in flight when "done" and its timing record arrive (they were
+        # published before it; the recorder waits for them too, so ``score`` of the bag
+        # scores what this scores).
+        ticks = self.expected_ticks
+        ran = self._plant_ticks()
+        if ran is not None:
+            ticks = min(ticks, ran)
+        if all(len(v) >= ticks for k, v in self.data.items()
                if v or k not in OPTIONAL_SIGNALS):
             self.publish(partial=False)
+
+    def _plant_ticks(self):
+        """Real time: the ticks the plant had run at "done" (its timing record), else None."""
+        return plant_ticks(self.records.get(PLANT_TIMING.name)) if self.mode_realtime else None
 
     def _final_timeout(self):
         if self.final is None and self.done_at is not None and self.metadata is not None \
