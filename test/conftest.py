@@ -77,17 +77,26 @@ if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DO
     os.environ['KFR_TEST_DOMAIN_BASE'] = str(
         LOWEST_DOMAIN + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % DOMAIN_BASES)
 
-#: Every test file is a group of its own (``--dist loadgroup``): its module fixtures are made
-#: once, and its tests run one after another in one worker, so the tests of a file that share
-#: a domain id never overlap. Two files that run ROS graphs may run at once, one per worker:
-#: each file has its own block of domain ids (test_ros_graph.py lists them) and its own
-#: namespaces. They ran one after another until the domain ids moved out of the ephemeral
-#: port range (above); a graph run had once stalled in CI beside another (an external
-#: governor, tick 1267 of 5991, no verdict within 120 s; the launcher's supervisor now ends
-#: any such hang with a verdict naming what stopped).
+#: Test files that run ROS graphs (the README's examples launch some too): one after another
+#: in one worker (``--dist loadgroup``), so that at most one graph runs at a time; every other
+#: file is a group of its own (its module fixtures are made once). Two graph files at a time
+#: (each with its own block of domain ids and namespaces) passed two full suites of 771 tests
+#: in 22 minutes, but a run of test_ros_governors beside test_ros_bags failed once: an
+#: external governor in real time received no frequency for 1.1 s after the first tick (its
+#: subscription not yet matched under that load), ending the run by --governor-timeout. Until
+#: the start of a real-time run waits for that, the graph files stay one at a time.
+GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
+               'test_cli_exit.py', 'test_ros_recorder.py', 'test_readme.py',
+               'test_install.py', 'test_live.py', 'test_bag_selfdescribing.py',
+               'test_launch_file.py', 'test_ros_plc.py', 'test_ros_governors.py',
+               'test_ros_supervisor.py'}
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        item.add_marker(pytest.mark.xdist_group(item.path.name))
+        name = item.path.name
+        item.add_marker(pytest.mark.xdist_group('ros_graphs' if name in GRAPH_FILES
+                                                else name))
 
 
 #: Listening time of a test launch before it claims its namespace (see the docstring).
