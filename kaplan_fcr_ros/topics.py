@@ -83,11 +83,31 @@ CONTROL_TOPICS = (OPERATING_POINT, RUN_CLAIM, GOVERNOR_TICK)
 SCORED_TOPICS = {t.key: t.name for t in (FREQUENCY, POWER, PERF_UP, PERF_DOWN, GV_POSITION,
                                           FLOW)}
 
+#: Signal names of the plant's outputs (its topics under ``plant/``).
+PLANT_SIGNAL_KEYS = frozenset(t.key for t in SIGNAL_TOPICS if t.name.startswith('plant/'))
+
+
 def plant_ticks(record):
     """The ticks the plant had run when the injector said "done": the length of its timing
     record's ``tick_us`` (``plant/timing``), None without a usable record."""
     ticks = record.get('tick_us') if isinstance(record, dict) else None
     return len(ticks) if isinstance(ticks, list) else None
+
+
+def plant_ticks_before_run(tick_times, plant):
+    """
+    Real time: the plant ticks that ran before the run's first frequency left the injector
+    (``fcr/tick_times`` and ``plant/timing``, one monotonic clock). The plant ticks from its
+    first setpoint, so a governor that publishes before the first frequency (an own-clock one,
+    a PLC) has it tick early; those ticks' outputs come first on every ``plant/`` topic and
+    are not the run's. 0 without usable records.
+    """
+    try:
+        first = float(tick_times['epoch_s']) + int(tick_times['sent_us'][0]) * 1e-6
+        epoch = float(plant['epoch_s'])
+        return sum(1 for us in plant['tick_us'] if epoch + int(us) * 1e-6 < first)
+    except (TypeError, KeyError, IndexError, ValueError):
+        return 0
 
 
 #: Topics of the PLC bridge (``--governor modbus``, kaplan_fcr_ros/ros/modbus_bridge.py):

@@ -198,8 +198,8 @@ def test_realtime_pairing_is_the_live_evaluators(run, tmp_path):
                 'gv_position': list(run.signals['gv_position'][:19965])}
     for key in ('power_mw', 'flow', 'performance_up', 'performance_down'):
         received[key] = list(run.signals[key])
-    live_t, live = FcrEvaluatorNode._arrays(SimpleNamespace(data=received,
-                                                            _plant_ticks=lambda: None))
+    live_t, live = FcrEvaluatorNode._arrays(SimpleNamespace(data=received, mode_realtime=True,
+                                                            records={}))
     assert sorted(live) == sorted(signals)
     np.testing.assert_allclose(live_t, t, rtol=0, atol=1e-9)
     for key in live:

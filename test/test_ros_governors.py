@@ -182,6 +182,35 @@ def test_a_50_hz_own_clock_governor_in_real_time_is_judged_by_the_latest_setpoin
     assert pub['reliability'] == 'reliable' and pub['durability'] == 'volatile'
 
 
+def test_an_own_clock_governor_publishing_before_the_run_has_those_plant_ticks_left_out(
+        tmp_path, replay_csv):
+    # A PLC publishes from its start; the plant ticks from its first setpoint, so it ran
+    # during the graph's settle, before the first frequency. Before: those power samples were
+    # paired with the first frequency ticks (the response shifted by as many ticks).
+    from kaplan_fcr_ros.bag.reader import read_bag
+    from kaplan_fcr_ros.evaluation.recordings import load_bag
+    request = make_request(f'replay:{replay_csv}', 0.6, 0.04)
+    with Governor(OWN_CLOCK, 'rtearly', 'early:=true', 'load:=0.6'):
+        result = _launch(request, 'rtearly', tmp_path, governor='external', mode='realtime')
+    assert result.returncode == 0 and result.complete, result.message
+    plant = result.results['timing']['plant']
+    early = plant['ticks_before_run']
+    assert early >= 20, plant  # at least 0.2 s of the 0.5 s settle (a loaded machine)
+    assert plant['start_delay_s'] is not None and plant['start_delay_s'] <= 0.02
+    t, signals, _meta, notes = load_bag(result.bag)
+    assert any(f'{early} tick(s) before the first frequency' in n for n in notes), notes
+    bag = read_bag(result.bag)
+    _stamps, raw = bag.topics[bag.find_topic('plant/power')]
+    n = len(t)
+    assert n == len(request.signal.f) or n >= 0.95 * len(request.signal.f)
+    np.testing.assert_array_equal(signals['power_mw'], raw[early:early + n])
+    js = tmp_path / 'score.json'
+    cli_main(['score', str(result.bag), '--json', str(js)])
+    (offline,) = json.loads(js.read_text())
+    for key in ('evaluable', 'passed', 'timing'):
+        assert offline.get(key) == result.results.get(key), key
+
+
 def test_an_own_clock_governor_stalling_150_ms_is_not_evaluable_with_its_figures(
         tmp_path, replay_csv):
     # Before: stalls of 150 ms every 100 publishes passed with |F| 0.084 and no note.

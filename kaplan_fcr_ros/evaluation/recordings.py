@@ -13,8 +13,8 @@ from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
-from ..topics import (FREQUENCY, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS, TICK_TIMES,
-                      plant_ticks)
+from ..topics import (FREQUENCY, PLANT_SIGNAL_KEYS, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS,
+                      TICK_TIMES, plant_ticks, plant_ticks_before_run)
 from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
 
@@ -231,23 +231,33 @@ def _align_by_stamp(bag, dt_ns):
     return grid, signals, notes
 
 
-def pair_by_count(series, ticks_run=None):
+def pair_by_count(series, ticks_run=None, plant_skip=0):
     """
     Real time: sample i of every per-tick topic belongs to tick i (stamps are arrival
     times), the rule the live evaluator and ``score`` of the bag share.
 
-    ``series`` maps signal keys to their samples in arrival order. Scored: the first ``n``
+    ``series`` maps signal keys to their samples in arrival order. ``plant_skip``: plant
+    ticks that ran before the first frequency (``plant_ticks_before_run``); that many first
+    samples of every plant output are not the run's and are dropped. Scored: the first ``n``
     ticks, ``n`` the smaller count of frequency and power, and at most ``ticks_run``, the
-    plant's ticks by the end of the run (``plant_ticks``; the plant keeps ticking after it,
-    so what a reader holds beyond it depends on when it stopped listening). A topic with at
-    least ``n`` samples is cut to ``n``; an optional one with fewer is left out, with a note.
-    Returns ``(n, signals, notes)``.
+    plant's ticks by the end of the run (``plant_ticks``, less ``plant_skip``; the plant keeps
+    ticking after it, so what a reader holds beyond it depends on when it stopped listening).
+    A topic with at least ``n`` samples is cut to ``n``; an optional one with fewer is left
+    out, with a note. Returns ``(n, signals, notes)``.
     """
+    notes = []
+    if plant_skip:
+        series = {k: (v[plant_skip:] if k in PLANT_SIGNAL_KEYS else v)
+                  for k, v in series.items()}
+        notes.append(f'real time: the plant ran {plant_skip} tick(s) before the first '
+                     'frequency (the governor published before the run); their outputs are '
+                     'not scored')
+        if ticks_run is not None:
+            ticks_run = max(0, ticks_run - plant_skip)
     n_freq = len(series['frequency'])
     n_power = len(series['power_mw']) if 'power_mw' in series else n_freq
     target = n_freq if ticks_run is None else min(n_freq, ticks_run)
     n = min(target, n_power)
-    notes = []
     if n_power < target:
         notes.append(f'{SCORED_TOPICS["power_mw"]}: {n_power} samples, frequency has '
                      f'{n_freq}; scoring the first {n} (real time: paired by index; samples '
@@ -263,6 +273,12 @@ def pair_by_count(series, ticks_run=None):
     return n, signals, notes
 
 
+def real_time_ticks(tick_times, plant_timing):
+    """``(ticks_run, plant_skip)`` of ``pair_by_count`` from a real-time run's two timing
+    records (either may be None): the live evaluator and the bag reader both call it."""
+    return plant_ticks(plant_timing), plant_ticks_before_run(tick_times, plant_timing)
+
+
 def _pair_by_index(bag, t_ns, realtime):
     """Signals paired by sample index (real-time and field-data bags): counts are checked."""
     present = {}
@@ -272,8 +288,10 @@ def _pair_by_index(bag, t_ns, realtime):
         except ValueError:
             continue  # an optional topic the bag does not have
     if realtime:
+        ticks_run, skip = real_time_ticks(bag._json(TICK_TIMES.name),
+                                          bag._json(PLANT_TIMING.name))
         n, signals, notes = pair_by_count({k: v for k, (_s, v) in present.items()},
-                                          plant_ticks(bag._json(PLANT_TIMING.name)))
+                                          ticks_run, skip)
         return t_ns[:n], signals, notes
     signals, notes = {}, []
     for key, (stamps, values) in present.items():

@@ -8,6 +8,7 @@ sine periods (one ``F(jw)``).
 
 import numpy as np
 
+from .. import DT
 from ..kinds import KIND_RECORDS
 from ..signals.editions import load_edition, reduction_range
 from .events import endurance_of
@@ -170,6 +171,19 @@ def _loop_problems(result, meta, settings, partial):
             f'({plant["late_share"]:.2%}), the worst '
             f'{(worst or 0.0) * 1000:.1f} ms late (at most '
             f'{settings.realtime_max_lateness_s * 1000:g} ms allowed)')
+    # The plant ticks from the governor's first setpoint, and tick i is paired with
+    # frequency tick i: a first setpoint later than the latency limit (plus the plant tick
+    # that uses it) shifts the pairing by that many ticks.
+    delay = plant.get('start_delay_s')
+    start_limit = settings.realtime_max_setpoint_latency_s + DT
+    if delay is not None and delay > start_limit:
+        p_ok = False
+        result.timing['plant']['within_limits'] = False
+        problems.append(
+            f'kaplan_plant started {delay * 1000:.1f} ms after the first frequency tick (at '
+            f'most {start_limit * 1000:g} ms allowed): the first setpoint of {name} came that '
+            f'late, so the first {int(round(delay / DT))} ticks have no plant response and '
+            'pairing by tick would be off by as many')
     if not g_ok:
         if not gov['setpoints']:
             problems.append(f'{name}: no setpoint reached the plant')

@@ -52,7 +52,9 @@ def loop_timing(ticks, plant, late_threshold_s=0.005):
     tick's interval), ``ticks_without_fresh_setpoint`` (plant ticks that reused the setpoint
     of the tick before), ``age_median_s`` / ``age_p99_s`` / ``age_max_s``, ``last_setpoint_s``.
     plant: ``ticks``, ``late_ticks`` (more than ``late_threshold_s``), ``late_share``,
-    ``lateness_max_s``, ``lateness_p99_s``, ``late_threshold_s``.
+    ``lateness_max_s``, ``lateness_p99_s``, ``late_threshold_s``, ``start_delay_s`` (its first
+    tick of the run after the first frequency left; None without one), ``ticks_before_run``
+    (ticks it ran before the first frequency: their outputs are not scored).
     """
     if not isinstance(plant, dict) or not isinstance(ticks, dict):
         return {'governor': None, 'plant': None}
@@ -63,12 +65,18 @@ def loop_timing(ticks, plant, late_threshold_s=0.005):
     due = epoch + _array(plant, 'tick_due_us') * 1e-6
     ran = epoch + _array(plant, 'tick_us') * 1e-6
     used = _array(plant, 'used')
+    before_run = 0
+    start_delay = None
     if len(sent) and len(ran):
         # The run's ticks only: the plant ticks from its first setpoint (an own-clock governor
         # may publish before the first frequency) until it is stopped after the last one.
         dt = float(ticks.get('dt_s') or 0.01)
+        before_run = int(np.count_nonzero(ran < sent[0]))
         keep = (ran >= sent[0]) & (ran <= sent[-1] + dt)
         due, ran, used = due[keep], ran[keep], used[keep]
+        # Its first tick of the run: later than one tick after the first frequency means
+        # the governor's first setpoint came late (tick i is paired with frequency tick i).
+        start_delay = float(ran[0] - sent[0]) if len(ran) else None
     n_set = len(arrived)
     echoed = n_set > 0 and len(echo) == n_set and bool(np.all(echo >= 0))
     if echoed:
@@ -107,6 +115,7 @@ def loop_timing(ticks, plant, late_threshold_s=0.005):
         'late_ticks': late, 'late_share': float(late / n_ticks) if n_ticks else 1.0,
         'lateness_max_s': float(lateness.max()) if n_ticks else None,
         'lateness_p99_s': float(np.percentile(lateness, 99)) if n_ticks else None,
+        'start_delay_s': start_delay, 'ticks_before_run': before_run,
     }
     return {'governor': governor, 'plant': plant_part}
 

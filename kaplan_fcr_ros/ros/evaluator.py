@@ -21,7 +21,8 @@ from std_msgs.msg import Bool, Float64, String
 from .. import DT
 from ..bag.reader import check_run_metadata
 from ..errors import InputError
-from ..evaluation.recordings import OPTIONAL_SIGNALS, SCORED_TOPICS, pair_by_count, plant_ticks
+from ..evaluation.recordings import (OPTIONAL_SIGNALS, SCORED_TOPICS, pair_by_count,
+                                     plant_ticks, real_time_ticks)
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -172,7 +173,11 @@ class FcrEvaluatorNode(Node):
 
     def _arrays(self):
         # The pairing ``score`` of a real-time bag uses too (sample i is tick i).
-        n, signals, _notes = pair_by_count(self.data, self._plant_ticks())
+        if self.mode_realtime:
+            n, signals, _notes = pair_by_count(self.data, *real_time_ticks(
+                self.records.get(TICK_TIMES.name), self.records.get(PLANT_TIMING.name)))
+        else:
+            n, signals, _notes = pair_by_count(self.data)
         return np.arange(n) * DT, signals
 
     def score(self, partial=False):

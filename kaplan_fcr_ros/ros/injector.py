@@ -16,6 +16,7 @@ import json
 import time
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
@@ -71,10 +72,16 @@ class FcrInjector(Node):
         self.meta_pub = self.create_publisher(String, RUN_METADATA.name, LATCHED)
         self.tick_times_pub = self.create_publisher(String, TICK_TIMES.name, LATCHED)
         self.status_pub = self.create_publisher(String, RUN_STATUS.name, LATCHED)
-        self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
-        self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
+        self.power_sub = self.create_subscription(Float64, POWER.name, self._on_power,
+                                                  qos(POWER))
+        self.setpoint_sub = self.create_subscription(Float64, GV_SETPOINT.name,
+                                                     self._on_setpoint, qos(GV_SETPOINT))
         self.metadata = self.request.metadata(mode=self.mode)
-        # The operating point, offered to the governor before the first tick (latched).
+        # The operating point, offered to the governor before the first tick (latched). Its
+        # writer is created after the frequency writer on purpose: a peer that acknowledged
+        # it has processed the announcement of fcr/frequency's writer before (one ordered,
+        # reliable discovery stream per participant), so its frequency reader is matched
+        # from its side too (_missing_peers).
         self.op_pub = self.create_publisher(String, OPERATING_POINT.name, qos(OPERATING_POINT))
         self.op_pub.publish(String(data=json.dumps(operating_point(
             self.request, self.mode, self.run_id))))
@@ -122,6 +129,30 @@ class FcrInjector(Node):
             missing.append(f'kaplan_plant subscribing {absolute(GV_SETPOINT.name, ns)}')
         if self.count_publishers(POWER.name) < 1:
             missing.append(f'kaplan_plant publishing {absolute(POWER.name, ns)}')
+        if missing:
+            return missing
+        # Seen on the graph is not yet matched: the DDS endpoints, from this side ...
+        matched = self.freq_pub.get_subscription_count()
+        if matched < self.expected:
+            missing.append(f'{self.expected - matched} more matched reader(s) of '
+                           f'{absolute(FREQUENCY.name, ns)} (on the graph, not matched yet)')
+        if self.setpoint_sub.get_publisher_count() < 1:
+            missing.append(f'a matched writer of {absolute(GV_SETPOINT.name, ns)}')
+        if self.power_sub.get_publisher_count() < 1:
+            missing.append(f'a matched writer of {absolute(POWER.name, ns)}')
+        # ... and from the peers' side: every reader of the latched operating point has
+        # acknowledged it (a transient-local reader, as the example governor's, the PLC
+        # bridge's and the recorder's, acknowledges once matched from its side; a volatile
+        # one counts as acknowledged and proves nothing). Without this a governor whose
+        # frequency reader matched late lost the first ticks (it heard nothing for a second
+        # beside another graph on a loaded machine).
+        readers = self.count_subscribers(OPERATING_POINT.name)
+        if self.op_pub.get_subscription_count() < readers or \
+                not self.op_pub.wait_for_all_acked(Duration(seconds=0)):
+            names = sorted({i.node_name for i in self.get_subscriptions_info_by_topic(
+                self.op_pub.topic_name)})
+            missing.append(f'the readers of {absolute(OPERATING_POINT.name, ns)} '
+                           f'({", ".join(names) or "none"}) to acknowledge it')
         return missing
 
     def _governor_record(self):

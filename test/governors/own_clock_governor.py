@@ -3,7 +3,8 @@
 A governor on its own clock, as a vendor writes one from the README (plain rclpy): the
 example's proportional droop with a first-order lag, computed and published by a timer at
 ``rate_hz`` from the latest frequency received, whatever the bench's tick rate. It starts
-publishing once a first frequency message arrived.
+publishing once a first frequency message arrived, or, with ``early``, at once (as a PLC does:
+50 Hz assumed until a frequency arrives, so its load setpoint before the run).
 
 Faults for the tests (parameters):
 
@@ -35,6 +36,7 @@ class OwnClockGovernor(Node):
         self.stall_every = self.declare_parameter('stall_every', 0).value
         self.stall_s = self.declare_parameter('stall_s', 0.0).value
         self.exit_after = self.declare_parameter('exit_after', 0).value
+        self.early = self.declare_parameter('early', False).value
         best_effort = self.declare_parameter('best_effort', False).value
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT
                          if best_effort else ReliabilityPolicy.RELIABLE)
@@ -60,10 +62,11 @@ class OwnClockGovernor(Node):
         self.frequency = msg.data
 
     def on_timer(self):
-        if self.frequency is None or self.done:
+        if self.done or (self.frequency is None and not self.early):
             return
+        frequency = 50.0 if self.frequency is None else self.frequency
         dt = 1.0 / self.rate_hz  # its own clock: the integration step is its timer's
-        target = max(-0.1, min(0.1, 50.0 - self.frequency)) / 50.0 / self.droop
+        target = max(-0.1, min(0.1, 50.0 - frequency)) / 50.0 / self.droop
         if self.state is None:
             self.state = target
         self.state += (1.0 - math.exp(-dt / self.lag_s)) * (target - self.state)
