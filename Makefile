@@ -22,9 +22,9 @@ demo: $(STAMP)
 	$(BIN)/kaplan-fcr prequal
 
 # --durations: the slowest tests are listed at the end, so a slow new test shows at once.
-# -n 2 --dist loadgroup (pytest-xdist): two worker processes; the files that run ROS graphs
-# (and the README's examples) go one after another in one of them (test/conftest.py), the
-# rest beside them.
+# -n 2 --dist loadgroup (pytest-xdist): two worker processes, each test file a group of its
+# own (test/conftest.py), so two files that run ROS graphs may run at once, each on its own
+# block of domain ids.
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15 test
 

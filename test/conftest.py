@@ -77,26 +77,19 @@ if os.environ.get('PYTEST_XDIST_TESTRUNUID') and not os.environ.get('KFR_TEST_DO
     os.environ['KFR_TEST_DOMAIN_BASE'] = str(
         LOWEST_DOMAIN + int(os.environ['PYTEST_XDIST_TESTRUNUID'][:8], 16) % DOMAIN_BASES)
 
-#: Test files that run ROS graphs (the README's examples launch some too): one after another
-#: in one worker (``--dist loadgroup``), so that at most one graph runs at a time; every other
-#: file is a group of its own (its module fixtures are made once). Two graph files at a time
-#: (each with its own block of domain ids and namespaces) passed two full suites of 771 tests
-#: in 22 minutes, but a run of test_ros_governors beside test_ros_bags failed once: an
-#: external governor in real time received no frequency for 1.1 s after the first tick (its
-#: subscription not yet matched under that load), ending the run by --governor-timeout. Until
-#: the start of a real-time run waits for that, the graph files stay one at a time.
-GRAPH_FILES = {'test_ros_graph.py', 'test_ros_plugin.py', 'test_ros_bags.py',
-               'test_cli_exit.py', 'test_ros_recorder.py', 'test_readme.py',
-               'test_install.py', 'test_live.py', 'test_bag_selfdescribing.py',
-               'test_launch_file.py', 'test_ros_plc.py', 'test_ros_governors.py',
-               'test_ros_supervisor.py'}
-
 
 def pytest_collection_modifyitems(config, items):
+    """Every test file is an xdist group of its own (``--dist loadgroup``): its module
+    fixtures are made once. With two workers two files that run ROS graphs (the README's
+    examples launch some too) run at once, each on its own block of domain ids and namespaces.
+    The graph files ran one after another for a while: beside test_ros_bags, an external
+    governor of test_ros_governors once heard no frequency for 1.1 s after the first tick (its
+    reader not yet matched from its side) and the run ended by --governor-timeout. The
+    injector now starts only when its peers have matched from their side too
+    (ros/injector._unmatched_peers)."""
     for item in items:
         name = item.path.name
-        item.add_marker(pytest.mark.xdist_group('ros_graphs' if name in GRAPH_FILES
-                                                else name))
+        item.add_marker(pytest.mark.xdist_group(name))
 
 
 #: Listening time of a test launch before it claims its namespace (see the docstring).

@@ -107,7 +107,7 @@ def test_the_gate_refuses_a_plant_that_started_late(sine10_run):
     assert just.evaluable, just.notes  # 105 ms: within 110 ms
 
 
-# -- the injector's start condition (ros/injector._missing_peers), driven by hand ------------
+# -- the injector's start condition (ros/injector._unmatched_peers), driven by hand ----------
 
 class _Endpoint:
     def __init__(self, matched=1, acked=True):
@@ -143,12 +143,13 @@ def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
     # frequency reader had not matched from its side lost the first ticks (CI beside another
     # graph: "published nothing ... for 1.1 s ... no setpoint since the first tick").
     from kaplan_fcr_ros.ros.injector import FcrInjector
-    assert FcrInjector._missing_peers(_injector()) == []
-    (missing,) = FcrInjector._missing_peers(_injector(freq_matched=2))
+    assert FcrInjector._missing_peers(_injector(freq_matched=0, op_acked=False)) == []  # graph
+    assert FcrInjector._unmatched_peers(_injector()) == []
+    (missing,) = FcrInjector._unmatched_peers(_injector(freq_matched=2))
     assert missing == ('1 more matched reader(s) of /g1/fcr/frequency (on the graph, not '
                        'matched yet)')
-    (missing,) = FcrInjector._missing_peers(_injector(op_acked=False))
+    (missing,) = FcrInjector._unmatched_peers(_injector(op_acked=False))
     assert missing == ('the readers of /g1/run/operating_point (mcap_recorder, '
                        'simple_governor) to acknowledge it')
-    (missing,) = FcrInjector._missing_peers(_injector(op_matched=1))
+    (missing,) = FcrInjector._unmatched_peers(_injector(op_matched=1))
     assert 'to acknowledge it' in missing

@@ -245,11 +245,16 @@ def test_a_governor_that_exits_mid_run_is_reported_exited_at_once(tmp_path, repl
 def test_a_silent_governor_fails_within_the_short_limit_naming_its_last_setpoint(
         tmp_path, replay_csv):
     request = make_request(f'replay:{replay_csv}', 0.6, 0.04)
-    with Governor(OWN_CLOCK, 'rtkill') as gov:
+    mark = tmp_path / 'published_150'
+    with Governor(OWN_CLOCK, 'rtkill', f'touch_file:={mark}', 'touch_after:=150') as gov:
         proc = gov.proc
 
         def kill_later():
-            time.sleep(4.0)
+            # SIGKILL once it has published 150 setpoints (1.5 s into the run at 100 Hz).
+            # Before: 4 s after its start, which under load came before the run's first tick.
+            deadline = time.monotonic() + 60
+            while not mark.exists() and time.monotonic() < deadline:
+                time.sleep(0.01)
             proc.kill()
         import threading
         threading.Thread(target=kill_later, daemon=True).start()

@@ -81,7 +81,7 @@ class FcrInjector(Node):
         # writer is created after the frequency writer on purpose: a peer that acknowledged
         # it has processed the announcement of fcr/frequency's writer before (one ordered,
         # reliable discovery stream per participant), so its frequency reader is matched
-        # from its side too (_missing_peers).
+        # from its side too (_unmatched_peers).
         self.op_pub = self.create_publisher(String, OPERATING_POINT.name, qos(OPERATING_POINT))
         self.op_pub.publish(String(data=json.dumps(operating_point(
             self.request, self.mode, self.run_id))))
@@ -129,8 +129,13 @@ class FcrInjector(Node):
             missing.append(f'kaplan_plant subscribing {absolute(GV_SETPOINT.name, ns)}')
         if self.count_publishers(POWER.name) < 1:
             missing.append(f'kaplan_plant publishing {absolute(POWER.name, ns)}')
-        if missing:
-            return missing
+        return missing
+
+    def _unmatched_peers(self):
+        """What the graph has but DDS has not matched yet (after ``_missing_peers`` and the
+        QoS check: an incompatible endpoint never matches, and is named by that check)."""
+        ns = self.get_namespace()
+        missing = []
         # Seen on the graph is not yet matched: the DDS endpoints, from this side ...
         matched = self.freq_pub.get_subscription_count()
         if matched < self.expected:
@@ -261,6 +266,16 @@ class FcrInjector(Node):
             self._progress(now)
         if self.state == 'waiting':
             missing = self._missing_peers()
+            if not missing:
+                record = self._governor_record()
+                problems = qos_problems(record['setpoint_publishers'],
+                                        record['frequency_subscribers'],
+                                        absolute(GV_SETPOINT.name, self.get_namespace()),
+                                        self.freq_pub.topic_name)
+                if problems:
+                    self._fail('; '.join(problems))
+                    return
+                missing = self._unmatched_peers()
             if missing:
                 self.ready_since = None
                 if now - self.created > self.start_timeout_s:

@@ -10,7 +10,9 @@ Faults for the tests (parameters):
 
 - ``stall_every`` / ``stall_s``: after every ``stall_every`` publishes, block ``stall_s``;
 - ``best_effort``: publish the setpoint best-effort (incompatible with the bench);
-- ``exit_after``: leave the graph (destroy the node, exit 0) after that many publishes.
+- ``exit_after``: leave the graph (destroy the node, exit 0) after that many publishes;
+- ``touch_file`` / ``touch_after``: create that file after that many publishes (a test then
+  knows the run is under way, to kill the process then).
 
     python3 test/governors/own_clock_governor.py --ros-args -p rate_hz:=50.0 -r __ns:=/g1
 """
@@ -37,6 +39,8 @@ class OwnClockGovernor(Node):
         self.stall_s = self.declare_parameter('stall_s', 0.0).value
         self.exit_after = self.declare_parameter('exit_after', 0).value
         self.early = self.declare_parameter('early', False).value
+        self.touch_file = self.declare_parameter('touch_file', '').value
+        self.touch_after = self.declare_parameter('touch_after', 0).value
         best_effort = self.declare_parameter('best_effort', False).value
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT
                          if best_effort else ReliabilityPolicy.RELIABLE)
@@ -72,6 +76,8 @@ class OwnClockGovernor(Node):
         self.state += (1.0 - math.exp(-dt / self.lag_s)) * (target - self.state)
         self.pub.publish(Float64(data=max(0.0, min(1.0, self.load + self.state))))
         self.published += 1
+        if self.touch_file and self.published == self.touch_after:
+            open(self.touch_file, 'w').close()
         if self.stall_every and self.published % self.stall_every == 0:
             time.sleep(self.stall_s)
         if self.exit_after and self.published >= self.exit_after:
