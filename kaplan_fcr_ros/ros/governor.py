@@ -14,9 +14,10 @@ from collections import deque
 import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Bool, Float64
+from std_msgs.msg import Bool, Float64, String
 
-from ..topics import FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
+from ..topics import (FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, OPERATING_POINT, PERF_DOWN,
+                      PERF_UP, POWER)
 from .common import declare_run, load_run, qos, spin_node
 
 
@@ -38,6 +39,11 @@ class FcrGovernorNode(Node):
             if not self.stepped else None
         self.create_subscription(Float64, FREQUENCY.name, self._on_frequency, qos(FREQUENCY))
         self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
+        # Its settings come with the run's parameters; the operating point is read only so
+        # that its acknowledgement tells the injector this node has matched the frequency
+        # writer from its side (ros/injector._unmatched_peers), in its own process too.
+        self.create_subscription(String, OPERATING_POINT.name, lambda _msg: None,
+                                 qos(OPERATING_POINT))
         self.pending = deque()
         self.ticks = 0
         self.powers = 0

@@ -33,6 +33,9 @@ from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishe
 LATE_S = 0.005
 #: Isolation checks a foreign writer may stay unnamed before the run fails without its name.
 NAMING_CHECKS = 4
+#: Supervision ticks (0.1 s) an endpoint of incompatible QoS may stay unnamed before the run
+#: is refused without its node's name.
+QOS_NAMING_TICKS = 20
 #: Graph checks (isolation) every this many supervision ticks of 0.1 s.
 GUARD_EVERY = 5
 #: A progress notice on run/status every 10 % of the ticks, or this often (wall clock).
@@ -88,6 +91,7 @@ class FcrInjector(Node):
         self.claims = ClaimListener(self, self.run_id)
         self.supervised = 0
         self.naming_grace = 0
+        self.qos_naming = 0
         self.progress_decile = 0
         self.progress_at = None
         self.sent = 0
@@ -146,8 +150,8 @@ class FcrInjector(Node):
         if self.power_sub.get_publisher_count() < 1:
             missing.append(f'a matched writer of {absolute(POWER.name, ns)}')
         # ... and from the peers' side: every reader of the latched operating point has
-        # acknowledged it (a transient-local reader, as the example governor's, the PLC
-        # bridge's and the recorder's, acknowledges once matched from its side; a volatile
+        # acknowledged it (a transient-local reader, as the built-in and the example
+        # governors' and the PLC bridge's, acknowledges once matched from its side; a volatile
         # one counts as acknowledged and proves nothing). Without this a governor whose
         # frequency reader matched late lost the first ticks (it heard nothing for a second
         # beside another graph on a loaded machine).
@@ -272,6 +276,10 @@ class FcrInjector(Node):
                                         record['frequency_subscribers'],
                                         absolute(GV_SETPOINT.name, self.get_namespace()),
                                         self.freq_pub.topic_name)
+                if problems and any(UNKNOWN in p for p in problems) and \
+                        self.qos_naming < QOS_NAMING_TICKS:
+                    self.qos_naming += 1  # the writer is seen before its node's name
+                    return
                 if problems:
                     self._fail('; '.join(problems))
                     return
