@@ -31,9 +31,10 @@ def deliveries_per_tick(namespace, domain_id, stop):
     from rclpy.node import Node
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
-    node = Node('bench_probe', namespace=namespace, context=context)
+    # Outside the run's namespace: the launcher refuses a namespace with a node already there.
+    node = Node('bench_probe', namespace=f'{namespace}_probe', context=context)
     best = 0
-    names = [t.name for t in ALL_TOPICS if not t.latched]
+    names = [f'/{namespace}/{t.name}' for t in ALL_TOPICS if not t.latched]
     for _ in range(3):  # sample a few times early on, then stay out of the way (GIL)
         if stop.wait(1.5):
             break

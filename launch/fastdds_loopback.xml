@@ -12,10 +12,6 @@
         </interfaceWhiteList>
         <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>kfr_shm</transport_id>
-        <type>SHM</type>
-      </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="kfr_loopback" is_default_profile="true">
       <rtps>
@@ -37,7 +33,6 @@
         </builtin>
         <userTransports>
           <transport_id>kfr_udp</transport_id>
-          <transport_id>kfr_shm</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>

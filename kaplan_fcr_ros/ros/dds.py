@@ -4,10 +4,20 @@ Where the graph's DDS sockets listen: loopback only unless the user opens an int
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` limits whom a participant discovers, not where it
 binds: rmw_fastrtps then adds a UDP transport of its own that binds ``0.0.0.0`` and every
 interface. The launcher therefore hands every node (both layouts, and its own participant) a
-Fast DDS XML profile whose only transports are UDPv4 restricted to 127.0.0.1 and shared memory,
-with discovery by unicast to 127.0.0.1 (no multicast), and sets the discovery range to
-``SUBNET`` so that rmw_fastrtps leaves the profile's transports alone (the profile itself keeps
-discovery on this machine).
+Fast DDS XML profile whose only transport is UDPv4 restricted to 127.0.0.1, with discovery by
+unicast to 127.0.0.1 (no multicast), and sets the discovery range to ``SUBNET`` so that
+rmw_fastrtps leaves the profile's transports alone (the profile itself keeps discovery on this
+machine).
+
+No shared-memory transport: Fast DDS's, when a participant reopens the port of a process that
+ended (participant ids, and so ports, are reused run after run in a domain), may leave a peer
+writing into the segment it replaced, and that peer's data never arrives although both sides
+show the match (eProsima/Fast-DDS issues #5053 and #2811, pull request #4728). Twenty rounds of
+two multi-process graphs at once lost one run that way in round 8 (the evaluator received
+nothing from the injector, not even its latched run/metadata: no verdict); without the
+transport, 20 of 20. What UDP on loopback costs is within this machine's noise
+(bench/bench_graph.py, stepped multi layout: 5.6x and 6.7x real time with it, 4.5x to 6.2x
+without).
 
 ``interface``: ``None`` / ``'loopback'`` (the default), an IPv4 address of this machine (that
 interface and loopback, discovery by multicast on them: for a governor on another machine), or
@@ -104,16 +114,11 @@ def profile_xml(interface='loopback'):
         </interfaceWhiteList>
         <maxInitialPeersRange>{MAX_PARTICIPANTS}</maxInitialPeersRange>
       </transport_descriptor>
-      <transport_descriptor>
-        <transport_id>kfr_shm</transport_id>
-        <type>SHM</type>
-      </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="kfr_{name}" is_default_profile="true">
       <rtps>
 {builtin}        <userTransports>
           <transport_id>kfr_udp</transport_id>
-          <transport_id>kfr_shm</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
