@@ -110,6 +110,20 @@ def plant_ticks_before_run(tick_times, plant):
         return 0
 
 
+def real_time_awaited(expected_ticks, tick_times, plant):
+    """
+    Real time, at the end of a run: how many samples each scored topic must hold before the
+    run is scored or its bag closed, ``(others, plant_topics)``: the ticks scored (the
+    injector's ``expected_ticks``, or the plant's ticks of the run at "done" if fewer) and, on
+    the ``plant/`` topics, as many again as the plant ran before the first frequency
+    (``plant_ticks_before_run``). The live evaluator and the recorder both wait for them.
+    """
+    ran = plant_ticks(plant)
+    skip = plant_ticks_before_run(tick_times, plant)
+    ticks = expected_ticks if ran is None else min(expected_ticks, ran - skip)
+    return ticks, ticks + skip
+
+
 #: Topics of the PLC bridge (``--governor modbus``, kaplan_fcr_ros/ros/modbus_bridge.py):
 #: recorded in the runs that have one (the recorder's ``extra_topics``), absent elsewhere.
 PLC_IO_LATENCY = Topic('plc/io_latency', FLOAT64, 's', 'Modbus write+read round trip of each '

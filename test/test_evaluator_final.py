@@ -23,7 +23,6 @@ def evaluator(power_samples, ticks=500):
               'gv_position': [0.5] * power_samples, 'flow': [], 'performance_up': [],
               'performance_down': []},
         publish=lambda partial: published.append(partial))
-    node._plant_ticks = lambda: FcrEvaluatorNode._plant_ticks(node)
     return node, published
 
 
@@ -64,3 +63,23 @@ def test_it_waits_only_for_the_ticks_the_plant_had_run():
     assert published == [False]
     t, signals = FcrEvaluatorNode._arrays(node)
     assert len(t) == 480 and len(signals['frequency']) == len(signals['power_mw']) == 480
+
+
+def test_it_waits_for_the_plant_samples_before_the_run_too():
+    # An own-clock governor published before the run: the plant ran 50 ticks before the first
+    # frequency (timing records: the injector's first tick at 100 s, the plant's ticks every
+    # 10 ms from 99.5 s), then 500 with it. Scored: 500 ticks, so 550 plant samples are waited
+    # for (before: 500, and the live result scored 50 fewer ticks than the bag).
+    node, published = evaluator(power_samples=549)
+    node.records = {TICK_TIMES.name: {'epoch_s': 100.0, 'sent_us': [k * 10_000
+                                                                    for k in range(500)]},
+                    PLANT_TIMING.name: {'epoch_s': 99.5,
+                                        'tick_us': [k * 10_000 + 7_000 for k in range(550)]}}
+    FcrEvaluatorNode._try_final(node)
+    assert published == []
+    node.data['power_mw'].append(1.0)
+    node.data['gv_position'].append(0.5)
+    FcrEvaluatorNode._try_final(node)
+    assert published == [False]
+    t, signals = FcrEvaluatorNode._arrays(node)
+    assert len(t) == 500 and len(signals['power_mw']) == 500

@@ -71,6 +71,17 @@ def test_plant_ticks_before_the_first_frequency_are_counted_and_left_out():
     assert any('50 tick(s) before the first frequency' in n for n in notes)
 
 
+def test_the_end_of_a_run_waits_for_the_plant_samples_before_it_too():
+    from kaplan_fcr_ros.topics import real_time_awaited
+    assert real_time_awaited(500, *records(500, 100.007)) == (500, 500)
+    assert real_time_awaited(500, *records(500, 99.507)) == (500, 550)
+    # a starved plant: 480 ticks of the run at "done" (after 50 before it)
+    ticks, plant = records(500, 99.507)
+    plant['tick_us'] = plant['tick_us'][:530]
+    assert real_time_awaited(500, ticks, plant) == (480, 530)
+    assert real_time_awaited(500, None, None) == (500, 500)
+
+
 def test_records_missing_or_malformed_count_no_early_ticks():
     for ticks, plant in (({}, {}), (None, None), ({'epoch_s': 1.0, 'sent_us': []},
                                                   {'epoch_s': 1.0, 'tick_us': [0]}),

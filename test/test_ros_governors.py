@@ -209,6 +209,9 @@ def test_an_own_clock_governor_publishing_before_the_run_has_those_plant_ticks_l
     (offline,) = json.loads(js.read_text())
     for key in ('evaluable', 'passed', 'timing'):
         assert offline.get(key) == result.results.get(key), key
+    # the live evaluator waited for the plant's samples before the run too: the same rows
+    assert [(r['requirement'], r['value']) for r in offline['results']] == \
+        [(r['requirement'], r['value']) for r in result.results['results']]
 
 
 def test_an_own_clock_governor_stalling_150_ms_is_not_evaluable_with_its_figures(

@@ -22,13 +22,13 @@ from .. import DT
 from ..bag.reader import check_run_metadata
 from ..errors import InputError
 from ..evaluation.recordings import (OPTIONAL_SIGNALS, SCORED_TOPICS, pair_by_count,
-                                     plant_ticks, real_time_ticks)
+                                     real_time_ticks)
 from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..evaluation.timing import with_loop_timing
-from ..topics import (BOOL, LATENCY_RECORDS, PLANT_TIMING, POWER, RESULTS,
-                      RUN_METADATA, RUN_STATUS, TICK_TIMES, TOPIC_OF_SIGNAL)
+from ..topics import (BOOL, LATENCY_RECORDS, PLANT_SIGNAL_KEYS, PLANT_TIMING, POWER, RESULTS,
+                      RUN_METADATA, RUN_STATUS, TICK_TIMES, TOPIC_OF_SIGNAL, real_time_awaited)
 from .common import LATCHED, declare, qos, spin_node
 
 
@@ -231,17 +231,14 @@ class FcrEvaluatorNode(Node):
         # samples may still be in flight when "done" and its timing record arrive (they were
         # published before it; the recorder waits for them too, so ``score`` of the bag
         # scores what this scores).
-        ticks = self.expected_ticks
-        ran = self._plant_ticks()
-        if ran is not None:
-            ticks = min(ticks, ran)
-        if all(len(v) >= ticks for k, v in self.data.items()
-               if v or k not in OPTIONAL_SIGNALS):
+        others = plant = self.expected_ticks
+        if self.mode_realtime:
+            others, plant = real_time_awaited(self.expected_ticks,
+                                              self.records.get(TICK_TIMES.name),
+                                              self.records.get(PLANT_TIMING.name))
+        if all(len(v) >= (plant if k in PLANT_SIGNAL_KEYS else others)
+               for k, v in self.data.items() if v or k not in OPTIONAL_SIGNALS):
             self.publish(partial=False)
-
-    def _plant_ticks(self):
-        """Real time: the ticks the plant had run at "done" (its timing record), else None."""
-        return plant_ticks(self.records.get(PLANT_TIMING.name)) if self.mode_realtime else None
 
     def _final_timeout(self):
         if self.final is None and self.done_at is not None and self.metadata is not None \

@@ -39,7 +39,8 @@ from ..bag.writer import BagWriter
 from ..live import LiveView
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, EXTRA_TOPICS, FLOAT64, FREQUENCY, GV_SETPOINT,
                       PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS, SCORED_TOPICS,
-                      SIGNAL_TOPICS, STRING, TICK_TIMES, absolute, plant_ticks, qos_profile)
+                      SIGNAL_TOPICS, STRING, TICK_TIMES, absolute, qos_profile,
+                      real_time_awaited)
 from .common import declare, finished_future, mark_done, qos, spin_node, touch
 from .offered_qos import offered_profiles
 
@@ -116,7 +117,7 @@ class McapRecorderNode(Node):
         self.ended_at = None
         self.have_final = False
         self.timing_records = set()  # real time: fcr/tick_times and plant/timing recorded
-        self.plant_ticks = None  # real time: the ticks the plant had run at "done"
+        self.timing = {}  # real time: fcr/tick_times and plant/timing by relative name
         finished_future(self)
         self.failed = False
         self.closed = False
@@ -214,11 +215,10 @@ class McapRecorderNode(Node):
                     self.have_final = True
             elif full.endswith(TICK_TIMES.name) or full.endswith(PLANT_TIMING.name):
                 self.timing_records.add(self.relative[full])
-                if full.endswith(PLANT_TIMING.name):
-                    try:
-                        self.plant_ticks = plant_ticks(json.loads(cdr.decode_string(raw)))
-                    except ValueError:
-                        self.plant_ticks = None
+                try:
+                    self.timing[self.relative[full]] = json.loads(cdr.decode_string(raw))
+                except ValueError:
+                    self.timing[self.relative[full]] = None
             if self.ended_at is not None and (self.have_final or not self.expect_results
                                               or self.failed) and self._caught_up() \
                     and self._have_timing() and self._have_awaited():
@@ -247,9 +247,10 @@ class McapRecorderNode(Node):
         if self.failed or not isinstance(ticks, int):
             return True
         if self.realtime:
-            if self.plant_ticks is not None:
-                ticks = min(ticks, self.plant_ticks)
-            return all(self.counts[full] >= ticks for full in self.scored if self.counts[full])
+            others, plant = real_time_awaited(ticks, self.timing.get(TICK_TIMES.name),
+                                              self.timing.get(PLANT_TIMING.name))
+            return all(self.counts[full] >= (plant if self.relative.get(full, '').startswith(
+                'plant/') else others) for full in self.scored if self.counts[full])
         return all(self.next_tick[full] >= ticks for full, n in self.counts.items()
                    if n and full in self.next_tick and full in self.per_tick)
 
