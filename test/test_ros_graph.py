@@ -30,13 +30,13 @@ from kaplan_fcr_ros.unit_config import UnitConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 # Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base,
-# otherwise the pid picks one (100-159). Offsets in use: 0-27 and 30-39 here (22-26: the
+# otherwise the pid picks one (1-20, conftest). Offsets in use: 0-28 and 30-39 here (22-26: the
 # issue 9 equivalence tests, each reusing its domain run after run in its own namespace;
-# 27: node processes import the launcher's package),
+# 27: node processes import the launcher's package; 28: a node reads a parameters file),
 # 40-49 test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder,
 # 68-69 test_ros_plc, 70-71 test_readme, 72 test_install, 73 test_bag_selfdescribing,
 # 74 test_launch_file, 75-79 test_live, 80-81 test_ros_governors and test_ros_supervisor;
-# base + 81 must stay <= 232, the highest domain id Fast DDS has ports for (conftest).
+# base + 81 stays <= 101, off Linux's ephemeral ports (conftest).
 BASE_DOMAIN = domain_base()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
@@ -768,3 +768,29 @@ def test_node_processes_run_the_launchers_package_not_a_copy_in_the_current_fold
                     out=tmp_path / 'out', progress=False, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     assert_graph_equals_in_process(result, request, 'g_decoy')
+
+
+def test_the_launchers_parameters_file_keeps_string_values_strings(tmp_path):
+    # CI: a run id of digits and one "e" (uuid hex, '76222218e08') was written unquoted, and
+    # rcl's parser read it as a double: "Trying to set parameter 'run_id' to '76222218008.0'
+    # of type 'DOUBLE', expecting type 'STRING'"; the injector exited and the launch failed.
+    import rclpy
+    from rclpy.node import Node
+    from kaplan_fcr_ros.ros.launcher import params_yaml
+    path = tmp_path / 'params.yaml'
+    values = {'run_id': '76222218e08', 'governor': 'true', 'mode': '1.5', 'latency_topics':
+              ['12e3', 'none'], 'watchdog_s': 5.0}
+    path.write_text(params_yaml({'/**': {'ros__parameters': values}}))
+    context = rclpy.Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(path)], context=context,
+               domain_id=domain(28))
+    try:
+        node = Node('params_probe', context=context)
+        got = {name: node.declare_parameter(name, default).value for name, default in
+               (('run_id', ''), ('governor', ''), ('mode', ''), ('latency_topics', ['']),
+                ('watchdog_s', 0.0))}
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert got == {'run_id': '76222218e08', 'governor': 'true', 'mode': '1.5',
+                   'latency_topics': ['12e3', 'none'], 'watchdog_s': 5.0}

@@ -167,6 +167,36 @@ def _finish(bag, code, message, wall, run_id=''):
     return result
 
 
+class _Quoted(str):
+    """A string parameter value, written single-quoted (``params_yaml``)."""
+
+
+class _ParamsDumper(yaml.SafeDumper):
+    pass
+
+
+_ParamsDumper.add_representer(
+    _Quoted, lambda dumper, value: dumper.represent_scalar('tag:yaml.org,2002:str', str(value),
+                                                           style="'"))
+
+
+def params_yaml(tree):
+    """
+    A ROS 2 parameters file (``--params-file``) of ``tree``, every string value quoted. rcl's
+    parser types an unquoted scalar by its look, where YAML 1.1 (PyYAML) does not: a run id
+    such as ``76222218e08`` reads as the double 7.6e15 and the node refuses it ("Trying to set
+    parameter 'run_id' to '76222218008.0' of type 'DOUBLE', expecting type 'STRING'"; CI,
+    one run of several hundred).
+    """
+    def quoted(value):
+        if isinstance(value, dict):
+            return {k: quoted(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [quoted(v) for v in value]
+        return _Quoted(value) if isinstance(value, str) else value
+    return yaml.dump(quoted(tree), Dumper=_ParamsDumper)
+
+
 class Progress:
     """Expected wall time up front, then progress with counts and an ETA (stderr, sparse)."""
 
@@ -486,8 +516,8 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         # Each node process its own heartbeat file (the injector and the recorder touch it).
         node_params = {f'/**/{name}': {'ros__parameters': {
             'heartbeat_file': str(logs / f'{name}.heartbeat')}} for name in (INJECTOR, RECORDER)}
-        params_file.write_text(yaml.safe_dump(dict({'/**': {'ros__parameters': params}},
-                                                   **node_params)))
+        params_file.write_text(params_yaml(dict({'/**': {'ros__parameters': params}},
+                                                **node_params)))
         shown.announce()
         for name, module in NODES:
             if name == GOVERNOR and governor == 'external':
