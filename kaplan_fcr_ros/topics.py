@@ -5,6 +5,7 @@ Pure data, no rclpy: the bag writer, the in-process runner and the ROS adapters 
 (docs/architecture.md, "The node graph"). Topic names are relative, so a namespace isolates a run.
 """
 
+import bisect
 from dataclasses import dataclass
 
 FLOAT64 = 'std_msgs/msg/Float64'
@@ -105,9 +106,19 @@ def plant_ticks_before_run(tick_times, plant):
     try:
         first = float(tick_times['epoch_s']) + int(tick_times['sent_us'][0]) * 1e-6
         epoch = float(plant['epoch_s'])
-        return sum(1 for us in plant['tick_us'] if epoch + int(us) * 1e-6 < first)
+        # tick_us rises: the first tick at or after the first frequency, by bisection (the
+        # end of a run asks after every message, and a long run has 10^5 ticks and more)
+        return bisect.bisect_left(plant['tick_us'], True,
+                                  key=lambda us: epoch + int(us) * 1e-6 >= first)
     except (TypeError, KeyError, IndexError, ValueError):
         return 0
+
+
+def real_time_ticks(tick_times, plant):
+    """``(ticks_run, plant_skip)`` of a real-time run's two timing records (either may be
+    None): the plant's ticks at "done" (``plant_ticks``) and those before the first frequency
+    (``plant_ticks_before_run``), as ``evaluation.recordings.pair_by_count`` takes them."""
+    return plant_ticks(plant), plant_ticks_before_run(tick_times, plant)
 
 
 def real_time_awaited(expected_ticks, tick_times, plant):
@@ -118,8 +129,7 @@ def real_time_awaited(expected_ticks, tick_times, plant):
     the ``plant/`` topics, as many again as the plant ran before the first frequency
     (``plant_ticks_before_run``). The live evaluator and the recorder both wait for them.
     """
-    ran = plant_ticks(plant)
-    skip = plant_ticks_before_run(tick_times, plant)
+    ran, skip = real_time_ticks(tick_times, plant)
     ticks = expected_ticks if ran is None else min(expected_ticks, ran - skip)
     return ticks, ticks + skip
 

@@ -14,7 +14,7 @@ from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
 from ..topics import (FREQUENCY, PLANT_SIGNAL_KEYS, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS,
-                      TICK_TIMES, plant_ticks, plant_ticks_before_run)
+                      TICK_TIMES, real_time_ticks)
 from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
 
@@ -271,12 +271,6 @@ def pair_by_count(series, ticks_run=None, plant_skip=0):
             notes.append(f'{SCORED_TOPICS[key]}: {len(values)} messages for {n} scored ticks '
                          '(expected one per tick): not scored')
     return n, signals, notes
-
-
-def real_time_ticks(tick_times, plant_timing):
-    """``(ticks_run, plant_skip)`` of ``pair_by_count`` from a real-time run's two timing
-    records (either may be None): the live evaluator and the bag reader both call it."""
-    return plant_ticks(plant_timing), plant_ticks_before_run(tick_times, plant_timing)
 
 
 def _pair_by_index(bag, t_ns, realtime):

@@ -177,7 +177,6 @@ def _loop_problems(result, meta, settings, partial):
     delay = plant.get('start_delay_s')
     start_limit = settings.realtime_max_setpoint_latency_s + DT
     if delay is not None and delay > start_limit:
-        p_ok = False
         result.timing['plant']['within_limits'] = False
         problems.append(
             f'kaplan_plant started {delay * 1000:.1f} ms after the first frequency tick (at '

@@ -24,6 +24,8 @@ the plant tick's time minus its arrival.
 
 import numpy as np
 
+from ..topics import plant_ticks_before_run
+
 #: Result keys of the governor and plant parts (everything else is counts or text).
 PAIRING_ECHO, PAIRING_ARRIVAL = 'tick id', 'arrival order'
 
@@ -71,7 +73,7 @@ def loop_timing(ticks, plant, late_threshold_s=0.005):
         # The run's ticks only: the plant ticks from its first setpoint (an own-clock governor
         # may publish before the first frequency) until it is stopped after the last one.
         dt = float(ticks.get('dt_s') or 0.01)
-        before_run = int(np.count_nonzero(ran < sent[0]))
+        before_run = plant_ticks_before_run(ticks, plant)
         keep = (ran >= sent[0]) & (ran <= sent[-1] + dt)
         due, ran, used = due[keep], ran[keep], used[keep]
         # Its first tick of the run: later than one tick after the first frequency means

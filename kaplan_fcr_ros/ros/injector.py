@@ -179,15 +179,10 @@ class FcrInjector(Node):
                 'settings': ("the unit's governor keys" if kind == 'builtin' else
                              "not the unit's governor keys (they describe the built-in one)")}
 
-    def _start(self):
-        record = self._governor_record()
+    def _start(self, record):
+        """The first tick; ``record``: ``_governor_record()``, its QoS checked in this same
+        supervision tick (_supervise)."""
         self.gov_name = record['name']
-        problems = qos_problems(record['setpoint_publishers'], record['frequency_subscribers'],
-                                absolute(GV_SETPOINT.name, self.get_namespace()),
-                                self.freq_pub.topic_name)
-        if problems:
-            self._fail('; '.join(problems))
-            return
         self.metadata['governor'] = record
         if not self.realtime:
             self.contract = OneForOne(self.gov_name,
@@ -297,7 +292,7 @@ class FcrInjector(Node):
                     self._fail('isolation: ' + '; '.join(problems) + ' (another run or a '
                                'foreign node in this namespace and domain)')
                     return
-                self._start()
+                self._start(record)
         if self.state == 'running' and self.count_publishers(GV_SETPOINT.name) == 0:
             ns = self.get_namespace()
             self._fail(f'{self.gov_name} exited: its node left the graph at tick {self.sent} '

@@ -38,8 +38,8 @@ from ..bag import cdr
 from ..bag.writer import BagWriter
 from ..live import LiveView
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, EXTRA_TOPICS, FLOAT64, FREQUENCY, GV_SETPOINT,
-                      PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS, SCORED_TOPICS,
-                      SIGNAL_TOPICS, STRING, TICK_TIMES, absolute, qos_profile,
+                      PLANT_SIGNAL_KEYS, PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS,
+                      SCORED_TOPICS, SIGNAL_TOPICS, STRING, TICK_TIMES, absolute, qos_profile,
                       real_time_awaited)
 from .common import declare, finished_future, mark_done, qos, spin_node, touch
 from .offered_qos import offered_profiles
@@ -112,12 +112,13 @@ class McapRecorderNode(Node):
         self.relative = {}
         self.per_tick = {absolute(t.name, self.get_namespace()) for t in SIGNAL_TOPICS}
         self.scored = {absolute(name, self.get_namespace()) for name in SCORED_TOPICS.values()}
+        self.plant_scored = {absolute(name, self.get_namespace())
+                             for key, name in SCORED_TOPICS.items() if key in PLANT_SIGNAL_KEYS}
         self.last_stamp = 0
         self.t0 = None
         self.ended_at = None
         self.have_final = False
-        self.timing_records = set()  # real time: fcr/tick_times and plant/timing recorded
-        self.timing = {}  # real time: fcr/tick_times and plant/timing by relative name
+        self.timing = {}  # real time: fcr/tick_times and plant/timing recorded, by name
         finished_future(self)
         self.failed = False
         self.closed = False
@@ -214,7 +215,6 @@ class McapRecorderNode(Node):
                 if json.loads(cdr.decode_string(raw)).get('partial') is False:
                     self.have_final = True
             elif full.endswith(TICK_TIMES.name) or full.endswith(PLANT_TIMING.name):
-                self.timing_records.add(self.relative[full])
                 try:
                     self.timing[self.relative[full]] = json.loads(cdr.decode_string(raw))
                 except ValueError:
@@ -234,7 +234,7 @@ class McapRecorderNode(Node):
         """Real time: the injector's and the plant's timing records are in (the verdict
         judges them, and ``score`` of the bag must see what the evaluator saw)."""
         return not self.realtime or self.failed or \
-            self.timing_records >= {TICK_TIMES.name, PLANT_TIMING.name}
+            self.timing.keys() >= {TICK_TIMES.name, PLANT_TIMING.name}
 
     def _caught_up(self):
         """
@@ -249,8 +249,8 @@ class McapRecorderNode(Node):
         if self.realtime:
             others, plant = real_time_awaited(ticks, self.timing.get(TICK_TIMES.name),
                                               self.timing.get(PLANT_TIMING.name))
-            return all(self.counts[full] >= (plant if self.relative.get(full, '').startswith(
-                'plant/') else others) for full in self.scored if self.counts[full])
+            return all(self.counts[full] >= (plant if full in self.plant_scored else others)
+                       for full in self.scored if self.counts[full])
         return all(self.next_tick[full] >= ticks for full, n in self.counts.items()
                    if n and full in self.next_tick and full in self.per_tick)
 
