@@ -164,3 +164,25 @@ def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
                        'simple_governor) to acknowledge it')
     (missing,) = FcrInjector._unmatched_peers(_injector(op_matched=1))
     assert 'to acknowledge it' in missing
+
+
+@pytest.mark.parametrize('field,value,named', [
+    ('tick_us', ['x'], 'plant/timing "tick_us": expected a list of integers'),
+    ('tick_us', 'reversed', 'plant/timing "tick_us": expected rising values'),
+    ('epoch_s', 'abc', "plant/timing \"epoch_s\": 'abc', expected a number"),
+    ('used', [0], 'plant/timing "used": 1 entries for 20000 plant ticks (expected one per '
+                  'tick)'),
+])
+def test_a_doctored_timing_record_is_not_evaluable_naming_the_field(sine10_run, field, value,
+                                                                     named):
+    # Before: numpy raised inside loop_timing (an internal error of `score` on such a bag).
+    meta = copy.deepcopy(sine10_run.metadata)
+    n = len(sine10_run.t)
+    meta.update(mode='realtime', timing={
+        'ticks': n, 'late_threshold_s': 0.005, 'loop_records': True, 'late_ticks': 0,
+        'late_share': 0.0, 'lateness_max_s': 0.001})
+    ticks, plant = records(n, 100.007)
+    plant[field] = plant[field][::-1] if value == 'reversed' else value
+    result = score_run(sine10_run.t, sine10_run.signals, with_loop_timing(meta, ticks, plant))
+    assert not result.evaluable
+    assert f'real-time timing records unusable: {named}' in result.notes

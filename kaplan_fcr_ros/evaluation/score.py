@@ -144,6 +144,8 @@ def _loop_problems(result, meta, settings, partial):
     if not isinstance(loop, dict) or loop.get('plant') is None:
         if partial:
             return []
+        if isinstance(loop, dict) and loop.get('error'):
+            return [f'real-time timing records unusable: {loop["error"]}']
         if expected:
             return ['real-time run without the plant\'s timing record (plant/timing): cannot '
                     'tell whether the plant and the governor kept time']

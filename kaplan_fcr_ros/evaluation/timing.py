@@ -22,6 +22,8 @@ latest tick sent before it arrived (arrival order, said in ``pairing``). Its age
 the plant tick's time minus its arrival.
 """
 
+import numbers
+
 import numpy as np
 
 from ..topics import plant_ticks_before_run
@@ -42,6 +44,44 @@ def _array(record, key, dtype=np.int64):
     return np.asarray(record.get(key) or [], dtype=dtype)
 
 
+def record_problem(ticks, plant):
+    """What is wrong with the two timing records (``fcr/tick_times``, ``plant/timing``),
+    naming the field, or None: numbers where numbers belong, integer lists, the stamps rising,
+    one entry per plant tick in ``tick_due_us``, ``tick_us`` and ``used``, and an ``echo`` per
+    setpoint when there is one (a doctored bag is refused here, not in numpy)."""
+    def ints(record, name, key, rising=False):
+        values = record.get(key, [])
+        if not isinstance(values, list) or not all(
+                isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in values):
+            return f'{name} "{key}": expected a list of integers'
+        if rising and any(b < a for a, b in zip(values, values[1:])):
+            return f'{name} "{key}": expected rising values'
+        return None
+    for name, record in (('fcr/tick_times', ticks), ('plant/timing', plant)):
+        epoch = record.get('epoch_s', 0.0)
+        if isinstance(epoch, bool) or not isinstance(epoch, numbers.Real) or \
+                not np.isfinite(epoch):
+            return f'{name} "epoch_s": {epoch!r}, expected a number'
+    problems = [ints(ticks, 'fcr/tick_times', 'sent_us', rising=True),
+                ints(plant, 'plant/timing', 'setpoint_us', rising=True),
+                ints(plant, 'plant/timing', 'tick_us', rising=True),
+                ints(plant, 'plant/timing', 'tick_due_us'), ints(plant, 'plant/timing', 'used'),
+                ints(plant, 'plant/timing', 'echo')]
+    problem = next((p for p in problems if p), None)
+    if problem:
+        return problem
+    n_ticks = len(plant.get('tick_us') or [])
+    for key in ('tick_due_us', 'used'):
+        if len(plant.get(key) or []) != n_ticks:
+            return (f'plant/timing "{key}": {len(plant.get(key) or [])} entries for {n_ticks} '
+                    'plant ticks (expected one per tick)')
+    echo, n_set = plant.get('echo') or [], len(plant.get('setpoint_us') or [])
+    if echo and len(echo) != n_set:
+        return (f'plant/timing "echo": {len(echo)} entries for {n_set} setpoints (expected one '
+                'per setpoint)')
+    return None
+
+
 def loop_timing(ticks, plant, late_threshold_s=0.005):
     """
     ``{'governor': {...}, 'plant': {...}}`` of a real-time run's records (see the module
@@ -60,6 +100,9 @@ def loop_timing(ticks, plant, late_threshold_s=0.005):
     """
     if not isinstance(plant, dict) or not isinstance(ticks, dict):
         return {'governor': None, 'plant': None}
+    error = record_problem(ticks, plant)
+    if error:
+        return {'governor': None, 'plant': None, 'error': error}
     sent = float(ticks.get('epoch_s') or 0.0) + _array(ticks, 'sent_us') * 1e-6
     epoch = float(plant.get('epoch_s') or 0.0)
     arrived = epoch + _array(plant, 'setpoint_us') * 1e-6
@@ -122,7 +165,7 @@ def loop_timing(ticks, plant, late_threshold_s=0.005):
     return {'governor': governor, 'plant': plant_part}
 
 
-__all__ = ['loop_timing', 'PAIRING_ECHO', 'PAIRING_ARRIVAL']
+__all__ = ['loop_timing', 'record_problem', 'PAIRING_ECHO', 'PAIRING_ARRIVAL']
 
 
 def with_loop_timing(meta, tick_times, plant_timing):
