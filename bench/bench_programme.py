@@ -1,12 +1,14 @@
 """
 Programme benchmark: the wall time of each phase of ``kaplan-fcr prequal`` (simulation,
-scoring, bag writing, summary and diagnosis, results.json, the report's figures and HTML) and
-the total, for the study programme (32 tests) or ``--programme FILE``.
+scoring, bags, summary and diagnosis, the report's figures, PDF and HTML) and the total, for
+the study programme (32 tests) or ``--programme FILE``, and the total as a ratio to the
+simulation time of the same run; ``--command`` times the command itself too.
 
 Prints times; no pass/fail (speed targets live here, not in timed tests). On a machine shared
 with other work the wall times vary; the CPU time (this process and its workers) varies less.
 
     python bench/bench_programme.py                    # study programme, 2025 edition
+    python bench/bench_programme.py --command          # and `kaplan-fcr prequal` as a process
     python bench/bench_programme.py --profile 25       # plus the 25 costliest functions
 """
 
@@ -15,12 +17,13 @@ import cProfile
 import json
 import os
 import pstats
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 from kaplan_fcr_ros.prequal.programme import run_programme
-from kaplan_fcr_ros.prequal.report import write_report
 
 
 def _cpu():
@@ -35,6 +38,9 @@ def main(argv=None):
     parser.add_argument('--workers', type=int, default=2, help='bag and figure processes')
     parser.add_argument('--profile', type=int, default=0, metavar='N',
                         help='profile this process and print the N costliest functions')
+    parser.add_argument('--command', action='store_true',
+                        help='also time `kaplan-fcr prequal` as a user runs it (a new '
+                             'process: imports, the compiled core loaded, exit)')
     args = parser.parse_args(argv)
     profile = cProfile.Profile() if args.profile else None
     with tempfile.TemporaryDirectory() as tmp:
@@ -43,40 +49,41 @@ def main(argv=None):
         if profile:
             profile.enable()
         document, scored, groups = run_programme(args.programme, edition=args.edition, out=out,
-                                                 workers=args.workers, progress=False)
-        programme_s = time.perf_counter() - wall
-        phase = time.perf_counter()
-        json.dumps(document, indent=1)  # as run_programme writes results.json
-        results_json_s = time.perf_counter() - phase
-        phase, report_cpu = time.perf_counter(), _cpu()
-        write_report(document, scored, groups, out, workers=args.workers)
-        report_s = time.perf_counter() - phase
-        report_cpu = _cpu() - report_cpu
+                                                 workers=args.workers, progress=False,
+                                                 report=True)
         if profile:
             profile.disable()
         total_s = time.perf_counter() - wall
         cpu_s = _cpu() - cpu
         bag_mb = sum(f.stat().st_size for f in (out / 'bags').rglob('*') if f.is_file()) / 1e6
+        command_s = None
+        if args.command:
+            cmd = [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'prequal', '--edition',
+                   args.edition, '--workers', str(args.workers), '--out', str(Path(tmp) / 'c')]
+            if args.programme:
+                cmd += ['--programme', args.programme]
+            start = time.perf_counter()
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            command_s = time.perf_counter() - start
     timing = document['timing_s']
     runs = len(scored)
-    rest = max(0.0, programme_s - sum(timing.get(k, 0.0) for k in (  # (rounded phases)
-        'simulation', 'scoring', 'bags', 'summary')))
     print(f'programme {document["programme"]!r}: {runs} runs, edition {args.edition}, '
           f'{args.workers} worker(s)')
     for label, seconds in (('simulation', timing['simulation']),
                            ('scoring (every run, sine sets)', timing.get('scoring')),
                            (f'bags ({bag_mb:.0f} MB)', timing.get('bags')),
-                           ('summary and diagnosis', timing.get('summary')),
-                           ('results.json (encoding)', results_json_s),
-                           ('set-up, checks, writing results.json', rest),
-                           ('report (figures and HTML)', report_s)):
+                           ('summary, diagnosis, results.json', timing.get('summary')),
+                           ('report (figures left, PDF, HTML)', timing.get('report'))):
         if seconds is not None:
-            print(f'  {label:<38} {seconds:7.2f} s'
-                  + (f' ({report_cpu:.2f} s CPU with workers)' if label.startswith('report')
-                     else ''))
-    print(f'  {"total":<38} {total_s:7.2f} s wall, {cpu_s:.1f} s CPU (with workers)')
-    print(f'  {"not simulation, not bags":<38} '
-          f'{total_s - timing["simulation"] - timing.get("bags", 0.0):7.2f} s')
+            print(f'  {label:<38} {seconds:7.2f} s')
+    print(f'  {"total (run_programme, report=True)":<38} {total_s:7.2f} s wall, '
+          f'{cpu_s:.1f} s CPU (with workers)')
+    sim = max(timing['simulation'], 1e-9)
+    print(f'  ratio: the whole programme took {total_s / sim:.1f}x its simulation time '
+          f'(target: 5 s wall on a quiet 2-core machine)')
+    if command_s is not None:
+        print(f'  {"kaplan-fcr prequal (new process)":<38} {command_s:7.2f} s wall, '
+              f'{command_s / sim:.1f}x the simulation time above')
     if profile:
         pstats.Stats(profile).sort_stats('cumulative').print_stats(args.profile)
 

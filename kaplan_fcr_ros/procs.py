@@ -3,6 +3,7 @@ Ctrl-C that lets the file being written be finished."""
 
 import contextlib
 import functools
+import gc
 import multiprocessing
 import os
 import signal
@@ -75,6 +76,10 @@ def forked_map(fn, jobs, workers=2):
             yield fn(job)
         return
     _JOBS = jobs
+    # The workers' garbage collector need not walk the parent's objects (a programme's results:
+    # some 10^5 of them, walked again at each full collection while a figure is drawn, a
+    # quarter of its time): what exists now is moved out of its reach, in the workers too.
+    gc.freeze()
     pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context(
         'fork'), initializer=_quiet_worker, initargs=(os.getpid(),))
     try:
@@ -89,6 +94,7 @@ def forked_map(fn, jobs, workers=2):
         raise
     finally:
         _JOBS = ()
+        gc.unfreeze()
     pool.shutdown()
 
 

@@ -184,3 +184,81 @@ def test_no_writable_cache_falls_back_to_compiling(tmp_path, monkeypatch):
         numba.njit(cache=True)(lambda x: x + 1)
     twice = kernel.njit(cache=True, error_model='numpy')(lambda x: 2.0 * x)
     assert twice(1.5) == 3.0
+
+
+def test_a_first_call_that_compiles_says_so_and_how_long_it_took():
+    # Issue 22: the first run after an install spent ~60 s compiling the core with no word.
+    import io
+    import time
+
+    from kaplan_fcr_ros.sim.notice import compiling_notice
+
+    class Fresh:  # a numba dispatcher before its first call: no signatures loaded
+        signatures = []
+    stream = io.StringIO()
+    with compiling_notice(Fresh(), stream, after_s=0.05):
+        time.sleep(0.3)  # compiling
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 2, lines
+    assert lines[0].startswith('kaplan_fcr_ros: compiling the simulation core')
+    took = float(lines[1].split(' in ')[1].split()[0])
+    assert lines[1].startswith('kaplan_fcr_ros: simulation core compiled in')
+    assert 0.25 <= took < 5, lines  # the 0.3 s it took, printed to 0.1 s
+    quiet = io.StringIO()
+    with compiling_notice(Fresh(), quiet, after_s=1.0):
+        time.sleep(0.01)  # a cache load: shorter than the notice's delay
+    time.sleep(1.1)  # the timer was cancelled, not only late
+    assert quiet.getvalue() == ''
+
+    class Loaded:
+        signatures = ['(float64,)']
+    with compiling_notice(Loaded(), quiet, after_s=0.0):
+        time.sleep(0.05)
+    assert quiet.getvalue() == ''
+
+
+def test_the_trajectory_and_the_tick_functions_are_called_under_the_notice(monkeypatch):
+    from kaplan_fcr_ros.sim import stepper
+    from kaplan_fcr_ros.sim.runner import make_request, simulate
+    wrapped = []
+    real = stepper.compiling_notice
+
+    def spy(dispatcher, *args, **kwargs):
+        wrapped.append(dispatcher.__name__)
+        return real(dispatcher, *args, **kwargs)
+    monkeypatch.setattr(stepper, 'compiling_notice', spy)
+    request = make_request('fcr-n-step', 0.6, 0.0133, stop_s=1)
+    simulate([request], progress=False)
+    both = stepper.Lockstep.from_requests([request])
+    both.governor.warm()
+    both.plant.warm()
+    assert wrapped == ['run_lanes', 'governor_tick', 'plant_tick']
+
+
+def test_the_notice_tells_a_compile_from_a_cache_load_by_numbas_index(tmp_path):
+    # The first version timed the call: a cache load on a loaded machine (2.1 s) was
+    # announced as a compile. Now numba's cache index says which it is.
+    import io
+
+    from kaplan_fcr_ros.sim import kernel
+    from kaplan_fcr_ros.sim.notice import cached, compiling_notice
+    assert cached(kernel.run_lanes) is True  # `make venv` compiled it (sim/warm.py)
+
+    class Uncached:
+        signatures = []
+
+        class _cache:
+            class _cache_file:
+                @staticmethod
+                def _load_index():
+                    return {}  # numba's answer for a missing or stale index
+    assert cached(Uncached()) is False
+    stream = io.StringIO()
+    with compiling_notice(Uncached(), stream):
+        pass
+    assert stream.getvalue().startswith('kaplan_fcr_ros: compiling the simulation core')
+    assert 'compiled in' in stream.getvalue()
+
+    class Unknown:
+        signatures = []
+    assert cached(Unknown()) is None

@@ -143,7 +143,7 @@ def test_results_equal_those_before_scoring_and_report_were_made_fast(study):
     assert _differences({'x': [1.0, 2.0]}, {'x': [1.0, 2.0 + 1e-6]}) == \
         ['/x[1]: 2.0 != 2.000001']  # the comparison can fail
     timing = doc['timing_s']  # every phase timed (bench/bench_programme.py prints them)
-    assert set(timing) == {'simulation', 'scoring', 'bags', 'summary', 'total'}
+    assert set(timing) == {'simulation', 'scoring', 'bags', 'summary', 'report', 'total'}
     assert timing['total'] >= timing['simulation'] + timing['bags'] - 0.2
 
 

@@ -58,7 +58,7 @@ MAGIC = b'\x89MCAP0\r\n'
 #: Uncompressed chunk size (bytes) and zstd level of every bag (bench/bench_bag.py measures
 #: the alternatives: larger chunks and higher levels gain little on these data).
 CHUNK_SIZE = 1 << 20
-ZSTD_LEVEL = 3
+ZSTD_LEVEL = 1
 #: write_columns flushes (chunks, summary, metadata.yaml to disk) when this much is pending.
 FLUSH_BYTES = 32 << 20
 _MESSAGE = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, log, publish
@@ -355,6 +355,18 @@ class McapFile:
             self.finished = True
 
 
+_QOS_TEXT = {}
+
+
+def _qos_text(profiles):
+    """The ``offered_qos_profiles`` YAML of a channel (a few distinct lists, dumped once)."""
+    key = json.dumps(profiles, default=str)
+    text = _QOS_TEXT.get(key)
+    if text is None:
+        text = _QOS_TEXT[key] = yaml.dump(profiles, Dumper=_DUMPER, sort_keys=False)
+    return text
+
+
 def _new_bag_dir(path):
     """``path`` as a Path, refused (ValueError) when a file or a directory with files."""
     path = Path(path)
@@ -445,7 +457,7 @@ class BagWriter:
                 found = None   # the QoS is a description, the bag closes whatever happens
             profiles = list(found or profiles)
             self._channels[name] = (cid, msgtype, profiles)
-        qos_text = yaml.safe_dump(profiles, sort_keys=False)
+        qos_text = _qos_text(profiles)
         self._writer.add_channel(cid, self._schemas[msgtype], name, 'cdr',
                                  {'offered_qos_profiles': qos_text})
 

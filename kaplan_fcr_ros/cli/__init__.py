@@ -20,6 +20,7 @@ the verdict functions, ``launch_complete``, ``bag_name``, ``unique_dir``...) sta
 from here.
 """
 
+import gc
 import io
 import os
 import sys
@@ -76,6 +77,16 @@ def main(argv=None):
         args = parser.parse_args(argv)
     except SystemExit as exc:  # usage error (2), or --help / --version (0)
         return exc.code if isinstance(exc.code, int) else EXIT_INPUT
+    code = _execute(args)
+    if argv is None:
+        # The program ends now: its objects need no collecting on the way out (a programme's
+        # results are some 2 * 10^5 of them; the interpreter's final collections took ~0.8 s).
+        gc.freeze()
+    return code
+
+
+def _execute(args):
+    """``args.func(args)`` with the exit code of each kind of failure (see :func:`main`)."""
     try:
         return args.func(args)
     except OutputError as exc:

@@ -35,7 +35,6 @@ def configure(subparsers):
 def execute(args):
     """Run ``kaplan-fcr prequal``; returns the exit code."""
     from ..prequal.programme import run_programme
-    from ..prequal.report import write_report
     if getattr(args, 'measured', None):
         from ..identify.compare import load_measured
         load_measured(args.measured)  # a bad file is an input error before anything runs
@@ -43,10 +42,17 @@ def execute(args):
     out = Path(args.out) if args.out else unique_dir('prequal', slug(
         f'{unit.get("unit.name")}_{args.edition}'))
     check_out_dir(out)
+    from ..prequal.programme import ReportInterrupted
     try:
         document, scored, groups = run_programme(args.programme, unit, args.edition, out,
                                                  evaluation_settings(args),
-                                                 workers=args.workers)
+                                                 workers=args.workers, report=True)
+    except ReportInterrupted:
+        print(f'prequal: report interrupted; {out / "results.json"} is complete, the report '
+              f'in {out / "report"} is not')
+        print('kaplan-fcr: prequal: incomplete (interrupted while drawing the report)',
+              file=sys.stderr)
+        return EXIT_INCOMPLETE
     except KeyboardInterrupt:
         print(f'prequal: incomplete (interrupted); what {out} holds is kept')
         if not (out / 'results.json').exists():
@@ -56,14 +62,7 @@ def execute(args):
                  'edition': str(args.edition), 'tests': [], 'summary': {}}, indent=1))
         print('kaplan-fcr: prequal: incomplete (interrupted)', file=sys.stderr)
         return EXIT_INCOMPLETE
-    try:
-        report = write_report(document, scored, groups, out)
-    except KeyboardInterrupt:
-        print(f'prequal: report interrupted; {out / "results.json"} is complete, the report '
-              f'in {out / "report"} is not')
-        print('kaplan-fcr: prequal: incomplete (interrupted while drawing the report)',
-              file=sys.stderr)
-        return EXIT_INCOMPLETE
+    report = out / 'report.html'
     if getattr(args, 'measured', None):
         from ..identify.compare import add_to_report
         comparison = add_to_report(out, document, args.measured)

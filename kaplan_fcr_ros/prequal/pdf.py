@@ -56,7 +56,8 @@ def _footer_text(document):
 
 
 class _Writer:
-    def __init__(self, document, title):
+    def __init__(self, document, title, wait=None):
+        self.wait = wait or (lambda path: None)
         pdf = _Report(orientation='L', unit='mm', format='A4')
         pdf.set_margins(MARGIN_MM, MARGIN_MM, MARGIN_MM)
         pdf.set_auto_page_break(True, margin=MARGIN_MM + 2)
@@ -206,6 +207,8 @@ class _Writer:
     def figures(self, paths, max_h=MAX_FIGURE_H_MM):
         """Figures left to right, as many to a row as fit the page's width."""
         pdf = self.pdf
+        for path in paths:
+            self.wait(path)
         sizes = [self.figure_size(p, max_h) for p in paths]
         sizes = [(min(w, self.width), min(w, self.width) * h / w) for w, h in sizes]
         row = []
@@ -317,7 +320,7 @@ def _tests(writer, document, images):
             writer.figures([images[test['id']]])
 
 
-def write_pdf(document, path, title, meta='', sine_images=(), images=None):
+def write_pdf(document, path, title, meta='', sine_images=(), images=None, wait=None):
     """
     Write the report of ``document`` as a PDF.
 
@@ -333,12 +336,15 @@ def write_pdf(document, path, title, meta='', sine_images=(), images=None):
         The frequency-response figures (Bode, Nyquist, disturbance), in order.
     images : dict, optional
         Test id -> its time-series figure (PNG).
+    wait : callable, optional
+        ``wait(path)`` returns once the figure ``path`` is on disk (figures still being
+        drawn elsewhere); called before each figure is placed.
 
     Returns
     -------
     Path
     """
-    writer = _Writer(document, title)
+    writer = _Writer(document, title, wait)
     writer.heading(title, size=15)
     if meta:
         writer.text(meta, size=8)

@@ -237,6 +237,19 @@ def disturbance_figure(groups, perf_limits):
     return fig
 
 
+def warm():
+    """Draw a small figure and throw it away: the fonts and text caches a first figure fills
+    (about 0.5 s) are then filled in this process, and in the processes it forks."""
+    import io
+    fig, ax = plt.subplots(figsize=(2, 1.5))
+    ax.plot([0, 1], [0, 1], label='x')
+    ax.set_title('warm', fontsize=10)
+    ax.set_xlabel('time (s)')
+    ax.legend(fontsize=7)
+    fig.savefig(io.BytesIO(), dpi=DPI)
+    plt.close(fig)
+
+
 def save(fig, path):
     fig.savefig(path, dpi=DPI)
     plt.close(fig)

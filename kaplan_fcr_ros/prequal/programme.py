@@ -4,6 +4,7 @@ one in-process batch, one bag per run, every requirement scored, and a summary p
 and direction with reduction factors and prequalified capacity.
 """
 
+import itertools
 import json
 import math
 import re
@@ -19,7 +20,7 @@ from ..core.summary import HARD, summarise  # noqa: F401 (their old home)
 from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
-from ..procs import forked_map
+from ..procs import forked_map, interrupt_deferred
 from ..provenance import provenance
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
@@ -158,6 +159,26 @@ def _write(job):
     return str(path)
 
 
+def _work(job):
+    """One task of the programme's worker pool: a bag to write or a report figure to draw."""
+    what, payload = job
+    if what == 'bag':
+        return _write(payload)
+    from .report import draw_one
+    return draw_one(payload)
+
+
+def _prepare_report():
+    """Import the report's modules (matplotlib, fpdf2) and warm matplotlib's font caches, once
+    here rather than in each worker that draws."""
+    from . import pdf, plots, report  # noqa: F401
+    plots.warm()
+
+
+class ReportInterrupted(KeyboardInterrupt):
+    """Ctrl-C after ``results.json`` was written, while the report was being drawn."""
+
+
 def _write_bags(jobs, workers, done=None):
     """
     Write bags, in parallel forked worker processes sharing the results when possible
@@ -243,14 +264,22 @@ class Progress:
 
 
 def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequal',
-                  settings=None, workers=2, progress=True, bags=True):
+                  settings=None, workers=2, progress=True, bags=True, report=False):
     """
     Run, record, score and summarise a whole programme.
 
     Returns the results document (also written to ``out/results.json``); bags go to
     ``out/bags/`` (none with ``bags=False``: each test's ``bag`` is then None).
     ``timing_s`` gives the wall time of each phase (``simulation``, ``scoring``, ``bags``,
-    ``summary``: summary and diagnosis) and the ``total``.
+    ``summary``: summary and diagnosis; with ``report``, ``report``: the figures left to
+    draw once results.json was written, and the HTML and PDF) and the ``total``.
+
+    ``report=True`` also writes the report (``out/report.html``, ``report.pdf``,
+    ``report/*.png``, :func:`~kaplan_fcr_ros.prequal.report.write_report`): its figures are
+    drawn by the same worker processes as the bags, right after them, so that neither waits
+    for the other. ``results.json`` is written as soon as the bags are (a Ctrl-C while the
+    figures are drawn then raises :class:`ReportInterrupted` and leaves it complete), and
+    again at the end with the report's time.
     """
     write_bags = bags
     started = time.monotonic()
@@ -262,12 +291,12 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     if bags.exists() and any(bags.iterdir()):
         raise ValueError(f'--out {out}: already holds bags; choose a new directory')
     pairs = build_requests(entries, unit, edition)
-    report = progress if isinstance(progress, Progress) else \
+    shown = progress if isinstance(progress, Progress) else \
         Progress(f'prequal {name}', enabled=bool(progress))
     from ..sim import kernel  # noqa: F401 (numba's import, before the run is said to start:
     # a Ctrl-C once the expected wall time is shown then stops simulating, not an import)
-    report.estimate([r for _e, r in pairs])
-    results = simulate([r for _e, r in pairs], progress=report.simulation if report.enabled
+    shown.estimate([r for _e, r in pairs])
+    results = simulate([r for _e, r in pairs], progress=shown.simulation if shown.enabled
                        else False, label=f'{name}: {len(pairs)} runs')
     simulated = time.monotonic() - started
     phase = time.monotonic()
@@ -278,22 +307,67 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     singles, sine_groups, members = score_recordings(recordings, settings, edition)
     scored, jobs = [], []
     for i, ((entry, request), result, rec) in enumerate(zip(pairs, results, recordings)):
-        report.count('scored runs:', i, len(pairs))
+        shown.count('scored runs:', i, len(pairs))
         score = rec.result
         if write_bags:
             jobs.append((bags / bag_dir_name(entry, request), result, score.to_dict()))
         scored.append((entry, request, result, score))
     scoring = time.monotonic() - phase
-    report.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
-               f'elapsed' + (f'; writing {len(jobs)} bags' if write_bags else ''))
+    figures = []
+    if report:
+        _prepare_report()
+        from .report import figure_jobs
+        figures = figure_jobs(scored, sine_groups, out, edition)[0]
+    shown.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
+              f'elapsed' + (f'; writing {len(jobs)} bags' if write_bags else '')
+              + (f', then drawing {len(figures)} figures' if figures else ''))
     phase = time.monotonic()
     paths = [None] * len(pairs)
-    if write_bags:
-        report.count('bags written:', 0, len(jobs))  # starts the phase's clock
-        paths = _write_bags(jobs, workers, lambda k, n: report.count('bags written:', k, n))
-    writing = time.monotonic() - phase
-    report.say(f'done in {_duration(time.monotonic() - started)}')
-    phase = time.monotonic()
+    # One pool for the bags and then the figures: a worker done with its last bag draws.
+    work = forked_map(_work, [('bag', j) for j in jobs] + [('figure', j) for j in figures],
+                      workers)
+    try:
+        if write_bags:
+            shown.count('bags written:', 0, len(jobs))  # starts the phase's clock
+            paths = []
+            for path in itertools.islice(work, len(jobs)):
+                paths.append(path)
+                shown.count('bags written:', len(paths), len(jobs))
+        writing = time.monotonic() - phase
+        shown.say(f'done in {_duration(time.monotonic() - started)}')
+        phase = time.monotonic()
+        with interrupt_deferred():  # results.json whole, even with a Ctrl-C meanwhile
+            document = _document(name, programme, unit, edition, settings, singles,
+                                 sine_groups, members, recordings, paths)
+            summarised = time.monotonic() - phase
+            document['timing_s'] = {'simulation': round(simulated, 1),
+                                    'total': round(time.monotonic() - started, 1),
+                                    'scoring': round(scoring, 2), 'bags': round(writing, 2),
+                                    'summary': round(summarised, 2)}
+            out.mkdir(parents=True, exist_ok=True)
+            _write_results(out, document)
+        if report:
+            phase = time.monotonic()
+            if figures:
+                shown.say(f'drawing the report: {len(figures)} figures, then report.html '
+                          'and report.pdf')
+            try:
+                from .report import write_report
+                write_report(document, scored, sine_groups, out, drawn=list(work))
+            except KeyboardInterrupt:
+                raise ReportInterrupted() from None
+            document['timing_s'].update(report=round(time.monotonic() - phase, 2),
+                                        total=round(time.monotonic() - started, 1))
+            _write_results(out, document)
+            shown.say(f'report written, {_duration(time.monotonic() - started)} in all')
+    finally:
+        work.close()
+    return document, scored, sine_groups
+
+
+def _document(name, programme, unit, edition, settings, singles, sine_groups, members,
+              recordings, paths):
+    """The programme's results document, with each test's bag (or bags, for a sine set)."""
     bag_of = {id(rec): p for rec, p in zip(recordings, paths)}
     for test, (rec,) in zip(singles, members):
         test.extra.update(bag=bag_of[id(rec)], origin='simulation')  # all runs are simulated
@@ -301,19 +375,18 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
         group.extra.update(bags=[bag_of[id(r)] for r in recs], origin='simulation')
     series = {test.id: {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': test.info}
               for test, (rec,) in zip(singles, members)}
-    document = build_document(
+    return build_document(
         singles, sine_groups, edition, settings, unit=unit,
         head={'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
               'unit_source': unit.source},
-        series=series, tail={'timing_s': {}},  # timing filled in below, once phases are done
+        series=series, tail={'timing_s': {}},  # timing filled in by the caller
         provenance=provenance('programme', unit=unit, edition=edition,
                               programme=Path(programme or DEFAULT_PROGRAMME),
                               settings=settings))
-    summarised = time.monotonic() - phase
-    document['timing_s'] = {'simulation': round(simulated, 1),
-                            'total': round(time.monotonic() - started, 1),
-                            'scoring': round(scoring, 2), 'bags': round(writing, 2),
-                            'summary': round(summarised, 2)}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / 'results.json').write_text(json.dumps(document, indent=1))
-    return document, scored, sine_groups
+
+
+def _write_results(out, document):
+    """``out/results.json``, replaced whole (a temporary file renamed over it)."""
+    tmp = out / '.results.json.tmp'
+    tmp.write_text(json.dumps(document, indent=1))
+    tmp.replace(out / 'results.json')

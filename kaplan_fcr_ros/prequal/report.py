@@ -8,6 +8,7 @@ printing and filing.
 """
 
 import base64
+import functools
 import html
 import re
 import sys
@@ -146,7 +147,8 @@ def _sine_table(test):
                   [[(text, '') for text in cells] for cells in evidence.sine_rows(test)])
 
 
-def _draw(job):
+def draw_one(job):
+    """Draw and save one job of :func:`figure_jobs`; returns its path (text)."""
     figure, args, path = job
     return str(plots.save(figure(*args), path))
 
@@ -157,20 +159,27 @@ def draw_figures(jobs, workers=2):
     when ``workers > 1`` and the platform forks (the data are shared, not copied; Ctrl-C lets
     the figures being drawn finish); returns the paths in the order of ``jobs``.
     """
-    return list(forked_map(_draw, jobs, workers))
+    return list(forked_map(draw_one, jobs, workers))
 
 
-def write_report(document, scored, sine_groups, out, workers=2):
+def figure_jobs(scored, sine_groups, out, edition):
     """
-    Write ``out/report.html``, ``out/report.pdf`` (the same content, for printing) and
-    ``out/report/*.png``; returns the HTML path. ``workers``: processes drawing the figures
-    (1: in this process).
+    The report's figures as jobs for :func:`draw_figures` (``(figure_function, args,
+    path)``), in the order the report shows them: the Bode, Nyquist and disturbance figures
+    of the sine sets, if any, then one per step and ramp test. Returns ``(jobs, ids)``:
+    ``ids[i]`` is the test id of job ``i``, None for a sine-set figure. Makes ``out/report/``.
     """
-    out = Path(out)
-    figures = out / 'report'
+    figures = Path(out) / 'report'
     figures.mkdir(parents=True, exist_ok=True)
-    limits = load_edition(document['edition'])['limits']
+    limits = load_edition(edition)['limits']
     jobs, ids = [], []
+    if sine_groups:
+        jobs += [(plots.bode_figure, (sine_groups,), figures / 'bode.png'),
+                 (plots.nyquist_figure, (sine_groups, limits['stability']),
+                  figures / 'nyquist.png'),
+                 (plots.disturbance_figure, (sine_groups, limits['performance']),
+                  figures / 'disturbance.png')]
+        ids += [None] * len(jobs)
     for entry, request, result, score in scored:
         if not score.evaluable:
             continue
@@ -181,15 +190,47 @@ def write_report(document, scored, sine_groups, out, workers=2):
         name = re.sub(r'[^A-Za-z0-9.:-]+', '_', f'test_{entry["id"]}_{request.test.name}') + '.png'
         jobs.append((figure, (t, f, p, score), figures / name))
         ids.append(entry['id'])
-    if sine_groups:
-        jobs += [(plots.bode_figure, (sine_groups,), figures / 'bode.png'),
-                 (plots.nyquist_figure, (sine_groups, limits['stability']),
-                  figures / 'nyquist.png'),
-                 (plots.disturbance_figure, (sine_groups, limits['performance']),
-                  figures / 'disturbance.png')]
-    paths = draw_figures(jobs, workers)
-    images = dict(zip(ids, paths))
-    sine_images = paths[len(ids):]
+    return jobs, ids
+
+
+class _Figures:
+    """
+    The figures of a report as they are drawn: ``drawn`` yields their paths in the order of
+    the jobs; :meth:`wait` returns once a given one is on disk, so that the PDF is laid out
+    while the later figures are still being drawn.
+    """
+
+    def __init__(self, jobs, drawn):
+        self._pending = [str(path) for _f, _a, path in jobs]
+        self._drawn = iter(drawn)
+        self._done = set()
+
+    def wait(self, path):
+        path = str(path)
+        while path not in self._done and self._pending:
+            self._pending.pop(0)
+            self._done.add(str(next(self._drawn)))
+
+    def all(self):
+        for path in list(self._pending):
+            self.wait(path)
+
+
+def write_report(document, scored, sine_groups, out, workers=2, drawn=None):
+    """
+    Write ``out/report.pdf`` (for printing and filing), ``out/report.html`` (the same
+    content) and ``out/report/*.png``; returns the HTML path. ``workers``: processes drawing
+    the figures (1: in this process). ``drawn``: an iterable of the paths of
+    :func:`figure_jobs`' figures, in order, as something else draws them
+    (``run_programme(report=True)`` draws them beside its bags); they are not drawn again,
+    and the PDF is laid out while they come.
+    """
+    out = Path(out)
+    jobs, ids = figure_jobs(scored, sine_groups, out, document['edition'])
+    figures = _Figures(jobs, draw_figures(jobs, workers) if drawn is None else drawn)
+    paths = [str(path) for _f, _a, path in jobs]
+    images = {i: p for i, p in zip(ids, paths) if i is not None}
+    sine_images = [p for i, p in zip(ids, paths) if i is None]
     unit = (document.get('unit') or {}).get('unit')
     settings = document['settings']
     title = html.escape(unit['name'] if unit else document['programme'])
@@ -228,7 +269,7 @@ def write_report(document, scored, sine_groups, out, workers=2):
         parts += diagnosis
     if sine_images:
         parts.append('<h2>Frequency response</h2>')
-        parts += [_img(p) for p in sine_images]
+        parts += [functools.partial(_img, p) for p in sine_images]
     parts.append('<h2>Tests</h2>')
     for test in document['tests']:
         parts.append(f'<h3>Test {html.escape(test["id"])}: {html.escape(test["test"])} '
@@ -238,19 +279,24 @@ def write_report(document, scored, sine_groups, out, workers=2):
             parts.append(_sine_table(test))
         parts.append(_test_table(document, test))
         if test['id'] in images and not test.get('sine'):
-            parts.append(_img(images[test['id']]))
+            parts.append(functools.partial(_img, images[test['id']]))
     parts.append('</body></html>')
-    path = out / 'report.html'
-    path.write_text('\n'.join(parts))
+    pdf_error = None
     try:
         from .pdf import write_pdf
     except ImportError as exc:  # a venv made before fpdf2 was pinned: the HTML still stands
-        print(f'report: {out / "report.pdf"} not written: {exc} (install the pinned '
+        pdf_error = exc
+    else:
+        write_pdf(document, out / 'report.pdf', title=f'FCR prequalification report: '
+                  f'{unit["name"] if unit else document["programme"]}',
+                  meta=html_to_text(meta), sine_images=sine_images, images=images,
+                  wait=figures.wait)
+    figures.all()
+    path = out / 'report.html'
+    path.write_text('\n'.join(part() if callable(part) else part for part in parts))
+    if pdf_error is not None:
+        print(f'report: {out / "report.pdf"} not written: {pdf_error} (install the pinned '
               'requirements: pip install -r requirements.txt)', file=sys.stderr)
-        return path
-    write_pdf(document, out / 'report.pdf', title=f'FCR prequalification report: '
-              f'{unit["name"] if unit else document["programme"]}', meta=html_to_text(meta),
-              sine_images=sine_images, images=images)
     return path
 
 

@@ -25,6 +25,8 @@ so their results are bit-identical. ``compiled=False`` steps the numpy blocks th
 
 import numpy as np
 
+from .notice import compiling_notice
+
 from ..topics import SIGNAL_KEYS
 
 #: Plant outputs of one tick, in publishing order (``plant/power`` last).
@@ -81,8 +83,9 @@ class GovernorSide:
         """
         if self.compiled:
             f = np.full(self.governor.n, 50.0)
-            self._k.governor_tick(f, self._no_power, False, self.gf.copy(), self.gi.copy(),
-                                  self.cam)
+            with compiling_notice(self._k.governor_tick):
+                self._k.governor_tick(f, self._no_power, False, self.gf.copy(),
+                                      self.gi.copy(), self.cam)
         return self
 
     @property
@@ -145,8 +148,9 @@ class PlantSide:
         """Load (or compile) the compiled tick now, on scratch copies of the state."""
         if self.compiled:
             u = np.full(self.plant.n, 0.5)
-            self._k.plant_tick(u, self.pf.copy(), self.pi.copy(), self.ring.copy(),
-                               self.tables, self.comb, np.empty_like(self._out))
+            with compiling_notice(self._k.plant_tick):
+                self._k.plant_tick(u, self.pf.copy(), self.pi.copy(), self.ring.copy(),
+                                   self.tables, self.comb, np.empty_like(self._out))
         return self
 
     @property
@@ -264,9 +268,11 @@ class Lockstep:
             if progress is not None:
                 progress(k)
             k1 = min(steps, k + chunk)
-            _kernel().run_lanes(k, k1, f_all, f_start, f_len, gov.gf, gov.gi, gov.cam, plant.pf,
-                         plant.pi, plant.ring, plant.tables, plant.comb, power, buf, r_start,
-                         slot)
+            run_lanes = _kernel().run_lanes
+            with compiling_notice(run_lanes):
+                run_lanes(k, k1, f_all, f_start, f_len, gov.gf, gov.gi, gov.cam, plant.pf,
+                          plant.pi, plant.ring, plant.tables, plant.comb, power, buf, r_start,
+                          slot)
             k = k1
         self.power_mw = power
         return buf, slot, r_start
