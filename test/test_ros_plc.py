@@ -90,7 +90,11 @@ def test_modbus_needs_real_time_and_a_map():
 
 
 def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
-    request = make_request('fcr-n-sine:20', 0.75, 0.04)  # 140 s, the shortest FCR-N sine
+    # fcr-n-sine:20 (the shortest FCR-N sine, 140 s) cut at 80 s: its scoring window is its
+    # last stationary periods, and 80 s leave the two the scorer needs (at 60 s: one, not
+    # evaluable), so the run is scored as a whole one is. It ran the full 140 s until issue
+    # 22 (the suite's longest test, 145 s); the reference below is cut alike.
+    request = make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=80)
     ticks = len(request.signal.f)
     result = launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
                     plc_port=soft_plc.port, plc_timeout_s=3.0,
@@ -143,7 +147,8 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     # own start offset adds to it. Seen on a loaded machine (ticks up to 0.74 s late, gates
     # failed), scored without the gates: 0.644 MW, -100.2 degrees, linearity 0.251.
     # In-process with the built-in governor, fcr-n-sine:20 at 0.75 / 4 % gives amplitude
-    # 0.639 MW, phase -98.5 degrees, normalised gain 0.155, linearity 0.164: a pass.
+    # 0.639 MW, phase -98.5 degrees, normalised gain 0.155, linearity 0.164: a pass; cut at
+    # 80 s (two periods fitted): 0.639 MW, -98.1 degrees, 0.155, 0.157, a pass.
     assert result.results['evaluable'], result.results['notes']
     (reference,) = simulate([request], progress=False)
     expected = score_run(reference.t, reference.signals, reference.metadata).to_dict()
