@@ -66,19 +66,28 @@ def sine_request():
 
 
 @pytest.fixture(scope='module')
-def in_process(sine_request):
-    return simulate(sine_request, progress=False)[0]
+def evaluable_sine():
+    """The shortest sine run that is scored whole: fcr-n-sine:20 cut at 80 s (its last two
+    stationary periods are the scoring window; 8000 ticks against sine:10's 20 000, which
+    this test ran until issue 22)."""
+    return make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=80)
+
+
+@pytest.fixture(scope='module')
+def in_process(evaluable_sine):
+    return simulate(evaluable_sine, progress=False)[0]
 
 
 @pytest.mark.parametrize('layout,offset', [('single', 0), ('multi', 1)])
-def test_stepped_graph_equals_in_process_runner(tmp_path, sine_request, in_process, layout,
+def test_stepped_graph_equals_in_process_runner(tmp_path, evaluable_sine, in_process, layout,
                                                 offset):
     ns = f'unit_{layout}'
-    result = launch(sine_request, layout=layout, namespace=ns, domain_id=domain(offset),
+    result = launch(evaluable_sine, layout=layout, namespace=ns, domain_id=domain(offset),
                     out=tmp_path, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     bag, recorded = signals_of(result.bag, ns)
-    ticks = len(in_process.t)  # 20 periods of 10 s at 100 Hz = 20000
+    ticks = len(in_process.t)  # 80 s at 100 Hz = 8000
+    assert ticks == 8000
     for key, (stamps, values) in recorded.items():
         # One sample per topic per tick, stamped k * 10 ms, equal to the in-process run.
         assert len(values) == ticks, key
@@ -90,6 +99,7 @@ def test_stepped_graph_equals_in_process_runner(tmp_path, sine_request, in_proce
     # The evaluator's final result equals scoring the bag, and the in-process run.
     expected = score_run(in_process.t, in_process.signals, in_process.metadata).to_dict()
     assert result.results['partial'] is False
+    assert expected['evaluable'] and expected['results']  # a scored run, not an empty one
     assert result.results['results'] == expected['results']
     assert result.complete is True
 
