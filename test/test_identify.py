@@ -214,13 +214,10 @@ def test_comparison_aggregates_both_sides_alike():
     assert only_measured['agree'] is None and only_measured['predicted_passed'] is None
 
 
-def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_path, capsys,
-                                                                            monkeypatch):
-    import kaplan_fcr_ros.prequal.programme as prog
-    # The second prequal (with --measured) gets the programme result of the first (the same
-    # programme and unit: the same numbers; runs are bit-identical, test_runner) instead of
-    # simulating it again; what it tests is the comparison and its report.
-    ran = reuse_first_result(monkeypatch, prog, 'run_programme')
+def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_path, capsys):
+    # Both prequals run the tiny programme whole (two sine periods, about 2 s each): the
+    # second writes its own report, to which the comparison is added (until issue 22 the
+    # second reused the first's programme result, which since then draws the report too).
     programme = tmp_path / 'p.yaml'
     programme.write_text('name: tiny\ntests:\n  - {test: fcr-n-sine, initial_gv: 0.6, '
                          'droop: 0.04, periods: [10, 15]}\n')
@@ -244,7 +241,7 @@ def test_prequal_measured_compares_the_prediction_with_the_measured_results(tmp_
     assert c['compared'] > 0 and c['agree'] == c['compared'] and c['differ'] == []
     assert 'Fitted model against the measured results' in (out / 'report.html').read_text()
     assert f'agree on {c["agree"]} of {c["compared"]}' in capsys.readouterr().out
-    assert len(ran) == 1  # the programme ran once
+    assert (out / 'report.pdf').is_file() and (out / 'bags').is_dir()  # its own run
 
 
 def test_a_campaign_manifest_gives_each_log_its_droop_and_load(tmp_path, field_logs):

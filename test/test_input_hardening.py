@@ -106,7 +106,10 @@ def test_prequal_progress_and_strict_exit(tmp_path, capsys, monkeypatch):
     # The expected wall time up front, then counts (here the end of each phase).
     assert err[0].startswith('prequal one: 1 runs (') and 'expected wall time about' in err[0]
     assert any(re.search(r'simulated (\d+) of \1 steps \(100 %\)', line) for line in err), err
-    assert any('writing 1 bags' in line for line in err) and 'done in' in err[-1]
+    assert any('writing 1 bags' in line for line in err)
+    # the bags' end, then the report's (its figures drawn by the same workers)
+    assert 'done in' in err[-3] and err[-2].startswith('prequal one: drawing the report')
+    assert re.fullmatch(r'prequal one: report written, \d+ s in all', err[-1]), err[-3:]
     assert 'fcr-d-up    prequalified: no' in captured.out
     doc = json.loads((tmp_path / 'a' / 'results.json').read_text())
     assert doc['summary']['fcr-d-up']['prequalified'] is False

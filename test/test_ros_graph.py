@@ -67,10 +67,10 @@ def sine_request():
 
 @pytest.fixture(scope='module')
 def evaluable_sine():
-    """The shortest sine run that is scored whole: fcr-n-sine:20 cut at 80 s (its last two
-    stationary periods are the scoring window; 8000 ticks against sine:10's 20 000, which
-    this test ran until issue 22)."""
-    return make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=80)
+    """A short sine run that is scored whole: fcr-n-sine:20 cut at 85 s (two whole periods
+    after its stationary start at 40 s, the scorer's minimum, and a quarter to spare; 8500
+    ticks against sine:10's 20 000, which this test ran until issue 22)."""
+    return make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=85)
 
 
 @pytest.fixture(scope='module')
@@ -86,8 +86,8 @@ def test_stepped_graph_equals_in_process_runner(tmp_path, evaluable_sine, in_pro
                     out=tmp_path, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     bag, recorded = signals_of(result.bag, ns)
-    ticks = len(in_process.t)  # 80 s at 100 Hz = 8000
-    assert ticks == 8000
+    ticks = len(in_process.t)  # 85 s at 100 Hz = 8500
+    assert ticks == 8500
     for key, (stamps, values) in recorded.items():
         # One sample per topic per tick, stamped k * 10 ms, equal to the in-process run.
         assert len(values) == ticks, key

@@ -90,11 +90,13 @@ def test_modbus_needs_real_time_and_a_map():
 
 
 def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
-    # fcr-n-sine:20 (the shortest FCR-N sine, 140 s) cut at 80 s: its scoring window is its
-    # last stationary periods, and 80 s leave the two the scorer needs (at 60 s: one, not
-    # evaluable), so the run is scored as a whole one is. It ran the full 140 s until issue
-    # 22 (the suite's longest test, 145 s); the reference below is cut alike.
-    request = make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=80)
+    # fcr-n-sine:20 (the shortest FCR-N sine, 140 s) cut at 85 s: its scoring window starts
+    # at 40 s, and 85 s leave the two whole periods the scorer needs and a quarter period to
+    # spare (cut at 80 s, a real-time run that lost its last ticks to the pairing had "2.00
+    # stationary periods, expected at least 2"; at 60 s: one, not evaluable), so the run is
+    # scored as a whole one is. It ran the full 140 s until issue 22 (the suite's longest
+    # test, 145 s); the reference below is cut alike.
+    request = make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=85)
     ticks = len(request.signal.f)
     result = launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
                     plc_port=soft_plc.port, plc_timeout_s=3.0,
@@ -148,7 +150,7 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     # failed), scored without the gates: 0.644 MW, -100.2 degrees, linearity 0.251.
     # In-process with the built-in governor, fcr-n-sine:20 at 0.75 / 4 % gives amplitude
     # 0.639 MW, phase -98.5 degrees, normalised gain 0.155, linearity 0.164: a pass; cut at
-    # 80 s (two periods fitted): 0.639 MW, -98.1 degrees, 0.155, 0.157, a pass.
+    # 85 s (2.25 periods fitted): 0.646 MW, -98.9 degrees, 0.157, 0.163, a pass.
     assert result.results['evaluable'], result.results['notes']
     (reference,) = simulate([request], progress=False)
     expected = score_run(reference.t, reference.signals, reference.metadata).to_dict()
