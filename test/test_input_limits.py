@@ -6,12 +6,14 @@ whose ``.mcap`` links to ``/dev/zero`` grew to about 24 GB until the kernel kill
 ``ulimit -v 2500000`` the unit, spec, sweep spec, programme and manifest readers ended in
 ``internal error ... MemoryError`` (exit 3), and a FIFO as a bag's ``.mcap`` made ``score`` and
 ``bag recover`` hang. Each reader is run here as a subprocess under the same address-space
-limit (``RLIMIT_AS`` = 2.5 GB, the issue's ``ulimit -v 2500000``) and a 60 s timeout, with
+limit (``RLIMIT_AS`` = 2.5 GB, the issue's ``ulimit -v 2500000``) and a 60 s timeout (the
+commands of one test in one subprocess, one after the other: ``kaplan_many``), with
 ``/dev/zero``, a FIFO without a writer and a sparse file larger than its kind's limit
 (kaplan_fcr_ros/input_files.py): each must end in exit 2 with one line naming the file and
 what it is.
 """
 
+import json
 import os
 import resource
 import subprocess
@@ -33,11 +35,47 @@ def _limited():
 
 def kaplan(args, cwd):
     """``kaplan-fcr ARGS`` under the memory limit: ``(exit code, stderr)``."""
-    proc = subprocess.run(
-        [sys.executable, '-c', 'import sys; from kaplan_fcr_ros.cli import main; '
-         'sys.exit(main())', *map(str, args)], cwd=cwd, capture_output=True, text=True,
-        timeout=TIMEOUT_S, preexec_fn=_limited)
-    return proc.returncode, proc.stderr
+    return kaplan_many([(args, cwd)])[0]
+
+
+#: Runs ``kaplan-fcr`` once per command of a JSON list ``[[args, cwd], ...]`` in this one
+#: process, each with its own stderr, and prints ``[[code, stderr], ...]`` as JSON (the line
+#: before each command names it, so a command that hangs is named by the timeout's output).
+_MANY = """
+import io, json, os, sys
+from kaplan_fcr_ros.cli import main
+out = []
+for args, cwd in json.loads(sys.argv[1]):
+    print('running', json.dumps(args), file=sys.__stdout__, flush=True)
+    os.chdir(cwd)
+    sys.stderr = err = io.StringIO()
+    try:
+        code = main(args)
+    finally:
+        sys.stderr = sys.__stderr__
+    out.append([code, err.getvalue()])
+print('RESULTS ' + json.dumps(out), file=sys.__stdout__, flush=True)
+"""
+
+
+def kaplan_many(commands):
+    """
+    Each ``(args, cwd)`` of ``commands`` as ``kaplan-fcr ARGS`` from ``cwd``, all in one
+    subprocess under the memory limit (one interpreter start, not one per command: the
+    readers refuse before reading, so a command costs milliseconds, its start ~1 s); returns
+    ``[(exit code, stderr)]`` in order.
+    """
+    batch = json.dumps([[list(map(str, args)), str(cwd)] for args, cwd in commands])
+    try:
+        proc = subprocess.run([sys.executable, '-c', _MANY, batch], capture_output=True,
+                              text=True, timeout=TIMEOUT_S, preexec_fn=_limited)
+    except subprocess.TimeoutExpired as exc:
+        started = (exc.stdout or b'').decode(errors='replace').strip().splitlines()
+        raise AssertionError(f'timed out after {TIMEOUT_S} s in: '
+                             f'{started[-1] if started else "the start"}') from None
+    results = [line for line in proc.stdout.splitlines() if line.startswith('RESULTS ')]
+    assert results, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
+    return [tuple(r) for r in json.loads(results[-1][len('RESULTS '):])]
 
 
 @pytest.fixture
@@ -100,8 +138,9 @@ def commands(tmp_path, source, target):
 @pytest.mark.parametrize('kind', ['zero', 'fifo'])
 def test_no_reader_reads_a_device_or_a_fifo(tmp_path, targets, kind):
     path, expected = targets[kind]
-    for name, args in commands(tmp_path, path, path).items():
-        code, err = kaplan(args, tmp_path)
+    named = commands(tmp_path, path, path)
+    outcomes = kaplan_many([(args, tmp_path) for args in named.values()])
+    for name, (code, err) in zip(named, outcomes):
         lines = err.strip().splitlines()
         assert code == EXIT_INPUT, (name, code, err[-800:])
         assert len(lines) == 1 and expected in lines[0], (name, err)
@@ -118,12 +157,15 @@ def test_every_reader_refuses_a_file_over_its_limit(tmp_path, targets):
              'bag (recover)': 'big.mcap', 'bag (run --spec)': 'big.mcap',
              'index tests': 'big.csv', 'report': 'big.json', 'bag (serve)': 'big.mcap',
              'register map': 'big.yaml'}
+    batch, expectations = [], []
     for name, big in kinds.items():
         path, expected = targets[big]
         sub = tmp_path / name.replace(' ', '_').replace('(', '').replace(')', '')
         sub.mkdir()
         source = sub / big
         source.symlink_to(path)
-        code, err = kaplan(commands(sub, source, path)[name], sub)
+        batch.append((commands(sub, source, path)[name], sub))
+        expectations.append((name, expected))
+    for (name, expected), (code, err) in zip(expectations, kaplan_many(batch)):
         assert code == EXIT_INPUT, (name, code, err[-800:])
         assert len(err.strip().splitlines()) == 1 and expected in err, (name, err)
