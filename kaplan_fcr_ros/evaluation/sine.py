@@ -41,10 +41,26 @@ def fit_sine(t, y, period_s):
 
     Returns ``(A, phi, c, fitted)``.
     """
+    return fit_sines(t, [y], period_s)[0]
+
+
+def fit_sines(t, ys, period_s):
+    """
+    :func:`fit_sine` of each series of ``ys`` (equal lengths, sampled at ``t``) in one
+    least-squares solve: the basis is built and decomposed once for all of them (a sine test
+    fits its frequency and its power over the same samples). Returns a list of
+    ``(A, phi, c, fitted)``, one per series.
+    """
     w = 2.0 * np.pi / period_s
-    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
-    (a, b, c), *_ = np.linalg.lstsq(basis, y, rcond=None)
-    return float(np.hypot(a, b)), float(np.arctan2(b, a)), float(c), basis @ np.array([a, b, c])
+    wt = w * t
+    basis = np.empty((len(t), 3))
+    basis[:, 0] = np.sin(wt)
+    basis[:, 1] = np.cos(wt)
+    basis[:, 2] = 1.0
+    coef, *_ = np.linalg.lstsq(basis, np.column_stack(ys), rcond=None)
+    fitted = basis @ coef
+    return [(float(np.hypot(a, b)), float(np.arctan2(b, a)), float(c), fitted[:, k])
+            for k, (a, b, c) in enumerate(coef.T)]
 
 
 def _wrap(angle):
@@ -66,8 +82,7 @@ def sine_period(t, f, p, period_s, start_s, product, capacity_mw, t_fme_s=0.0, b
         raise NotEvaluable(f'sine {period_s:g} s: {fitted_periods:.2f} stationary periods, '
                            'expected at least 2')
     tt, ff, pp = t[mask], f[mask], p[mask]
-    a_f, phi_f, _cf, _ = fit_sine(tt, ff, period_s)
-    a_p, phi_p, _cp, p_est = fit_sine(tt, pp, period_s)
+    (a_f, phi_f, _cf, _), (a_p, phi_p, _cp, p_est) = fit_sines(tt, [ff, pp], period_s)
     if a_f < 1e-4:
         raise NotEvaluable(f'sine {period_s:g} s: frequency amplitude {a_f * 1000:.2f} mHz, '
                            'expected a sine test signal')
