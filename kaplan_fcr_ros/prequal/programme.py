@@ -179,20 +179,6 @@ class ReportInterrupted(KeyboardInterrupt):
     """Ctrl-C after ``results.json`` was written, while the report was being drawn."""
 
 
-def _write_bags(jobs, workers, done=None):
-    """
-    Write bags, in parallel forked worker processes sharing the results when possible
-    (Ctrl-C lets the bags being written finish: :func:`~kaplan_fcr_ros.procs.forked_map`);
-    ``done(k, total)`` is called as bags are written.
-    """
-    done = done or (lambda k, total: None)
-    paths = []
-    for path in forked_map(_write, jobs, workers):
-        paths.append(path)
-        done(len(paths), len(jobs))
-    return paths
-
-
 class Progress:
     """
     Progress of a programme on stderr: the expected wall time up front, then counts and an
@@ -353,7 +339,7 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
                           'and report.pdf')
             try:
                 from .report import write_report
-                write_report(document, scored, sine_groups, out, drawn=list(work))
+                write_report(document, scored, sine_groups, out, drawn=work)
             except KeyboardInterrupt:
                 raise ReportInterrupted() from None
             document['timing_s'].update(report=round(time.monotonic() - phase, 2),
