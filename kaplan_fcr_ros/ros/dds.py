@@ -41,6 +41,11 @@ RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 MAX_PARTICIPANTS = 32
 
 _LOCATOR = '<locator><udpv4><address>{}</address></udpv4></locator>'
+#: Reliable writers' heartbeat period (ns; Fast DDS default 3 s). A writer learns that its
+#: samples arrived only from the ACKNACK a heartbeat asks for, so a node that waits for its
+#: last messages to be acknowledged before it exits (ros/common.flush_publishers) waited up to
+#: 3 s: the multi layout's end of a run took 2 s longer than its last tick needed.
+HEARTBEAT_NS = 100_000_000
 
 
 def check_interface(interface):
@@ -123,6 +128,11 @@ def profile_xml(interface='loopback'):
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <data_writer profile_name="kfr_writer" is_default_profile="true">
+      <times>
+        <heartbeat_period><sec>0</sec><nanosec>{HEARTBEAT_NS}</nanosec></heartbeat_period>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
 '''
