@@ -20,6 +20,7 @@ from ..core.summary import HARD, summarise  # noqa: F401 (their old home)
 from ..evaluation.settings import EvaluationSettings
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
+from ..output_files import write_atomic
 from ..procs import forked_map, interrupt_deferred
 from ..provenance import provenance
 from ..progress import format_duration as _duration
@@ -372,7 +373,5 @@ def _document(name, programme, unit, edition, settings, singles, sine_groups, me
 
 
 def _write_results(out, document):
-    """``out/results.json``, replaced whole (a temporary file renamed over it)."""
-    tmp = out / '.results.json.tmp'
-    tmp.write_text(json.dumps(document, indent=1))
-    tmp.replace(out / 'results.json')
+    """``out/results.json``, replaced whole (:func:`~kaplan_fcr_ros.output_files.write_atomic`)."""
+    write_atomic(out / 'results.json', json.dumps(document, indent=1))

@@ -25,9 +25,8 @@ so their results are bit-identical. ``compiled=False`` steps the numpy blocks th
 
 import numpy as np
 
-from .notice import compiling_notice
-
 from ..topics import SIGNAL_KEYS
+from .notice import compiling_notice
 
 #: Plant outputs of one tick, in publishing order (``plant/power`` last).
 PLANT_OUTPUTS = ('gv_position', 'runner_angle', 'flow', 'head', 'power_mw')
