@@ -20,7 +20,6 @@ deliveries per tick and per second; no pass/fail. Run it alone (2 cores).
 """
 
 import argparse
-import json
 import os
 import subprocess
 import sys

@@ -14,7 +14,6 @@ with other work the wall times vary; the CPU time (this process and its workers)
 
 import argparse
 import cProfile
-import json
 import os
 import pstats
 import subprocess
