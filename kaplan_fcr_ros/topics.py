@@ -164,6 +164,29 @@ PUBLISHER_OF = {CLOCK_TOPIC: INJECTOR, FREQUENCY: INJECTOR, RUN_METADATA: INJECT
                 RESULTS: EVALUATOR, RUN_CLAIM: LAUNCHER_PREFIX, TICK_TIMES: INJECTOR,
                 PLANT_TIMING: PLANT, GOVERNOR_TICK: GOVERNOR}
 
+#: The recorder's subscriptions live on this node of its own (ros/recorder.py).
+RECORDER_TAP = 'mcap_recorder_tap'
+#: The per-tick (volatile) topics each node of the built-in graph reads. A volatile sample
+#: reaches only the readers its writer has matched when it is written, so a writer is ready
+#: when it has matched every reader named here (``volatile_readers``); the latched topics
+#: reach late joiners anyway. The governor's tick echo is read in real time only.
+VOLATILE_READS = {
+    INJECTOR: (GV_SETPOINT, POWER),
+    GOVERNOR: (FREQUENCY, POWER),
+    PLANT: (GV_SETPOINT, GOVERNOR_TICK),
+    EVALUATOR: tuple(TOPIC_OF_SIGNAL[key] for key in SCORED_TOPICS),
+    RECORDER_TAP: (CLOCK_TOPIC,) + SIGNAL_TOPICS,
+}
+
+
+def volatile_readers(topic, governor='builtin'):
+    """The nodes of the graph that read ``topic`` (a per-tick topic): the built-in graph's
+    (``VOLATILE_READS``), without the governor's when another governor runs (an external
+    node or a PLC bridge reads what it likes: it is not waited for)."""
+    return tuple(name for name, topics in VOLATILE_READS.items()
+                 if topic in topics and (governor == 'builtin' or name != GOVERNOR))
+
+
 #: Reliable, keep-last depth for the 100 Hz signals on every node of the graph (publishers and
 #: subscriptions): 100 s of samples, so a recorder or evaluator starved of CPU can fall that far
 #: behind a publisher without a loss (1000 was seen to lose 9 of 20 000 under load). The

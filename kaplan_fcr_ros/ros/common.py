@@ -10,7 +10,7 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..signals.editions import DEFAULT_EDITION
-from ..topics import SIGNAL_QOS_DEPTH
+from ..topics import OPERATING_POINT, SIGNAL_QOS_DEPTH, volatile_readers
 from ..procs import die_with_parent
 from ..unit_config import UnitConfig, parse_set
 
@@ -140,6 +140,41 @@ def operating_point(request, mode='stepped', run_id=''):
         'unit': unit.get('unit.name'), 'rated_power_mw': float(model.rated_power_mw),
         'capacity_mw': float(request.capacity_mw(model)),
     }
+
+
+class MatchedGate:
+    """
+    A node's half of the built-in graph's start rule. A per-tick (volatile) sample reaches
+    only the readers its writer has matched when it is written, and each process matches
+    each other on its own schedule, so the injector cannot see from its side whether the
+    governor's setpoint writer has matched the plant yet. This gate can: it checks every
+    ``period_s`` whether each of ``writers`` (``[(publisher, Topic)]``) has matched every
+    reader the graph has for its topic (``topics.volatile_readers``), and only then
+    subscribes the node to the run's latched ``run/operating_point``. The injector starts
+    when each such node has acknowledged the operating point (ros/injector._unmatched_peers),
+    so no waiting "for discovery to settle" is needed where the graph is ours.
+    """
+
+    def __init__(self, node, writers, governor='builtin', period_s=0.01):
+        from std_msgs.msg import String
+        self._string = String
+        self.node = node
+        self.needs = [(pub, len(volatile_readers(topic, governor))) for pub, topic in writers]
+        self.ready = False
+        self.timer = node.create_timer(period_s, self.check)
+
+    def unmatched(self):
+        """``[(topic name, matched, expected)]`` of the writers still short of readers."""
+        return [(pub.topic_name, pub.get_subscription_count(), n) for pub, n in self.needs
+                if pub.get_subscription_count() < n]
+
+    def check(self):
+        if self.ready or self.unmatched():
+            return
+        self.ready = True
+        self.node.destroy_timer(self.timer)
+        self.node.create_subscription(self._string, OPERATING_POINT.name, lambda _msg: None,
+                                      qos(OPERATING_POINT))
 
 
 def status(state, **extra):

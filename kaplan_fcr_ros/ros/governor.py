@@ -14,11 +14,10 @@ from collections import deque
 import numpy as np
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Bool, Float64, String
+from std_msgs.msg import Bool, Float64
 
-from ..topics import (FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, OPERATING_POINT, PERF_DOWN,
-                      PERF_UP, POWER)
-from .common import declare_run, load_run, qos, spin_node
+from ..topics import FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
+from .common import MatchedGate, declare_run, load_run, qos, spin_node
 
 
 class FcrGovernorNode(Node):
@@ -41,9 +40,12 @@ class FcrGovernorNode(Node):
         self.create_subscription(Float64, POWER.name, self._on_power, qos(POWER))
         # Its settings come with the run's parameters; the operating point is read only so
         # that its acknowledgement tells the injector this node has matched the frequency
-        # writer from its side (ros/injector._unmatched_peers), in its own process too.
-        self.create_subscription(String, OPERATING_POINT.name, lambda _msg: None,
-                                 qos(OPERATING_POINT))
+        # writer from its side, and its own writers every reader (ros/common.MatchedGate).
+        writers = [(self.setpoint_pub, GV_SETPOINT), (self.up_pub, PERF_UP),
+                   (self.down_pub, PERF_DOWN)]
+        if self.echo_pub is not None:
+            writers.append((self.echo_pub, GOVERNOR_TICK))
+        self.gate = MatchedGate(self, writers)
         self.pending = deque()
         self.ticks = 0
         self.powers = 0

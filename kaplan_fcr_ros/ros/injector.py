@@ -24,8 +24,8 @@ from std_msgs.msg import Float64, String
 from .. import DT
 from ..core.contract import (GOVERNOR_TIMEOUT_S, ContractBroken, OneForOne, check_finite,
                              qos_problems)
-from ..topics import (CLOCK_TOPIC, FREQUENCY, GV_SETPOINT, OPERATING_POINT, POWER,
-                      RUN_METADATA, RUN_STATUS, TICK_TIMES, absolute)
+from ..topics import (CLOCK_TOPIC, FREQUENCY, GOVERNOR, GV_SETPOINT, OPERATING_POINT, PLANT,
+                      POWER, RUN_METADATA, RUN_STATUS, TICK_TIMES, absolute, volatile_readers)
 from .common import (LATCHED, PacedTicker, declare, declare_run, endpoints, finished_future,
                      load_run, mark_done, operating_point, qos, spin_node, status, touch)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
@@ -55,6 +55,9 @@ class FcrInjector(Node):
                                 'subscribers of fcr/frequency to wait for (governor, '
                                 'evaluator, recorder)')
         self.settle_s = declare(self, 'settle_s', 0.5, 's', 'wait after the graph is complete')
+        self.gate_peers = declare(self, 'gate_peers', False, '',
+                                  'wait for kaplan_plant (and the built-in governor) to '
+                                  'acknowledge the operating point: the graph is ours')
         self.run_id = declare(self, 'run_id', '', '', "the launcher's run id (run/claim)")
         self.governor_kind = declare(self, 'governor', '', '',
                                      'builtin, external or "" (unknown): who may publish the '
@@ -145,6 +148,10 @@ class FcrInjector(Node):
         if matched < self.expected:
             missing.append(f'{self.expected - matched} more matched reader(s) of '
                            f'{absolute(FREQUENCY.name, ns)} (on the graph, not matched yet)')
+        clock_readers = len(volatile_readers(CLOCK_TOPIC))
+        if self.clock_pub.get_subscription_count() < clock_readers:
+            missing.append(f'{clock_readers} matched reader(s) of '
+                           f'{absolute(CLOCK_TOPIC.name, ns)} (the recorder)')
         if self.setpoint_sub.get_publisher_count() < 1:
             missing.append(f'a matched writer of {absolute(GV_SETPOINT.name, ns)}')
         if self.power_sub.get_publisher_count() < 1:
@@ -155,13 +162,21 @@ class FcrInjector(Node):
         # one counts as acknowledged and proves nothing). Without this a governor whose
         # frequency reader matched late lost the first ticks (it heard nothing for a second
         # beside another graph on a loaded machine).
+        # The plant, and the built-in governor, read it only once each of their per-tick
+        # writers has matched every reader of the graph (ros/common.MatchedGate): their
+        # acknowledgement is the graph's, not only this node's, readiness.
         readers = self.count_subscribers(OPERATING_POINT.name)
+        names = sorted({i.node_name for i in self.get_subscriptions_info_by_topic(
+            self.op_pub.topic_name)})
+        gated = [PLANT] + ([GOVERNOR] if self.governor_kind == 'builtin' else [])
         if self.op_pub.get_subscription_count() < readers or \
                 not self.op_pub.wait_for_all_acked(Duration(seconds=0)):
-            names = sorted({i.node_name for i in self.get_subscriptions_info_by_topic(
-                self.op_pub.topic_name)})
             missing.append(f'the readers of {absolute(OPERATING_POINT.name, ns)} '
                            f'({", ".join(names) or "none"}) to acknowledge it')
+        elif self.gate_peers and any(name not in names for name in gated):
+            missing.append(', '.join(n for n in gated if n not in names) + ' to match every '
+                           'reader of its per-tick topics (it then reads '
+                           f'{absolute(OPERATING_POINT.name, ns)})')
         return missing
 
     def _governor_record(self):

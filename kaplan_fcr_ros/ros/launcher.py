@@ -54,8 +54,11 @@ STEPPED_TICKS_PER_S = {'single': 800.0, 'multi': 400.0}
 #: KFR_TEST_CLAIM_WAIT_S replaces it for the test suite only, whose runs each have a ROS
 #: domain of their own (test/conftest.py); users pass ``launch(..., claim_wait_s=...)``.
 CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S') or 2.0)
-#: Wait after the graph is complete before the first tick (s): one process, several processes.
-SETTLE_S = {'single': 0.5, 'multi': 2.0}
+#: Wait after the graph is complete before the first tick (s) when the governor is not ours
+#: (an external node, a PLC bridge): whether its writers have matched the plant and the
+#: recorder cannot be seen from outside it. The built-in graph waits for none: each of its
+#: nodes tells when its writers are matched (ros/common.MatchedGate).
+FOREIGN_SETTLE_S = 2.0
 
 
 #: How long past the watchdog a loop may be silent before the launcher's supervisor, which
@@ -360,11 +363,12 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
                                                else governor_timeout_s)})
     if bridge is not None:
         params.update(bridge.graph_parameters(plc_limits))
-    # Discovery is per pair of processes: the injector seeing every peer does not mean that
-    # the governor and the plant (or recorder) see each other yet, and a setpoint sent
-    # before they do is lost. One process: no such pairs; else give discovery time.
-    params['settle_s'] = SETTLE_S['single'] if layout == 'single' and governor == 'builtin' \
-        else SETTLE_S['multi']
+    # Discovery is per pair of endpoints: the injector seeing every peer does not mean that
+    # the governor's setpoint writer has matched the plant (or the recorder) yet, and a
+    # setpoint sent before it has is lost to that reader. Our nodes say when theirs have
+    # (gate_peers); a foreign governor's writers are given time.
+    params['gate_peers'] = True
+    params['settle_s'] = 0.0 if governor == 'builtin' else FOREIGN_SETTLE_S
     # Partial scoring would stall the shared executor, and with it the real-time ticks.
     params['partial_results'] = not (mode == 'realtime' and layout == 'single')
     info = {'test': test_name, 'bag': str(bag), 'layout': layout, 'mode': mode}

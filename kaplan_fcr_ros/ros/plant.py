@@ -25,7 +25,8 @@ from std_msgs.msg import Float64, String
 
 from .. import DT
 from ..topics import GOVERNOR_TICK, GV_SETPOINT, PLANT_TIMING, RUN_STATUS, TOPIC_OF_SIGNAL
-from .common import LATCHED, PacedTicker, declare_run, load_run, qos, spin_node
+from .common import (LATCHED, MatchedGate, PacedTicker, declare, declare_run, load_run, qos,
+                     spin_node)
 
 
 class KaplanPlantNode(Node):
@@ -42,6 +43,11 @@ class KaplanPlantNode(Node):
                      for key in PLANT_OUTPUTS]
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint,
                                  qos(GV_SETPOINT))
+        # Ready once every reader of its outputs is matched (the governor's only when it is
+        # the built-in one): then it acknowledges the operating point (MatchedGate).
+        governor = declare(self, 'governor', '', '', 'builtin, external or "" (unknown)')
+        self.gate = MatchedGate(self, [(pub, TOPIC_OF_SIGNAL[key]) for pub, key in self.pubs],
+                                governor)
         self.setpoint = None
         self.realtime = self.spec.mode == 'realtime'
         if self.realtime:
