@@ -3,6 +3,7 @@
 import json
 import os
 import signal
+import sys
 import time
 
 import rclpy
@@ -324,15 +325,41 @@ def flush_publishers(node, timeout_s=FLUSH_S):
     return True
 
 
-def spin_node(node_factory, args=None):
+#: Set by the launcher for the node processes it starts while it is still claiming the
+#: namespace: such a process loads what it needs, then waits for ``go`` on its stdin before
+#: it joins the graph (an end of file instead: the run was refused, it exits with 3).
+GO_ENV = 'KFR_WAIT_FOR_GO'
+GO = 'go'
+
+
+def wait_for_go(stop, parent, stream=None, poll_s=0.2):
+    """Block until the launcher writes ``go`` (True), or closes the pipe, is gone or a signal
+    arrives (False)."""
+    import select
+    stream = sys.stdin if stream is None else stream
+    while not stop.requested and not parent.gone():
+        readable, _, _ = select.select([stream], [], [], poll_s)
+        if readable:
+            return stream.readline().strip() == GO
+    return False
+
+
+def spin_node(node_factory, args=None, prepare=None):
     """
     Standalone node process: init a context, build the node, spin with timeouts until the
     node says it is done or a signal arrives; exit code 0, or 1 when the node failed.
+    Started by the launcher before its claim (``GO_ENV``): ``prepare()`` runs first (what
+    needs no run: the compiled ticks), then the process waits for ``go``.
     """
     parent = ParentWatch()
     stop = Stop().install()
     if parent.gone():
         return 3  # the launcher died before this node started
+    if os.environ.get(GO_ENV):
+        if prepare is not None:
+            prepare()
+        if not wait_for_go(stop, parent):
+            return 3  # the run was refused or interrupted before it started
     localhost_only()
     context = rclpy.Context()
     rclpy.init(args=args, context=context,
@@ -362,6 +389,22 @@ def spin_node(node_factory, args=None):
         if context.ok():
             rclpy.shutdown(context=context)
     return code
+
+
+def node_main(node_factory, args=None, prepare=None):
+    """
+    A node process's entry point: :func:`spin_node`, then the process ends at once with its
+    code. By then the node has closed what it writes and the context is shut down; the
+    interpreter's own teardown (0.5-0.8 s with numba and rclpy loaded, measured) would only
+    keep the launcher waiting for the process.
+    """
+    code = spin_node(node_factory, args, prepare)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def touch(path):

@@ -29,7 +29,7 @@ from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..evaluation.timing import with_loop_timing
 from ..topics import (BOOL, LATENCY_RECORDS, PLANT_SIGNAL_KEYS, PLANT_TIMING, POWER, RESULTS,
                       RUN_METADATA, RUN_STATUS, TICK_TIMES, TOPIC_OF_SIGNAL, real_time_awaited)
-from .common import LATCHED, declare, qos, spin_node
+from .common import LATCHED, declare, node_main, qos
 
 
 class FcrEvaluatorNode(Node):
@@ -248,7 +248,7 @@ class FcrEvaluatorNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(lambda ctx: FcrEvaluatorNode(ctx), args))
+    node_main(lambda ctx: FcrEvaluatorNode(ctx), args)
 
 
 if __name__ == '__main__':

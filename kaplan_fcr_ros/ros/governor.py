@@ -17,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64
 
 from ..topics import FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
-from .common import MatchedGate, declare_run, load_run, qos, spin_node
+from .common import MatchedGate, declare_run, load_run, node_main, qos
 
 
 class FcrGovernorNode(Node):
@@ -78,8 +78,13 @@ class FcrGovernorNode(Node):
             self.setpoint_pub.publish(Float64(data=float(u[0])))
 
 
+def _prepare():
+    from ..sim.warm import ticks
+    ticks(('governor',))
+
+
 def main(args=None):
-    raise SystemExit(spin_node(lambda ctx: FcrGovernorNode(ctx), args))
+    node_main(lambda ctx: FcrGovernorNode(ctx), args, prepare=_prepare)
 
 
 if __name__ == '__main__':

@@ -27,7 +27,7 @@ from ..core.contract import (GOVERNOR_TIMEOUT_S, ContractBroken, OneForOne, chec
 from ..topics import (CLOCK_TOPIC, FREQUENCY, GOVERNOR, GV_SETPOINT, OPERATING_POINT, PLANT,
                       POWER, RUN_METADATA, RUN_STATUS, TICK_TIMES, absolute, volatile_readers)
 from .common import (LATCHED, PacedTicker, declare, declare_run, endpoints, finished_future,
-                     load_run, mark_done, operating_point, qos, spin_node, status, touch)
+                     load_run, mark_done, node_main, operating_point, qos, status, touch)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
 
 LATE_S = 0.005
@@ -468,7 +468,7 @@ class FcrInjector(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(lambda ctx: FcrInjector(ctx), args))
+    node_main(lambda ctx: FcrInjector(ctx), args)
 
 
 if __name__ == '__main__':

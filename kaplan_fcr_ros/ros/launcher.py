@@ -26,6 +26,7 @@ as the recorder that closed the bag after it); progress with an ETA goes to stde
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -42,7 +43,7 @@ from ..topics import (EVALUATOR, GOVERNOR, INJECTOR, LAUNCHER_PREFIX, PLANT, REC
                       RUN_STATUS)
 from . import dds
 from ..paths import unique_dir
-from .common import PARENT_ENV, Stop, localhost_only
+from .common import GO, GO_ENV, PARENT_ENV, Stop, localhost_only
 
 NODES = ((INJECTOR, 'injector'), (GOVERNOR, 'governor'), (PLANT, 'plant'),
          (EVALUATOR, 'evaluator'), (RECORDER, 'recorder'))
@@ -423,7 +424,8 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
     try:
         stop.install()
         watch = _Watch(context, namespace, domain_id, run_id, info, governor, shown)
-        problems = watch.claim.check(claim_wait_s)
+        # The compiled ticks load while the claim listens (it only waits for discovery).
+        problems = watch.claim.check(claim_wait_s, work=_warm_ticks)
         if problems:
             return 1, watch.claim.refusal(problems)
         watch.claim.publish()
@@ -482,6 +484,11 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
             signal.signal(sig, handler)
 
 
+def _warm_ticks():
+    from ..sim.warm import ticks
+    ticks()
+
+
 def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
                claim_wait_s, bridge=None):
     import rclpy
@@ -505,24 +512,15 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
     rclpy.init(context=context, domain_id=domain_id,
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     watch = None
+    claimed = False
     try:
         stop.install()
         watch = _Watch(context, namespace, domain_id, run_id, info, governor, shown)
-        problems = watch.claim.check(claim_wait_s)
-        if problems:
-            return 1, watch.claim.refusal(problems)
-        watch.claim.publish()
+        # The node processes start now and load what they need (imports, the compiled ticks)
+        # while the claim listens; they join the graph only on "go" (common.GO_ENV), so a
+        # refused run disturbs nothing there.
         logs.mkdir(parents=True, exist_ok=True)
-        spec_file = logs / 'run_spec.json'
-        spec_file.write_text(params['run_spec'])
-        params = dict(params, run_spec=str(spec_file.resolve()))
         params_file = logs / 'params.yaml'
-        # Each node process its own heartbeat file (the injector and the recorder touch it).
-        node_params = {f'/**/{name}': {'ros__parameters': {
-            'heartbeat_file': str(logs / f'{name}.heartbeat')}} for name in (INJECTOR, RECORDER)}
-        params_file.write_text(params_yaml(dict({'/**': {'ros__parameters': params}},
-                                                **node_params)))
-        shown.announce()
         for name, module in NODES:
             if name == GOVERNOR and governor == 'external':
                 continue
@@ -531,8 +529,25 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
             if namespace.strip('/'):
                 cmd += ['-r', f'__ns:=/{namespace.strip("/")}']
             out = open(logs / f'{name}.log', 'w')
-            children[name] = (subprocess.Popen(cmd, env=env, stdout=out,
+            children[name] = (subprocess.Popen(cmd, env=dict(env, **{GO_ENV: '1'}),
+                                               stdin=subprocess.PIPE, stdout=out,
                                                stderr=subprocess.STDOUT), out)
+        problems = watch.claim.check(claim_wait_s)
+        if problems:
+            return 1, watch.claim.refusal(problems)
+        watch.claim.publish()
+        claimed = True
+        spec_file = logs / 'run_spec.json'
+        spec_file.write_text(params['run_spec'])
+        params = dict(params, run_spec=str(spec_file.resolve()))
+        # Each node process its own heartbeat file (the injector and the recorder touch it).
+        node_params = {f'/**/{name}': {'ros__parameters': {
+            'heartbeat_file': str(logs / f'{name}.heartbeat')}} for name in (INJECTOR, RECORDER)}
+        params_file.write_text(params_yaml(dict({'/**': {'ros__parameters': params}},
+                                                **node_params)))
+        shown.announce()
+        for proc, _out in children.values():
+            _go(proc)
         if bridge is not None:
             bridge.attach(watch.node)
             bridge.start(logs, namespace, domain_id)
@@ -542,12 +557,24 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         if bridge is not None:
             bridge.stop()
         _stop_all(children)
+        if not claimed:
+            shutil.rmtree(logs, ignore_errors=True)  # refused or interrupted: nothing kept
         if watch is not None:
             watch.destroy()
         if context.ok():
             rclpy.shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _go(proc):
+    """Let a node process started before the claim join the graph (common.GO_ENV); one that
+    already ended is named by the supervision."""
+    try:
+        proc.stdin.write(f'{GO}\n'.encode())
+        proc.stdin.close()
+    except OSError:
+        pass
 
 
 def _tail(path, lines=5):
@@ -709,6 +736,11 @@ def _close_recorder(recorder):
 
 def _stop_all(children):
     for name, (proc, _out) in children.items():
+        if proc.stdin is not None and not proc.stdin.closed:
+            try:
+                proc.stdin.close()  # one still waiting for "go" ends (common.wait_for_go)
+            except OSError:
+                pass
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
             proc.send_signal(signal.SIGCONT)  # a stopped node gets the SIGTERM too

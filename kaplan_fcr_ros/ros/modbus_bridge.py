@@ -41,7 +41,7 @@ from std_msgs.msg import Float64, String
 from ..topics import (FREQUENCY, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS, OPERATING_POINT,
                       PLC_BRIDGE, PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS, POWER,
                       RUNNER_ANGLE, RUN_STATUS)
-from .common import LATCHED, declare, finished_future, mark_done, qos, spin_node
+from .common import LATCHED, declare, finished_future, mark_done, node_main, qos
 
 #: Default silence of the PLC that fails the run (s): 50 ticks.
 PLC_TIMEOUT_S = 0.5
@@ -264,7 +264,7 @@ class ModbusBridgeNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(lambda ctx: ModbusBridgeNode(ctx), args))
+    node_main(lambda ctx: ModbusBridgeNode(ctx), args)
 
 
 # -- the launcher's side --------------------------------------------------------------------

@@ -25,8 +25,8 @@ from std_msgs.msg import Float64, String
 
 from .. import DT
 from ..topics import GOVERNOR_TICK, GV_SETPOINT, PLANT_TIMING, RUN_STATUS, TOPIC_OF_SIGNAL
-from .common import (LATCHED, MatchedGate, PacedTicker, declare, declare_run, load_run, qos,
-                     spin_node)
+from .common import (LATCHED, MatchedGate, PacedTicker, declare, declare_run, load_run,
+                     node_main, qos)
 
 
 class KaplanPlantNode(Node):
@@ -108,8 +108,13 @@ class KaplanPlantNode(Node):
             pub.publish(Float64(data=float(outputs[key][0])))
 
 
+def _prepare():
+    from ..sim.warm import ticks
+    ticks(('plant',))
+
+
 def main(args=None):
-    raise SystemExit(spin_node(lambda ctx: KaplanPlantNode(ctx), args))
+    node_main(lambda ctx: KaplanPlantNode(ctx), args, prepare=_prepare)
 
 
 if __name__ == '__main__':

@@ -41,7 +41,7 @@ from ..topics import (ALL_TOPICS, BOOL, CLOCK, EXTRA_TOPICS, FLOAT64, FREQUENCY,
                       PLANT_SIGNAL_KEYS, PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS,
                       SCORED_TOPICS, SIGNAL_TOPICS, STRING, TICK_TIMES, absolute, qos_profile,
                       real_time_awaited)
-from .common import declare, finished_future, mark_done, qos, spin_node, touch
+from .common import declare, finished_future, mark_done, node_main, qos, touch
 from .offered_qos import offered_profiles
 
 MSG_CLASSES = {FLOAT64: Float64, BOOL: Bool, STRING: String, CLOCK: Clock}
@@ -327,7 +327,7 @@ class McapRecorderNode(Node):
 
 
 def main(args=None):
-    raise SystemExit(spin_node(lambda ctx: McapRecorderNode(ctx), args))
+    node_main(lambda ctx: McapRecorderNode(ctx), args)
 
 
 if __name__ == '__main__':

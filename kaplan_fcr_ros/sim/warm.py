@@ -10,15 +10,22 @@ import sys
 import time
 
 
+def ticks(sides=('governor', 'plant')):
+    """Load (or compile) the per-tick functions the governor and plant nodes call (``sides``:
+    which), on a one-second run: a node process does it while its launcher claims the
+    namespace."""
+    from .runner import make_request
+    from .stepper import GovernorSide, PlantSide
+    requests = [make_request('fcr-n-step', 0.6, 0.0133, stop_s=1)]
+    for side in sides:
+        {'governor': GovernorSide, 'plant': PlantSide}[side].from_requests(requests).warm()
+
+
 def main():
     start = time.monotonic()
     from .runner import make_request, simulate
-    from .stepper import Lockstep
-    request = make_request('fcr-n-step', 0.6, 0.0133, stop_s=1)
-    simulate([request], progress=False)  # the whole-trajectory loop
-    both = Lockstep.from_requests([request])
-    both.governor.warm()  # the per-tick functions the nodes call
-    both.plant.warm()
+    simulate([make_request('fcr-n-step', 0.6, 0.0133, stop_s=1)], progress=False)
+    ticks()
     print(f'kaplan_fcr_ros: compiled model ready ({time.monotonic() - start:.1f} s)',
           file=sys.stderr)
     return 0
