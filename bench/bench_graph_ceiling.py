@@ -4,10 +4,10 @@ The stepped graph's ceiling: what the tick protocol alone costs on this machine.
 The same five nodes as the real graph, on the same per-tick topics with the same message types
 and QoS, each subscribing what its real node subscribes (the evaluator the scored signals, the
 recorder every per-tick topic as raw bytes, taken by a timer as the real one takes them), and
-the same lockstep (the injector sends tick
-k + 1 when the plant's power of tick k has arrived; the governor answers each frequency with
-its three messages, the plant each setpoint with its five), but callbacks that only pass the
-tick on: no model, no scoring, no bag. What that graph reaches is the most the real graph
+the same lockstep (the injector sends tick k + 1 when the plant's power of tick k has arrived;
+the governor answers each frequency with its three messages, the setpoint first, the plant
+each setpoint with its five, power first), but callbacks that only pass the tick on: no model,
+no scoring, no bag. What that graph reaches is the most the real graph
 could reach with every node's own work free; the real graph over the same ticks is then
 printed as a ratio to it. Both layouts: one process with one EventsExecutor (single), one
 process per node (multi).
@@ -79,14 +79,14 @@ def build(name, context, namespace, ticks, done):
         setpoint = node.create_publisher(Float64, GV_SETPOINT.name, qos(GV_SETPOINT))
 
         def on_frequency(_msg):
+            setpoint.publish(Float64(data=0.5))  # first, as the real governor
             for pub in pubs:
                 pub.publish(Bool(data=False))
-            setpoint.publish(Float64(data=0.5))
         node.create_subscription(Float64, FREQUENCY.name, on_frequency, qos(FREQUENCY))
         node.create_subscription(Float64, POWER.name, lambda _m: None, qos(POWER))
     elif name == 'plant':
         outs = [node.create_publisher(Float64, t.name, qos(t))
-                for t in (GV_POSITION, RUNNER_ANGLE, FLOW, HEAD, POWER)]  # power last
+                for t in (POWER, GV_POSITION, RUNNER_ANGLE, FLOW, HEAD)]  # power first
 
         def on_setpoint(_msg):
             for pub in outs:

@@ -30,9 +30,10 @@ from kaplan_fcr_ros.unit_config import UnitConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 # Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base,
-# otherwise the pid picks one (1-20, conftest). Offsets in use: 0-28 and 30-39 here (22-26: the
+# otherwise the pid picks one (1-20, conftest). Offsets in use: 0-39 here (22-26: the
 # issue 9 equivalence tests, each reusing its domain run after run in its own namespace;
-# 27: node processes import the launcher's package; 28: a node reads a parameters file),
+# 27: node processes import the launcher's package; 28: a node reads a parameters file;
+# 29: the start gate's reader table),
 # 40-49 test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder,
 # 68-69 test_ros_plc, 70-71 test_readme, 72 test_install, 73 test_bag_selfdescribing,
 # 74 test_launch_file, 75-79 test_live, 80-81 test_ros_governors and test_ros_supervisor;
@@ -746,6 +747,82 @@ def test_nodes_take_the_spec_whole_or_build_it_from_the_flat_parameters():
         assert len(nodes[-1].frequency) == 2000  # the spec's stop_s of 20 s
     finally:
         for node in nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+@pytest.mark.parametrize('mode', ['stepped', 'realtime'])
+def test_every_per_tick_reader_is_one_the_start_gate_waits_for(tmp_path, mode):
+    # The built-in graph starts without a settle wait because each per-tick writer knows the
+    # readers it must have matched (topics.VOLATILE_READS, ros/common.MatchedGate). Here the
+    # five nodes in one context: the readers each per-tick topic has on the graph are exactly
+    # the table's, so no node can subscribe one without the gate waiting for it; both gates
+    # open, and only then do the plant and governor read run/operating_point. Before: no gate
+    # (a fixed 0.5 s / 2 s settle).
+    import rclpy
+    from rclpy.parameter import Parameter
+    from kaplan_fcr_ros.ros.common import make_executor
+    from kaplan_fcr_ros.ros.evaluator import FcrEvaluatorNode
+    from kaplan_fcr_ros.ros.governor import FcrGovernorNode
+    from kaplan_fcr_ros.ros.injector import FcrInjector
+    from kaplan_fcr_ros.ros.launcher import _parameters
+    from kaplan_fcr_ros.ros.plant import KaplanPlantNode
+    from kaplan_fcr_ros.ros.recorder import McapRecorderNode
+    from kaplan_fcr_ros.sim.spec import RunSpec
+    from kaplan_fcr_ros.topics import CLOCK_TOPIC, GOVERNOR_TICK, OPERATING_POINT, \
+        volatile_readers
+    spec = RunSpec.from_request(make_request('fcr-n-step', 0.6, 0.0133, stop_s=2), mode=mode)
+    params = dict(_parameters(spec, mode, tmp_path / 'bag', 5.0, 30.0, 1.0),
+                  governor='builtin', gate_peers=True, settle_s=0.0,
+                  start_timeout_s=1000.0)  # checked here, never started
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain(29))
+    nodes = []
+    ns = f'g_gate_{mode}'
+    try:
+        executor = make_executor(context)
+        for cls in (McapRecorderNode, FcrEvaluatorNode, KaplanPlantNode, FcrGovernorNode):
+            nodes.append(cls(context, namespace=ns, parameter_overrides=overrides))
+            executor.add_node(nodes[-1])
+        plant, governor = nodes[2], nodes[3]
+        # Without the injector, which reads both power and the setpoint, neither gate may
+        # open once everything else has been matched, and each names the topic it lacks.
+        def short():
+            return ({t for t, _matched, _n in plant.gate.unmatched()},
+                    {t for t, _matched, _n in governor.gate.unmatched()})
+        lacking = ({f'/{ns}/plant/power'}, {f'/{ns}/governor/gv_setpoint'})
+        deadline = time.monotonic() + 10
+        while short() != lacking and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.02)  # the gates' timers run
+        assert short() == lacking
+        assert not plant.gate.ready and not governor.gate.ready
+        injector = FcrInjector(context, namespace=ns, parameter_overrides=overrides)
+        nodes.append(injector)
+        executor.add_node(injector)
+        deadline = time.monotonic() + 10
+        while not (plant.gate.ready and governor.gate.ready) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        assert plant.gate.ready and governor.gate.ready
+        topics = (CLOCK_TOPIC,) + SIGNAL_TOPICS + ((GOVERNOR_TICK,) if mode == 'realtime'
+                                                   else ())
+        for topic in topics:
+            seen = sorted(i.node_name for i in injector.get_subscriptions_info_by_topic(
+                f'/{ns}/{topic.name}'))
+            assert seen == sorted(volatile_readers(topic)), topic.name
+        op_readers = {i.node_name for i in injector.get_subscriptions_info_by_topic(
+            f'/{ns}/{OPERATING_POINT.name}')}
+        assert op_readers == {'kaplan_plant', 'fcr_governor'}
+        deadline = time.monotonic() + 10
+        while injector._unmatched_peers() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        assert injector._unmatched_peers() == []
+    finally:
+        for node in nodes:
+            if hasattr(node, 'close'):
+                node.close()
             node.destroy_node()
         rclpy.shutdown(context=context)
 

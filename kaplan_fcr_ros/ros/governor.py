@@ -73,9 +73,10 @@ class FcrGovernorNode(Node):
                 echo.clock.sec, echo.clock.nanosec = stamp // 10**9, stamp % 10**9
                 self.echo_pub.publish(echo)
             self.ticks += 1
+            # The setpoint first: the plant's answer to it is what the next tick waits for.
+            self.setpoint_pub.publish(Float64(data=float(u[0])))
             self.up_pub.publish(Bool(data=bool(performance[0, 0])))
             self.down_pub.publish(Bool(data=bool(performance[0, 1])))
-            self.setpoint_pub.publish(Float64(data=float(u[0])))
 
 
 def _prepare():
