@@ -135,18 +135,21 @@ class _Endpoint:
         return self.acked
 
 
-def _injector(freq_matched=3, op_matched=2, op_acked=True):
+def _injector(freq_matched=3, op_matched=2, op_acked=True, clock_matched=1,
+              op_readers=('simple_governor', 'mcap_recorder'), gate_peers=False,
+              governor='external'):
     from types import SimpleNamespace
     counts = {'fcr/frequency': 3, 'governor/gv_setpoint': 2, 'plant/power': 1,
-              'run/operating_point': 2}
+              'run/operating_point': len(op_readers)}
     return SimpleNamespace(
         expected=3, get_namespace=lambda: '/g1',
         count_subscribers=lambda name: counts[name],
         count_publishers=lambda name: 1,
-        get_subscriptions_info_by_topic=lambda _t: [SimpleNamespace(node_name='simple_governor'),
-                                                    SimpleNamespace(node_name='mcap_recorder')],
+        get_subscriptions_info_by_topic=lambda _t: [SimpleNamespace(node_name=n)
+                                                    for n in op_readers],
         freq_pub=_Endpoint(freq_matched), setpoint_sub=_Endpoint(), power_sub=_Endpoint(),
-        op_pub=_Endpoint(op_matched, op_acked))
+        clock_pub=_Endpoint(clock_matched), op_pub=_Endpoint(op_matched, op_acked),
+        gate_peers=gate_peers, governor_kind=governor)
 
 
 def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
@@ -164,6 +167,32 @@ def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
                        'simple_governor) to acknowledge it')
     (missing,) = FcrInjector._unmatched_peers(_injector(op_matched=1))
     assert 'to acknowledge it' in missing
+    (missing,) = FcrInjector._unmatched_peers(_injector(clock_matched=0))
+    assert missing == '1 matched reader(s) of /g1/clock (the recorder)'
+
+
+def test_the_built_in_graph_starts_when_the_plant_and_governor_have_matched_their_writers():
+    # gate_peers (the launcher's graphs): kaplan_plant, and fcr_governor when it is the
+    # built-in one, read the operating point only once their per-tick writers are matched
+    # (ros/common.MatchedGate); until both have acknowledged it the run waits, naming them.
+    from kaplan_fcr_ros.ros.injector import FcrInjector
+    ours = ('fcr_governor', 'kaplan_plant')
+    assert FcrInjector._unmatched_peers(_injector(op_readers=ours, gate_peers=True,
+                                                  governor='builtin')) == []
+    (missing,) = FcrInjector._unmatched_peers(_injector(
+        op_readers=('fcr_governor',), op_matched=1, gate_peers=True, governor='builtin'))
+    assert missing == ('kaplan_plant to match every reader of its per-tick topics (it then '
+                       'reads /g1/run/operating_point)')
+    (missing,) = FcrInjector._unmatched_peers(_injector(
+        op_readers=(), op_matched=0, gate_peers=True, governor='builtin'))
+    assert missing.startswith('kaplan_plant, fcr_governor to match')
+    # An external governor is not ours to wait for (the settle covers it); the plant still is.
+    assert FcrInjector._unmatched_peers(_injector(
+        op_readers=('simple_governor', 'kaplan_plant'), gate_peers=True)) == []
+    (missing,) = FcrInjector._unmatched_peers(_injector(gate_peers=True))
+    assert missing.startswith('kaplan_plant to match')
+    # A graph not started by the launcher (launch/kaplan_fcr.launch.py): no such wait.
+    assert FcrInjector._unmatched_peers(_injector(op_readers=(), op_matched=0)) == []
 
 
 @pytest.mark.parametrize('field,value,named', [
