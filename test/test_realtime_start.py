@@ -136,20 +136,23 @@ class _Endpoint:
 
 
 def _injector(freq_matched=3, op_matched=2, op_acked=True, clock_matched=1,
-              op_readers=('simple_governor', 'mcap_recorder'), gate_peers=False,
-              governor='external'):
-    from types import SimpleNamespace
+              op_readers=('simple_governor', 'kaplan_plant'), governor='external', nodes=()):
+    from types import MethodType, SimpleNamespace
+    from kaplan_fcr_ros.ros.injector import FcrInjector
     counts = {'fcr/frequency': 3, 'governor/gv_setpoint': 2, 'plant/power': 1,
               'run/operating_point': len(op_readers)}
-    return SimpleNamespace(
+    fake = SimpleNamespace(
         expected=3, get_namespace=lambda: '/g1',
         count_subscribers=lambda name: counts[name],
         count_publishers=lambda name: 1,
         get_subscriptions_info_by_topic=lambda _t: [SimpleNamespace(node_name=n)
                                                     for n in op_readers],
+        get_node_names_and_namespaces=lambda: [(n, '/g1') for n in nodes],
         freq_pub=_Endpoint(freq_matched), setpoint_sub=_Endpoint(), power_sub=_Endpoint(),
         clock_pub=_Endpoint(clock_matched), op_pub=_Endpoint(op_matched, op_acked),
-        gate_peers=gate_peers, governor_kind=governor)
+        governor_kind=governor)
+    fake._gated_peers = MethodType(FcrInjector._gated_peers, fake)
+    return fake
 
 
 def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
@@ -163,7 +166,7 @@ def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
     assert missing == ('1 more matched reader(s) of /g1/fcr/frequency (on the graph, not '
                        'matched yet)')
     (missing,) = FcrInjector._unmatched_peers(_injector(op_acked=False))
-    assert missing == ('the readers of /g1/run/operating_point (mcap_recorder, '
+    assert missing == ('the readers of /g1/run/operating_point (kaplan_plant, '
                        'simple_governor) to acknowledge it')
     (missing,) = FcrInjector._unmatched_peers(_injector(op_matched=1))
     assert 'to acknowledge it' in missing
@@ -171,28 +174,33 @@ def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
     assert missing == '1 matched reader(s) of /g1/clock (the recorder)'
 
 
-def test_the_built_in_graph_starts_when_the_plant_and_governor_have_matched_their_writers():
-    # gate_peers (the launcher's graphs): kaplan_plant, and fcr_governor when it is the
-    # built-in one, read the operating point only once their per-tick writers are matched
-    # (ros/common.MatchedGate); until both have acknowledged it the run waits, naming them.
+def test_the_graph_starts_when_the_plant_and_governor_have_matched_their_writers():
+    # kaplan_plant, and fcr_governor when it is the built-in one, read the operating point
+    # only once their per-tick writers are matched (ros/common.MatchedGate); until they have
+    # acknowledged it the run waits, naming them.
     from kaplan_fcr_ros.ros.injector import FcrInjector
     ours = ('fcr_governor', 'kaplan_plant')
-    assert FcrInjector._unmatched_peers(_injector(op_readers=ours, gate_peers=True,
-                                                  governor='builtin')) == []
+    assert FcrInjector._unmatched_peers(_injector(op_readers=ours, governor='builtin')) == []
     (missing,) = FcrInjector._unmatched_peers(_injector(
-        op_readers=('fcr_governor',), op_matched=1, gate_peers=True, governor='builtin'))
+        op_readers=('fcr_governor',), op_matched=1, governor='builtin'))
     assert missing == ('kaplan_plant to match every reader of its per-tick topics (it then '
                        'reads /g1/run/operating_point)')
-    (missing,) = FcrInjector._unmatched_peers(_injector(
-        op_readers=(), op_matched=0, gate_peers=True, governor='builtin'))
+    (missing,) = FcrInjector._unmatched_peers(_injector(op_readers=(), op_matched=0,
+                                                        governor='builtin'))
     assert missing.startswith('kaplan_plant, fcr_governor to match')
-    # An external governor is not ours to wait for (the settle covers it); the plant still is.
-    assert FcrInjector._unmatched_peers(_injector(
-        op_readers=('simple_governor', 'kaplan_plant'), gate_peers=True)) == []
-    (missing,) = FcrInjector._unmatched_peers(_injector(gate_peers=True))
+    # An external governor is not ours to wait for (the settle covers it); the plant is.
+    (missing,) = FcrInjector._unmatched_peers(_injector(op_readers=('simple_governor',),
+                                                        op_matched=1))
     assert missing.startswith('kaplan_plant to match')
-    # A graph not started by the launcher (launch/kaplan_fcr.launch.py): no such wait.
-    assert FcrInjector._unmatched_peers(_injector(op_readers=(), op_matched=0)) == []
+    # A graph of unknown kind (launch/kaplan_fcr.launch.py): the built-in governor is waited
+    # for when it is on the graph, not otherwise.
+    (missing,) = FcrInjector._unmatched_peers(_injector(
+        op_readers=('kaplan_plant',), op_matched=1, governor='',
+        nodes=('fcr_governor', 'kaplan_plant', 'fcr_injector')))
+    assert missing.startswith('fcr_governor to match')
+    assert FcrInjector._unmatched_peers(_injector(
+        op_readers=('kaplan_plant', 'my_governor'), governor='',
+        nodes=('my_governor', 'kaplan_plant', 'fcr_injector'))) == []
 
 
 @pytest.mark.parametrize('field,value,named', [

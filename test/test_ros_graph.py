@@ -773,7 +773,7 @@ def test_every_per_tick_reader_is_one_the_start_gate_waits_for(tmp_path, mode):
         volatile_readers
     spec = RunSpec.from_request(make_request('fcr-n-step', 0.6, 0.0133, stop_s=2), mode=mode)
     params = dict(_parameters(spec, mode, tmp_path / 'bag', 5.0, 30.0, 1.0),
-                  governor='builtin', gate_peers=True, settle_s=0.0,
+                  governor='builtin', settle_s=0.0,
                   start_timeout_s=1000.0)  # checked here, never started
     overrides = [Parameter(k, value=v) for k, v in params.items()]
     context = rclpy.Context()

@@ -55,9 +55,6 @@ class FcrInjector(Node):
                                 'subscribers of fcr/frequency to wait for (governor, '
                                 'evaluator, recorder)')
         self.settle_s = declare(self, 'settle_s', 0.5, 's', 'wait after the graph is complete')
-        self.gate_peers = declare(self, 'gate_peers', False, '',
-                                  'wait for kaplan_plant (and the built-in governor) to '
-                                  'acknowledge the operating point: the graph is ours')
         self.run_id = declare(self, 'run_id', '', '', "the launcher's run id (run/claim)")
         self.governor_kind = declare(self, 'governor', '', '',
                                      'builtin, external or "" (unknown): who may publish the '
@@ -168,16 +165,28 @@ class FcrInjector(Node):
         readers = self.count_subscribers(OPERATING_POINT.name)
         names = sorted({i.node_name for i in self.get_subscriptions_info_by_topic(
             self.op_pub.topic_name)})
-        gated = [PLANT] + ([GOVERNOR] if self.governor_kind == 'builtin' else [])
         if self.op_pub.get_subscription_count() < readers or \
                 not self.op_pub.wait_for_all_acked(Duration(seconds=0)):
             missing.append(f'the readers of {absolute(OPERATING_POINT.name, ns)} '
                            f'({", ".join(names) or "none"}) to acknowledge it')
-        elif self.gate_peers and any(name not in names for name in gated):
-            missing.append(', '.join(n for n in gated if n not in names) + ' to match every '
-                           'reader of its per-tick topics (it then reads '
-                           f'{absolute(OPERATING_POINT.name, ns)})')
+        else:
+            waiting = [name for name in self._gated_peers() if name not in names]
+            if waiting:
+                missing.append(f'{", ".join(waiting)} to match every reader of its per-tick '
+                               f'topics (it then reads {absolute(OPERATING_POINT.name, ns)})')
         return missing
+
+    def _gated_peers(self):
+        """Our nodes that read the operating point only once their per-tick writers are
+        matched (common.MatchedGate): the plant, always part of the graph, and the built-in
+        governor (also one of an unknown kind, as a launch file's, when it is on the graph;
+        never a node of another kind that took its name)."""
+        gated = [PLANT]
+        if self.governor_kind == 'builtin' or (not self.governor_kind and GOVERNOR in {
+                name for name, ns in self.get_node_names_and_namespaces()
+                if ns == self.get_namespace()}):
+            gated.append(GOVERNOR)
+        return gated
 
     def _governor_record(self):
         """Which governor runs (into run/metadata): built-in or external, its nodes and the

@@ -367,8 +367,7 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     # Discovery is per pair of endpoints: the injector seeing every peer does not mean that
     # the governor's setpoint writer has matched the plant (or the recorder) yet, and a
     # setpoint sent before it has is lost to that reader. Our nodes say when theirs have
-    # (gate_peers); a foreign governor's writers are given time.
-    params['gate_peers'] = True
+    # (common.MatchedGate); a foreign governor's writers are given time.
     params['settle_s'] = 0.0 if governor == 'builtin' else FOREIGN_SETTLE_S
     # Partial scoring would stall the shared executor, and with it the real-time ticks.
     params['partial_results'] = not (mode == 'realtime' and layout == 'single')
