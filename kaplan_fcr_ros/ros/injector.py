@@ -24,8 +24,9 @@ from std_msgs.msg import Float64, String
 from .. import DT
 from ..core.contract import (GOVERNOR_TIMEOUT_S, ContractBroken, OneForOne, check_finite,
                              qos_problems)
-from ..topics import (CLOCK_TOPIC, FREQUENCY, GOVERNOR, GV_SETPOINT, OPERATING_POINT, PLANT,
-                      POWER, RUN_METADATA, RUN_STATUS, TICK_TIMES, absolute, volatile_readers)
+from ..topics import (CLOCK_TOPIC, EVALUATOR, FREQUENCY, GOVERNOR, GV_SETPOINT, OPERATING_POINT,
+                      PLANT, POWER, RECORDER, RECORDER_TAP, RUN_METADATA, RUN_STATUS,
+                      TICK_TIMES, absolute, volatile_readers)
 from .common import (LATCHED, PacedTicker, declare, declare_run, endpoints, finished_future,
                      load_run, mark_done, node_main, operating_point, qos, status, touch)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
@@ -194,8 +195,7 @@ class FcrInjector(Node):
         ns = self.get_namespace()
         pubs = endpoints(self.get_publishers_info_by_topic(absolute(GV_SETPOINT.name, ns)))
         subs = [e for e in endpoints(self.get_subscriptions_info_by_topic(
-            self.freq_pub.topic_name)) if e['node'] not in ('fcr_evaluator', 'mcap_recorder',
-                                                           'mcap_recorder_tap')]
+            self.freq_pub.topic_name)) if e['node'] not in (EVALUATOR, RECORDER, RECORDER_TAP)]
         kind = self.governor_kind or 'unknown'
         return {'kind': kind, 'name': self.governor_name(),
                 'nodes': sorted({e['node'] for e in pubs}),

@@ -38,9 +38,9 @@ from ..bag import cdr
 from ..bag.writer import BagWriter
 from ..live import LiveView
 from ..topics import (ALL_TOPICS, BOOL, CLOCK, EXTRA_TOPICS, FLOAT64, FREQUENCY, GV_SETPOINT,
-                      PLANT_SIGNAL_KEYS, PLANT_TIMING, POWER, RESULTS, RUN_METADATA, RUN_STATUS,
-                      SCORED_TOPICS, SIGNAL_TOPICS, STRING, TICK_TIMES, absolute, qos_profile,
-                      real_time_awaited)
+                      PLANT_SIGNAL_KEYS, PLANT_TIMING, POWER, RECORDER_TAP, RESULTS,
+                      RUN_METADATA, RUN_STATUS, SCORED_TOPICS, SIGNAL_TOPICS, STRING, TICK_TIMES,
+                      absolute, qos_profile, real_time_awaited)
 from .common import declare, finished_future, mark_done, node_main, qos, touch
 from .offered_qos import offered_profiles
 
@@ -126,7 +126,7 @@ class McapRecorderNode(Node):
         # The subscriptions live on a tap node the executor does not spin: the recorder takes
         # their samples itself (``_drain``), with the DDS message info (the EventsExecutor
         # cannot hand it to a callback), which carries the publication sequence number.
-        self.tap = Node('mcap_recorder_tap', namespace=self.get_namespace(), context=context,
+        self.tap = Node(RECORDER_TAP, namespace=self.get_namespace(), context=context,
                         enable_rosout=False, start_parameter_services=False)
         self.subs = []
         for topic in ALL_TOPICS + tuple(EXTRA_TOPICS[n] for n in extra):
