@@ -6,7 +6,7 @@ and QoS, each subscribing what its real node subscribes (the evaluator the score
 recorder every per-tick topic as raw bytes, taken by a timer as the real one takes them), and
 the same lockstep (the injector sends tick k + 1 when the plant's power of tick k has arrived;
 the governor answers each frequency with its three messages, the setpoint first, the plant
-each setpoint with its five, power first), but callbacks that only pass the tick on: no model,
+each setpoint with its five, power last), but callbacks that only pass the tick on: no model,
 no scoring, no bag. What that graph reaches is the most the real graph
 could reach with every node's own work free; the real graph over the same ticks is then
 printed as a ratio to it. Both layouts: one process with one EventsExecutor (single), one
@@ -86,7 +86,7 @@ def build(name, context, namespace, ticks, done):
         node.create_subscription(Float64, POWER.name, lambda _m: None, qos(POWER))
     elif name == 'plant':
         outs = [node.create_publisher(Float64, t.name, qos(t))
-                for t in (POWER, GV_POSITION, RUNNER_ANGLE, FLOW, HEAD)]  # power first
+                for t in (GV_POSITION, RUNNER_ANGLE, FLOW, HEAD, POWER)]  # power last
 
         def on_setpoint(_msg):
             for pub in outs:

@@ -6,7 +6,7 @@ Each tick is one tick of the lockstep stepper's plant side (sim/stepper.PlantSid
 output (Moore form: the outputs of the current state), then the state advances with that
 setpoint; the first setpoint sets the steady state. Real-time mode: a 100 Hz timer ticks with
 the latest setpoint received by then (the real-time rule, docs/governor.md). Outputs are
-published ``plant/power`` first in each tick, then the others in ``PLANT_OUTPUTS`` order.
+published in ``PLANT_OUTPUTS`` order, ``plant/power`` last in each tick.
 
 Real time: the plant stamps every setpoint's arrival and every tick (when due, when run,
 which setpoint it used) with the monotonic clock, and the governor's optional tick echo
@@ -37,15 +37,14 @@ class KaplanPlantNode(Node):
         self.params = declare_run(self)
         self.spec, request = load_run(self.params, signal=False)  # the run, resolved once
         self.side = PlantSide.from_requests([request]).warm()
-        # plant/power first, then the rest in PLANT_OUTPUTS order; each output on its topic
-        # (Topic.key). Power is what the injector waits for before the next tick (stepped):
-        # sent first, the next tick's frequency and setpoint are on their way while this node
-        # still sends the other four (measured on the protocol-only graph, multi layout: 12.4-
-        # 13.5x real time with power last, 14.7-15.0x with power first).
-        order = ('power_mw',) + tuple(key for key in PLANT_OUTPUTS if key != 'power_mw')
+        # PLANT_OUTPUTS order, plant/power last; each output on its topic (Topic.key). Power
+        # first would start the next tick sooner, but then a governor's second (faulty)
+        # answer to tick k often reached the injector after power k, inside the pause before
+        # a probe tick (core/contract.PROBE_TICKS), and was named "a governor on its own
+        # clock" instead of "two setpoints for one message" (seen in CI).
         self.pubs = [(self.create_publisher(Float64, TOPIC_OF_SIGNAL[key].name,
                                             qos(TOPIC_OF_SIGNAL[key])), key)
-                     for key in order]
+                     for key in PLANT_OUTPUTS]
         self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint,
                                  qos(GV_SETPOINT))
         # Ready once every reader of its outputs is matched (the governor's only when it is
