@@ -491,8 +491,16 @@ def test_dds_sockets_stay_on_loopback_and_an_external_governor_connects(tmp_path
                         'external', '--domain-id', str(d), '--namespace', 'g_lo', '--out',
                         str(out)], d)
     assert _wait_for_bag(out) is not None, 'the run did not start'
-    pids = [proc.pid, governor.pid] + [p for p in _pids_matching(str(out)) if p != proc.pid]
-    sockets = {pid: _udp_addresses(pid) for pid in pids if _alive(pid)}
+    # The node processes start during the launcher's claim and join the graph on "go", each
+    # when it has loaded its compiled tick: look until all six have their sockets (at most
+    # 30 s; the injector starts ticking only once they are matched).
+    deadline = time.monotonic() + 30
+    while True:
+        pids = [proc.pid, governor.pid] + [p for p in _pids_matching(str(out)) if p != proc.pid]
+        sockets = {pid: _udp_addresses(pid) for pid in pids if _alive(pid)}
+        if (len(sockets) == 6 and all(sockets.values())) or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
     _stdout, stderr = proc.communicate(timeout=120)
     governor.send_signal(signal.SIGTERM)
     governor.wait(timeout=10)
