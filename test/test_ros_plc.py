@@ -180,7 +180,7 @@ def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc)
     killer = threading.Thread(target=kill_after_ticks, daemon=True)
     killer.start()
     result = launch(request, mode='realtime', layout='multi', governor='modbus',
-                    plc_map=EXAMPLE, plc_port=soft_plc.port, plc_timeout_s=0.5,
+                    plc_map=EXAMPLE, plc_port=soft_plc.port, plc_timeout_s=1.0,
                     namespace='plc_kill', domain_id=domain(69), out=tmp_path,
                     bag_name='plc_kill', claim_wait_s=claim_wait(), progress=False)
     ended = time.monotonic()
@@ -188,15 +188,17 @@ def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc)
     assert 'at' in killed
     after = ended - killed['at']
     assert result.returncode == 1 and not result.complete
-    # Detected after the 0.5 s limit of silence (the bridge says how long it was: the next
-    # tick after the limit, so 0.5 s and a tick or a late tick more); the launcher then lets
+    # Detected after the 1 s limit of silence (the bridge says how long it was: the next
+    # tick after the limit, so 1 s and a tick or a late tick more). The limit is also the
+    # heartbeat's: at 0.5 s a soft PLC starved of CPU by the rest of the suite once stopped
+    # its scan for 0.51 s before the kill (CI). The launcher then lets
     # the recorder take the reports, closes the bag and stops the nodes (seconds on a busy
     # machine: 3.9 to 8.5 s seen under load averages of 14 to 24; the process teardown).
     found = re.match(rf'plc_bridge: PLC 127.0.0.1:{soft_plc.port} \(unit 1\): no answer for '
-                     r'([0-9.]+) s \(limit 0.5 s; last good exchange at tick (\d+);',
+                     r'([0-9.]+) s \(limit 1 s; last good exchange at tick (\d+);',
                      result.message)
     assert found, result.message
-    assert 0.5 <= float(found.group(1)) < 1.0  # printed to 10 ms
+    assert 1.0 <= float(found.group(1)) < 1.5  # printed to 10 ms
     assert after < 15.0, (after, result.message)
     bag = read_bag(result.bag)
     status = bag._json('plc/status')
