@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, Float64
 
+from ..sim.warm import ticks
 from ..topics import FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
 from .common import MatchedGate, declare_run, load_run, node_main, qos
 
@@ -79,13 +80,8 @@ class FcrGovernorNode(Node):
             self.down_pub.publish(Bool(data=bool(performance[0, 1])))
 
 
-def _prepare():
-    from ..sim.warm import ticks
-    ticks(('governor',))
-
-
 def main(args=None):
-    node_main(lambda ctx: FcrGovernorNode(ctx), args, prepare=_prepare)
+    node_main(lambda ctx: FcrGovernorNode(ctx), args, prepare=lambda: ticks(('governor',)))
 
 
 if __name__ == '__main__':

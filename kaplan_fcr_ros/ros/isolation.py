@@ -152,15 +152,16 @@ class NamespaceClaim:
 
     def check(self, wait_s, naming_s=1.5, work=None):
         """Listen up to ``wait_s``; on a conflict, up to ``naming_s`` more to learn names.
-        ``work()``, if given, runs after the first look: discovery goes on meanwhile (in the
+        ``work()``, if given, runs after a first look that found no conflict: discovery goes on meanwhile (in the
         middleware's threads), so the wait is not made longer by it unless it takes longer."""
         deadline = time.monotonic() + wait_s
         while True:
             self.executor.spin_once(timeout_sec=0.05)
-            if work is not None:
+            problems = self.conflicts()
+            if work is not None and not problems:
                 work, pending = None, work
                 pending()
-            problems = self.conflicts()
+                problems = self.conflicts()
             if problems or time.monotonic() >= deadline:
                 break
         named = time.monotonic() + naming_s

@@ -39,6 +39,7 @@ import yaml
 
 from .. import DT
 from ..progress import format_duration as _duration
+from ..sim.warm import ticks
 from ..topics import (EVALUATOR, GOVERNOR, INJECTOR, LAUNCHER_PREFIX, PLANT, RECORDER,
                       RUN_STATUS)
 from . import dds
@@ -424,7 +425,7 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
         stop.install()
         watch = _Watch(context, namespace, domain_id, run_id, info, governor, shown)
         # The compiled ticks load while the claim listens (it only waits for discovery).
-        problems = watch.claim.check(claim_wait_s, work=_warm_ticks)
+        problems = watch.claim.check(claim_wait_s, work=ticks)
         if problems:
             return 1, watch.claim.refusal(problems)
         watch.claim.publish()
@@ -481,11 +482,6 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
             rclpy.shutdown(context=context)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def _warm_ticks():
-    from ..sim.warm import ticks
-    ticks()
 
 
 def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,

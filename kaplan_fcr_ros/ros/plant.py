@@ -24,6 +24,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
 from .. import DT
+from ..sim.warm import ticks
 from ..topics import GOVERNOR_TICK, GV_SETPOINT, PLANT_TIMING, RUN_STATUS, TOPIC_OF_SIGNAL
 from .common import (LATCHED, MatchedGate, PacedTicker, declare, declare_run, load_run,
                      node_main, qos)
@@ -112,13 +113,8 @@ class KaplanPlantNode(Node):
             pub.publish(Float64(data=float(outputs[key][0])))
 
 
-def _prepare():
-    from ..sim.warm import ticks
-    ticks(('plant',))
-
-
 def main(args=None):
-    node_main(lambda ctx: KaplanPlantNode(ctx), args, prepare=_prepare)
+    node_main(lambda ctx: KaplanPlantNode(ctx), args, prepare=lambda: ticks(('plant',)))
 
 
 if __name__ == '__main__':
