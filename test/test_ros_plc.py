@@ -90,13 +90,10 @@ def test_modbus_needs_real_time_and_a_map():
 
 
 def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
-    # fcr-n-sine:20 (the shortest FCR-N sine, 140 s) cut at 85 s: its scoring window starts
-    # at 40 s, and 85 s leave the two whole periods the scorer needs and a quarter period to
-    # spare (cut at 80 s, a real-time run that lost its last ticks to the pairing had "2.00
-    # stationary periods, expected at least 2"; at 60 s: one, not evaluable), so the run is
-    # scored as a whole one is. It ran the full 140 s until issue 22 (the suite's longest
-    # test, 145 s); the reference below is cut alike.
-    request = make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=85)
+    # fcr-n-sine:5, the whole test (7 periods, 35 s, the last 5 scored): the shortest sine
+    # whose signal is scored as the programme's are. Until issue 22 this was fcr-n-sine:20
+    # (140 s, later cut at 85 s: the suite's longest test); the assertions are those of then.
+    request = make_request('fcr-n-sine:5', 0.75, 0.04)
     ticks = len(request.signal.f)
     result = launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
                     plc_port=soft_plc.port, plc_timeout_s=3.0,
@@ -144,18 +141,19 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
         pytest.skip('the machine did not keep real time (tick or I/O gate, figures above): '
                     'the verdict is not comparable')
     # The soft PLC runs the model's FCR-N PI-droop: the sine's gain and phase agree with the
-    # built-in governor in-process. The PLC adds up to a scan and the round trip of delay (at
-    # 20 s, 20 ms is 0.36 degrees); a real-time bag pairs the samples by index, so the plant's
-    # own start offset adds to it. Seen on a loaded machine (ticks up to 0.74 s late, gates
-    # failed), scored without the gates: 0.644 MW, -100.2 degrees, linearity 0.251.
-    # In-process with the built-in governor, fcr-n-sine:20 at 0.75 / 4 % gives amplitude
-    # 0.639 MW, phase -98.5 degrees, normalised gain 0.155, linearity 0.164: a pass; cut at
-    # 85 s (2.25 periods fitted): 0.646 MW, -98.9 degrees, 0.157, 0.163, a pass.
+    # built-in governor in-process. The PLC adds up to a scan (10 ms) and the round trip of
+    # delay; a real-time bag pairs the samples by index, so the plant's own start offset adds
+    # to it: at a 5 s period each 10 ms is 0.72 degrees, so 4 degrees allow about 55 ms.
+    # In-process with the built-in governor, fcr-n-sine:5 at 0.75 / 4 % gives amplitude
+    # 0.456 MW, phase 138.1 degrees, normalised gain 0.0723, linearity 0.219: a pass.
     assert result.results['evaluable'], result.results['notes']
     (reference,) = simulate([request], progress=False)
     expected = score_run(reference.t, reference.signals, reference.metadata).to_dict()
     (live,), (ref,) = result.results['sine'], expected['sine']
-    assert live['phase_deg'] == pytest.approx(ref['phase_deg'], abs=3.0)
+    print(f'phase {live["phase_deg"]:.2f} deg (in-process {ref["phase_deg"]:.2f}), amplitude '
+          f'{live["amplitude_mw"]:.4f} MW ({ref["amplitude_mw"]:.4f}), linearity '
+          f'{live["linearity"]:.3f} ({ref["linearity"]:.3f})')
+    assert live['phase_deg'] == pytest.approx(ref['phase_deg'], abs=4.0)
     for key in ('amplitude_mw', 'gain_normalized'):
         assert live[key] == pytest.approx(ref[key], rel=0.05), key
     assert live['linearity'] == pytest.approx(ref['linearity'], abs=0.1)

@@ -135,31 +135,52 @@ def test_mode_topics_cut_short_by_a_crash_are_still_scored(tmp_path, sine_run):
 
 @pytest.fixture(scope='module')
 def external_ramp(tmp_path_factory):
-    """fcr-d-up-ramp on the graph with the setpoint-only governor (about 105 000 ticks)."""
+    """The first 6 s of fcr-d-up-ramp on the graph with the setpoint-only governor.
+
+    What the graph adds is the recorder's part (the mode topics declared, never published, a
+    setpoint per tick); how such a bag scores over the whole 1050 s ramp is asserted on a bag
+    of the same shape below (until issue 22 the whole ramp ran on the graph: 90-110 s)."""
     out = tmp_path_factory.mktemp('ext_ramp')
     d, ns = domain(50), 'p_plugin_ramp'
     governor = _governor(d, ns, 'load:=0.45', 'droop:=0.04')
     try:
-        result = launch(make_request('fcr-d-up-ramp', 0.45, 0.04), governor='external',
-                        namespace=ns, domain_id=d, out=out, claim_wait_s=claim_wait())
+        result = launch(make_request('fcr-d-up-ramp', 0.45, 0.04, stop_s=6),
+                        governor='external', namespace=ns, domain_id=d, out=out,
+                        claim_wait_s=claim_wait())
     finally:
         _stop(governor)
     return result, ns, out
 
 
-def test_external_setpoint_only_governor_ramp_is_scored_but_requirement_13(external_ramp):
-    result, ns, out = external_ramp
+@pytest.fixture(scope='module')
+def ramp_run():
+    return simulate(make_request('fcr-d-up-ramp', 0.45, 0.04), progress=False)[0]
+
+
+def test_external_setpoint_only_governor_records_no_mode_messages(external_ramp):
+    result, ns, _out = external_ramp
     assert result.returncode == 0, result.message
     _bag, recorded = signals_of(result.bag, ns)
-    assert len(recorded['gv_setpoint'][1]) == len(recorded['frequency'][1]) == 105000
+    assert len(recorded['gv_setpoint'][1]) == len(recorded['frequency'][1]) == 600
     assert len(recorded['performance_up'][1]) == 0  # declared by the recorder, never published
-    live = result.results
-    # Offline, as the README says: score the bag (before: "not evaluable", exit 1).
-    code = main(['score', str(result.bag), '--json', str(out / 'scored.json')])
+    assert len(recorded['performance_down'][1]) == 0
+    # Cut at 6 s: scored as far as it goes (the ramp's later windows are named).
+    assert not result.results['evaluable']
+    assert any('data cover only 0.0-6.0 s' in n for n in result.results['notes'])
+
+
+def test_external_setpoint_only_governor_ramp_is_scored_but_requirement_13(ramp_run, tmp_path):
+    # The whole ramp in the shape the recorder leaves it for this governor (mode topics
+    # declared, no message): scored offline as the README says (before: "not evaluable",
+    # exit 1), row for row as the run's signals without modes score in-process.
+    bag = _bag_without_modes(tmp_path / 'bag', ramp_run, 'declared')
+    code = main(['score', str(bag), '--json', str(tmp_path / 'scored.json')])
     assert code == 0
-    (offline,) = json.loads((out / 'scored.json').read_text())
+    (offline,) = json.loads((tmp_path / 'scored.json').read_text())
+    signals = {k: v for k, v in ramp_run.signals.items() if not k.startswith('performance_')}
+    live = score_run(ramp_run.t, signals, ramp_run.metadata).to_dict()
     assert offline['evaluable'] and live['evaluable']
-    assert offline['results'] == live['results']  # live and offline agree, row for row
+    assert offline['results'] == live['results']
     rows = {r['requirement']: r for r in offline['results']}
     assert {'1', '2', '3', 'drop-back', '4', '12', '13'} <= set(rows)
     # Scored: every row but the informational nadir and Requirement 13.
@@ -179,7 +200,7 @@ def test_external_setpoint_only_governor_bag_exports_to_csv(external_ramp, tmp_p
     assert main(['export-csv', str(result.bag), '--out', str(tmp_path), '--rate', '10']) == 0
     (csv,) = tmp_path.glob('*.csv')
     log = read_tso_csv(csv)
-    assert len(log.t) == 10500  # 1050 s at 10 Hz
+    assert len(log.t) == 60  # 6 s at 10 Hz
     assert np.isnan(log.columns['PerfModeUp']).all()
     assert np.isfinite(log.columns['ContSetP']).all()
     assert np.isfinite(log.columns['InsAcPow']).all()
