@@ -106,7 +106,8 @@ BOUNDED = {
         ('a real-time 21-minute step', LAUNCH_START),
     'kaplan-fcr launch fcr-n-sine:20 --load 0.75 --droop 0.04 --mode realtime':
         ('a real-time sine over Modbus to the soft PLC (docs/plc.md; 140 s, whose timing gate '
-         'a loaded machine fails): test_ros_plc runs it fully', LAUNCH_START),
+         'a loaded machine fails): test_ros_plc runs a whole shorter one (fcr-n-sine:5)',
+         LAUNCH_START),
     'kaplan-fcr launch replay:bags/grid_frequency_1h':
         ('a 1 h replay through the graph', LAUNCH_START),
     'kaplan-fcr run fcr-n-step --backend ros':

@@ -17,7 +17,7 @@ from zoneinfo import ZoneInfo
 import numpy as np
 import pytest
 
-from kaplan_fcr_ros.bag.tso_csv import read_tso_csv
+from kaplan_fcr_ros.bag.tso_csv import DEFAULT_START, read_tso_csv, write_tso_csv
 from kaplan_fcr_ros.cli import main
 from kaplan_fcr_ros.errors import InputError
 from kaplan_fcr_ros.evaluation.recordings import load_csv
@@ -437,3 +437,41 @@ def test_record_without_time_stamp_is_not_taken_for_a_units_row(tmp_path):
     with pytest.raises(InputError, match=r"line 2, column DateTime: '': expected "
                                          r"YYYYMMDDThhmmss.nnn"):
         read_tso_csv(path)
+
+
+def _cell_by_cell(t, columns, start, period_s=0.0, decimals=None):
+    """The writer's rule one cell at a time (its form before issue 22 made it row-wise)."""
+    decimals = decimals or {}
+    suffix = f'{period_s:g}' if period_s else ''
+    lines = [','.join([f'DateTime{suffix}'] + [f'{n}{suffix}' for n in columns])]
+    for i, x in enumerate(t):
+        stamp = start + timedelta(seconds=float(x))
+        cells = [stamp.strftime('%Y%m%dT%H%M%S.') + f'{stamp.microsecond // 1000:03d}']
+        for n, values in columns.items():
+            v = values[i]
+            cells.append('' if not np.isfinite(v) else f'{v:.{decimals.get(n, 6)}f}')
+        lines.append(','.join(cells))
+    return ('\r\n'.join(lines) + '\r\n').encode('ascii')
+
+
+@pytest.mark.parametrize('start', [START, datetime(2026, 1, 1, tzinfo=timezone.utc),
+                                   datetime(2026, 3, 29, 0, 59, 59, 995000,
+                                            tzinfo=ZoneInfo('Europe/Stockholm'))])
+def test_the_writer_writes_what_the_cell_by_cell_rule_writes(tmp_path, start):
+    # Non-finite cells blank, -0.0, rounding halves, integers and booleans, a per-column digit
+    # count, sample times that are not whole milliseconds, a long run across midnight and a
+    # summer-time date (the wall-clock fields are kept, as timedelta arithmetic keeps them).
+    rng = np.random.default_rng(3)
+    n = 9000
+    t = np.concatenate([[0.0, 0.0004, 0.0015, 0.0999999999], np.arange(4496) * 0.01,
+                        np.arange(n - 4500) * 0.01 + 86390.0])
+    a = rng.normal(0, 100, n)
+    a[[1, 5, 9]] = [np.nan, np.inf, -np.inf]
+    a[[2, 3, 4]] = [-0.0, 0.125, -2.675]
+    columns = {'InsAcPow': a, 'GridFreq': 50 + rng.normal(0, 0.05, n),
+               'PerfModeUp': (np.arange(n) % 3 == 0), 'Count': np.arange(n)}
+    decimals = {'InsAcPow': 2, 'GridFreq': 3, 'PerfModeUp': 0}
+    path = write_tso_csv(tmp_path / 'log.csv', t, columns, start, 10.0, decimals)
+    assert path.read_bytes() == _cell_by_cell(t, columns, start, 10.0, decimals)
+    empty = write_tso_csv(tmp_path / 'empty.csv', np.array([]), {'InsAcPow': np.array([])})
+    assert empty.read_bytes() == _cell_by_cell([], {'InsAcPow': []}, DEFAULT_START)

@@ -538,25 +538,44 @@ def file_name(resource, product, test_type, start, duration_s, rate_hz, area='SE
     return f'{resource}_{service}_{test_type}_{area}_{tz}_{interval}_{rate_hz:g}Hz_{start:%Y%m%d}.csv'
 
 
+def _stamp_texts(start, t):
+    """``start + t`` (s) as the TSO DateTime text ``YYYYMMDDTHHMMSS.mmm``, one per sample.
+
+    As ``(start + timedelta(seconds=x)).strftime(...)`` with the milliseconds truncated, for
+    all samples at once: the offsets rounded to the microsecond (as ``timedelta`` rounds them),
+    the wall-clock fields of ``start`` kept as they are (its time zone is not applied)."""
+    if len(t) == 0:
+        return []  # (numpy's string replace fails on an empty array)
+    base = np.datetime64(start.replace(tzinfo=None), 'us')
+    offsets = np.round(np.asarray(t, dtype=float) * 1e6).astype(np.int64)
+    stamps = (base + offsets.astype('timedelta64[us]')).astype('datetime64[ms]')  # floors
+    text = np.datetime_as_string(stamps, unit='ms')  # 2026-01-01T00:00:00.010
+    return np.strings.replace(np.strings.replace(text, '-', ''), ':', '').tolist()
+
+
 def write_tso_csv(path, t, columns, start=DEFAULT_START, period_s=0.0, decimals=None):
     """
     Write columns (name -> array, NaN = blank) with a DateTime first column, CRLF records.
 
-    ``decimals`` maps column names to the digits written (default 6).
+    ``decimals`` maps column names to the digits written (default 6). A row is formatted in
+    one operation (a blank is what ``%f`` writes for a non-finite value, removed), which is
+    several times faster than a cell at a time and writes the same bytes.
     """
     decimals = decimals or {}
     suffix = f'{period_s:g}' if period_s else ''
     names = list(columns)
-    lines = [','.join([f'DateTime{suffix}'] + [f'{n}{suffix}' for n in names])]
-    stamps = [start + timedelta(seconds=float(x)) for x in t]
-    formatted = []
-    for n in names:
-        digits = decimals.get(n, 6)
-        formatted.append(['' if not np.isfinite(v) else f'{v:.{digits}f}' for v in columns[n]])
-    for i, stamp in enumerate(stamps):
-        text = stamp.strftime('%Y%m%dT%H%M%S.') + f'{stamp.microsecond // 1000:03d}'
-        lines.append(','.join([text] + [col[i] for col in formatted]))
-    Path(path).write_bytes(('\r\n'.join(lines) + '\r\n').encode('ascii'))
+    header = ','.join([f'DateTime{suffix}'] + [f'{n}{suffix}' for n in names])
+    stamps = _stamp_texts(start, t)
+    lines, finite = stamps, True
+    if names:
+        row = '%s,' + ','.join(f'%.{int(decimals.get(n, 6))}f' for n in names)
+        values = np.column_stack([np.asarray(columns[n], dtype=float) for n in names])
+        lines = [row % (stamp, *cells) for stamp, cells in zip(stamps, values.tolist())]
+        finite = bool(np.isfinite(values).all())
+    body = ''.join(line + '\r\n' for line in lines)
+    if not finite:  # the stamps hold only digits, 'T' and '.': nan and inf can only be cells
+        body = body.replace('-inf', '').replace('inf', '').replace('nan', '')
+    Path(path).write_bytes((header + '\r\n' + body).encode('ascii'))
     return Path(path)
 
 
