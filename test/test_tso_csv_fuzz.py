@@ -10,6 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from kaplan_fcr_ros.bag import tso_csv
+from kaplan_fcr_ros.bag.tso_csv import read_tso_csv
 from kaplan_fcr_ros.errors import InputError
 from kaplan_fcr_ros.evaluation.recordings import load_csv
 from kaplan_fcr_ros.evaluation.results import TestResult
@@ -176,3 +178,93 @@ def test_mutations_of_a_step_log(tmp_path, ops, seed):
     path = tmp_path / STEP_NAME
     path.write_bytes(data)
     outcome(path)
+
+
+# -- The whole-file way equals the field-by-field way (issue 22) -------------------------------
+
+def _read_both(path):
+    """read_tso_csv as it is (plain files read whole) and with every file read field by
+    field; each as ``('log', t, columns, line_numbers, notes)`` or ``('error', message)``."""
+    def read():
+        try:
+            log = read_tso_csv(path)
+        except InputError as exc:
+            return 'error', str(exc)
+        return ('log', log.t.tolist(), {k: v.tolist() for k, v in log.columns.items()},
+                np.asarray(log.lines).tolist(), log.notes, log.start)
+    whole = read()
+    plain = tso_csv._plain_records
+    tso_csv._plain_records = lambda rows, width: None
+    try:
+        by_field = read()
+    finally:
+        tso_csv._plain_records = plain
+    return whole, by_field
+
+
+def _same(a, b):
+    # NaN == NaN here: the lists compare by repr, which writes every float exactly
+    return repr(a) == repr(b)
+
+
+def test_the_plain_file_is_read_whole_and_as_field_by_field(tmp_path, monkeypatch):
+    path = tmp_path / NAME
+    path.write_bytes(('\r\n'.join(VALID) + '\r\n').encode())
+    taken = []
+    plain = tso_csv._plain_records
+    monkeypatch.setattr(tso_csv, '_plain_records',
+                        lambda rows, width: taken.append(plain(rows, width)) or taken[-1])
+    whole, by_field = _read_both(path)
+    assert taken and taken[0] is not None  # the whole-file way was taken, not declined
+    assert whole[0] == 'log' and _same(whole, by_field)
+
+
+#: More fields Python's float reads and the format refuses or reads otherwise.
+ODD_FLOATS = ODD + ['-nan', '+nan', 'NAN', 'infinity', '-Infinity', ' 1.5 ', '\t2', '1e-320']
+
+
+@FUZZ
+@given(ops=OPS, seed=st.integers(0, 2 ** 16),
+       newline=st.sampled_from(['\r\n', '\n']), odd=st.sampled_from(ODD_FLOATS),
+       where=st.integers(0, 10_000))
+def test_mutations_read_alike_whole_and_field_by_field(tmp_path, ops, seed, newline, odd,
+                                                       where):
+    # The same result, or the same error, whichever way the records are read.
+    rng = np.random.default_rng(seed)
+    lines = mutate(VALID, ops, rng)
+    if len(lines) > 1:  # one odd time stamp or field more
+        i = 1 + where % (len(lines) - 1)
+        cells = lines[i].split(',')
+        cells[where % len(cells)] = odd
+        lines[i] = ','.join(cells)
+    path = tmp_path / NAME
+    path.write_bytes((newline.join(lines) + newline).encode())
+    whole, by_field = _read_both(path)
+    assert _same(whole, by_field), (whole[:2], by_field[:2])
+
+
+@pytest.mark.parametrize('stamp', ['20260229T080000.100', '20261301T080000.100',
+                                   '20260401T240000.100', '20260401T086000.100',
+                                   '20260401T080060.100', '00000401T080000.100',
+                                   '18990401T080000.100', '20260401T080000.', '20260401 080000.1',
+                                   '20260401T080000.1000000', '2026040xT080000.100',
+                                   '20260401T080000.10', '20260401T080000'])
+def test_odd_time_stamps_read_alike_whole_and_field_by_field(tmp_path, stamp):
+    lines = list(VALID)
+    lines[5] = stamp + lines[5][lines[5].index(','):]
+    path = tmp_path / NAME
+    path.write_bytes(('\r\n'.join(lines) + '\r\n').encode())
+    whole, by_field = _read_both(path)
+    assert _same(whole, by_field), (whole[:2], by_field[:2])
+
+
+@pytest.mark.parametrize('cell', ODD_FLOATS)
+def test_odd_fields_read_alike_whole_and_field_by_field(tmp_path, cell):
+    lines = list(VALID)
+    cells = lines[7].split(',')
+    cells[2] = cell  # GridFreq10 of one record
+    lines[7] = ','.join(cells)
+    path = tmp_path / NAME
+    path.write_bytes(('\r\n'.join(lines) + '\r\n').encode())
+    whole, by_field = _read_both(path)
+    assert _same(whole, by_field), (whole[:2], by_field[:2])

@@ -303,9 +303,10 @@ def _units_row(path, line_no, names, cells):
     return units
 
 
-def _utc_seconds(path, naive, lines, zone, zone_name):
-    """Seconds since 1970 (UTC) of local wall-clock times; DST switches resolved in order."""
-    local = np.array([(x - _EPOCH).total_seconds() for x in naive])
+def _utc_seconds(path, local, naive_at, lines, zone, zone_name):
+    """Seconds since 1970 (UTC) of local wall-clock times (``local``: seconds since 1970 of
+    the wall clock; ``naive_at(i)``: record ``i``'s as a datetime, for messages); DST switches
+    resolved in order."""
     kind, value = zone
     if kind == 'fixed':
         return local - value
@@ -325,7 +326,7 @@ def _utc_seconds(path, naive, lines, zone, zone_name):
         exists[sel] = back == at
     if not exists.all():
         i = int(np.argmin(exists))
-        raise _error(path, int(lines[i]), 'DateTime', f'{naive[i]:%Y%m%dT%H%M%S} does not exist '
+        raise _error(path, int(lines[i]), 'DateTime', f'{naive_at(i):%Y%m%dT%H%M%S} does not exist '
                      f'in {zone_name} (skipped by the switch to summer time)')
     utc = local - offsets[:, 0]
     ambiguous = offsets[:, 0] != offsets[:, 1]
@@ -339,6 +340,155 @@ def _utc_seconds(path, naive, lines, zone, zone_name):
             use = ambiguous & second
             utc[use] = local[use] - offsets[use, 1]
     return utc
+
+
+def _records(path, rows, width, header, delimiter, complete_end, notes):
+    """
+    The records ``rows`` (``(line number, text)``) field by field, each checked: returns
+    ``(local, texts, line_numbers, columns)`` (local wall-clock seconds since 1970, the time
+    stamps as written, the line numbers, one list of floats per column after DateTime), or
+    raises the InputError that names the first bad field's line and column.
+    """
+    decimal_comma = delimiter == ';'
+    decimals = "',' or '.'" if decimal_comma else "'.'"
+    naive, texts, line_numbers = [], [], []
+    data = [[] for _ in range(width - 1)]
+    for k, (number, line) in enumerate(rows):
+        cells = _split(path, number, line, delimiter, header)
+        if len(cells) > width:
+            extra = cells[width:]
+            if any(c.strip() for c in extra):
+                raise _error(path, number, None, f'{len(cells)} fields, header has {width}')
+            cells = cells[:width]
+        if len(cells) < width:
+            if k == len(rows) - 1 and not complete_end and len(rows) > 2:
+                notes.append(f'line {number}: incomplete last record ({len(cells)} of {width} '
+                             'fields, no line end): dropped')
+                break
+            cells = cells + [''] * (width - len(cells))
+        stamp = _naive_time(cells[0], decimal_comma)
+        if stamp is None:
+            raise _error(path, number, 'DateTime', f'{cells[0].strip()[:40]!r}: expected '
+                         'YYYYMMDDThhmmss.nnn, e.g. 20160330T093702.012')
+        naive.append(stamp)
+        texts.append(cells[0].strip())
+        line_numbers.append(number)
+        for j, cell in enumerate(cells[1:]):
+            value = _number(cell.strip(), decimal_comma)
+            if value is None:
+                raise _error(path, number, _label(header, j + 2),
+                             f'{cell.strip()[:40]!r} is not a finite number (expected '
+                             f'{decimals} decimals, blank when not applicable)')
+            data[j].append(value)
+    local = np.array([(x - _EPOCH).total_seconds() for x in naive])
+    return local, texts, np.array(line_numbers), data
+
+
+_DIGIT_AT = np.array([0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14])
+_COMMA, _NEWLINE = ord(','), ord('\n')
+
+
+class _StampTexts:
+    """The time stamps of a file read whole, as text on demand (for messages)."""
+
+    def __init__(self, codes):
+        self._codes = codes
+
+    def __getitem__(self, i):
+        return self._codes[i].tobytes().decode('ascii')
+
+    def __len__(self):
+        return len(self._codes)
+
+
+def _plain_records(rows, width):
+    """
+    The records of a plain file at once, or None where :func:`_records` must read them.
+
+    Plain: ','-delimited without quotes, ASCII without '_', every record ``width`` fields,
+    every time stamp ``YYYYMMDDThhmmss.nnn`` of one length (1 to 6 fraction digits) and a
+    valid date, every field blank, ``NaN`` or a finite number as Python's ``float`` reads it
+    (numpy's ``loadtxt`` reads them with Python's own parser). That is what loggers and
+    ``export-csv`` write; for it the result equals :func:`_records`' (the same floats, the
+    same seconds), four to seven times faster. Anything else, valid or not, goes the
+    field-by-field way, which also words every error.
+    """
+    texts = [line for _number, line in rows]
+    body = '\n'.join(texts)
+    if '"' in body or '_' in body or not body.isascii():
+        return None
+    low = body.lower()
+    if 'inf' in low or '-nan' in low or '+nan' in low or 'nan(' in low:
+        return None  # refused field by field (not finite, or no NaN the format writes)
+    if max(map(len, texts)) > MAX_FIELD_CHARS:
+        return None  # a long record may hold a long field: checked field by field
+    buf = np.frombuffer(body.encode('ascii'), dtype=np.uint8)
+    breaks = np.flatnonzero(buf == _NEWLINE)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [len(buf)]])
+    line_of_comma = np.searchsorted(breaks, np.flatnonzero(buf == _COMMA))
+    if (np.bincount(line_of_comma, minlength=len(starts)) != width - 1).any():
+        return None  # a record with more or fewer fields
+    length = texts[0].find(',') if width > 1 else len(texts[0])
+    if not 17 <= length <= 22 or (ends - starts < length).any():
+        return None
+    codes = buf[starts[:, None] + np.arange(length)]
+    if width > 1 and (buf[starts + length] != _COMMA).any():
+        return None  # time stamps of different lengths
+    local = _plain_stamps(codes)
+    if local is None:
+        return None
+    data = []
+    if width > 1:
+        # Blank fields as NaN: ',,' twice (a run of blanks), then a blank last field.
+        filled = body.replace(',,', ',nan,').replace(',,', ',nan,').replace(',\n', ',nan\n')
+        if filled.endswith(','):
+            filled += 'nan'
+        try:
+            values = np.loadtxt(io.StringIO(filled), delimiter=',', usecols=range(1, width),
+                                ndmin=2, comments=None, dtype=float)
+        except ValueError:
+            return None
+        if np.isinf(values).any() or values.shape != (len(texts), width - 1):
+            return None
+        data = list(values.T.copy())
+    line_numbers = np.array([number for number, _line in rows])
+    return local, _StampTexts(codes), line_numbers, data
+
+
+def _plain_stamps(codes):
+    """Local seconds since 1970 of ``YYYYMMDDThhmmss.n...`` stamps (``codes``: their bytes,
+    one row each), or None when one is not of that form or not a valid time."""
+    length = codes.shape[1]
+    digits = codes.astype(np.int64) - ord('0')
+    fraction = digits[:, 16:]
+    if (codes[:, 8] != ord('T')).any() or (codes[:, 15] != ord('.')).any() or \
+            ((digits[:, _DIGIT_AT] < 0) | (digits[:, _DIGIT_AT] > 9)).any() or \
+            ((fraction < 0) | (fraction > 9)).any():
+        return None
+
+    def number(first, last):
+        value = np.zeros(len(codes), dtype=np.int64)
+        for j in range(first, last):
+            value = value * 10 + digits[:, j]
+        return value
+    year, month, day = number(0, 4), number(4, 6), number(6, 8)
+    hour, minute, second = number(9, 11), number(11, 13), number(13, 15)
+    # Years 1900-2199 only: there every microsecond count is exact as a float (below 2**53),
+    # so the seconds equal the field-by-field way's to the last bit.
+    if (year < 1900).any() or (year > 2199).any() or ((month < 1) | (month > 12)).any() or \
+            (day < 1).any() or \
+            (hour > 23).any() or (minute > 59).any() or (second > 59).any():
+        return None
+    months = (year - 1970) * 12 + (month - 1)
+    first_day = months.astype('datetime64[M]').astype('datetime64[D]')
+    days = first_day + (day - 1).astype('timedelta64[D]')
+    if (days.astype('datetime64[M]') != months.astype('datetime64[M]')).any():
+        return None  # e.g. 30 February
+    micro = number(16, length) * 10 ** (6 - (length - 16))
+    total = ((days.astype(np.int64) * 86400 + hour * 3600 + minute * 60 + second) * 10 ** 6
+             + micro)
+    return total / 1e6
 
 
 def read_tso_csv(path, power_unit=None, tz=None):
@@ -388,37 +538,14 @@ def read_tso_csv(path, power_unit=None, tz=None):
     if len(rows) < 2:
         raise InputError(f'{path}: {len(rows)} records, expected a header and at least two')
     width = len(names) + 1
-    decimals = "',' or '.'" if decimal_comma else "'.'"
-    naive, texts, line_numbers = [], [], []
-    data = [[] for _ in names]
-    for k, (number, line) in enumerate(rows):
-        cells = _split(path, number, line, delimiter, header)
-        if len(cells) > width:
-            extra = cells[width:]
-            if any(c.strip() for c in extra):
-                raise _error(path, number, None, f'{len(cells)} fields, header has {width}')
-            cells = cells[:width]
-        if len(cells) < width:
-            if k == len(rows) - 1 and not complete_end and len(rows) > 2:
-                notes.append(f'line {number}: incomplete last record ({len(cells)} of {width} '
-                             'fields, no line end): dropped')
-                break
-            cells = cells + [''] * (width - len(cells))
-        stamp = _naive_time(cells[0], decimal_comma)
-        if stamp is None:
-            raise _error(path, number, 'DateTime', f'{cells[0].strip()[:40]!r}: expected '
-                         'YYYYMMDDThhmmss.nnn, e.g. 20160330T093702.012')
-        naive.append(stamp)
-        texts.append(cells[0].strip())
-        line_numbers.append(number)
-        for j, cell in enumerate(cells[1:]):
-            value = _number(cell.strip(), decimal_comma)
-            if value is None:
-                raise _error(path, number, _label(header, j + 2),
-                             f'{cell.strip()[:40]!r} is not a finite number (expected '
-                             f'{decimals} decimals, blank when not applicable)')
-            data[j].append(value)
-    line_numbers = np.array(line_numbers)
+    records = _plain_records(rows, width) if delimiter == ',' else None
+    if records is None:
+        records = _records(path, rows, width, header, delimiter, complete_end, notes)
+    local, texts, line_numbers, data = records
+
+    def naive_at(i):
+        return _naive_time(texts[i], decimal_comma)
+
     # Time zone: the caller's, else the file name's, else UTC.
     name_zone, name_rate = name_fields(path)
     zone_name = tz or name_zone or 'UTC'
@@ -428,7 +555,7 @@ def read_tso_csv(path, power_unit=None, tz=None):
                      f'{name_zone}')
     if not name_zone and not tz:
         notes.append('no time zone in the file name: DateTime read as UTC')
-    utc = _utc_seconds(path, naive, line_numbers, zone, zone_name)
+    utc = _utc_seconds(path, local, naive_at, line_numbers, zone, zone_name)
     steps = np.diff(utc)
     if len(steps) and steps.min() <= 0:
         i = int(np.argmax(steps <= 0)) + 1
@@ -438,14 +565,14 @@ def read_tso_csv(path, power_unit=None, tz=None):
                      f'{texts[i]} is not after the previous record ({texts[i - 1]}, '
                      f'line {line_numbers[i - 1]}): expected increasing time{hint}')
     if zone[0] == 'zone':
-        offsets = naive[0] - datetime.fromtimestamp(utc[0], timezone.utc).replace(tzinfo=None)
-        last = naive[-1] - datetime.fromtimestamp(utc[-1], timezone.utc).replace(tzinfo=None)
+        offsets = naive_at(0) - datetime.fromtimestamp(utc[0], timezone.utc).replace(tzinfo=None)
+        last = naive_at(-1) - datetime.fromtimestamp(utc[-1], timezone.utc).replace(tzinfo=None)
         if offsets != last:
             notes.append(f'DateTime crosses a summer-time switch in {zone_name}: time kept '
                          'monotonic (UTC)')
     start = datetime.fromtimestamp(float(utc[0]), timezone.utc)
     t = utc - utc[0]
-    columns = {n: np.array(v) for n, v in zip(names, data) if n}
+    columns = {n: np.asarray(v, dtype=float) for n, v in zip(names, data) if n}
     # Power units: a units row or the caller; MW by the format; kW never guessed.
     want = str(power_unit).lower() if power_unit else None
     if want and want not in POWER_UNITS:
