@@ -110,6 +110,10 @@ BOUNDED = {
          LAUNCH_START),
     'kaplan-fcr launch replay:bags/grid_frequency_1h':
         ('a 1 h replay through the graph', LAUNCH_START),
+    'kaplan-fcr launch fcr-n-sine:40 --load 0.75 --governor external':
+        ('280 s of signal through the example governor, a Python node answering each tick '
+         '(about 30 s); test_ros_graph runs the example governor through a whole sine test',
+         LAUNCH_START),
     'kaplan-fcr run fcr-n-step --backend ros':
         ('a 21-minute step through the graph (2-3 min); the same launcher as '
          '`kaplan-fcr launch fcr-n-sine:40`, which runs fully', LAUNCH_START),

@@ -68,10 +68,9 @@ def sine_request():
 
 @pytest.fixture(scope='module')
 def evaluable_sine():
-    """A short sine run that is scored whole: fcr-n-sine:20 cut at 85 s (two whole periods
-    after its stationary start at 40 s, the scorer's minimum, and a quarter to spare; 8500
-    ticks against sine:10's 20 000, which this test ran until issue 22)."""
-    return make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=85)
+    """A short sine run that is scored whole: the whole fcr-n-sine:5 (7 periods, the last 5
+    scored; 3500 ticks against sine:10's 20 000, which this test ran until issue 22)."""
+    return make_request('fcr-n-sine:5', 0.75, 0.04)
 
 
 @pytest.fixture(scope='module')
@@ -87,8 +86,8 @@ def test_stepped_graph_equals_in_process_runner(tmp_path, evaluable_sine, in_pro
                     out=tmp_path, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     bag, recorded = signals_of(result.bag, ns)
-    ticks = len(in_process.t)  # 85 s at 100 Hz = 8500
-    assert ticks == 8500
+    ticks = len(in_process.t)  # 35 s at 100 Hz = 3500
+    assert ticks == 3500
     for key, (stamps, values) in recorded.items():
         # One sample per topic per tick, stamped k * 10 ms, equal to the in-process run.
         assert len(values) == ticks, key
@@ -287,7 +286,7 @@ def test_a_bag_cut_short_still_opens_and_scores_with_a_warning(tmp_path, in_proc
     writer.write('/run/metadata', 0, cdr.encode_string(json.dumps(in_process.metadata)))
     for name, key in (('/fcr/frequency', 'frequency'), ('/plant/power', 'power_mw')):
         writer.add_topic(name, 'std_msgs/msg/Float64')
-    for k in range(5000):
+    for k in range(3000):
         for name, key in (('/fcr/frequency', 'frequency'), ('/plant/power', 'power_mw')):
             writer.write(name, k * 10_000_000, cdr.encode_float64(in_process[key][k]))
     writer.flush()
@@ -300,7 +299,7 @@ def test_a_bag_cut_short_still_opens_and_scores_with_a_warning(tmp_path, in_proc
     mcap_file.write_bytes(mcap_file.read_bytes()[:-50])
     with pytest.warns(UserWarning, match='ends early'):
         bag = read_bag(crashed)
-    assert bag.truncated and len(bag.series('plant/power')[1]) == 5000
+    assert bag.truncated and len(bag.series('plant/power')[1]) == 3000
     from kaplan_fcr_ros.evaluation.recordings import load_bag
     with pytest.warns(UserWarning):
         t, signals, meta, notes = load_bag(crashed)

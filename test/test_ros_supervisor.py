@@ -24,8 +24,9 @@ from kaplan_fcr_ros.sim import make_request
 ROOT = Path(__file__).resolve().parent.parent
 BASE_DOMAIN = domain_base()
 D1, D2 = BASE_DOMAIN + 80, BASE_DOMAIN + 81
-#: Rounds of two graphs at once (the closing check of issue 15 runs 20).
-TWO_GRAPH_ROUNDS = int(os.environ.get('KFR_TEST_TWO_GRAPH_ROUNDS', '2'))
+#: Rounds of two graphs at once (the closing check of issue 15 runs 20; the suite one per
+#: layout since issue 22, two before).
+TWO_GRAPH_ROUNDS = int(os.environ.get('KFR_TEST_TWO_GRAPH_ROUNDS', '1'))
 
 
 def test_the_hang_guard_names_the_part_that_stopped_once_past_its_limit():
