@@ -420,16 +420,20 @@ def test_live_evaluator_checkpoints_use_the_editions_activation_time(tmp_path):
 
 
 def test_fcr_d_mode_shift_only_periods_come_from_the_edition():
-    from kaplan_fcr_ros.evaluation.score import _missing_periods
+    from kaplan_fcr_ros.signals.editions import required_sine_periods
     data = load_edition('2025')
-    tested = [10, 15, 25, 40, 50, 60, 70]
+    tested = {10, 15, 25, 40, 50, 60, 70}
+
+    def missing(product, mode_shift=True, edition=data):
+        return [p for p in required_sine_periods(product, mode_shift, edition)
+                if p not in tested]
     # FCR-D needs 90, 150 and 300 s only with mode shifting (edition fcr_d_mode_shift_only_s).
-    assert _missing_periods(data, 'fcr-d-up', tested, mode_shift=False) == []
-    assert _missing_periods(data, 'fcr-d-up', tested, mode_shift=True) == [90, 150, 300]
-    assert _missing_periods(data, 'fcr-n', tested) == [90, 150, 300]
+    assert missing('fcr-d-up', mode_shift=False) == []
+    assert missing('fcr-d-up', mode_shift=True) == [90, 150, 300]
+    assert missing('fcr-n') == missing('fcr-n', mode_shift=False) == [90, 150, 300]
     changed = dict(data, sequences=dict(data['sequences'], sine=dict(
         data['sequences']['sine'], fcr_d_mode_shift_only_s=[150, 300])))
-    assert _missing_periods(changed, 'fcr-d-up', tested, mode_shift=False) == [90]
+    assert missing('fcr-d-up', mode_shift=False, edition=changed) == [90]
 
 
 def test_requirement_9_beyond_the_longest_period_follows_a_first_order_lag():

@@ -235,3 +235,33 @@ def test_an_incomplete_campaign_names_each_missing_test_and_strict_exits_3(matri
     from kaplan_fcr_ros.identify.compare import product_verdicts
     rows = {r['product']: r for r in product_verdicts(_doc, document)}
     assert rows['fcr-n']['predicted'] != 'incomplete' and rows['fcr-n']['agree'] is False
+
+
+@pytest.mark.parametrize('mode_shift', [True, False])
+def test_the_sine_sets_note_and_completeness_ask_for_the_same_periods(tmp_path, mode_shift):
+    # An FCR-D up sine set of two periods (10 and 15 s: 350 s of signal). The unit's mode
+    # shifting decides whether FCR-D also needs 90, 150 and 300 s (docs/requirements.md, the
+    # required test set). Before (issue 23) the set's own note took it from the sines'
+    # operating point, where mode shifting is always blocked, and never named them while
+    # the completeness check asked for them.
+    from kaplan_fcr_ros.prequal.programme import run_programme
+    programme = tmp_path / 'sines.yaml'
+    programme.write_text(yaml.safe_dump({'name': 'sines', 'tests': [
+        {'id': 'd', 'test': 'fcr-d-up-sine', 'initial_gv': 0.6, 'droop': 0.04,
+         'periods': [10, 15]}]}))
+    unit = UnitConfig.load().with_overrides({'governor.mode_shift.enabled': mode_shift})
+    doc, _scored, _groups = run_programme(programme, unit, '2025', tmp_path / 'p',
+                                          progress=False, bags=False)
+    (test,) = doc['tests']
+    (note,) = [n for n in test['notes'] if n.startswith('periods of the edition not in')]
+    noted = [float(p) for p in re.findall(r'[\d.]+', note.split(':')[1])]
+    (lack,) = [m['text'] for m in doc['summary']['fcr-d-up']['missing']
+               if m['what'] == 'sine period']
+    lacking = [float(p) for p in re.findall(r'(\d+(?:\.\d+)?)(?=,| s)', lack.split('period(s)')[1])]
+    expected = [25.0, 40.0, 50.0, 60.0, 70.0] + ([90.0, 150.0, 300.0] if mode_shift else [])
+    assert noted == lacking == expected, (note, lack)
+    # A sweep of the same set says the same (one pipeline, issue 23).
+    _rows_, (swept,) = evaluate_sets(unit, [{}], load_programme(programme)[1], '2025',
+                                     keep_results=True)
+    assert [n for n in swept['tests'][0]['notes'] if n.startswith('periods of')] == [note]
+    assert swept['summary']['fcr-d-up']['missing'] == doc['summary']['fcr-d-up']['missing']

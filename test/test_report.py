@@ -105,6 +105,35 @@ def test_an_incomplete_programme_is_a_warning_listing_each_missing_test(short):
     assert 'FAIL (borrowed)' in pdf
 
 
+def test_the_report_says_each_verdict_in_the_words_of_the_console(short):
+    # A test that passes what was checked but not every row, and one that did not complete:
+    # the console (core/status.status_of) says "partly evaluable" and "incomplete"; before
+    # (issue 23), the HTML and the PDF said "pass" and "FAIL". A product summary of an older
+    # document without its status but with complete false: "incomplete" (before: "not
+    # prequalified", from prequalified alone).
+    from kaplan_fcr_ros.core.status import status_of
+    _out, document, _scored, _groups = short
+    doc = copy.deepcopy(document)
+    step, sines = doc['tests'][0], doc['tests'][1]
+    for row in step['results']:
+        row['passed'] = True
+    step['passed'] = True
+    step['results'].append({'requirement': '13', 'quantity': 'mode_sequence', 'value': None,
+                            'limit': None, 'unit': '', 'passed': None, 'margin': None,
+                            'note': 'not evaluable: no governor/performance_mode_up'})
+    sines.update(status='incomplete', complete=False)
+    assert (status_of(step), status_of(sines)) == ('partly evaluable', 'incomplete')
+    entry = doc['summary']['fcr-n']
+    entry.pop('status')
+    entry['complete'] = False
+    html, pdf = _write(short, 'words', doc)
+    for test in (step, sines):
+        heading = f'Test {test["id"]}: {test["test"]}'
+        assert f'{heading} &mdash; {status_of(test)}</h3>' in html
+        assert f'{heading} \u2014 {status_of(test)}' in pdf
+    assert '>incomplete<' in html.split('<h2>Tests</h2>')[0]
+
+
 def test_margins_are_in_percent_of_their_basis_in_every_table(short):
     _out, document, _scored, _groups = short
     html, pdf = _write(short, 'margins', document)

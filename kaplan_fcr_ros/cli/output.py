@@ -2,7 +2,7 @@
 
 import sys
 
-from ..core.status import incomplete_result, status_of, unchecked
+from ..core.status import incomplete_result, row_verdict, status_of, unchecked
 from ..errors import EXIT_INCOMPLETE
 from .options import write_json
 
@@ -21,7 +21,7 @@ def print_result(test):
     if status == 'incomplete' and test.get('results'):
         print('  partial rows so far (no verdict can be drawn from them):')
     for r in test.get('results', []):
-        verdict = {True: 'pass', False: 'FAIL', None: '-'}[r['passed']]
+        verdict = row_verdict(r['passed'])
         limit = r['limit'] if r['limit'] is not None else '-'
         print(f'  {r["requirement"]:>9} {r["quantity"]:<26} {r["value"]!s:>12} {r["unit"]:<10}'
               f' limit {limit!s:<26} {verdict}')

@@ -26,7 +26,7 @@ The rule, per product (docs/requirements.md, "The required test set"):
 
 from ..evaluation.events import endurance_of
 from ..kinds import names_a_single_test
-from ..signals.editions import load_edition
+from ..signals.editions import load_edition, required_sine_periods
 from ..sim.spec import product_droop
 
 #: Loads closer than this (pu of guide-vane opening) count as one load.
@@ -76,15 +76,6 @@ def sine_sets_for(product, sets, edition):
 
 def _product(item):
     return item['product'] if isinstance(item, dict) else item.product
-
-
-def _periods_needed(data, product, mode_shift):
-    sine = data['sequences']['sine']
-    wanted = [float(row['period_s']) for row in sine['periods']]
-    if product != 'fcr-n' and not mode_shift:
-        only = {float(x) for x in sine.get('fcr_d_mode_shift_only_s') or []}
-        wanted = [p for p in wanted if p not in only]
-    return wanted
 
 
 def check_product(product, singles, sets, edition, mode_shift=True, fcr_n_tested=False):
@@ -187,7 +178,7 @@ def check_product(product, singles, sets, edition, mode_shift=True, fcr_n_tested
                             'FCR-D sine test cover both directions when up and down share '
                             'their parameters'})
         have = {round(float(r['period_s']), 6) for s in found for r in (s.get('sine') or [])}
-        wanted = _periods_needed(data, product, mode_shift)
+        wanted = required_sine_periods(product, mode_shift, data)
         absent = [p for p in wanted if round(p, 6) not in have]
         if absent:
             why = ''

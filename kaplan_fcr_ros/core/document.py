@@ -17,7 +17,7 @@ from ..evaluation.results import TestResult
 from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION
-from .completeness import document_completeness
+from .completeness import document_completeness, unit_mode_shift
 from .status import document_exit_code  # noqa: F401 (the exit code of a document)
 from .summary import summarise
 
@@ -34,7 +34,8 @@ def _period(rec):
     return float(rec.metadata.get('period_s') or 0.0)
 
 
-def score_recordings(recordings, settings=None, edition=None, lone_periods_as_runs=False):
+def score_recordings(recordings, settings=None, edition=None, lone_periods_as_runs=False,
+                     unit=None):
     """
     Score Recordings into the tests scored one by one and the sine sets.
 
@@ -49,6 +50,10 @@ def score_recordings(recordings, settings=None, edition=None, lone_periods_as_ru
         named alone: what the evaluator node gives live for one run); a document
         (programme, campaign) always scores a set, and one period is then not evaluable for
         Requirements 8 and 9.
+    unit : UnitConfig, optional
+        The unit the recordings are of, as given to :func:`build_document`: whether it
+        shifts modes decides the FCR-D periods a sine set's note asks for, by the rule of the
+        completeness check (:func:`~kaplan_fcr_ros.core.completeness.unit_mode_shift`).
 
     Returns
     -------
@@ -75,13 +80,17 @@ def score_recordings(recordings, settings=None, edition=None, lone_periods_as_ru
             singles.append(_placed(result, rec))
             members.append([rec])
     sets = []
+    mode_shift = unit_mode_shift(unit, [{'product': t.product, 'operating_point':
+                                         t.operating_point} for t in singles]) if groups \
+        else True
     for (_product, group), recs in groups.items():
         recs.sort(key=_period)
         if lone_periods_as_runs and len(recs) == 1:
             result = _placed(recs[0].result, recs[0])
         else:
             result = score_sine_group([(r.t, r.signals, r.metadata) for r in recs], settings,
-                                      edition, singles=[r.result for r in recs])
+                                      edition, singles=[r.result for r in recs],
+                                      mode_shift=mode_shift)
             result.notes = [n for r in recs for n in r.notes] + result.notes
             result.id = group or '+'.join(r.id for r in recs if r.id)
         sets.append(result)
@@ -97,7 +106,7 @@ def _placed(result, rec):
 
 
 def build_document(singles, sets, edition, settings=None, *, unit=None, head=None,
-                   series=None, provenance=None, tail=None):
+                   series=None, provenance=None, tail=None, diagnosis=True):
     """
     The results document of scored tests.
 
@@ -117,6 +126,9 @@ def build_document(singles, sets, edition, settings=None, *, unit=None, head=Non
         Where the document's inputs came from (:mod:`kaplan_fcr_ros.provenance`).
     tail : dict, optional
         Keys after the tests (``timing_s``...).
+    diagnosis : bool
+        Add the ``diagnosis`` (why a product fails and what would help); a sweep of many
+        sets leaves it out (its rows and summaries are the same either way).
 
     Returns
     -------
@@ -137,8 +149,9 @@ def build_document(singles, sets, edition, settings=None, *, unit=None, head=Non
     if provenance is not None:
         document['provenance'] = provenance
     document.update(tail or {})
-    from ..prequal.diagnosis import diagnose
-    document['diagnosis'] = diagnose(document, series or {})
+    if diagnosis:
+        from ..prequal.diagnosis import diagnose
+        document['diagnosis'] = diagnose(document, series or {})
     return document
 
 

@@ -39,6 +39,16 @@ def status_of(test):
     return 'pass' if test['passed'] else 'FAIL'
 
 
+def row_verdict(passed, unchecked='-'):
+    """
+    The verdict word of one requirement row: ``pass``, ``FAIL``, or ``unchecked`` (the
+    caller's mark, e.g. a dash) for a row that holds no verdict (``passed`` null).
+    """
+    if passed is None:
+        return unchecked
+    return 'pass' if passed else 'FAIL'
+
+
 def unchecked(test):
     """
     Requirement rows of a results dict that the data could not check.

@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import DT
 from ..kinds import KIND_RECORDS
-from ..signals.editions import load_edition, reduction_range
+from ..signals.editions import load_edition, reduction_range, required_sine_periods
 from .events import endurance_of
 from .latency import check_latencies
 from .results import TestResult
@@ -233,13 +233,17 @@ def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
     record.score(result, t, f, p, signals, meta, settings, data, partial)
 
 
-def score_sine_group(items, settings=None, edition=None, singles=None):
+def score_sine_group(items, settings=None, edition=None, singles=None, mode_shift=True):
     """
     Score a product's sine-test set into one result with ``F(jw)``.
 
     ``items``: list of ``(t, signals, meta)``, one per period, all of one product.
     ``singles``: the periods' results of ``score_run`` with the same settings and edition,
     when the caller has them already (a programme scores every run first); else computed.
+    ``mode_shift``: whether the unit shifts modes, which decides the FCR-D periods the set's
+    note asks for (the sines themselves run with mode shifting blocked, so their operating
+    point cannot say; :func:`~kaplan_fcr_ros.core.document.score_recordings` passes what the
+    completeness check uses).
     """
     settings = settings or EvaluationSettings()
     if not items:
@@ -264,8 +268,9 @@ def score_sine_group(items, settings=None, edition=None, singles=None):
         rows += single.sine
     rows.sort(key=lambda r: r['period_s'])
     result.sine = rows
-    missing = _missing_periods(data, product, [r['period_s'] for r in rows],
-                               (meta0.get('operating_point') or {}).get('mode_shift', True))
+    have = {round(float(r['period_s']), 6) for r in rows}
+    missing = [p for p in required_sine_periods(product, mode_shift, data)
+               if round(p, 6) not in have]
     if missing:
         result.notes.append(f'periods of the edition not in this set: '
                             f'{", ".join(f"{p:g}" for p in missing)} s')
@@ -283,15 +288,3 @@ def score_sine_group(items, settings=None, edition=None, singles=None):
     return result
 
 
-def _missing_periods(data, product, periods, mode_shift=True):
-    """
-    Periods of the edition's sine table not in ``periods``; for FCR-D the periods needed only
-    with mode shifting (``fcr_d_mode_shift_only_s``) are left out when it is disabled.
-    """
-    sine = data['sequences']['sine']
-    wanted = [float(row['period_s']) for row in sine['periods']]
-    if product != 'fcr-n' and not mode_shift:
-        only = {float(x) for x in sine.get('fcr_d_mode_shift_only_s') or []}
-        wanted = [p for p in wanted if p not in only]
-    have = {round(float(p), 6) for p in periods}
-    return [p for p in wanted if round(p, 6) not in have]

@@ -15,6 +15,7 @@ import html
 import json
 from pathlib import Path
 
+from ..core.status import row_verdict
 from ..errors import InputError
 from ..input_files import RESULTS_BYTES, read_text
 
@@ -73,7 +74,7 @@ def compare(predicted_tests, measured_tests):
 
 
 def _v(passed):
-    return '&ndash;' if passed is None else ('pass' if passed else 'FAIL')
+    return row_verdict(passed, '&ndash;')
 
 
 def html_section(comparison, source):

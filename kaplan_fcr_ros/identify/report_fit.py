@@ -43,7 +43,9 @@ from ..core.recording import Recording
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..prequal.programme import build_requests, check_entries
+from ..signals.catalog import parse_test
 from ..sim.runner import simulate
+from ..sim.spec import droop_key, product_droop
 from .fit import DT, Z_CI, _solve, covariance, global_start, is_quantised, profile
 
 #: Step and ramp quantities fitted (row ``quantity`` names; ``dP_ss`` also matches its
@@ -65,13 +67,15 @@ def default_uncertainty(kind, value):
     return max(rel * abs(value), absolute)
 
 
-def _droops(test, op):
-    """``(droop, fcr_n_droop)`` of a programme entry for a test at operating point ``op``."""
-    product = test.split(':')[0]
-    if product.startswith('fcr-d') or product.startswith('lfsm'):
-        fcr_n = op.get('fcr_n_droop') or None
-        return op.get('fcr_d_droop'), fcr_n
-    return op.get('fcr_n_droop'), None
+def _droops(product, op):
+    """``(droop, fcr_n_droop)`` of a programme entry for a test of ``product`` at the
+    recorded operating point ``op``: the droop under test by the one rule
+    (:func:`~kaplan_fcr_ros.sim.spec.product_droop`), and for FCR-D the FCR-N droop beside it
+    (a combination test's), None when there is none."""
+    droop = product_droop(product, op)
+    if droop_key(product) == 'fcr_n_droop':
+        return droop, None
+    return droop, op.get('fcr_n_droop') or None
 
 
 def test_quantities(test):
@@ -131,7 +135,7 @@ def _from_results(path, tests):
         if not quantities:
             continue
         periods = sorted({p for (_q, p) in quantities if p is not None})
-        droop, fcr_n = _droops(name, op)
+        droop, fcr_n = _droops(test.get('product') or parse_test(name).product, op)
         entry = {'test': name, 'initial_gv': float(op['load_gv']), 'droop': droop,
                  'endurance': bool(test.get('endurance'))}
         if fcr_n:
@@ -280,7 +284,8 @@ class ReportProblem:
                                              group=str(e['id']) if kind_of(r.test).grouped
                                              else '')
                           for (e, r), res in zip(self.pairs, results[i * n:(i + 1) * n])]
-            singles, sets, _members = score_recordings(recordings, None, self.edition)
+            singles, sets, _members = score_recordings(recordings, None, self.edition,
+                                                       unit=self.unit)
             tests, quantities = [], {}
             for scored in list(singles) + list(sets):
                 test = dict(scored.to_dict(), id=str(scored.id))

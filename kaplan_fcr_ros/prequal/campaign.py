@@ -436,7 +436,7 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
             extra['note'] = entry.note
         recordings.append(Recording(t, signals, meta, list(notes), id=entry.id,
                                     path=str(entry.file), extra=extra))
-    singles, groups, members = score_recordings(recordings, settings, edition)
+    singles, groups, members = score_recordings(recordings, settings, edition, unit=unit)
     figures, series = [], {}
     for result, (rec,) in zip(singles, members):
         request = SimpleNamespace(test=SimpleNamespace(kind=rec.metadata['kind'],

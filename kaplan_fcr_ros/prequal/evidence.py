@@ -7,6 +7,8 @@ lacks: ``provenance`` (:mod:`kaplan_fcr_ros.provenance`), ``completeness`` and a
 ``status``, ``missing`` and ``borrowed``, a test's ``origin``.
 """
 
+from ..core.status import row_verdict, status_of
+from ..core.summary import product_status
 from .diagnosis import margin_basis
 
 #: Requirements in the order the summary shows them.
@@ -37,23 +39,19 @@ def percent(x):
 
 def verdict(passed):
     """``('pass' | 'FAIL' | '-', css class)`` of a verdict."""
-    if passed is None:
-        return '\u2013', 'na'
-    return ('pass', 'pass') if passed else ('FAIL', 'fail')
+    return row_verdict(passed, '\u2013'), ('na' if passed is None else
+                                            'pass' if passed else 'fail')
 
 
-def status_of(summary):
-    """A product's status: the summary's own, else from its ``prequalified``."""
-    return summary.get('status') or ('prequalified' if summary.get('prequalified')
-                                     else 'not prequalified')
+def product_status_of(summary):
+    """A product's status word: the one its summary entry records, else (a document written
+    before statuses were recorded) the rule that records it (core/summary.product_status)."""
+    return summary.get('status') or product_status(summary)
 
 
 def test_status(test):
-    if not test['evaluable']:
-        return 'not evaluable'
-    if test['passed'] is None:
-        return 'informational'
-    return 'pass' if test['passed'] else 'FAIL'
+    """A test's verdict word: the console's (core/status.status_of), one rule for both."""
+    return status_of(test)
 
 
 def _software(software):
@@ -157,7 +155,7 @@ def completeness(document):
         s, c = summary.get(product, {}), given_products.get(product, {})
         missing = c.get('missing', s.get('missing')) or []
         borrowed = c.get('borrowed', s.get('borrowed')) or []
-        status = status_of(s) if s else 'incomplete'
+        status = product_status_of(s) if s else 'incomplete'
         products[product] = {'status': status, 'complete': c.get('complete', not missing),
                              'missing': missing, 'borrowed': borrowed}
     complete = None if given is None else bool(given.get('complete'))
@@ -231,7 +229,7 @@ def summary_rows(document):
             if (product, r) in borrowed:
                 text, cls = f'{text} (borrowed)', f'{cls} borrowed'
             cells.append((text, cls))
-        status = status_of(s)
+        status = product_status_of(s)
         cells += [(plain(s['k_red_ss']), ''), (plain(s['k_red_dyn']), ''),
                   (status, STATUS_CLASS.get(status, '')),
                   (plain(s['prequalified_capacity_mw'], 2), '')]

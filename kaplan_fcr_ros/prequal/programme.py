@@ -291,7 +291,7 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
                                      group=entry['id'] if kind_of(request.test).grouped
                                      else '')
                   for (entry, request), result in zip(pairs, results)]
-    singles, sine_groups, members = score_recordings(recordings, settings, edition)
+    singles, sine_groups, members = score_recordings(recordings, settings, edition, unit=unit)
     scored, jobs = [], []
     for i, ((entry, request), result, rec) in enumerate(zip(pairs, results, recordings)):
         shown.count('scored runs:', i, len(pairs))

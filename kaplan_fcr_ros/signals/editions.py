@@ -149,3 +149,19 @@ def reduction_range(product, edition=DEFAULT_EDITION):
     data = edition if isinstance(edition, dict) else load_edition(edition)
     red = data['limits']['reduction'][key]
     return float(red['min']), float(red.get('max', 1.0))
+
+
+def required_sine_periods(product, mode_shift=True, edition=DEFAULT_EDITION):
+    """
+    The sine periods (s) a product's sine set must hold: every period of the edition's sine
+    table; for FCR-D those of ``fcr_d_mode_shift_only_s`` only when the unit shifts modes
+    (``mode_shift``). The one rule for the set's own note and for the completeness check.
+    ``edition``: a name, a path or an already loaded edition dict.
+    """
+    data = edition if isinstance(edition, dict) else load_edition(edition)
+    sine = data['sequences']['sine']
+    wanted = [float(row['period_s']) for row in sine['periods']]
+    if product != 'fcr-n' and not mode_shift:
+        only = {float(x) for x in sine.get('fcr_d_mode_shift_only_s') or []}
+        wanted = [p for p in wanted if p not in only]
+    return wanted

@@ -3,11 +3,11 @@ Evaluate parameter sets: every test of every set as lanes of batched ``simulate`
 scored as ``prequal`` scores them, one table row per set.
 
 The scoring is the programme's own (:mod:`kaplan_fcr_ros.prequal.programme`): requests from
-``build_requests``, ``score_run`` per run, the sine periods of an entry combined into one
-``F(jw)`` by ``score_sine_group`` (given the periods' results), and ``summarise`` per
-product. Each run is scored as soon as its batch is simulated and only its
-result is kept, so memory is bounded by one batch (``max_lane_steps``) whatever the number of
-sets.
+``build_requests``, ``score_run`` per run as soon as its batch is simulated (only its result
+is kept, so memory is bounded by one batch, ``max_lane_steps``, whatever the number of sets),
+then per set the results core: the runs as Recordings carrying their scores through
+``score_recordings`` (the sine periods of an entry into one ``F(jw)``) and ``build_document``
+(without the diagnosis), so that a sweep's rows, summaries and verdicts are prequal's.
 
 Row columns (docs: README, "Studies"): ``set``; the set's values under their dotted keys;
 ``passed``, ``evaluable``, ``min_margin`` and ``min_margin_at``; per product
@@ -23,11 +23,11 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from ..evaluation.score import score_run, score_sine_group
+from ..core.document import build_document, score_recordings
+from ..core.recording import Recording
+from ..evaluation.score import score_run
 from ..evaluation.settings import EvaluationSettings
 from ..kinds import kind_of, names_a_set
-from ..core.completeness import document_completeness
-from ..core.summary import summarise
 from ..prequal.programme import bag_dir_name, build_requests
 from ..signals.editions import DEFAULT_EDITION
 from ..sim.runner import batch_key, operating_point_for, simulate
@@ -236,31 +236,27 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
                 progress(done, total)
     rows, documents = [], []
     for i, values in enumerate(sets):
-        per_entry = [[] for _e in entries]
-        for j in range(len(templates)):
-            per_entry[lane_entry[j]].append(scored[i][j])
-        results = []
-        for entry, lanes in zip(entries, per_entry):
-            if names_a_set(entry['test']):
-                # The periods were scored as they were simulated; only their metadata and
-                # results are kept (no signals): score_sine_group takes those results.
-                group = score_sine_group([(None, None, meta) for meta, _s in lanes], settings,
-                                         edition, singles=[single for _m, single in lanes])
-                group.info = {}
-                results.append(group)
-            else:
-                results.append(lanes[0][1])
+        # The set's runs as Recordings that carry their scores (no signals are kept), scored
+        # into tests and sine sets and summarised by the results core, as prequal does.
+        recordings = []
+        for j, (entry, request) in enumerate(templates):
+            meta, score = scored[i][j]
+            recordings.append(Recording(None, None, meta, id=entry['id'],
+                                        group=entry['id'] if kind_of(request.test).grouped
+                                        else '', result=score))
         scored[i] = None
-        tests_only = [r for e, r in zip(entries, results) if not names_a_set(e['test'])]
-        groups_only = [r for e, r in zip(entries, results) if names_a_set(e['test'])]
-        for e, r, label in zip(entries, results, labels):
-            r.id, r.extra = e['id'], {'label': label}
-        summary = summarise(tests_only, groups_only, edition, units[i])
-        rows.append(make_row(values, labels, results, summary, first_index + i))
+        singles, groups, _members = score_recordings(recordings, settings, edition,
+                                                     unit=units[i])
+        for group in groups:
+            group.info = {}  # plot data: not needed here
+        by_id = {str(r.id): r for r in singles + groups}
+        results = [by_id[str(e['id'])] for e in entries]
+        for r, label in zip(results, labels):
+            r.extra = dict(r.extra, label=label)
+        document = build_document(singles, groups, edition, settings, unit=units[i],
+                                  head={'set': first_index + i, 'parameters': dict(values)},
+                                  diagnosis=False)
+        rows.append(make_row(values, labels, results, document['summary'], first_index + i))
         if keep_results:
-            documents.append({
-                'set': first_index + i, 'parameters': dict(values), 'edition': edition,
-                'unit': units[i].to_dict(), 'settings': settings.to_dict(),
-                'tests': [r.entry() for r in results],
-                'summary': summary, 'completeness': document_completeness(summary)})
+            documents.append(document)
     return (rows, documents) if keep_results else rows
