@@ -8,12 +8,6 @@ A :class:`TestKind` holds
   :class:`~kaplan_fcr_ros.signals.signal.Signal`);
 * ``operating_point(spec, load, droop, fcr_n_droop, mode_shift)``: the controllers a test
   switches on (docs/requirements.md test rules);
-* ``score(result, t, f, p, signals, meta, settings, data, partial)``: fills a
-  :class:`~kaplan_fcr_ros.evaluation.results.TestResult` from one run;
-* ``detect_events(t, f, spec, edition)``: the sequence's event times found in recorded
-  frequency (field data carry none), as the ``events`` of ``run/metadata``;
-* ``figure(t, f, p, score)``: the report's figure of one run (None: the kind has no per-run
-  figure; sine sets are drawn together as Bode, Nyquist and disturbance plots);
 
 and flags: ``grouped`` (runs of one product are scored together, the sine periods into one
 ``F(jw)``), ``periodic`` (the test name carries a period), ``combination`` (takes an FCR-N
@@ -21,26 +15,26 @@ droop beside the tested product), ``prequalification`` (may appear in a programm
 ``from_file`` (the signal is a recording the test names: its name carries a path) and
 ``mode_signals`` (scored with the performance-mode signals: Requirement 13).
 
+What a kind needs from a layer above is looked up by kind name in that layer, so that this
+module imports none of them: the scorer and the event detector in
+:mod:`kaplan_fcr_ros.evaluation.by_kind`, the report's figure in
+:mod:`kaplan_fcr_ros.prequal.report` (``FIGURES``).
+
 :func:`entry_kind` and :func:`names_a_set` read the test names of programme entries and
 results documents, where a periodic test may be named without its period (``fcr-n-sine``:
 one run per period listed, scored as one set).
 
-Layering: this module sits above ``signals/``, ``evaluation/`` and ``model/`` and below
-``sim/``, ``prequal/`` and the CLI; it imports matplotlib only when a figure is drawn.
+Layering: this module sits above ``signals/`` and ``model/`` and below ``evaluation/``,
+``sim/``, ``prequal/`` and the CLI (docs/architecture.md, "Layers").
 """
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable
 
-from .evaluation.events import detect_ramp_events, detect_step_windows
-from .evaluation.normal import score_replay_run
-from .evaluation.ramp import score_ramp_run
-from .evaluation.sine import score_sine_run
-from .evaluation.steady import score_step_run
 from .model.unit import OperatingPoint
 from .signals.catalog import KINDS, PRODUCTS, parse_test
 from .signals.replay import load_frequency
-from .signals.sequences import fcr_d_ramp, fcr_n_step, sine, sine_periods
+from .signals.sequences import fcr_d_ramp, fcr_n_step, sine
 
 
 @dataclass(frozen=True)
@@ -52,9 +46,6 @@ class TestKind:
     name: str
     build_signal: Callable
     operating_point: Callable
-    score: Callable
-    detect_events: Callable
-    figure: Optional[Callable] = None
     grouped: bool = False
     periodic: bool = False
     combination: bool = False
@@ -101,47 +92,12 @@ def _ramp_point(spec, load, droop, fcr_n_droop=None, mode_shift=True):
                           mode_shift=mode_shift)
 
 
-# --- event detectors (recorded frequency -> run/metadata events) -----------------------------
-
-def _step_events(t, f, spec, edition):
-    return {'windows': {k: list(v) for k, v in detect_step_windows(t, f, edition).items()}}
-
-
-def _ramp_events(t, f, spec, edition):
-    return {'ramps': detect_ramp_events(t, f, spec.direction, edition)}
-
-
-def _sine_events(t, f, spec, edition):
-    # The stationary part is the last periods of the file (the fit needs no event times).
-    table = {row['period_s']: row for row in sine_periods(edition)}
-    return {'stationary_periods': table.get(spec.period_s, {}).get('stationary', 5)}
-
-
-def _no_events(t, f, spec, edition):
-    return {}
-
-
-# --- figures (matplotlib imported on first use) ----------------------------------------------
-
-def _step_figure(t, f, p, score):
-    from .prequal.plots import step_figure
-    return step_figure(t, f, p, score)
-
-
-def _ramp_figure(t, f, p, score):
-    from .prequal.plots import ramp_figure
-    return ramp_figure(t, f, p, score)
-
-
 KIND_RECORDS = {
-    'step': TestKind('step', _step_signal, _fcr_n_alone, score_step_run, _step_events,
-                     _step_figure),
-    'ramp': TestKind('ramp', _ramp_signal, _ramp_point, score_ramp_run, _ramp_events,
-                     _ramp_figure, combination=True, mode_signals=True),
-    'sine': TestKind('sine', _sine_signal, _sine_point, score_sine_run, _sine_events,
-                     grouped=True, periodic=True),
-    'replay': TestKind('replay', _replay_signal, _fcr_n_alone, score_replay_run, _no_events,
-                       prequalification=False, from_file=True),
+    'step': TestKind('step', _step_signal, _fcr_n_alone),
+    'ramp': TestKind('ramp', _ramp_signal, _ramp_point, combination=True, mode_signals=True),
+    'sine': TestKind('sine', _sine_signal, _sine_point, grouped=True, periodic=True),
+    'replay': TestKind('replay', _replay_signal, _fcr_n_alone, prequalification=False,
+                       from_file=True),
 }
 assert tuple(KIND_RECORDS) == KINDS, 'one record per kind of signals.catalog.KINDS'
 

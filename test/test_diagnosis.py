@@ -18,7 +18,7 @@ from kaplan_fcr_ros.evaluation.score import score_run
 from kaplan_fcr_ros.evaluation.settings import EvaluationSettings
 from kaplan_fcr_ros.evaluation.sine import score_sine_set
 from kaplan_fcr_ros.prequal import plots
-from kaplan_fcr_ros.prequal.diagnosis import diagnose, summary_lines
+from kaplan_fcr_ros.core.diagnosis import diagnose, summary_lines
 from kaplan_fcr_ros.prequal.programme import summarise
 from kaplan_fcr_ros.signals.editions import load_edition
 from kaplan_fcr_ros.signals.sequences import fcr_d_ramp, fcr_n_step

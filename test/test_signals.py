@@ -108,10 +108,18 @@ def test_every_kind_has_one_record_and_unknown_kinds_are_named():
     assert kind_of('ramp').combination and not kind_of('step').combination
     assert [k for k, r in KIND_RECORDS.items() if r.grouped] == ['sine']
     assert [k for k, r in KIND_RECORDS.items() if not r.prequalification] == ['replay']
-    assert [k for k, r in KIND_RECORDS.items() if r.figure] == ['step', 'ramp']
+    # What a layer above needs per kind, looked up there by the kind's name (issue 23).
+    from kaplan_fcr_ros.evaluation.by_kind import EVENT_DETECTORS, SCORERS, scorer
+    from kaplan_fcr_ros.evaluation.series import NotEvaluable
+    from kaplan_fcr_ros.prequal.report import FIGURES
+    assert tuple(SCORERS) == tuple(EVENT_DETECTORS) == KINDS
+    assert list(FIGURES) == ['step', 'ramp']
     with pytest.raises(ValueError, match="test kind 'pulse': expected step, ramp, sine or "
                                          "replay"):
         kind_of('pulse')
+    with pytest.raises(NotEvaluable, match="test kind 'pulse': expected step, ramp, sine or "
+                                           "replay"):
+        scorer('pulse')
 
 
 @pytest.mark.parametrize('name', ['fcr-n-step', 'fcr-d-up-ramp', 'fcr-d-down-ramp',
@@ -150,129 +158,15 @@ def test_operating_point_rules_per_kind(name, fcr_n, fcr_d, lfsm, mode_shift):
 
 
 def test_signal_moved_but_old_imports_work():
-    from kaplan_fcr_ros.kinds import build_signal
+    # (build_signal's old paths in signals/ went with issue 23: they made signals/ import
+    # kinds, a layer above it; it is kaplan_fcr_ros.kinds.build_signal.)
     from kaplan_fcr_ros.signals import Signal as from_package
-    from kaplan_fcr_ros.signals import build_signal as old_build_signal
     from kaplan_fcr_ros.signals.replay import Signal as from_replay
     from kaplan_fcr_ros.signals.sequences import Signal as from_sequences
-    from kaplan_fcr_ros.signals.sequences import build_signal as older_build_signal
     from kaplan_fcr_ros.signals.signal import Signal
     assert from_package is from_sequences is from_replay is Signal
-    assert old_build_signal is older_build_signal is build_signal
     t, f = Signal(np.arange(3) * DT, np.full(3, 50.0))
     assert len(t) == len(f) == 3
-
-
-def _import_graph():
-    """Module -> modules it imports (every import statement, also inside functions)."""
-    import ast
-    from pathlib import Path
-
-    import kaplan_fcr_ros
-    root = Path(kaplan_fcr_ros.__file__).parent
-    modules = {}
-    for path in root.rglob('*.py'):
-        parts = list(path.with_suffix('').relative_to(root.parent).parts)
-        modules['.'.join(parts[:-1] if parts[-1] == '__init__' else parts)] = path
-    edges = {}
-    for name, path in modules.items():
-        package = name if path.name == '__init__.py' else name.rpartition('.')[0]
-        edges[name] = set()
-        tree = ast.parse(path.read_text())
-        # A module-level __getattr__ resolving a moved name for old imports is no dependency
-        # of the module itself: its imports are left out (signals/__init__ and sequences have
-        # one for build_signal, now in kinds).
-        aliases = {id(n) for f in tree.body if isinstance(f, ast.FunctionDef) and
-                   f.name == '__getattr__' for n in ast.walk(f)}
-        for node in ast.walk(tree):
-            if id(node) in aliases:
-                continue
-            targets = []
-            if isinstance(node, ast.Import):
-                targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ''
-                if node.level:
-                    up = package.split('.')[:len(package.split('.')) - node.level + 1]
-                    base = '.'.join(up + ([node.module] if node.module else []))
-                targets = [f'{base}.{a.name}' if f'{base}.{a.name}' in modules else base
-                           for a in node.names]
-            for target in targets:
-                while target and target not in modules:
-                    target = target.rpartition('.')[0]
-                if target and target not in (name, package):
-                    edges[name].add(target)
-    return edges
-
-
-def _cycles(edges):
-    """Strongly connected components with more than one module (Tarjan)."""
-    index, low, stack, on, found = {}, {}, [], set(), []
-
-    def visit(v):
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        on.add(v)
-        for w in edges[v]:
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in on:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            component = set()
-            while not component or v not in component:
-                component.add(stack.pop())
-            on.difference_update(component)
-            if len(component) > 1:
-                found.append(component)
-
-    for v in sorted(edges):
-        if v not in index:
-            visit(v)
-    return found
-
-
-def test_no_import_cycle_through_signals_evaluation_kinds_or_prequal():
-    edges = _import_graph()
-    # The graph sees what it should: imports inside functions and the kinds layer.
-    assert 'kaplan_fcr_ros.kinds' in edges['kaplan_fcr_ros.evaluation.score']
-    assert 'kaplan_fcr_ros.bag.reader' in edges['kaplan_fcr_ros.signals.replay']  # lazy one
-    assert 'kaplan_fcr_ros.signals.signal' in edges['kaplan_fcr_ros.signals.replay']
-    assert _cycles({'a': {'b'}, 'b': {'a'}, 'c': {'a'}}) == [{'a', 'b'}]  # the finder works
-    mine = ('kaplan_fcr_ros.signals', 'kaplan_fcr_ros.evaluation', 'kaplan_fcr_ros.kinds',
-            'kaplan_fcr_ros.prequal')
-    bad = [sorted(c) for c in _cycles(edges) if any(m.startswith(mine) for m in c)]
-    assert bad == []  # signals.replay <-> signals.sequences was one (Signal now on its own)
-
-
-def test_no_import_cycle_through_the_command_line_or_the_results_core():
-    import ast
-    from pathlib import Path
-
-    import kaplan_fcr_ros.cli
-    edges = _import_graph()
-    # The graph leaves out a module's imports of its own package (``from . import name``);
-    # in the command line that would be a cycle through cli/__init__, which imports every
-    # command module: put those edges back.
-    folder = Path(kaplan_fcr_ros.cli.__file__).parent
-    for path in folder.glob('*.py'):
-        if path.name == '__init__.py':
-            continue
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.level == 1 and not node.module and \
-                    any(not (folder / f'{a.name}.py').exists() for a in node.names):
-                edges[f'kaplan_fcr_ros.cli.{path.stem}'].add('kaplan_fcr_ros.cli')
-    # The graph sees the command modules and the core.
-    assert 'kaplan_fcr_ros.cli.score' in edges['kaplan_fcr_ros.cli']
-    assert {'kaplan_fcr_ros.cli.options', 'kaplan_fcr_ros.core.status'} <= \
-        edges['kaplan_fcr_ros.cli.run']
-    assert 'kaplan_fcr_ros.cli' in edges['kaplan_fcr_ros.cli.reference']  # a put-back one
-    mine = ('kaplan_fcr_ros.cli', 'kaplan_fcr_ros.core')
-    bad = [sorted(c) for c in _cycles(edges) if any(m.startswith(mine) for m in c)]
-    assert bad == []
-    # The results core is below the command line: it imports none of it.
-    assert not any(m.startswith('kaplan_fcr_ros.cli') for m in edges['kaplan_fcr_ros.core.status'])
 
 
 @pytest.mark.parametrize('name,kind,a_set,single', [

@@ -229,7 +229,7 @@ def test_the_tested_droop_is_one_rule_for_operating_points_and_their_dicts(test,
     # FCR-D tests with FCR-N beside them (fcr_n_droop 0.04) test the FCR-D droop (0.08);
     # FCR-N tests test FCR-N's. The dict form (results, bags, campaigns) gives the same.
     from kaplan_fcr_ros.model.unit import OperatingPoint
-    from kaplan_fcr_ros.prequal.diagnosis import _tested_droop
+    from kaplan_fcr_ros.core.diagnosis import _tested_droop
     from kaplan_fcr_ros.signals.catalog import parse_test
     from kaplan_fcr_ros.sim.spec import product_droop, tested_droop
     spec = parse_test(test)

@@ -26,7 +26,7 @@ def print_result(test):
         print(f'  {r["requirement"]:>9} {r["quantity"]:<26} {r["value"]!s:>12} {r["unit"]:<10}'
               f' limit {limit!s:<26} {verdict}')
     if test.get('sine'):
-        from ..prequal.diagnosis import sine_lines
+        from ..core.diagnosis import sine_lines
         for line in sine_lines(test):
             print('  ' + line)
 

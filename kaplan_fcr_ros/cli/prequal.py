@@ -73,7 +73,7 @@ def execute(args):
             if row['agree'] is not None:
                 print(f'  {row["product"]}: model {row["predicted"]}, measured '
                       f'{row["measured"]}' + ('' if row['agree'] else ' (verdicts differ)'))
-    from ..prequal.diagnosis import summary_lines
+    from ..core.diagnosis import summary_lines
     for line in summary_lines(document):
         print(line)
     print(f'{len(document["tests"])} results in {document["timing_s"]["total"]:.0f} s')

@@ -80,7 +80,7 @@ def execute(args):
 def execute_campaign(args):
     """Score a field campaign (manifest and/or paths) into one results document and report."""
     from ..prequal.campaign import entries_from_paths, load_manifest, score_campaign
-    from ..prequal.diagnosis import summary_lines
+    from ..core.diagnosis import summary_lines
     from ..prequal.report import write_report
     check_out_file(args.json)
     if args.out:

@@ -18,6 +18,7 @@ from ..evaluation.score import score_run, score_sine_group
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION
 from .completeness import document_completeness, unit_mode_shift
+from .diagnosis import diagnose
 from .status import document_exit_code  # noqa: F401 (the exit code of a document)
 from .summary import summarise
 
@@ -150,7 +151,6 @@ def build_document(singles, sets, edition, settings=None, *, unit=None, head=Non
         document['provenance'] = provenance
     document.update(tail or {})
     if diagnosis:
-        from ..prequal.diagnosis import diagnose
         document['diagnosis'] = diagnose(document, series or {})
     return document
 

@@ -15,6 +15,7 @@ from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
 from ..topics import (FREQUENCY, PLANT_SIGNAL_KEYS, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS,
                       TICK_TIMES, real_time_ticks)
+from .by_kind import detect_events
 from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
 
@@ -370,7 +371,7 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
     if capacity_mw is None:
         raise InputError(f'{log.path}: give --capacity MW (the unit\'s dP_theo for this test)')
     events = {'kind': spec.kind}
-    events.update(kind_of(spec).detect_events(t, signals['frequency'], spec, edition))
+    events.update(detect_events(spec, t, signals['frequency'], edition))
     return {'test': spec.name, 'kind': spec.kind, 'product': spec.product,
             'direction': spec.direction, 'period_s': spec.period_s or None,
             'edition': str(edition), 'capacity_mw': float(capacity_mw),

@@ -9,8 +9,8 @@ sine periods (one ``F(jw)``).
 import numpy as np
 
 from .. import DT
-from ..kinds import KIND_RECORDS
 from ..signals.editions import load_edition, reduction_range, required_sine_periods
+from .by_kind import scorer
 from .events import endurance_of
 from .latency import check_latencies
 from .results import TestResult
@@ -225,12 +225,8 @@ def timing_from_stamps(stamps_ns, dt=0.01, threshold_s=0.005):
 
 
 def _score_into(result, t, f, p, signals, meta, settings, data, partial=False):
-    """Dispatch to the scorer of the run's kind (:mod:`kaplan_fcr_ros.kinds`)."""
-    kind = meta.get('kind')
-    record = KIND_RECORDS.get(kind) if isinstance(kind, str) else None
-    if record is None:
-        raise NotEvaluable(f'test kind {kind!r}: expected step, ramp, sine or replay')
-    record.score(result, t, f, p, signals, meta, settings, data, partial)
+    """Dispatch to the scorer of the run's kind (:mod:`kaplan_fcr_ros.evaluation.by_kind`)."""
+    scorer(meta.get('kind'))(result, t, f, p, signals, meta, settings, data, partial)
 
 
 def score_sine_group(items, settings=None, edition=None, singles=None, mode_shift=True):

@@ -9,7 +9,7 @@ lacks: ``provenance`` (:mod:`kaplan_fcr_ros.provenance`), ``completeness`` and a
 
 from ..core.status import row_verdict, status_of
 from ..core.summary import product_status
-from .diagnosis import margin_basis
+from ..core.diagnosis import margin_basis
 
 #: Requirements in the order the summary shows them.
 REQUIREMENT_ORDER = ['1', '1b', '2', '3', 'drop-back', '4', '8', '9', '10', '12', '13']

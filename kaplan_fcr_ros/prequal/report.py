@@ -14,7 +14,6 @@ import re
 import sys
 from pathlib import Path
 
-from ..kinds import kind_of
 from ..procs import forked_map
 from ..signals.editions import load_edition
 from . import evidence, plots
@@ -35,6 +34,11 @@ td.l,th.l{text-align:left}.pass{background:#d9f2d9}.fail{background:#f8d0d0}
 background:#f6f6f6}
 @media print{body{margin:0;max-width:none}h2{break-after:avoid}img,table{break-inside:avoid}}
 """
+
+
+#: The report's figure of one run, per test kind (a kind not here has none per run: sine sets
+#: are drawn together as Bode, Nyquist and disturbance plots).
+FIGURES = {'step': plots.step_figure, 'ramp': plots.ramp_figure}
 
 
 def _fmt(x, digits=3):
@@ -183,7 +187,7 @@ def figure_jobs(scored, sine_groups, out, edition):
     for entry, request, result, score in scored:
         if not score.evaluable:
             continue
-        figure = kind_of(request.test).figure
+        figure = FIGURES.get(request.test.kind)
         if figure is None:
             continue
         t, f, p = result

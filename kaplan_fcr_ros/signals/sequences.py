@@ -101,11 +101,3 @@ def sine(product, period_s, edition='2025', periods=None):
                          'stationary_periods': stationary,
                          'stationary_start_s': (total - stationary) * period_s})
 
-
-def __getattr__(name):
-    # ``build_signal`` moved to kaplan_fcr_ros.kinds (it dispatches on the test kind, a layer
-    # above signals/); the old import path resolves it on first use.
-    if name == 'build_signal':
-        from ..kinds import build_signal
-        return build_signal
-    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')

@@ -35,7 +35,7 @@ import numba
 from .. import F_NOMINAL
 from ..model.characteristic import GRID
 from ..model.waterway import G_MIN
-from .stepper import SIGNALS as STEPPER_SIGNALS
+from ..topics import SIGNAL_KEYS as TOPIC_SIGNALS
 
 # -- governor layout ------------------------------------------------------------------------
 G_Y0 = 0            # load setpoint Y0
@@ -95,8 +95,8 @@ NPI = 7
 #: writes them in this order, so the topics' order is checked here).
 SIGNALS = ('frequency', 'gv_setpoint', 'performance_up', 'performance_down', 'gv_position',
            'runner_angle', 'power_mw', 'flow', 'head')
-if STEPPER_SIGNALS != SIGNALS:
-    raise ImportError(f'sim.kernel records {SIGNALS}, the topics give {STEPPER_SIGNALS}')
+if TOPIC_SIGNALS != SIGNALS:
+    raise ImportError(f'sim.kernel records {SIGNALS}, the topics give {TOPIC_SIGNALS}')
 
 
 

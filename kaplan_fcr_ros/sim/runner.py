@@ -20,78 +20,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import DT, __version__
+from .. import DT
 from ..kinds import build_signal, operating_point_for  # noqa: F401 (both importable here)
-from ..model.governor import FcrGovernor, GovernorParams
-from ..model.plant import KaplanPlant, PlantParams
-from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..topics import SIGNAL_KEYS
 from ..unit_config import UnitConfig
-from .spec import cut_signal, tested_capacity_mw
+from .lanes import BATCH_KEYS, batch_key, build_lanes  # noqa: F401 (importable here as before)
+from .spec import RunRequest, cut_signal, _jsonable  # noqa: F401 (RunRequest: as before)
 from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order: the ``key`` of each of
 #: kaplan_fcr_ros.topics.SIGNAL_TOPICS (the one place the names are written).
 SIGNALS = SIGNAL_KEYS
-
-
-@dataclass
-class RunRequest:
-    """Everything one lane needs: unit, test, operating point, signal and edition."""
-
-    unit: UnitConfig
-    test: object  # TestSpec
-    op: OperatingPoint
-    signal: object  # Signal
-    edition: str = DEFAULT_EDITION
-    endurance: bool = False
-    #: Run options (sim/spec.py OPTIONS, e.g. ``stop_s``); recorded in the metadata when set.
-    options: dict = field(default_factory=dict)
-
-    def capacity_mw(self, model=None):
-        """``|dP_theo|`` of the tested product (MW); for replay, of FCR-N."""
-        return tested_capacity_mw(model or UnitModel(self.unit), self.test, self.op)
-
-    def metadata(self, model=None, mode='in-process'):
-        """The run's ``run/metadata`` record (JSON-serialisable; deterministic)."""
-        model = model or UnitModel(self.unit)
-        fcr_n_capacity = (model.capacity_mw('fcr-n', self.op.load_gv, self.op.fcr_n_droop)
-                          if self.op.fcr_n_droop > 0 else None)
-        meta = {
-            'software': {'name': 'kaplan_fcr_ros', 'version': __version__},
-            'test': self.test.name,
-            'kind': self.test.kind,
-            'product': self.test.product,
-            'direction': self.test.direction,
-            'period_s': self.test.period_s or None,
-            'edition': str(self.edition),
-            'endurance': self.endurance,
-            'operating_point': self.op.to_dict(),
-            'capacity_mw': self.capacity_mw(model),
-            'fcr_n_capacity_mw': fcr_n_capacity,
-            'baseline_mw': float(model.cam_power_mw(self.op.load_gv)[0]),
-            'unit': self.unit.to_dict(),
-            'unit_source': self.unit.source,
-            'characteristic': str(self.unit.characteristic_path),
-            'mode': mode,
-            'dt_s': DT,
-            'events': _jsonable(self.signal.events),
-        }
-        if self.options:
-            meta['options'] = _jsonable(dict(self.options))
-        return meta
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    return value
 
 
 @dataclass
@@ -133,53 +74,6 @@ def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,
 #: ``unit.nominal_head_m``), one combination polynomial and one cam power curve for all lanes
 #: of a call, both fitted at the head ratio ``unit.head_m / unit.nominal_head_m``
 #: (sim/kernel.py: ``tables``, ``comb``, ``cam``). Every other unit key may differ per lane.
-BATCH_KEYS = ('unit.characteristic', 'unit.nominal_head_m', 'unit.head_m')
-
-
-def batch_key(unit):
-    """
-    What the lanes of one ``simulate`` batch share, for ``unit``: lanes whose keys are equal
-    may run in one call (:func:`build_lanes` refuses others).
-
-    Parameters
-    ----------
-    unit : UnitConfig
-
-    Returns
-    -------
-    tuple
-        ``(characteristic path, nominal head (m), head ratio)``: the resolved characteristic
-        file, the head it is loaded at and ``h_act / h_nom`` (``BATCH_KEYS``).
-    """
-    nominal = unit.get('unit.nominal_head_m')
-    return (str(unit.characteristic_path), float(nominal),
-            float(unit.get('unit.head_m') / nominal))
-
-
-def build_lanes(requests):
-    """
-    Build the batched governor and plant for ``requests`` (shared characteristic), each
-    block from its parameter object (:class:`~kaplan_fcr_ros.model.governor.GovernorParams`,
-    :class:`~kaplan_fcr_ros.model.plant.PlantParams`) read from the units by key name.
-    The lanes must share their :func:`batch_key`.
-    """
-    keys = [batch_key(r.unit) for r in requests]
-    for r, key in zip(requests, keys):
-        if key != keys[0]:
-            raise ValueError(f'lanes: {r.test.name} uses characteristic {key[0]} (nominal head '
-                             f'{key[1]:g} m) at head ratio {key[2]:g}; all lanes of a batch '
-                             f'must share {keys[0][0]} ({keys[0][1]:g} m) at {keys[0][2]:g} '
-                             f'(sim.runner.BATCH_KEYS: {", ".join(BATCH_KEYS)})')
-    models = [UnitModel(r.unit) for r in requests]
-    first = models[0]
-    n = len(requests)
-    plant = KaplanPlant.from_params(PlantParams.from_unit([r.unit for r in requests]), n,
-                                    first.characteristic, first.head_ratio, first.combination,
-                                    DT)
-    governor = FcrGovernor.from_params(GovernorParams.from_requests(requests, models), n, DT)
-    return governor, plant, models
-
-
 class _Progress:
     """A small progress bar on stderr, shown for runs longer than a few seconds on a TTY."""
 

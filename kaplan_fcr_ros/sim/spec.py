@@ -20,6 +20,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..kinds import build_signal, kind_of
+from ..signals.editions import DEFAULT_EDITION
 
 SCHEMA = 1
 #: Options a spec may carry (key: what it means).
@@ -272,11 +273,71 @@ class RunSpec:
         (``signal=False``: without its signal, for the governor and plant, which are given
         the frequency tick by tick)."""
         from ..signals.editions import load_edition
-        from .runner import RunRequest
         load_edition(self.edition)
         return RunRequest(self.unit_config(), self.test_spec, self.op,
                           self.signal() if signal else None, self.edition, self.endurance,
                           options=dict(self.options))
+
+
+@dataclass
+class RunRequest:
+    """Everything one lane needs: unit, test, operating point, signal and edition."""
+
+    unit: 'UnitConfig'
+    test: object  # TestSpec
+    op: 'OperatingPoint'
+    signal: object  # Signal
+    edition: str = DEFAULT_EDITION
+    endurance: bool = False
+    #: Run options (sim/spec.py OPTIONS, e.g. ``stop_s``); recorded in the metadata when set.
+    options: dict = field(default_factory=dict)
+
+    def capacity_mw(self, model=None):
+        """``|dP_theo|`` of the tested product (MW); for replay, of FCR-N."""
+        from ..model.unit import UnitModel
+        return tested_capacity_mw(model or UnitModel(self.unit), self.test, self.op)
+
+    def metadata(self, model=None, mode='in-process'):
+        """The run's ``run/metadata`` record (JSON-serialisable; deterministic)."""
+        from .. import DT, __version__
+        from ..model.unit import UnitModel
+        model = model or UnitModel(self.unit)
+        fcr_n_capacity = (model.capacity_mw('fcr-n', self.op.load_gv, self.op.fcr_n_droop)
+                          if self.op.fcr_n_droop > 0 else None)
+        meta = {
+            'software': {'name': 'kaplan_fcr_ros', 'version': __version__},
+            'test': self.test.name,
+            'kind': self.test.kind,
+            'product': self.test.product,
+            'direction': self.test.direction,
+            'period_s': self.test.period_s or None,
+            'edition': str(self.edition),
+            'endurance': self.endurance,
+            'operating_point': self.op.to_dict(),
+            'capacity_mw': self.capacity_mw(model),
+            'fcr_n_capacity_mw': fcr_n_capacity,
+            'baseline_mw': float(model.cam_power_mw(self.op.load_gv)[0]),
+            'unit': self.unit.to_dict(),
+            'unit_source': self.unit.source,
+            'characteristic': str(self.unit.characteristic_path),
+            'mode': mode,
+            'dt_s': DT,
+            'events': _jsonable(self.signal.events),
+        }
+        if self.options:
+            meta['options'] = _jsonable(dict(self.options))
+        return meta
+
+
+def _jsonable(value):
+    import numpy as np
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
 
 
 def cut_signal(signal, stop_s):
@@ -320,5 +381,5 @@ def load_spec(text):
     return RunSpec.load(text)
 
 
-__all__ = ['RunSpec', 'cut_signal', 'droop_key', 'load_spec', 'product_droop',
+__all__ = ['RunRequest', 'RunSpec', 'cut_signal', 'droop_key', 'load_spec', 'product_droop',
            'tested_droop']

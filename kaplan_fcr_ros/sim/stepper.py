@@ -66,7 +66,7 @@ class GovernorSide:
     @classmethod
     def from_requests(cls, requests, compiled=True):
         """The governor side of run requests (``sim.runner.RunRequest``), one lane each."""
-        from .runner import build_lanes
+        from .lanes import build_lanes
         governor, plant, _models = build_lanes(list(requests))
         return cls(governor, plant.rated_power_mw, compiled)
 
@@ -139,7 +139,7 @@ class PlantSide:
     @classmethod
     def from_requests(cls, requests, compiled=True):
         """The plant side of run requests (``sim.runner.RunRequest``), one lane each."""
-        from .runner import build_lanes
+        from .lanes import build_lanes
         _governor, plant, _models = build_lanes(list(requests))
         return cls(plant, compiled)
 
@@ -195,7 +195,7 @@ class Lockstep:
     @classmethod
     def from_requests(cls, requests, compiled=True):
         """Governor and plant of run requests (``sim.runner.RunRequest``), one lane each."""
-        from .runner import build_lanes
+        from .lanes import build_lanes
         governor, plant, _models = build_lanes(list(requests))
         return cls(governor, plant, compiled)
 

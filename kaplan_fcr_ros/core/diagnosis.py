@@ -24,6 +24,7 @@ from ..kinds import names_a_set, names_a_single_test
 from ..model.unit import FULL_BAND_HZ, gv_travel_pu
 from ..signals.editions import load_edition
 from ..sim.spec import product_droop
+from .completeness import sine_sets_for
 
 #: Band widths of the products (Hz): the model's (kept importable under this name).
 BAND_HZ = FULL_BAND_HZ
@@ -49,7 +50,6 @@ def _tests_of(document, product):
     """The step/ramp tests and sine sets that count for ``product``: the summary's rule
     (its own sine set, or the one the edition lets it borrow:
     :func:`~kaplan_fcr_ros.core.completeness.sine_sets_for`)."""
-    from ..core.completeness import sine_sets_for
     own, sets = [], []
     for t in document['tests']:
         if names_a_set(t['test']) or t.get('sine'):
