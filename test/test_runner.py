@@ -120,7 +120,9 @@ def test_the_study_batches_every_two_units_the_runner_may_batch(monkeypatch):
     # Heads 33.9 m and the next double above it give the same head ratio at 33 m nominal
     # (33.9 / 33 == 33.900000000000006 / 33 in IEEE doubles): the runner shares one
     # characteristic, cam and head ratio for both. study/evaluate keyed its batches by the
-    # head itself and split them into two simulate calls.
+    # head itself and split them into two simulate calls. (It batches by the runner's one
+    # rule now, simulate_batched, whose simulate calls are counted.)
+    from kaplan_fcr_ros.sim import runner
     from kaplan_fcr_ros.study import evaluate
     from kaplan_fcr_ros.sim.runner import batch_key
     heads = (33.9, float(np.nextafter(33.9, np.inf)))
@@ -134,8 +136,33 @@ def test_the_study_batches_every_two_units_the_runner_may_batch(monkeypatch):
         calls.append([r.unit.get('unit.head_m') for r in requests])
         return simulate(requests, **kwargs)
 
-    monkeypatch.setattr(evaluate, 'simulate', counted)
+    monkeypatch.setattr(runner, 'simulate', counted)
     tests = [{'test': 'fcr-n-sine', 'initial_gv': 0.75, 'droop': 0.04, 'periods': [10]}]
     rows = evaluate.evaluate_sets(unit, [{'unit.head_m': h} for h in heads], tests, '2023', 0.0)
     assert calls == [list(heads)]
     assert len(rows) == 2 and rows[0]['fcr-n.capacity_mw'] == rows[1]['fcr-n.capacity_mw']
+
+
+def test_the_batching_rule_bounds_each_call_keeps_keys_apart_and_changes_no_number(tmp_path):
+    # sim.runner.batches / simulate_batched: the one rule for programme, sweeps and fits
+    # (issue 23). Lanes of one batch_key, at most max_lane_steps lane-steps a call (a longer
+    # lane alone), in order; the results equal one simulate call's, bit for bit.
+    from kaplan_fcr_ros.sim.runner import batches, simulate_all, simulate_batched
+    unit, other = _two_units(tmp_path, 'unit.head_m')
+    lengths = (300, 500, 200, 900, 100)
+    requests = [short(make_request('fcr-n-step', 0.6, 0.04, unit=u), n / 100)
+                for u, n in zip((unit, unit, other, unit, other), lengths)]
+    assert [len(r.signal.f) for r in requests] == list(lengths)
+    assert batches(requests, 800) == [[0, 1], [3], [2, 4]]
+    assert batches(requests, 10 ** 9) == [[0, 1, 3], [2, 4]]
+    assert batches(requests, 1) == [[0], [1], [3], [2], [4]]
+    with pytest.raises(ValueError, match='max_lane_steps'):
+        batches(requests, 0)
+    seen = []
+    together = simulate_all(requests, 800, progress=lambda k, n: seen.append((k, n)))
+    assert seen[-1] == (500 + 900 + 200, 500 + 900 + 200)  # the longest lane of each call
+    assert [b for b, _r in simulate_batched(requests, 800)] == [[0, 1], [3], [2, 4]]
+    for request, batched in zip(requests, together):
+        alone = simulate(request, progress=False)[0]
+        for name in alone.signals:
+            np.testing.assert_array_equal(batched[name], alone[name], err_msg=name)

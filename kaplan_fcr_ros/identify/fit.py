@@ -3,9 +3,10 @@ Fit unit parameters to recorded tests: simulate every log's frequency through th
 minimise the error in power, and in the GV and blade positions where the log has them, with
 ``scipy.optimize.least_squares`` (trust-region, bounded).
 
-One evaluation is ONE batched :func:`~kaplan_fcr_ros.sim.runner.simulate` call: the lanes are
-the current parameter set and its finite-difference perturbations (central, one lane up and
-one down per parameter), times every log. The Jacobian therefore costs no more wall time than
+One evaluation is one batched simulation (:func:`~kaplan_fcr_ros.sim.runner.simulate_batched`,
+one call unless its lanes exceed the batching rule's lane-steps): the lanes are the current
+parameter set and its finite-difference perturbations (central, one lane up and one down per
+parameter), times every log. The Jacobian therefore costs no more wall time than
 the residual (lanes are nearly free next to the per-tick loop). A global start evaluates a
 Sobol set of parameter sets (again as lanes of one call) and starts from the best.
 
@@ -44,7 +45,7 @@ from scipy.stats import qmc
 
 from .. import DT
 from ..errors import InputError
-from ..sim.runner import BATCH_KEYS, RunRequest, simulate
+from ..sim.runner import BATCH_KEYS, RunRequest, simulate_batched
 from ..unit_config import field as schema_field
 from .honesty import (SIGNAL_NAMES, check_log, crossing, noise_estimate,
                       second_difference_noise)
@@ -149,8 +150,6 @@ RECORDED = ('power_mw', 'gv_position', 'runner_angle')
 RATE_REACHED = 0.9
 #: Window (s) of the speed estimate from a position signal.
 SPEED_WINDOW_S = 0.5
-#: Value sets per simulate() call in profiles (memory: every lane records its signals).
-CHUNK = 120
 
 
 @dataclass
@@ -182,22 +181,21 @@ class Problem:
         lists (per log) of ``{signal: array on the 10 ms grid}``.
         """
         signals = tuple(signals or RECORDED)
-        out = []
-        for first in range(0, len(value_sets), CHUNK):
-            chunk = value_sets[first:first + CHUNK]
-            requests = []
-            for values in chunk:
-                unit = self.unit_at(values)
-                for log in self.logs:
-                    requests.append(RunRequest(unit, log.test, log.op, log.signal, log.edition))
-            started = time.monotonic()
-            results = simulate(requests, progress=False, record=signals)
-            self.sim_seconds += time.monotonic() - started
+        requests = []
+        for values in value_sets:
+            unit = self.unit_at(values)
+            for log in self.logs:
+                requests.append(RunRequest(unit, log.test, log.op, log.signal, log.edition))
+        n = len(self.logs)
+        runs = [None] * len(requests)
+        started = time.monotonic()
+        for batch, results in simulate_batched(requests, record=signals):
             self.calls += 1
-            self.lanes += len(requests)
-            n = len(self.logs)
-            out += [[{k: r[k] for k in signals} for r in results[i * n:(i + 1) * n]]
-                    for i in range(len(chunk))]
+            for k, r in zip(batch, results):
+                runs[k] = {name: r[name] for name in signals}
+        self.sim_seconds += time.monotonic() - started
+        self.lanes += len(requests)
+        out = [runs[i * n:(i + 1) * n] for i in range(len(value_sets))]
         return out
 
     def sampled(self, log, power):

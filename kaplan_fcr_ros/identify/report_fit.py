@@ -44,7 +44,7 @@ from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..prequal.programme import build_requests, check_entries
 from ..signals.catalog import parse_test
-from ..sim.runner import simulate
+from ..sim.runner import simulate_batched
 from ..sim.spec import droop_key, product_droop
 from .fit import DT, Z_CI, _solve, covariance, global_start, is_quantised, profile
 
@@ -271,30 +271,41 @@ class ReportProblem:
         for values in value_sets:
             unit = self.unit.with_overrides(values) if values else self.unit
             requests += [dataclasses.replace(r, unit=unit) for _e, r in self.pairs]
-        started = time.monotonic()
-        results = simulate(requests, progress=False)
-        self.sim_seconds += time.monotonic() - started
-        self.calls += 1
-        self.lanes += len(requests)
         n = len(self.pairs)
-        out = []
         by_id = {str(e['id']): k for k, e in self.entries.items()}
-        for i in range(len(value_sets)):
-            recordings = [Recording.from_run(res, id=str(e['id']),
-                                             group=str(e['id']) if kind_of(r.test).grouped
-                                             else '')
-                          for (e, r), res in zip(self.pairs, results[i * n:(i + 1) * n])]
-            singles, sets, _members = score_recordings(recordings, None, self.edition,
-                                                       unit=self.unit)
-            tests, quantities = [], {}
-            for scored in list(singles) + list(sets):
-                test = dict(scored.to_dict(), id=str(scored.id))
-                tests.append(test)
-                key = by_id.get(str(scored.id))
-                for (q, p), (v, _u) in test_quantities(test).items():
-                    quantities[(key, q, p)] = v
-            out.append({'quantities': quantities, 'tests': tests})
+        out = [None] * len(value_sets)
+        held = [None] * len(requests)  # runs of sets not yet whole
+        started = time.monotonic()
+        # Scored set by set as soon as its runs are in, and their signals let go: memory is
+        # bounded by one batch of the batching rule, whatever the number of value sets.
+        for batch, results in simulate_batched(requests):
+            self.calls += 1
+            for k, res in zip(batch, results):
+                held[k] = res
+            for i in sorted({k // n for k in batch}):
+                if out[i] is None and all(held[i * n + j] is not None for j in range(n)):
+                    out[i] = self._score(held[i * n:(i + 1) * n], by_id)
+                    held[i * n:(i + 1) * n] = [False] * n
+        self.sim_seconds += time.monotonic() - started
+        self.lanes += len(requests)
         return out
+
+    def _score(self, results, by_id):
+        """One value set's runs scored: ``{'quantities', 'tests'}``."""
+        recordings = [Recording.from_run(res, id=str(e['id']),
+                                         group=str(e['id']) if kind_of(r.test).grouped
+                                         else '')
+                      for (e, r), res in zip(self.pairs, results)]
+        singles, sets, _members = score_recordings(recordings, None, self.edition,
+                                                   unit=self.unit)
+        tests, quantities = [], {}
+        for scored in list(singles) + list(sets):
+            test = dict(scored.to_dict(), id=str(scored.id))
+            tests.append(test)
+            key = by_id.get(str(scored.id))
+            for (q, p), (v, _u) in test_quantities(test).items():
+                quantities[(key, q, p)] = v
+        return {'quantities': quantities, 'tests': tests}
 
     def residual(self, run):
         """``(simulated - measured) / uncertainty`` per target (10 where not computed)."""

@@ -26,7 +26,7 @@ from ..provenance import provenance
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
-from ..sim.runner import make_request, simulate
+from ..sim.runner import make_request, simulate_all
 from ..unit_config import PACKAGE_ROOT, UnitConfig
 
 DEFAULT_PROGRAMME = PACKAGE_ROOT / 'config' / 'programmes' / 'study.yaml'
@@ -283,8 +283,8 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     from ..sim import kernel  # noqa: F401 (numba's import, before the run is said to start:
     # a Ctrl-C once the expected wall time is shown then stops simulating, not an import)
     shown.estimate([r for _e, r in pairs])
-    results = simulate([r for _e, r in pairs], progress=shown.simulation if shown.enabled
-                       else False, label=f'{name}: {len(pairs)} runs')
+    results = simulate_all([r for _e, r in pairs], progress=shown.simulation if shown.enabled
+                           else False, label=f'{name}: {len(pairs)} runs')
     simulated = time.monotonic() - started
     phase = time.monotonic()
     recordings = [Recording.from_run(result, id=entry['id'],

@@ -142,3 +142,74 @@ def simulate(requests, progress=True, label='simulating', record=None):
                 signals[name] = signals[name].astype(bool)
         results.append(RunResult(np.arange(length) * DT, signals, r.metadata(m)))
     return results
+
+
+#: Lane-steps of one ``simulate`` call in :func:`simulate_batched` (with every signal
+#: recorded, 72 bytes per lane-step: about 0.6 GB per call).
+MAX_LANE_STEPS = 8_000_000
+
+
+def batches(requests, max_lane_steps=MAX_LANE_STEPS):
+    """
+    The ``simulate`` calls ``requests`` need: lists of their indices, each list lanes of one
+    :func:`batch_key` (a call cannot mix characteristics or heads) of at most
+    ``max_lane_steps`` lane-steps together (a longer lane runs alone), in the order the
+    requests come within each key, the keys in the order they first come.
+    """
+    if max_lane_steps < 1:
+        raise ValueError(f'max_lane_steps: {max_lane_steps!r}, expected at least 1')
+    by_key, keys = {}, {}
+    for i, r in enumerate(requests):
+        key = keys.get(id(r.unit))
+        if key is None:  # (a sweep's requests share a unit per set)
+            key = keys[id(r.unit)] = batch_key(r.unit)
+        by_key.setdefault(key, []).append(i)
+    out = []
+    for members in by_key.values():
+        batch, steps = [], 0
+        for i in members:
+            length = len(requests[i].signal.f)
+            if batch and steps + length > max_lane_steps:
+                out.append(batch)
+                batch, steps = [], 0
+            batch.append(i)
+            steps += length
+        out.append(batch)
+    return out
+
+
+def simulate_batched(requests, max_lane_steps=MAX_LANE_STEPS, progress=False,
+                     label='simulating', record=None):
+    """
+    :func:`simulate` of any number of requests in bounded batches (:func:`batches`): yields
+    ``(indices, results)`` per batch as it is done, so that a caller can score each run and
+    let its signals go before the next batch runs (memory bounded by one batch). The one
+    batching rule of every path that simulates many runs (programme, sweeps, fits).
+
+    ``progress``: as :func:`simulate`'s, a callable ``progress(done, total)`` counted in the
+    ticks of each batch's longest lane, summed over the batches.
+    """
+    requests = list(requests)
+    plan = batches(requests, max_lane_steps)
+    total = sum(max(len(requests[i].signal.f) for i in batch) for batch in plan)
+    done = 0
+    for batch in plan:
+        report = progress
+        if callable(progress):
+            def report(k, _steps, offset=done):
+                progress(offset + k, total)
+        results = simulate([requests[i] for i in batch], progress=report, label=label,
+                           record=record)
+        done += max(len(requests[i].signal.f) for i in batch)
+        yield batch, results
+
+
+def simulate_all(requests, max_lane_steps=MAX_LANE_STEPS, progress=False, label='simulating',
+                 record=None):
+    """The results of :func:`simulate_batched` in the order of ``requests`` (a list)."""
+    requests = list(requests)
+    out = [None] * len(requests)
+    for batch, results in simulate_batched(requests, max_lane_steps, progress, label, record):
+        for i, result in zip(batch, results):
+            out[i] = result
+    return out

@@ -30,16 +30,16 @@ from ..evaluation.settings import EvaluationSettings
 from ..kinds import kind_of, names_a_set
 from ..prequal.programme import bag_dir_name, build_requests
 from ..signals.editions import DEFAULT_EDITION
-from ..sim.runner import batch_key, operating_point_for, simulate
+from ..sim.runner import MAX_LANE_STEPS, operating_point_for, simulate_batched
 from .spec import check_tests
 
 #: Signals scoring needs: frequency and power; the performance modes for FCR-D ramps (13).
 SCORING_SIGNALS = ('frequency', 'power_mw')
 MODE_SIGNALS = ('performance_up', 'performance_down')
-#: Most lane-steps in one ``simulate`` call. The call holds its frequency input and each
-#: recorded signal at 8 bytes a lane-step, and the lanes' copies of them at its end: about
-#: 5 x 8 x this many bytes at its peak for sine tests (0.3 GB), 7 x for ramps (0.45 GB).
-MAX_LANE_STEPS = 8_000_000
+# Most lane-steps in one ``simulate`` call: sim.runner.MAX_LANE_STEPS (the one batching rule).
+# The call holds its frequency input and each recorded signal at 8 bytes a lane-step, and the
+# lanes' copies of them at its end: about 5 x 8 x that many bytes at its peak for sine tests
+# (0.3 GB), 7 x for ramps (0.45 GB).
 
 
 def _g(value):
@@ -182,10 +182,9 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
 
     Notes
     -----
-    Lanes of equal length (the same test) and the same ``sim.runner.batch_key`` (the
-    characteristic and head) run together,
-    at most ``max_lane_steps`` lane-steps per call, so that no lane waits for a longer one.
-    A lane's result does not depend on the lanes beside it (``simulate``), so the rows do not
+    Lanes are batched by ``sim.runner.simulate_batched`` (lanes of one ``batch_key``, the
+    characteristic and head, at most ``max_lane_steps`` lane-steps per call; each lane runs
+    to its own length in the compiled core). A lane's result does not depend on the lanes beside it (``simulate``), so the rows do not
     depend on how the sets are split into calls or chunks.
     """
     entries = check_tests(list(tests))
@@ -201,26 +200,24 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
     position = {id(e): k for k, e in enumerate(entries)}
     lane_entry = [position[id(e)] for e, _r in templates]
     ramps = [kind_of(r.test).mode_signals for _e, r in templates]
-    groups = {}
     lengths = [len(r.signal.f) for _e, r in templates]
-    for i, u in enumerate(units):
-        shared = batch_key(u)
-        for j, length in enumerate(lengths):
-            groups.setdefault((length,) + shared, []).append((i, j))
-    total = sum(key[0] * len(members) for key, members in groups.items())
+    total = sum(lengths) * len(units)
     done = 0
     scored = [[None] * len(templates) for _u in units]
-    for key in sorted(groups, key=lambda k: (-k[0], k[1:])):
-        members = groups[key]
-        per_call = max(1, int(max_lane_steps // key[0]))
-        for start in range(0, len(members), per_call):
-            batch = members[start:start + per_call]
-            requests = [_lane_request(templates[j][1], templates[j][0], units[i])
-                        for i, j in batch]
-            record = None if bags is not None else \
-                SCORING_SIGNALS + (MODE_SIGNALS if any(ramps[j] for _i, j in batch) else ())
-            results = simulate(requests, progress=False, record=record)
-            for (i, j), result in zip(batch, results):
+    # The ramps with their mode signals (Requirement 13), the rest without; each through
+    # the one batching rule (sim.runner.simulate_batched), scored as each batch is done.
+    for with_modes in (True, False):
+        lanes = [(i, j) for i in range(len(units)) for j in range(len(templates))
+                 if ramps[j] is with_modes]
+        if not lanes:
+            continue
+        requests = [_lane_request(templates[j][1], templates[j][0], units[i])
+                    for i, j in lanes]
+        record = None if bags is not None else \
+            SCORING_SIGNALS + (MODE_SIGNALS if with_modes else ())
+        for batch, results in simulate_batched(requests, max_lane_steps, record=record):
+            for k, result in zip(batch, results):
+                i, j = lanes[k]
                 score = score_run(result.t, result.signals, result.metadata, settings, edition)
                 if bags is not None:
                     from ..bag.writer import write_run
@@ -230,8 +227,9 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
                     write_run(path, result, results=score.to_dict())
                 score.info = {}  # plot data: not needed here
                 scored[i][j] = (result.metadata, score)
+                requests[k] = None  # its unit and operating point are no longer needed
+            done += sum(lengths[lanes[k][1]] for k in batch)
             del results
-            done += key[0] * len(batch)
             if progress is not None:
                 progress(done, total)
     rows, documents = [], []
