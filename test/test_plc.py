@@ -13,6 +13,7 @@ import socket
 import threading
 import time
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -197,6 +198,26 @@ def soft_plc():
 
 
 INPUTS = {'frequency': 49.9, 'power': 31.25, 'gv_position': 0.7512, 'runner_angle': 0.4}
+
+
+@pytest.mark.parametrize('test,load,droop', [('fcr-n-sine:10', 0.75, 0.04),
+                                              ('fcr-n-step', 0.6, 0.0133)])
+def test_the_soft_plcs_pi_droop_is_the_model_governors_fcr_n_path(test, load, droop):
+    # One FCR-N PI-droop, written twice (plc/pi_droop.py for the soft PLC, model/governor.py
+    # for every in-process and graph run): stepped on the same frequency, at the unit's
+    # stability tuning, the setpoints agree to rounding (seen: 6e-14 pu over the 21 min step).
+    from kaplan_fcr_ros.sim import make_request, simulate
+    from kaplan_fcr_ros.unit_config import UnitConfig
+    unit = UnitConfig.load()
+    assert unit.get('governor.feedback') == 'guide_vane'
+    run = simulate(make_request(test, load, droop), progress=False)[0]
+    plc = PiDroop(load, droop, unit.get('governor.stability.gain'),
+                  unit.get('governor.stability.feedback_time_s'), scan_s=0.01)
+    setpoints = np.array([plc.step(f) for f in run['frequency']])
+    np.testing.assert_allclose(setpoints, run['gv_setpoint'], rtol=0, atol=1e-12)
+    defaults = PiDroop()  # its defaults are the same tuning
+    assert (defaults.gain, defaults.feedback_time_s) == (
+        unit.get('governor.stability.gain'), unit.get('governor.stability.feedback_time_s'))
 
 
 def test_the_soft_plc_answers_with_its_pi_droop(soft_plc):

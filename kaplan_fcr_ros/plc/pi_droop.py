@@ -5,12 +5,14 @@ The soft PLC's governor: the FCR-N PI-with-droop of the bench's model, on a fixe
 ``Ki = 1/(Ep T)`` (docs/model.md, "Governor", FCR-N column), integrated exactly for ``e``
 held over one scan: ``y = (K e/Ep + I)/(1 + K)``, ``I <- I d + (1 - d) e/Ep`` with
 ``d = exp(-scan/((1 + K) T))``. The GV setpoint is ``clip(Y0 + y, 0, 1)``. Its static droop is
-``Ep`` on the GV basis (0.1 Hz off nominal moves the setpoint by ``0.002/Ep``).
+``Ep`` on the GV basis (0.1 Hz off nominal moves the setpoint by ``0.002/Ep``). The defaults
+are the study unit's FCR-N tuning (``governor.stability``); test_plc holds the soft PLC equal
+to the model governor's FCR-N path with guide-vane feedback.
 """
 
 import math
 
-F_NOMINAL = 50.0
+from .. import F_NOMINAL
 
 
 class PiDroop:
