@@ -8,3 +8,5 @@ DT = 0.01
 RATE_HZ = 100
 #: Nominal grid frequency (Hz).
 F_NOMINAL = 50.0
+#: The FCR products a unit is prequalified for, in the order every table shows them.
+PRODUCTS = ('fcr-n', 'fcr-d-up', 'fcr-d-down')

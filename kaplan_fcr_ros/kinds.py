@@ -35,6 +35,7 @@ from .model.unit import OperatingPoint
 from .signals.catalog import KINDS, PRODUCTS, parse_test
 from .signals.replay import load_frequency
 from .signals.sequences import fcr_d_ramp, fcr_n_step, sine
+from .signals.editions import DEFAULT_EDITION
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ def names_a_single_test(name):
     return kind is not None and kind.prequalification and not kind.grouped
 
 
-def build_signal(spec, edition='2025', endurance=False, combination=False):
+def build_signal(spec, edition=DEFAULT_EDITION, endurance=False, combination=False):
     """The signal of a :class:`~kaplan_fcr_ros.signals.catalog.TestSpec`."""
     return kind_of(spec).build_signal(spec, edition, endurance, combination)
 

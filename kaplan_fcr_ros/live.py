@@ -23,7 +23,7 @@ from pathlib import Path
 from .bag import cdr
 from .errors import InputError
 from .input_files import MCAP_BYTES, check_file, open_file
-from .signals.editions import load_edition
+from .signals.editions import DEFAULT_EDITION, load_edition
 
 DEFAULT_PORT = 8765
 DEFAULT_HOST = '127.0.0.1'
@@ -113,7 +113,7 @@ class LiveView:
         if latched:
             self._latched_topics.add(name)
 
-    def set_limits(self, namespace='', edition='2025'):
+    def set_limits(self, namespace='', edition=DEFAULT_EDITION):
         """Publish the frequency limits of ``edition`` on ``live/limits`` (JSON, the
         layout's dashed lines), once a second of the logged stamps."""
         name = _absolute(LIMITS_TOPIC, namespace)
@@ -146,7 +146,7 @@ class LiveView:
     def _limits_of(self, data):
         """The limits of the edition the run's metadata names (its own the moment it comes)."""
         try:
-            edition = json.loads(cdr.decode_string(data)).get('edition') or '2025'
+            edition = json.loads(cdr.decode_string(data)).get('edition') or DEFAULT_EDITION
             self.set_limits(self._namespace, str(edition))
         except (ValueError, InputError, KeyError, AttributeError):
             pass  # no limits drawn for metadata that does not name a known edition
@@ -228,7 +228,7 @@ def serve_bag(path, port=DEFAULT_PORT, host=DEFAULT_HOST, speed=1.0, ready=None,
         view.close()
 
 
-def layout(namespace='', edition='2025'):
+def layout(namespace='', edition=DEFAULT_EDITION):
     """
     The Foxglove layout of the live view, built with foxglove-sdk's layout types (JSON text
     for the app's "Import layout"): frequency with the edges of the products' bands of
@@ -296,7 +296,7 @@ def frequency_limits(edition):
              F_NOMINAL + float(bands['fcr-d-down']['to_hz']))]
 
 
-def write_layout(path, namespace='', edition='2025'):
+def write_layout(path, namespace='', edition=DEFAULT_EDITION):
     """Write :func:`layout` (JSON) to ``path``; returns the path."""
     path = Path(path)
     path.write_text(json.dumps(json.loads(layout(namespace, edition)), indent=2) + '\n')

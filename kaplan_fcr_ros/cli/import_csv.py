@@ -4,7 +4,7 @@ from pathlib import Path
 
 from ..errors import EXIT_OK
 from ..paths import unique_dir
-from ..signals.editions import available_editions
+from ..signals.editions import DEFAULT_EDITION, available_editions
 from .options import add_csv_options, check_out_dir, csv_read_options, slug
 
 
@@ -25,6 +25,6 @@ def execute(args):
     path = unique_dir(args.out, slug(Path(args.csv).stem) or 'csv')
     import_csv(args.csv, path, test=args.test, capacity_mw=args.capacity,
                period_s=args.period, fcr_n_capacity_mw=args.fcr_n_capacity,
-               edition=args.edition or '2025', **csv_read_options(args))
+               edition=args.edition or DEFAULT_EDITION, **csv_read_options(args))
     print(f'bag: {path}')
     return EXIT_OK

@@ -5,6 +5,7 @@ import threading
 
 from ..errors import EXIT_INCOMPLETE, EXIT_OK
 from ..live import DEFAULT_HOST, DEFAULT_PORT
+from ..signals.editions import DEFAULT_EDITION, available_editions
 from .launch import live_port
 from .options import check_out_dir, number
 
@@ -15,8 +16,9 @@ def configure(subparsers):
     p.add_argument('--out', default='kaplan_fcr_layout.json', metavar='FILE',
                    help='layout JSON to write (default kaplan_fcr_layout.json)')
     p.add_argument('--namespace', default='', help="the run's namespace (launch --namespace)")
-    p.add_argument('--edition', choices=('2023', '2025'), default='2025',
-                   help='edition whose frequency limits the plot names (default 2025)')
+    p.add_argument('--edition', choices=available_editions(), default=DEFAULT_EDITION,
+                   help='edition whose frequency limits the plot names (default '
+                        f'{DEFAULT_EDITION})')
     p.set_defaults(func=execute_layout)
     p = subparsers.add_parser('serve', help='play a recorded bag to the Foxglove live view')
     p.add_argument('bag', metavar='BAG')

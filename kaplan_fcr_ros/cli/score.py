@@ -12,7 +12,7 @@ from pathlib import Path
 from ..core.status import document_exit_code, exit_code, with_status
 from ..errors import InputError
 from ..paths import unique_dir
-from ..signals.editions import available_editions
+from ..signals.editions import DEFAULT_EDITION, available_editions
 from .options import (T_FME, add_csv_options, add_strict, check_out_dir, check_out_file,
                       csv_read_options, edition_arg, evaluation_settings, slug, unit_from_args,
                       write_json)
@@ -64,7 +64,8 @@ def execute(args):
     from ..evaluation.recordings import expand
     check_out_file(args.json)
     options = {'test': args.test, 'capacity_mw': args.capacity, 'period_s': args.period,
-               'fcr_n_capacity_mw': args.fcr_n_capacity, 'edition': args.edition or '2025',
+               'fcr_n_capacity_mw': args.fcr_n_capacity,
+               'edition': args.edition or DEFAULT_EDITION,
                **csv_read_options(args)}
     recordings = [Recording.from_file(path, **options) for path in expand(args.paths)]
     singles, sets, _members = score_recordings(recordings, evaluation_settings(args),
@@ -95,7 +96,7 @@ def execute_campaign(args):
         raise InputError('score: no files to score (name paths or give --manifest FILE)')
     unit = unit_from_args(args) if (args.unit or args.set) else None
     document, figures, groups = score_campaign(
-        entries, name, unit, args.edition or '2025', evaluation_settings(args),
+        entries, name, unit, args.edition or DEFAULT_EDITION, evaluation_settings(args),
         manifest=args.manifest, test=args.test, period=args.period, capacity=args.capacity,
         fcr_n_capacity=args.fcr_n_capacity, droop=args.droop, fcr_n_droop=args.fcr_n_droop,
         **csv_read_options(args))

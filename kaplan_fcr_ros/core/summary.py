@@ -15,6 +15,7 @@ Status of a product (``status``):
 ``min(K_red,ss, K_red,dyn) * k_granted * |dP_theo|`` at the smallest tested point.
 """
 
+from .. import PRODUCTS as ALL_PRODUCTS
 from ..kinds import names_a_single_test
 from ..signals.editions import load_edition
 from .completeness import check_product, sine_sets_for, unit_mode_shift
@@ -24,7 +25,7 @@ from .completeness import check_product, sine_sets_for, unit_mode_shift
 #: filed under Requirement 1) is reduced by K_red,ss like Requirement 1 (evaluation/ramp.py).
 HARD = ('4', '8', '10', '12', '13', 'drop-back')
 #: The products and the direction each is summarised for, in the summary's order.
-PRODUCTS = (('fcr-n', 'both'), ('fcr-d-up', 'up'), ('fcr-d-down', 'down'))
+PRODUCTS = tuple(zip(ALL_PRODUCTS, ('both', 'up', 'down')))
 #: Product statuses, from the most to the least settled.
 STATUSES = ('prequalified', 'not prequalified', 'not evaluable', 'incomplete')
 

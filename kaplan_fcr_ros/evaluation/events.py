@@ -12,7 +12,7 @@ a sequence that does not match the named test raises NotEvaluable naming the hol
 import numpy as np
 
 from .. import F_NOMINAL
-from ..signals.editions import load_edition
+from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..signals.sequences import fcr_d_ramp, fcr_n_step
 from .series import NotEvaluable
 
@@ -53,7 +53,7 @@ def _check_level(t, f, start, end, expected, label, test):
                            '(the recorded sequence does not match the named test)')
 
 
-def detect_step_windows(t, f, edition='2025'):
+def detect_step_windows(t, f, edition=DEFAULT_EDITION):
     """Hold windows ``label -> (start_s, end_s, f_hz)`` of an FCR-N step test in data."""
     nominal = fcr_n_step(edition).events['windows']
     labels = list(nominal)
@@ -73,7 +73,7 @@ def detect_step_windows(t, f, edition='2025'):
     return windows
 
 
-def detect_ramp_events(t, f, direction, edition='2025'):
+def detect_ramp_events(t, f, direction, edition=DEFAULT_EDITION):
     """Ramp events (as :func:`~kaplan_fcr_ros.signals.sequences.fcr_d_ramp`) found in data."""
     sign = 1.0 if direction == 'up' else -1.0
     nominal = fcr_d_ramp(direction, edition, combination=True).events['ramps']
@@ -100,7 +100,7 @@ def detect_ramp_events(t, f, direction, edition='2025'):
     return found
 
 
-def endurance_of(meta, edition='2025'):
+def endurance_of(meta, edition=DEFAULT_EDITION):
     """
     Whether a run is the endurance variant: ``meta['endurance']`` when it says, else from
     the event times of its frequency (field logs carry no such flag). None when the events

@@ -18,6 +18,7 @@ from ..topics import (FREQUENCY, PLANT_SIGNAL_KEYS, PLANT_TIMING, RUN_STATUS, SC
 from .by_kind import detect_events
 from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
+from ..signals.editions import DEFAULT_EDITION
 
 
 def is_bag(path):
@@ -347,7 +348,7 @@ def csv_signals(log):
 
 
 def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
-                 fcr_n_capacity_mw=None, edition='2025'):
+                 fcr_n_capacity_mw=None, edition=DEFAULT_EDITION):
     """Run metadata for a TSO log; event times found in the frequency."""
     name = test or _test_from_name(log)
     if name is None:
@@ -381,7 +382,7 @@ def csv_metadata(log, t, signals, test=None, capacity_mw=None, period_s=None,
 
 
 def load_csv(path, test=None, capacity_mw=None, period_s=None, fcr_n_capacity_mw=None,
-             edition='2025', power_unit=None, timezone=None, plausibility=None):
+             edition=DEFAULT_EDITION, power_unit=None, timezone=None, plausibility=None):
     """
     ``(t, signals, meta, notes)`` of a TSO CSV file (``power_unit``, ``timezone``: see
     :func:`~kaplan_fcr_ros.bag.tso_csv.read_tso_csv`); implausible samples flagged with

@@ -9,7 +9,8 @@ sine periods (one ``F(jw)``).
 import numpy as np
 
 from .. import DT
-from ..signals.editions import load_edition, reduction_range, required_sine_periods
+from ..signals.editions import (DEFAULT_EDITION, load_edition, reduction_range,
+                                required_sine_periods)
 from .by_kind import scorer
 from .events import endurance_of
 from .latency import check_latencies
@@ -60,7 +61,7 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     answer).
     """
     settings = settings or EvaluationSettings()
-    edition = str(edition or meta.get('edition') or '2025')
+    edition = str(edition or meta.get('edition') or DEFAULT_EDITION)
     data = load_edition(edition)
     result = _base(meta, edition)
     # An interrupted or failed run found on loading (recordings.load_bag), or implausible
@@ -245,7 +246,7 @@ def score_sine_group(items, settings=None, edition=None, singles=None, mode_shif
     if not items:
         raise ValueError('sine group: no periods given')
     meta0 = items[0][2]
-    edition = str(edition or meta0.get('edition') or '2025')
+    edition = str(edition or meta0.get('edition') or DEFAULT_EDITION)
     data = load_edition(edition)
     product = meta0.get('product')
     result = _base(dict(meta0, test=f'{product}-sine'), edition)

@@ -13,6 +13,7 @@ from ..unit_config import UnitConfig
 from .fit import DEFAULT_KEYS, Problem, fit, parameters
 from .logs import expand_logs, load_log
 from .report import write_outputs
+from ..signals.editions import DEFAULT_EDITION
 
 __all__ = ['DEFAULT_KEYS', 'collect_logs', 'identify', 'identify_report', 'load_log']
 
@@ -111,7 +112,7 @@ def identify_report(report, unit=None, keys=None, out='identify', edition=None, 
     unit = unit or UnitConfig.load()
     entries, targets = load_report(report)
     problem = ReportProblem(unit, parameters(unit, keys), entries, targets,
-                            str(edition or '2025'))
+                            str(edition or DEFAULT_EDITION))
     result = fit_report(problem, max_nfev=max_nfev, global_samples=global_samples,
                         profile_points=profile_points)
     if Path(report).suffix.lower() == '.json':

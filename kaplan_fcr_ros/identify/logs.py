@@ -31,6 +31,7 @@ from ..model.unit import OperatingPoint, UnitModel
 from ..signals.catalog import parse_test
 from ..signals.sequences import Signal
 from ..sim.runner import operating_point_for
+from ..signals.editions import DEFAULT_EDITION
 
 #: A frequency change over one sample larger than this (Hz) may be a step.
 JUMP_HZ = 0.02
@@ -49,7 +50,7 @@ class FitLog:
     signal: Signal  # frequency on the 10 ms grid from the first sample
     t: np.ndarray  # measured sample times (s from the first sample)
     power_mw: np.ndarray  # measured power at t
-    edition: str = '2025'
+    edition: str = DEFAULT_EDITION
     op_source: str = ''
     frequency_raw: tuple = field(default_factory=tuple)  # (t, f) as recorded
     #: Measured servo positions at ``t`` (pu), where the log has them: ``gv_position`` (a
@@ -160,7 +161,7 @@ def _from_bag(path, unit, options):
             continue
         if len(tx) >= 3 and np.isfinite(x).all():
             positions[topic.key] = np.interp(tp, tx, np.asarray(x, dtype=float))
-    return test, op, (t[:common], f[:common]), tp, p, str(meta.get('edition', '2025')), \
+    return test, op, (t[:common], f[:common]), tp, p, str(meta.get('edition', DEFAULT_EDITION)), \
         source, positions
 
 
@@ -190,7 +191,7 @@ def _check_consistency(path, log, signals, test, options):
     else:
         try:
             meta = csv_metadata(log, log.t, signals, test.name, 1.0,
-                                edition=str(options.get('edition') or '2025'))
+                                edition=str(options.get('edition') or DEFAULT_EDITION))
         except (NotEvaluable, ValueError):
             meta = {'kind': test.kind, 'events': {}}  # no events: only the interval checked
     reason = field_log_consistency(log, signals, meta)['not_evaluable']
@@ -248,8 +249,8 @@ def _from_csv(path, unit, options):
         if values is not None and np.isfinite(values).all() \
                 and log.units.get(name, '%') == '%':
             positions[key] = np.asarray(values, dtype=float) / 100.0
-    return test, op, (log.t, f), log.t, p, str(options.get('edition') or '2025'), source, \
-        positions
+    edition = str(options.get('edition') or DEFAULT_EDITION)
+    return test, op, (log.t, f), log.t, p, edition, source, positions
 
 
 def load_log(path, unit, **options):

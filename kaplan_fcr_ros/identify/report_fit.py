@@ -47,6 +47,7 @@ from ..signals.catalog import parse_test
 from ..sim.runner import simulate_batched
 from ..sim.spec import droop_key, product_droop
 from .fit import DT, Z_CI, _solve, covariance, global_start, is_quantised, profile
+from ..signals.editions import DEFAULT_EDITION
 
 #: Step and ramp quantities fitted (row ``quantity`` names; ``dP_ss`` also matches its
 #: ``_up`` / ``_down`` / ``_rampN`` forms).
@@ -255,7 +256,7 @@ class ReportProblem:
     params: list
     entries: dict  # entry key -> programme entry
     targets: list
-    edition: str = '2025'
+    edition: str = DEFAULT_EDITION
     calls: int = 0
     lanes: int = 0
     sim_seconds: float = 0.0

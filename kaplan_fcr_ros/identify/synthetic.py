@@ -12,6 +12,7 @@ from ..bag.tso_csv import DEFAULT_START, file_name, write_tso_csv
 from ..kinds import kind_of
 from ..signals.catalog import parse_test
 from ..sim.runner import RunRequest, make_request, operating_point_for, simulate
+from ..signals.editions import DEFAULT_EDITION
 
 
 def noisy_power(power_mw, accuracy, rng):
@@ -28,7 +29,7 @@ def noisy_position(position_pu, accuracy, rng):
 
 def write_log(out_dir, test, load, droop, unit, fcr_n_droop=None, rate_hz=10.0,
               accuracy=0.005, seed=0, resource='G1', signal=None, test_type=None,
-              edition='2025', position_accuracy=0.001):
+              edition=DEFAULT_EDITION, position_accuracy=0.001):
     """
     Simulate ``test`` on ``unit`` and write it as a TSO CSV in ``out_dir``; returns the path.
 

@@ -40,6 +40,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .. import PRODUCTS  # (per-product enable flags, written once before the first tick)
 from ..errors import InputError
 from .codec import WORD_ORDERS, Float32Codec, IntCodec
 
@@ -49,8 +50,6 @@ WRITE_SIGNALS = {'frequency': 'Hz', 'gv_position': 'pu', 'runner_angle': 'pu', '
 READ_SIGNALS = {'gv_setpoint': 'pu', 'heartbeat': 'count'}
 #: Values written once before the first tick.
 SETUP_VALUES = {'load_gv': 'pu', 'droop': 'pu'}
-#: Per-product enable flags, written once before the first tick.
-PRODUCTS = ('fcr-n', 'fcr-d-up', 'fcr-d-down')
 REQUIRED = ('frequency', 'gv_setpoint')
 
 #: Function code -> (table, direction).

@@ -8,9 +8,9 @@ The tests a run can perform, named as on the command line.
 import math
 from dataclasses import dataclass
 
+from .. import PRODUCTS  # noqa: F401 (the package's products, importable from here)
 from ..errors import InputError
 
-PRODUCTS = ('fcr-n', 'fcr-d-up', 'fcr-d-down')
 KINDS = ('step', 'ramp', 'sine', 'replay')
 #: Sine periods accepted (s): at least 100 samples of 10 ms per period, and at most a run of
 #: a few hours (the TSOs' table goes from 10 s to 300 s).

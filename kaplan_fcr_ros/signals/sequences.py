@@ -10,7 +10,7 @@ generator a test uses is in its kind's record (:mod:`kaplan_fcr_ros.kinds`).
 import numpy as np
 
 from .. import DT, F_NOMINAL
-from .editions import load_edition
+from .editions import DEFAULT_EDITION, load_edition
 from .signal import Signal
 
 __all__ = ['Signal', 'fcr_n_step', 'fcr_d_ramp', 'sine', 'sine_periods']
@@ -21,7 +21,7 @@ def _time_base(duration_s):
     return np.arange(n) * DT
 
 
-def fcr_n_step(edition='2025', endurance=False):
+def fcr_n_step(edition=DEFAULT_EDITION, endurance=False):
     """The FCR-N step sequence (Requirement 1), with 15-minute holds when ``endurance``."""
     holds = load_edition(edition)['sequences']['fcr_n_step']['holds']
     windows, start = {}, 0.0
@@ -37,7 +37,7 @@ def fcr_n_step(edition='2025', endurance=False):
     return Signal(t, f, {'kind': 'step', 'windows': windows, 'endurance': endurance})
 
 
-def fcr_d_ramp(direction, edition='2025', endurance=False, combination=False):
+def fcr_d_ramp(direction, edition=DEFAULT_EDITION, endurance=False, combination=False):
     """
     The FCR-D ramp sequence for ``direction`` ``up`` or ``down``.
 
@@ -77,12 +77,12 @@ def fcr_d_ramp(direction, edition='2025', endurance=False, combination=False):
                          'endurance': endurance, 'combination': combination})
 
 
-def sine_periods(edition='2025'):
+def sine_periods(edition=DEFAULT_EDITION):
     """The sine-test period table: list of dicts with period_s, stationary, total."""
     return list(load_edition(edition)['sequences']['sine']['periods'])
 
 
-def sine(product, period_s, edition='2025', periods=None):
+def sine(product, period_s, edition=DEFAULT_EDITION, periods=None):
     """
     A sine test: ``centre + amplitude * sin(2 pi t / T)`` for the recommended number of periods
     (or ``periods``), starting at the centre frequency.

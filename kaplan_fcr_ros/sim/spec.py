@@ -73,7 +73,7 @@ class RunSpec:
     unit: dict
     test: str
     operating_point: dict
-    edition: str = '2025'
+    edition: str = DEFAULT_EDITION
     endurance: bool = False
     unit_source: str = 'defaults'
     characteristic: str = ''
@@ -127,7 +127,7 @@ class RunSpec:
                              're-run)')
         return cls(unit=meta['unit'], test=meta['test'],
                    operating_point=meta['operating_point'],
-                   edition=str(meta.get('edition') or '2025'),
+                   edition=str(meta.get('edition') or DEFAULT_EDITION),
                    endurance=bool(meta.get('endurance', False)),
                    unit_source=str(meta.get('unit_source') or 'defaults'),
                    characteristic=str(meta.get('characteristic') or ''),
