@@ -15,6 +15,7 @@ what it is.
 
 import json
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -169,3 +170,21 @@ def test_every_reader_refuses_a_file_over_its_limit(tmp_path, targets):
     for (name, expected), (code, err) in zip(expectations, kaplan_many(batch)):
         assert code == EXIT_INPUT, (name, code, err[-800:])
         assert len(err.strip().splitlines()) == 1 and expected in err, (name, err)
+
+
+def test_a_study_table_is_read_by_the_input_file_rules(tmp_path, targets):
+    # study/analysis.read_table opened the file itself (issue 23): a FIFO would block it, a
+    # huge file be read whole. Now refused as every reader refuses them.
+    from kaplan_fcr_ros.errors import InputError
+    from kaplan_fcr_ros.study.analysis import read_table
+    for kind in ('fifo', 'big.json'):
+        path, expected = targets[kind]
+        with pytest.raises(InputError, match=re.escape(expected)):
+            read_table(path)
+    bad = tmp_path / 'table.csv'
+    bad.write_bytes(b'set,passed\n1,\xff\n')
+    with pytest.raises(InputError, match='not UTF-8'):
+        read_table(bad)
+    good = tmp_path / 'good.csv'
+    good.write_text('set,passed\n1,True\n')
+    assert read_table(good) == [{'set': 1, 'passed': True}]

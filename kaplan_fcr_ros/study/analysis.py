@@ -11,6 +11,7 @@ apart by name (:func:`classify`). Nothing here imports rclpy.
 """
 
 import csv
+import io
 import math
 import re
 from pathlib import Path
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..input_files import RESULTS_BYTES, read_text
 from ..unit_config import field
 
 #: Two-sided 95 % normal quantile, for the Wilson interval (Wilson 1927; Agresti & Coull 1998).
@@ -92,12 +94,14 @@ def read_table(path):
     from its row None). InputError if the table has no rows.
     """
     path = Path(path)
-    with path.open(newline='', encoding='utf-8') as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None) or []
-        kinds = column_kinds(header)
-        rows = [{c: parse_cell(row[k] if k < len(row) else None, kinds.get(c))
-                 for k, c in enumerate(header)} for row in reader]
+    # Through the input-file rules (a regular file, the results size limit, UTF-8): a table is
+    # a file a user names too.
+    text = read_text(path, f'study table {path}', RESULTS_BYTES, 'a study table.csv')
+    reader = csv.reader(io.StringIO(text, newline=''))
+    header = next(reader, None) or []
+    kinds = column_kinds(header)
+    rows = [{c: parse_cell(row[k] if k < len(row) else None, kinds.get(c))
+             for k, c in enumerate(header)} for row in reader]
     if not rows:
         raise InputError(f'study table {path}: no rows, expected one per parameter set')
     return rows

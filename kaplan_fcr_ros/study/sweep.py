@@ -80,10 +80,6 @@ def _cell(value):
     return str(value)
 
 
-def _write_atomic(path, text):
-    write_atomic(path, text)  # the temporary file is removed when the write fails
-
-
 def chunk_path(out, chunk):
     return Path(out) / CHUNKS / f'{chunk:04d}.csv'
 
@@ -92,14 +88,9 @@ def write_chunk(path, rows):
     """The rows of one chunk as CSV (columns in first-seen order), written atomically."""
     columns = list(dict.fromkeys(key for row in rows for key in row))
     lines = [columns] + [[_cell(row.get(c)) for c in columns] for row in rows]
-    tmp = path.with_name(f'.{path.name}.{os.getpid()}.tmp')
-    try:
-        with open(tmp, 'w', newline='') as fh:
-            csv.writer(fh, lineterminator='\n').writerows(lines)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    text = io.StringIO()
+    csv.writer(text, lineterminator='\n').writerows(lines)
+    write_atomic(path, text.getvalue().encode('utf-8'))
 
 
 def _read_csv(path):
@@ -454,7 +445,7 @@ def _prepare_out(out, spec):
     (out / CHUNKS).mkdir(parents=True, exist_ok=True)
     stored = out / 'spec.yaml'
     if not stored.is_file():
-        _write_atomic(stored, yaml.safe_dump(spec.resolved(), sort_keys=False))
+        write_atomic(stored, yaml.safe_dump(spec.resolved(), sort_keys=False))
 
 
 def run_sweep(spec, out, workers=None, scheduler=None, resume=False, keep_results=False,
