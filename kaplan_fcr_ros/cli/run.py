@@ -30,7 +30,8 @@ def execute(args):
     if getattr(args, 'backend', 'inprocess') == 'ros':
         return launch.execute(args)
     from ..bag.writer import write_run
-    from ..evaluation.score import score_run
+    from ..core.document import score_recordings
+    from ..core.recording import Recording
     from ..sim.runner import simulate
     check_run_outputs(args)
     request = run_request(args)
@@ -39,8 +40,12 @@ def execute(args):
     path = None
     try:
         result = simulate(request, label=request.test.name)[0]
-        score = with_status(score_run(result.t, result.signals, result.metadata,
-                                      evaluation_settings(args)).to_dict())
+        # Scored by the results core, as `score` scores the bag (one run: its own result).
+        singles, sets, _members = score_recordings(
+            [Recording.from_run(result)], evaluation_settings(args),
+            lone_periods_as_runs=True, unit=unit)
+        (scored,) = singles + sets  # a sine period is its own result (as `score` of its bag)
+        score = with_status(scored.to_dict())
         # Claimed (created) before writing: another run at once takes the next name.
         path = claim_dir(args.out, bag_name(unit, request.test, request.op))
         try:
