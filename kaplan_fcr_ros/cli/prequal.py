@@ -56,10 +56,11 @@ def execute(args):
     except KeyboardInterrupt:
         print(f'prequal: incomplete (interrupted); what {out} holds is kept')
         if not (out / 'results.json').exists():
+            from ..core.status import incomplete_document
+            from ..output_files import write_atomic
             out.mkdir(parents=True, exist_ok=True)
-            (out / 'results.json').write_text(json.dumps(
-                {'status': 'incomplete', 'complete': False, 'reason': 'interrupted',
-                 'edition': str(args.edition), 'tests': [], 'summary': {}}, indent=1))
+            write_atomic(out / 'results.json',
+                         json.dumps(incomplete_document(args.edition, 'interrupted'), indent=1))
         print('kaplan-fcr: prequal: incomplete (interrupted)', file=sys.stderr)
         return EXIT_INCOMPLETE
     report = out / 'report.html'

@@ -120,6 +120,27 @@ def incomplete_result(test, edition, reason, partial=None):
     return base
 
 
+def incomplete_document(edition, reason):
+    """
+    The results document of a programme that did not complete before any test was scored.
+
+    Parameters
+    ----------
+    edition : str
+        The requirements edition it was for.
+    reason : str
+        Why it did not complete (``interrupted``...).
+
+    Returns
+    -------
+    dict
+        ``status`` ``incomplete``, ``complete`` false, the ``reason``, no tests and no
+        summary (its exit code, :func:`document_exit_code`, is 3).
+    """
+    return {'status': 'incomplete', 'complete': False, 'reason': reason,
+            'edition': str(edition), 'tests': [], 'summary': {}}
+
+
 def exit_code(tests, strict=False):
     """
     The exit code for a list of results dicts.
