@@ -31,7 +31,6 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import yaml
@@ -409,8 +408,8 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
     """
     Score entries into one results document.
 
-    Returns ``(document, figures, sine_groups)``: ``figures`` are
-    ``(entry, request-like, (t, f, p), TestResult)`` for the report's time-series figures.
+    Returns ``(document, runs, sine_groups)``: ``runs`` are ``(Recording, TestResult)`` pairs
+    of the tests scored one by one, for the report's time-series figures.
     ``options``: ``test``, ``period``, ``capacity``, ``fcr_n_capacity``, ``droop``,
     ``fcr_n_droop`` (the command-line defaults for every CSV), and the reading options of
     ``score``: ``power_unit``, ``timezone``, ``plausibility`` (a PlausibilitySettings).
@@ -439,10 +438,7 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
     singles, groups, members = score_recordings(recordings, settings, edition, unit=unit)
     figures, series = [], {}
     for result, (rec,) in zip(singles, members):
-        request = SimpleNamespace(test=SimpleNamespace(kind=rec.metadata['kind'],
-                                                       name=rec.metadata['test']))
-        figures.append(({'id': rec.id}, request,
-                        (rec.t, rec.signals['frequency'], rec.signals['power_mw']), result))
+        figures.append((rec, result))
         series[rec.id] = {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': result.info}
     for group, recs in zip(groups, members[len(singles):]):
         sources = [dict(r.extra['capacity_source'], period_s=r.metadata.get('period_s'),

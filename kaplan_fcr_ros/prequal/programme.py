@@ -255,8 +255,11 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     """
     Run, record, score and summarise a whole programme.
 
-    Returns the results document (also written to ``out/results.json``); bags go to
-    ``out/bags/`` (none with ``bags=False``: each test's ``bag`` is then None).
+    Returns ``(document, runs, sine_groups)``: the results document (also written to
+    ``out/results.json``), each run as a ``(Recording, TestResult)`` pair (its signals and its
+    own score; what :func:`~kaplan_fcr_ros.prequal.report.write_report` draws) and the sine
+    sets. Bags go to ``out/bags/`` (none with ``bags=False``: each test's ``bag`` is then
+    None).
     ``timing_s`` gives the wall time of each phase (``simulation``, ``scoring``, ``bags``,
     ``summary``: summary and diagnosis; with ``report``, ``report``: the figures left to
     draw once results.json was written, and the HTML and PDF) and the ``total``.
@@ -292,19 +295,19 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
                                      else '')
                   for (entry, request), result in zip(pairs, results)]
     singles, sine_groups, members = score_recordings(recordings, settings, edition, unit=unit)
-    scored, jobs = [], []
+    runs, jobs = [], []
     for i, ((entry, request), result, rec) in enumerate(zip(pairs, results, recordings)):
         shown.count('scored runs:', i, len(pairs))
         score = rec.result
         if write_bags:
             jobs.append((bags / bag_dir_name(entry, request), result, score.to_dict()))
-        scored.append((entry, request, result, score))
+        runs.append((rec, score))
     scoring = time.monotonic() - phase
     figures = []
     if report:
         _prepare_report()
         from .report import figure_jobs
-        figures = figure_jobs(scored, sine_groups, out, edition)[0]
+        figures = figure_jobs(runs, sine_groups, out, edition)[0]
     shown.say(f'scored {len(pairs)} runs, {_duration(time.monotonic() - started)} '
               f'elapsed' + (f'; writing {len(jobs)} bags' if write_bags else '')
               + (f', then drawing {len(figures)} figures' if figures else ''))
@@ -340,7 +343,7 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
                           'and report.pdf')
             try:
                 from .report import write_report
-                write_report(document, scored, sine_groups, out, drawn=work)
+                write_report(document, runs, sine_groups, out, drawn=work)
             except KeyboardInterrupt:
                 raise ReportInterrupted() from None
             document['timing_s'].update(report=round(time.monotonic() - phase, 2),
@@ -349,7 +352,7 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
             shown.say(f'report written, {_duration(time.monotonic() - started)} in all')
     finally:
         work.close()
-    return document, scored, sine_groups
+    return document, runs, sine_groups
 
 
 def _document(name, programme, unit, edition, settings, singles, sine_groups, members,

@@ -166,11 +166,12 @@ def draw_figures(jobs, workers=2):
     return list(forked_map(draw_one, jobs, workers))
 
 
-def figure_jobs(scored, sine_groups, out, edition):
+def figure_jobs(runs, sine_groups, out, edition):
     """
     The report's figures as jobs for :func:`draw_figures` (``(figure_function, args,
     path)``), in the order the report shows them: the Bode, Nyquist and disturbance figures
-    of the sine sets, if any, then one per step and ramp test. Returns ``(jobs, ids)``:
+    of the sine sets, if any, then one per step and ramp test of ``runs`` (``(Recording,
+    TestResult)`` pairs: a run's recording and its own score). Returns ``(jobs, ids)``:
     ``ids[i]`` is the test id of job ``i``, None for a sine-set figure. Makes ``out/report/``.
     """
     figures = Path(out) / 'report'
@@ -184,16 +185,17 @@ def figure_jobs(scored, sine_groups, out, edition):
                  (plots.disturbance_figure, (sine_groups, limits['performance']),
                   figures / 'disturbance.png')]
         ids += [None] * len(jobs)
-    for entry, request, result, score in scored:
+    for rec, score in runs:
         if not score.evaluable:
             continue
-        figure = FIGURES.get(request.test.kind)
+        figure = FIGURES.get(rec.metadata.get('kind'))
         if figure is None:
             continue
-        t, f, p = result
-        name = re.sub(r'[^A-Za-z0-9.:-]+', '_', f'test_{entry["id"]}_{request.test.name}') + '.png'
+        t, f, p = rec.t, rec.signals['frequency'], rec.signals['power_mw']
+        name = re.sub(r'[^A-Za-z0-9.:-]+', '_',
+                      f'test_{rec.id}_{rec.metadata.get("test")}') + '.png'
         jobs.append((figure, (t, f, p, score), figures / name))
-        ids.append(entry['id'])
+        ids.append(rec.id)
     return jobs, ids
 
 
@@ -220,17 +222,19 @@ class _Figures:
             self.wait(path)
 
 
-def write_report(document, scored, sine_groups, out, workers=2, drawn=None):
+def write_report(document, runs, sine_groups, out, workers=2, drawn=None):
     """
     Write ``out/report.pdf`` (for printing and filing), ``out/report.html`` (the same
-    content) and ``out/report/*.png``; returns the HTML path. ``workers``: processes drawing
+    content) and ``out/report/*.png`` for a results ``document``, the ``runs`` it was scored
+    from (``(Recording, TestResult)`` pairs, for the figures of its steps and ramps) and its
+    sine sets; returns the HTML path. ``workers``: processes drawing
     the figures (1: in this process). ``drawn``: an iterable of the paths of
     :func:`figure_jobs`' figures, in order, as something else draws them
     (``run_programme(report=True)`` draws them beside its bags); they are not drawn again,
     and the PDF is laid out while they come.
     """
     out = Path(out)
-    jobs, ids = figure_jobs(scored, sine_groups, out, document['edition'])
+    jobs, ids = figure_jobs(runs, sine_groups, out, document['edition'])
     figures = _Figures(jobs, draw_figures(jobs, workers) if drawn is None else drawn)
     paths = [str(path) for _f, _a, path in jobs]
     images = {i: p for i, p in zip(ids, paths) if i is not None}
