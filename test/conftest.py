@@ -86,7 +86,7 @@ def pytest_collection_modifyitems(config, items):
     governor of test_ros_governors once heard no frequency for 1.1 s after the first tick (its
     reader not yet matched from its side) and the run ended by --governor-timeout. The
     injector now starts only when its peers have matched from their side too
-    (ros/injector._unmatched_peers)."""
+    (ros/injector.StartGate.unmatched)."""
     for item in items:
         name = item.path.name
         item.add_marker(pytest.mark.xdist_group(name))

@@ -98,3 +98,18 @@ def test_a_recorder_never_told_the_run_ended_is_named_not_waited_for(tmp_path, m
     assert reason.startswith(f'mcap_recorder (pid {recorder.pid}) did not close the bag within '
                              '2 s of fcr_injector ending (exit 0)'), reason
     assert 2.0 <= elapsed < 12  # 1 + 1 s, then the recorder is asked to close (SIGINT ends it)
+
+
+def test_a_silent_plc_is_named_by_its_bridge_before_the_injectors_watchdog():
+    # With --plc-timeout 1 and the governor timeout at its 1 s default, the two watchdogs
+    # raced and the injector's plainer "plc_bridge published nothing" won once in CI. The
+    # default governor timeout with a bridge is twice the bridge's limit (at least 1 s);
+    # one given is kept as given.
+    from types import SimpleNamespace
+    from kaplan_fcr_ros.core.contract import GOVERNOR_TIMEOUT_S
+    from kaplan_fcr_ros.ros.launcher import governor_timeout
+    assert GOVERNOR_TIMEOUT_S == 1.0
+    assert governor_timeout(None) == 1.0
+    assert governor_timeout(None, SimpleNamespace(timeout_s=1.0)) == 2.0
+    assert governor_timeout(None, SimpleNamespace(timeout_s=0.2)) == 1.0
+    assert governor_timeout(0.5, SimpleNamespace(timeout_s=1.0)) == 0.5

@@ -118,7 +118,7 @@ def test_the_gate_refuses_a_plant_that_started_late(sine10_run):
     assert just.evaluable, just.notes  # 105 ms: within 110 ms
 
 
-# -- the injector's start condition (ros/injector._unmatched_peers), driven by hand ----------
+# -- the injector's start condition (ros/injector.StartGate), driven by hand -----------------
 
 class _Endpoint:
     def __init__(self, matched=1, acked=True):
@@ -137,8 +137,8 @@ class _Endpoint:
 
 def _injector(freq_matched=3, op_matched=2, op_acked=True, clock_matched=1,
               op_readers=('simple_governor', 'kaplan_plant'), governor='external', nodes=()):
-    from types import MethodType, SimpleNamespace
-    from kaplan_fcr_ros.ros.injector import FcrInjector
+    from types import SimpleNamespace
+    from kaplan_fcr_ros.ros.injector import StartGate
     counts = {'fcr/frequency': 3, 'governor/gv_setpoint': 2, 'plant/power': 1,
               'run/operating_point': len(op_readers)}
     fake = SimpleNamespace(
@@ -149,28 +149,26 @@ def _injector(freq_matched=3, op_matched=2, op_acked=True, clock_matched=1,
                                                     for n in op_readers],
         get_node_names_and_namespaces=lambda: [(n, '/g1') for n in nodes],
         freq_pub=_Endpoint(freq_matched), setpoint_sub=_Endpoint(), power_sub=_Endpoint(),
-        clock_pub=_Endpoint(clock_matched), op_pub=_Endpoint(op_matched, op_acked),
-        governor_kind=governor)
-    fake._gated_peers = MethodType(FcrInjector._gated_peers, fake)
-    return fake
+        clock_pub=_Endpoint(clock_matched), op_pub=_Endpoint(op_matched, op_acked))
+    return StartGate(fake, 3, settle_s=0.0, start_timeout_s=30.0, governor_kind=governor,
+                     created=0.0)
 
 
 def test_the_run_starts_only_when_the_peers_have_matched_from_their_side_too():
     # Before: the graph's endpoint counts alone started the run, and a governor whose
     # frequency reader had not matched from its side lost the first ticks (CI beside another
     # graph: "published nothing ... for 1.1 s ... no setpoint since the first tick").
-    from kaplan_fcr_ros.ros.injector import FcrInjector
-    assert FcrInjector._missing_peers(_injector(freq_matched=0, op_acked=False)) == []  # graph
-    assert FcrInjector._unmatched_peers(_injector()) == []
-    (missing,) = FcrInjector._unmatched_peers(_injector(freq_matched=2))
+    assert _injector(freq_matched=0, op_acked=False).missing() == []  # the graph has all
+    assert _injector().unmatched() == []
+    (missing,) = _injector(freq_matched=2).unmatched()
     assert missing == ('1 more matched reader(s) of /g1/fcr/frequency (on the graph, not '
                        'matched yet)')
-    (missing,) = FcrInjector._unmatched_peers(_injector(op_acked=False))
+    (missing,) = _injector(op_acked=False).unmatched()
     assert missing == ('the readers of /g1/run/operating_point (kaplan_plant, '
                        'simple_governor) to acknowledge it')
-    (missing,) = FcrInjector._unmatched_peers(_injector(op_matched=1))
+    (missing,) = _injector(op_matched=1).unmatched()
     assert 'to acknowledge it' in missing
-    (missing,) = FcrInjector._unmatched_peers(_injector(clock_matched=0))
+    (missing,) = _injector(clock_matched=0).unmatched()
     assert missing == '1 matched reader(s) of /g1/clock (the recorder)'
 
 
@@ -178,29 +176,28 @@ def test_the_graph_starts_when_the_plant_and_governor_have_matched_their_writers
     # kaplan_plant, and fcr_governor when it is the built-in one, read the operating point
     # only once their per-tick writers are matched (ros/common.MatchedGate); until they have
     # acknowledged it the run waits, naming them.
-    from kaplan_fcr_ros.ros.injector import FcrInjector
     ours = ('fcr_governor', 'kaplan_plant')
-    assert FcrInjector._unmatched_peers(_injector(op_readers=ours, governor='builtin')) == []
-    (missing,) = FcrInjector._unmatched_peers(_injector(
-        op_readers=('fcr_governor',), op_matched=1, governor='builtin'))
+    assert _injector(op_readers=ours, governor='builtin').unmatched() == []
+    (missing,) = _injector(
+        op_readers=('fcr_governor',), op_matched=1, governor='builtin').unmatched()
     assert missing == ('kaplan_plant to match every reader of its per-tick topics (it then '
                        'reads /g1/run/operating_point)')
-    (missing,) = FcrInjector._unmatched_peers(_injector(op_readers=(), op_matched=0,
-                                                        governor='builtin'))
+    (missing,) = _injector(op_readers=(), op_matched=0,
+                                                        governor='builtin').unmatched()
     assert missing.startswith('kaplan_plant, fcr_governor to match')
     # An external governor is not ours to wait for (the settle covers it); the plant is.
-    (missing,) = FcrInjector._unmatched_peers(_injector(op_readers=('simple_governor',),
-                                                        op_matched=1))
+    (missing,) = _injector(op_readers=('simple_governor',),
+                                                        op_matched=1).unmatched()
     assert missing.startswith('kaplan_plant to match')
     # A graph of unknown kind (launch/kaplan_fcr.launch.py): the built-in governor is waited
     # for when it is on the graph, not otherwise.
-    (missing,) = FcrInjector._unmatched_peers(_injector(
+    (missing,) = _injector(
         op_readers=('kaplan_plant',), op_matched=1, governor='',
-        nodes=('fcr_governor', 'kaplan_plant', 'fcr_injector')))
+        nodes=('fcr_governor', 'kaplan_plant', 'fcr_injector')).unmatched()
     assert missing.startswith('fcr_governor to match')
-    assert FcrInjector._unmatched_peers(_injector(
+    assert _injector(
         op_readers=('kaplan_plant', 'my_governor'), governor='',
-        nodes=('my_governor', 'kaplan_plant', 'fcr_injector'))) == []
+        nodes=('my_governor', 'kaplan_plant', 'fcr_injector')).unmatched() == []
 
 
 @pytest.mark.parametrize('field,value,named', [

@@ -823,9 +823,9 @@ def test_every_per_tick_reader_is_one_the_start_gate_waits_for(tmp_path, mode):
             f'/{ns}/{OPERATING_POINT.name}')}
         assert op_readers == {'kaplan_plant', 'fcr_governor'}
         deadline = time.monotonic() + 10
-        while injector._unmatched_peers() and time.monotonic() < deadline:
+        while injector.gate.unmatched() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
-        assert injector._unmatched_peers() == []
+        assert injector.gate.unmatched() == []
     finally:
         for node in nodes:
             if hasattr(node, 'close'):

@@ -170,8 +170,10 @@ def add_graph_options(p, plc=False):
                    "out of Linux's ephemeral port range)")
     p.add_argument('--watchdog', type=SECONDS, default=5.0, metavar='S',
                    help='fail when a peer does not answer a tick for this long (stepped)')
-    p.add_argument('--governor-timeout', type=SECONDS, default=1.0, metavar='S',
-                   help='real time: fail when the governor publishes nothing for this long')
+    p.add_argument('--governor-timeout', type=SECONDS, default=None, metavar='S',
+                   help='real time: fail when the governor publishes nothing for this long '
+                        '(default 1 s; with --governor modbus twice --plc-timeout, so that '
+                        'the PLC bridge names a silent PLC first)')
     p.add_argument('--start-timeout', type=SECONDS, default=30.0, metavar='S',
                    help='fail when the graph is not complete after this long')
     p.add_argument('--network-interface', default='loopback', metavar='ADDR|all',

@@ -152,7 +152,7 @@ class MatchedGate:
     ``period_s`` whether each of ``writers`` (``[(publisher, Topic)]``) has matched every
     reader the graph has for its topic (``topics.volatile_readers``), and only then
     subscribes the node to the run's latched ``run/operating_point``. The injector starts
-    when each such node has acknowledged the operating point (ros/injector._unmatched_peers),
+    when each such node has acknowledged the operating point (ros/injector.StartGate),
     so no waiting "for discovery to settle" is needed where the graph is ours.
     """
 

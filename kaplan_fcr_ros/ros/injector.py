@@ -10,6 +10,10 @@ It offers the run's operating point to the governor on ``run/operating_point`` (
 construction on), checks before the first tick and twice a second during the run that no
 other graph or foreign publisher shares the namespace (``isolation``), and reports progress
 on ``run/status`` (``running`` with ``sent`` of ``ticks``) every 10 % or 30 s.
+
+The node's supervision timer (0.1 s) calls three plain classes, each of one concern:
+:class:`StartGate` (when the first tick may go), :class:`IsolationGuard` (the namespace holds
+this run only) and :class:`Watchdog` (every peer still answering).
 """
 
 import json
@@ -41,6 +45,216 @@ QOS_NAMING_TICKS = 20
 GUARD_EVERY = 5
 #: A progress notice on run/status every 10 % of the ticks, or this often (wall clock).
 PROGRESS_EVERY_S = 30.0
+
+
+#: What :meth:`StartGate.check` and :meth:`IsolationGuard.verdict` say while they wait.
+WAIT = 'wait'
+
+
+class StartGate:
+    """
+    When the injector's first tick may go: every expected peer is on the graph
+    (:meth:`missing`), the governor's QoS fits, every peer is matched from both sides
+    (:meth:`unmatched`), and then ``settle_s`` have passed. A plain class over the injector
+    ``node``'s graph queries and its own writers and readers (``freq_pub``, ``clock_pub``,
+    ``op_pub``, ``setpoint_sub``, ``power_sub``), so that it can be driven by hand.
+    """
+
+    def __init__(self, node, expected, settle_s, start_timeout_s, governor_kind, created):
+        self.node, self.expected, self.settle_s = node, expected, settle_s
+        self.start_timeout_s, self.governor_kind, self.created = (start_timeout_s,
+                                                                  governor_kind, created)
+        self.qos_naming = 0
+        self.ready_since = None
+
+    def missing(self):
+        """What the graph lacks: readers and writers the run needs, by node and topic."""
+        node = self.node
+        ns = node.get_namespace()
+        missing = []
+        subs = node.count_subscribers(FREQUENCY.name)
+        if subs < self.expected:
+            names = sorted({i.node_name for i in
+                            node.get_subscriptions_info_by_topic(node.freq_pub.topic_name)})
+            missing.append(f'{self.expected - subs} more subscriber(s) of '
+                           f'{absolute(FREQUENCY.name, ns)} (matched: '
+                           f'{", ".join(names) or "none"})')
+        if node.count_publishers(GV_SETPOINT.name) < 1:
+            missing.append(f'a governor publishing {absolute(GV_SETPOINT.name, ns)}')
+        if node.count_subscribers(GV_SETPOINT.name) < 2:
+            missing.append(f'kaplan_plant subscribing {absolute(GV_SETPOINT.name, ns)}')
+        if node.count_publishers(POWER.name) < 1:
+            missing.append(f'kaplan_plant publishing {absolute(POWER.name, ns)}')
+        return missing
+
+    def unmatched(self):
+        """What the graph has but DDS has not matched yet (after :meth:`missing` and the
+        QoS check: an incompatible endpoint never matches, and is named by that check)."""
+        node = self.node
+        ns = node.get_namespace()
+        missing = []
+        # Seen on the graph is not yet matched: the DDS endpoints, from this side ...
+        matched = node.freq_pub.get_subscription_count()
+        if matched < self.expected:
+            missing.append(f'{self.expected - matched} more matched reader(s) of '
+                           f'{absolute(FREQUENCY.name, ns)} (on the graph, not matched yet)')
+        clock_readers = len(volatile_readers(CLOCK_TOPIC))
+        if node.clock_pub.get_subscription_count() < clock_readers:
+            missing.append(f'{clock_readers} matched reader(s) of '
+                           f'{absolute(CLOCK_TOPIC.name, ns)} (the recorder)')
+        if node.setpoint_sub.get_publisher_count() < 1:
+            missing.append(f'a matched writer of {absolute(GV_SETPOINT.name, ns)}')
+        if node.power_sub.get_publisher_count() < 1:
+            missing.append(f'a matched writer of {absolute(POWER.name, ns)}')
+        # ... and from the peers' side: every reader of the latched operating point has
+        # acknowledged it (a transient-local reader, as the built-in and the example
+        # governors' and the PLC bridge's, acknowledges once matched from its side; a volatile
+        # one counts as acknowledged and proves nothing). Without this a governor whose
+        # frequency reader matched late lost the first ticks (it heard nothing for a second
+        # beside another graph on a loaded machine).
+        # The plant, and the built-in governor, read it only once each of their per-tick
+        # writers has matched every reader of the graph (ros/common.MatchedGate): their
+        # acknowledgement is the graph's, not only this node's, readiness.
+        readers = node.count_subscribers(OPERATING_POINT.name)
+        names = sorted({i.node_name for i in node.get_subscriptions_info_by_topic(
+            node.op_pub.topic_name)})
+        if node.op_pub.get_subscription_count() < readers or \
+                not node.op_pub.wait_for_all_acked(Duration(seconds=0)):
+            missing.append(f'the readers of {absolute(OPERATING_POINT.name, ns)} '
+                           f'({", ".join(names) or "none"}) to acknowledge it')
+        else:
+            waiting = [name for name in self.gated() if name not in names]
+            if waiting:
+                missing.append(f'{", ".join(waiting)} to match every reader of its per-tick '
+                               f'topics (it then reads {absolute(OPERATING_POINT.name, ns)})')
+        return missing
+
+    def gated(self):
+        """Our nodes that read the operating point only once their per-tick writers are
+        matched (common.MatchedGate): the plant, always part of the graph, and the built-in
+        governor (also one of an unknown kind, as a launch file's, when it is on the graph;
+        never a node of another kind that took its name)."""
+        gated = [PLANT]
+        node = self.node
+        if self.governor_kind == 'builtin' or (not self.governor_kind and GOVERNOR in {
+                name for name, ns in node.get_node_names_and_namespaces()
+                if ns == node.get_namespace()}):
+            gated.append(GOVERNOR)
+        return gated
+
+    def check(self, now, governor_record):
+        """
+        One look: ``(WAIT, None)``, ``('fail', reason)`` or ``('go', record)`` with the
+        governor's record (``governor_record()``, its QoS checked in this same look).
+        """
+        node = self.node
+        missing = self.missing()
+        record = None
+        if not missing:
+            record = governor_record()
+            problems = qos_problems(record['setpoint_publishers'],
+                                    record['frequency_subscribers'],
+                                    absolute(GV_SETPOINT.name, node.get_namespace()),
+                                    node.freq_pub.topic_name)
+            if problems and any(UNKNOWN in p for p in problems) and \
+                    self.qos_naming < QOS_NAMING_TICKS:
+                self.qos_naming += 1  # the writer is seen before its node's name
+                return WAIT, None
+            if problems:
+                return 'fail', '; '.join(problems)
+            missing = self.unmatched()
+        if missing:
+            self.ready_since = None
+            if now - self.created > self.start_timeout_s:
+                return 'fail', (f'graph incomplete after {self.start_timeout_s:g} s: waiting '
+                                'for ' + '; '.join(missing))
+            return WAIT, None
+        self.ready_since = self.ready_since or now
+        if now - self.ready_since >= self.settle_s:
+            return 'go', record
+        return WAIT, None
+
+
+class IsolationGuard:
+    """
+    Whether the namespace holds this run's graph only: the launcher's claim, no node twice,
+    no foreign publisher of a topic of ours (ros/isolation.py). A foreign writer seen before
+    its node's name is looked at again, up to ``NAMING_CHECKS`` times, so that the failure
+    can name it.
+    """
+
+    def __init__(self, node, claims, governor_kind):
+        self.node, self.claims, self.governor_kind = node, claims, governor_kind
+        self.grace = 0
+
+    def problems(self):
+        ns = self.node.get_namespace()
+        problems = self.claims.problems()
+        duplicates = duplicate_nodes(self.node, ns)
+        if duplicates:
+            problems.append('a second graph in the namespace: ' + ', '.join(
+                f'{n} (twice)' for n in duplicates))
+        problems += foreign_publishers(self.node, ns, self.governor_kind)
+        return problems
+
+    def verdict(self, patient=True, running=True):
+        """None (isolated), ``WAIT`` (``patient``: a writer not named yet) or the failure
+        reason (``running``: said to leave nothing of the run scored)."""
+        problems = self.problems()
+        if not problems:
+            return None
+        if patient and any(UNKNOWN in p for p in problems) and self.grace < NAMING_CHECKS:
+            self.grace += 1
+            return WAIT
+        return ('isolation: ' + '; '.join(problems) + ' (another run or a foreign node in '
+                'this namespace and domain' + ('; nothing of it is scored)' if running
+                                               else ')'))
+
+
+class Watchdog:
+    """
+    The running graph's liveness, judged from what the injector ``node`` counts: the
+    governor's node still on the graph; stepped, each tick answered within ``watchdog_s``
+    (naming the governor or the plant that did not); real time, the governor publishing
+    within ``governor_timeout_s`` and the plant within ``watchdog_s``.
+    """
+
+    def __init__(self, node, watchdog_s, governor_timeout_s, realtime):
+        self.node, self.watchdog_s = node, watchdog_s
+        self.governor_timeout_s, self.realtime = governor_timeout_s, realtime
+
+    def check(self, now):
+        """None, or the reason the run fails."""
+        node = self.node
+        ns = node.get_namespace()
+        if node.count_publishers(GV_SETPOINT.name) == 0:
+            return (f'{node.gov_name} exited: its node left the graph at tick {node.sent} '
+                    f'(no publisher of {absolute(GV_SETPOINT.name, ns)} any more; '
+                    f'{node._last_setpoint_text(now)})')
+        if self.realtime:
+            # Real time: each peer keeps its own schedule; one that goes quiet is named.
+            quiet_governor = now - (node.last_setpoint or node.started)
+            if quiet_governor > self.governor_timeout_s:
+                return (f'watchdog: {node.gov_name} published nothing on '
+                        f'{absolute(GV_SETPOINT.name, ns)} for {quiet_governor:.1f} s '
+                        f'(limit {self.governor_timeout_s:g} s, --governor-timeout; real '
+                        f'time, tick {node.sent}; {node._last_setpoint_text(now)})')
+            if now - node.last_progress > self.watchdog_s:
+                return (f'watchdog: kaplan_plant published nothing on '
+                        f'{absolute(POWER.name, ns)} for {now - node.last_progress:.1f} s '
+                        f'(real time, tick {node.sent})')
+            return None
+        if now - node.last_progress > self.watchdog_s:
+            k = node.sent - 1
+            if node.setpoints < node.sent:
+                return (f'watchdog: {node.governor_name()} did not answer tick {k} '
+                        f'({absolute(FREQUENCY.name, ns)}) on '
+                        f'{absolute(GV_SETPOINT.name, ns)} within {self.watchdog_s:g} s')
+            return (f'watchdog: kaplan_plant did not answer tick {k} '
+                    f'({absolute(GV_SETPOINT.name, ns)}) on '
+                    f'{absolute(POWER.name, ns)} within {self.watchdog_s:g} s')
+        return None
+
 
 
 class FcrInjector(Node):
@@ -85,14 +299,12 @@ class FcrInjector(Node):
         # writer is created after the frequency writer on purpose: a peer that acknowledged
         # it has processed the announcement of fcr/frequency's writer before (one ordered,
         # reliable discovery stream per participant), so its frequency reader is matched
-        # from its side too (_unmatched_peers).
+        # from its side too (StartGate.unmatched).
         self.op_pub = self.create_publisher(String, OPERATING_POINT.name, qos(OPERATING_POINT))
         self.op_pub.publish(String(data=json.dumps(operating_point(
             self.request, self.mode, self.run_id))))
         self.claims = ClaimListener(self, self.run_id)
         self.supervised = 0
-        self.naming_grace = 0
-        self.qos_naming = 0
         self.progress_decile = 0
         self.progress_at = None
         self.sent = 0
@@ -103,7 +315,6 @@ class FcrInjector(Node):
         self.failed = False
         self.reason = ''
         self.created = time.monotonic()
-        self.ready_since = None
         self.last_progress = None
         self.lateness = []
         self.sent_at = []  # real time: monotonic time each tick's frequency left
@@ -114,81 +325,14 @@ class FcrInjector(Node):
         self.gov_name = None
         self.last_setpoint = None
         self.last_setpoint_tick = None
+        self.gate = StartGate(self, self.expected, self.settle_s, self.start_timeout_s,
+                              self.governor_kind, self.created)
+        self.isolation = IsolationGuard(self, self.claims, self.governor_kind)
+        self.watchdog = Watchdog(self, self.watchdog_s, self.governor_timeout_s, self.realtime)
         self.control = self.create_timer(0.1, self._supervise)
         self.ticker = None
 
     # -- start -------------------------------------------------------------------------
-    def _missing_peers(self):
-        ns = self.get_namespace()
-        missing = []
-        subs = self.count_subscribers(FREQUENCY.name)
-        if subs < self.expected:
-            names = sorted({i.node_name for i in
-                            self.get_subscriptions_info_by_topic(self.freq_pub.topic_name)})
-            missing.append(f'{self.expected - subs} more subscriber(s) of '
-                           f'{absolute(FREQUENCY.name, ns)} (matched: '
-                           f'{", ".join(names) or "none"})')
-        if self.count_publishers(GV_SETPOINT.name) < 1:
-            missing.append(f'a governor publishing {absolute(GV_SETPOINT.name, ns)}')
-        if self.count_subscribers(GV_SETPOINT.name) < 2:
-            missing.append(f'kaplan_plant subscribing {absolute(GV_SETPOINT.name, ns)}')
-        if self.count_publishers(POWER.name) < 1:
-            missing.append(f'kaplan_plant publishing {absolute(POWER.name, ns)}')
-        return missing
-
-    def _unmatched_peers(self):
-        """What the graph has but DDS has not matched yet (after ``_missing_peers`` and the
-        QoS check: an incompatible endpoint never matches, and is named by that check)."""
-        ns = self.get_namespace()
-        missing = []
-        # Seen on the graph is not yet matched: the DDS endpoints, from this side ...
-        matched = self.freq_pub.get_subscription_count()
-        if matched < self.expected:
-            missing.append(f'{self.expected - matched} more matched reader(s) of '
-                           f'{absolute(FREQUENCY.name, ns)} (on the graph, not matched yet)')
-        clock_readers = len(volatile_readers(CLOCK_TOPIC))
-        if self.clock_pub.get_subscription_count() < clock_readers:
-            missing.append(f'{clock_readers} matched reader(s) of '
-                           f'{absolute(CLOCK_TOPIC.name, ns)} (the recorder)')
-        if self.setpoint_sub.get_publisher_count() < 1:
-            missing.append(f'a matched writer of {absolute(GV_SETPOINT.name, ns)}')
-        if self.power_sub.get_publisher_count() < 1:
-            missing.append(f'a matched writer of {absolute(POWER.name, ns)}')
-        # ... and from the peers' side: every reader of the latched operating point has
-        # acknowledged it (a transient-local reader, as the built-in and the example
-        # governors' and the PLC bridge's, acknowledges once matched from its side; a volatile
-        # one counts as acknowledged and proves nothing). Without this a governor whose
-        # frequency reader matched late lost the first ticks (it heard nothing for a second
-        # beside another graph on a loaded machine).
-        # The plant, and the built-in governor, read it only once each of their per-tick
-        # writers has matched every reader of the graph (ros/common.MatchedGate): their
-        # acknowledgement is the graph's, not only this node's, readiness.
-        readers = self.count_subscribers(OPERATING_POINT.name)
-        names = sorted({i.node_name for i in self.get_subscriptions_info_by_topic(
-            self.op_pub.topic_name)})
-        if self.op_pub.get_subscription_count() < readers or \
-                not self.op_pub.wait_for_all_acked(Duration(seconds=0)):
-            missing.append(f'the readers of {absolute(OPERATING_POINT.name, ns)} '
-                           f'({", ".join(names) or "none"}) to acknowledge it')
-        else:
-            waiting = [name for name in self._gated_peers() if name not in names]
-            if waiting:
-                missing.append(f'{", ".join(waiting)} to match every reader of its per-tick '
-                               f'topics (it then reads {absolute(OPERATING_POINT.name, ns)})')
-        return missing
-
-    def _gated_peers(self):
-        """Our nodes that read the operating point only once their per-tick writers are
-        matched (common.MatchedGate): the plant, always part of the graph, and the built-in
-        governor (also one of an unknown kind, as a launch file's, when it is on the graph;
-        never a node of another kind that took its name)."""
-        gated = [PLANT]
-        if self.governor_kind == 'builtin' or (not self.governor_kind and GOVERNOR in {
-                name for name, ns in self.get_node_names_and_namespaces()
-                if ns == self.get_namespace()}):
-            gated.append(GOVERNOR)
-        return gated
-
     def _governor_record(self):
         """Which governor runs (into run/metadata): built-in or external, its nodes and the
         QoS its setpoint writers offer."""
@@ -230,16 +374,6 @@ class FcrInjector(Node):
         else:
             self._send()
 
-    def _isolation_problems(self):
-        ns = self.get_namespace()
-        problems = self.claims.problems()
-        duplicates = duplicate_nodes(self, ns)
-        if duplicates:
-            problems.append('a second graph in the namespace: ' + ', '.join(
-                f'{n} (twice)' for n in duplicates))
-        problems += foreign_publishers(self, ns, self.governor_kind)
-        return problems
-
     def governor_name(self):
         """The node publishing the setpoints (the built-in fcr_governor or the user's)."""
         names = sorted({i.node_name for i in
@@ -261,92 +395,36 @@ class FcrInjector(Node):
         self.supervised += 1
         self.heartbeat = now
         if self.contract_broken and self.state == 'running':
-            problems = self._isolation_problems()
-            if problems and any(UNKNOWN in p for p in problems) and \
-                    self.naming_grace < NAMING_CHECKS:
-                self.naming_grace += 1
-                return
-            if problems:
-                self._fail('isolation: ' + '; '.join(problems) + ' (another run or a foreign '
-                           'node in this namespace and domain; nothing of it is scored)')
-            else:
-                self._fail(self.contract_broken)
+            # A foreign publisher in the namespace (an extra frequency the governor answered)
+            # is the cause, when there is one, and is named instead.
+            verdict = self.isolation.verdict()
+            if verdict != WAIT:
+                self._fail(verdict or self.contract_broken)
             return
         if self.supervised % 5 == 0:
             touch(self.heartbeat_file)
         if self.state in ('waiting', 'running') and self.supervised % GUARD_EVERY == 0:
-            problems = self._isolation_problems()
-            unnamed = any(UNKNOWN in p for p in problems)
-            if problems and unnamed and self.naming_grace < NAMING_CHECKS:
-                # A foreign writer is seen before its node's name: look again (the run fails
-                # all the same, but the message should name the node).
-                self.naming_grace += 1
-            elif problems:
-                self._fail('isolation: ' + '; '.join(problems) + ' (another run or a foreign '
-                           'node in this namespace and domain; nothing of it is scored)')
+            verdict = self.isolation.verdict()
+            if verdict not in (None, WAIT):
+                self._fail(verdict)
                 return
         if self.state == 'running':
             self._progress(now)
         if self.state == 'waiting':
-            missing = self._missing_peers()
-            if not missing:
-                record = self._governor_record()
-                problems = qos_problems(record['setpoint_publishers'],
-                                        record['frequency_subscribers'],
-                                        absolute(GV_SETPOINT.name, self.get_namespace()),
-                                        self.freq_pub.topic_name)
-                if problems and any(UNKNOWN in p for p in problems) and \
-                        self.qos_naming < QOS_NAMING_TICKS:
-                    self.qos_naming += 1  # the writer is seen before its node's name
-                    return
-                if problems:
-                    self._fail('; '.join(problems))
-                    return
-                missing = self._unmatched_peers()
-            if missing:
-                self.ready_since = None
-                if now - self.created > self.start_timeout_s:
-                    self._fail(f'graph incomplete after {self.start_timeout_s:g} s: waiting for '
-                               + '; '.join(missing))
+            outcome, value = self.gate.check(now, self._governor_record)
+            if outcome == 'fail':
+                self._fail(value)
                 return
-            self.ready_since = self.ready_since or now
-            if now - self.ready_since >= self.settle_s:
-                problems = self._isolation_problems()  # before the first tick, always
-                if problems:
-                    self._fail('isolation: ' + '; '.join(problems) + ' (another run or a '
-                               'foreign node in this namespace and domain)')
+            if outcome == 'go':
+                verdict = self.isolation.verdict(patient=False, running=False)  # always
+                if verdict:
+                    self._fail(verdict)
                     return
-                self._start(record)
-        if self.state == 'running' and self.count_publishers(GV_SETPOINT.name) == 0:
-            ns = self.get_namespace()
-            self._fail(f'{self.gov_name} exited: its node left the graph at tick {self.sent} '
-                       f'(no publisher of {absolute(GV_SETPOINT.name, ns)} any more; '
-                       f'{self._last_setpoint_text(now)})')
-        elif self.state == 'running' and self.realtime:
-            # Real time: each peer keeps its own schedule; one that goes quiet is named.
-            ns = self.get_namespace()
-            quiet_governor = now - (self.last_setpoint or self.started)
-            if quiet_governor > self.governor_timeout_s:
-                self._fail(f'watchdog: {self.gov_name} published nothing on '
-                           f'{absolute(GV_SETPOINT.name, ns)} for {quiet_governor:.1f} s '
-                           f'(limit {self.governor_timeout_s:g} s, --governor-timeout; real '
-                           f'time, tick {self.sent}; {self._last_setpoint_text(now)})')
-            elif now - self.last_progress > self.watchdog_s:
-                self._fail(f'watchdog: kaplan_plant published nothing on '
-                           f'{absolute(POWER.name, ns)} for {now - self.last_progress:.1f} s '
-                           f'(real time, tick {self.sent})')
-        elif self.state == 'running' and not self.realtime:
-            if now - self.last_progress > self.watchdog_s:
-                k = self.sent - 1
-                ns = self.get_namespace()
-                if self.setpoints < self.sent:
-                    self._fail(f'watchdog: {self.governor_name()} did not answer tick {k} '
-                               f'({absolute(FREQUENCY.name, ns)}) on '
-                               f'{absolute(GV_SETPOINT.name, ns)} within {self.watchdog_s:g} s')
-                else:
-                    self._fail(f'watchdog: kaplan_plant did not answer tick {k} '
-                               f'({absolute(GV_SETPOINT.name, ns)}) on '
-                               f'{absolute(POWER.name, ns)} within {self.watchdog_s:g} s')
+                self._start(value)
+        if self.state == 'running':
+            reason = self.watchdog.check(now)
+            if reason:
+                self._fail(reason)
 
     # -- ticks -------------------------------------------------------------------------
     def _publish_tick(self, k):

@@ -358,11 +358,9 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     Path(out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
     params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
-    from ..core.contract import GOVERNOR_TIMEOUT_S
     params.update({'run_id': run_id, 'governor': governor, 'live_port': int(live_port),
                    'live_host': str(live_host),
-                   'governor_timeout_s': float(GOVERNOR_TIMEOUT_S if governor_timeout_s is None
-                                               else governor_timeout_s)})
+                   'governor_timeout_s': governor_timeout(governor_timeout_s, bridge)})
     if bridge is not None:
         params.update(bridge.graph_parameters(plc_limits))
     # Discovery is per pair of endpoints: the injector seeing every peer does not mean that
@@ -384,6 +382,22 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
             code, message = _run_multi(params, governor, namespace, domain_id, bag, run_id,
                                        info, shown, claim_wait_s, bridge)
     return _finish(bag, code, message, time.monotonic() - started, run_id)
+
+
+def governor_timeout(given, bridge=None):
+    """
+    The injector's real-time limit of the governor's silence (s): ``given``, else
+    ``core.contract.GOVERNOR_TIMEOUT_S`` (1 s), and with a PLC bridge at least twice the
+    bridge's ``--plc-timeout``, so that a silent PLC is named by the bridge (address, unit,
+    last good exchange, the Modbus error) before the injector's plainer watchdog fires (with
+    both at 1 s they raced, and the plainer one sometimes won).
+    """
+    from ..core.contract import GOVERNOR_TIMEOUT_S
+    if given is not None:
+        return float(given)
+    if bridge is not None:
+        return max(GOVERNOR_TIMEOUT_S, 2.0 * bridge.timeout_s)
+    return float(GOVERNOR_TIMEOUT_S)
 
 
 def _check_signal(request, spec):
