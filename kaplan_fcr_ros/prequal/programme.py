@@ -187,17 +187,18 @@ class Progress:
 
     The up-front figure uses costs measured with the study programme on the shared 2-core
     development machine with the compiled core (32 runs, 2.69 M lane-steps, 26 930 simulated
-    seconds: 1.8 s simulating, 4.8 s scoring and writing 578 MB of bags, 8.3 s for the
-    report; 15 s in all); a faster machine finishes sooner. The first run on a machine adds
-    the one-off compilation of the model. The ETAs use the rates measured during the run.
+    seconds: 1.3-1.4 s simulating, the cached core's load included, 1.9 s scoring and writing
+    552 MB of bags, 1.8 s for the report; 5.5-6.3 s in all, issue 22); a faster machine
+    finishes sooner. The first run on a machine adds the one-off compilation of the model.
+    The ETAs use the rates measured during the run.
     """
 
     #: Wall time of one lane-step of the compiled core, set-up included (s).
-    STEP_COST_S = 7.0e-7
+    STEP_COST_S = 5.0e-7
     #: Scoring and writing one run's bag, per simulated second (s).
-    RUN_COST_S = 2.0e-4
+    RUN_COST_S = 1.0e-4
     #: The report's figures of one run (s).
-    FIGURE_COST_S = 0.25
+    FIGURE_COST_S = 0.06
 
     def __init__(self, name, stream=None, every_s=10.0, enabled=True):
         self.name, self.every_s, self.enabled = name, every_s, enabled
