@@ -3,17 +3,18 @@ Issue 16, item 6: a failed injector is named with its state, never with an empty
 
 The attack (issue 16): a SIGSTOPped injector in stepped mode was reported ``launch failed:
 fcr_injector failed: `` (the reason was the tail of its log, empty). The launcher's message
-(ros/launcher._injector_failed) is checked here on real processes, without a graph: one
+(ros/supervision.injector_failed) is checked here on real processes, without a graph: one
 stopped with SIGSTOP, one killed, one that exited with code 1 after writing its log.
 """
 
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
 
-from kaplan_fcr_ros.ros.launcher import _injector_failed
+from kaplan_fcr_ros.ros.supervision import injector_failed as _injector_failed
 
 
 def _sleeper():
@@ -69,9 +70,9 @@ class _Watch:
 def test_a_recorder_never_told_the_run_ended_is_named_not_waited_for(tmp_path, monkeypatch):
     # Issue 15, item 5 (seen in the suite under load): the injector ended well (exit 0) but
     # its final "done" never reached the recorder, which went on beating (its heartbeat file
-    # touched after each flush) with the bag open; _supervise waited without end. Now the
+    # touched after each flush) with the bag open; the supervision waited without end. Now the
     # recorder gets its own results wait plus the hang limit, then the run fails naming it.
-    from kaplan_fcr_ros.ros import launcher
+    from kaplan_fcr_ros.ros import supervision as launcher  # (its supervision, since issue 23)
     monkeypatch.setattr(launcher, 'RECORDER_RESULTS_TIMEOUT_S', 1.0)
     injector = subprocess.Popen([sys.executable, '-c', 'pass'])
     injector.wait()
@@ -87,8 +88,8 @@ def test_a_recorder_never_told_the_run_ended_is_named_not_waited_for(tmp_path, m
     try:
         children = {launcher.INJECTOR: (injector, None), launcher.RECORDER: (recorder, None)}
         started = time.monotonic()
-        code, reason = launcher._supervise(children, type('S', (), {'requested': False})(),
-                                           tmp_path, _Watch(), hang_limit_s=1.0)
+        code, reason = launcher.supervise(children, type('S', (), {'requested': False})(),
+                                          tmp_path, _Watch(), hang_limit_s=1.0)
         elapsed = time.monotonic() - started
     finally:
         beating.set()
@@ -113,3 +114,21 @@ def test_a_silent_plc_is_named_by_its_bridge_before_the_injectors_watchdog():
     assert governor_timeout(None, SimpleNamespace(timeout_s=1.0)) == 2.0
     assert governor_timeout(None, SimpleNamespace(timeout_s=0.2)) == 1.0
     assert governor_timeout(0.5, SimpleNamespace(timeout_s=1.0)) == 0.5
+
+
+def test_launch_options_are_checked_once_naming_option_value_and_expectation():
+    # launch()'s keyword arguments become one LaunchOptions (issue 23), checked when made.
+    import pytest
+    from kaplan_fcr_ros.ros.launcher import LaunchOptions, launch
+    from kaplan_fcr_ros.sim import make_request
+    for option, value, text in (('mode', 'fast', "--mode 'fast': expected stepped or realtime"),
+                                ('layout', 'two', "--layout 'two': expected single or multi"),
+                                ('governor', 'pid', "--governor 'pid': expected builtin, "
+                                                    "external or modbus"),
+                                ('domain_id', 233, '--domain-id 233: expected 0 to 232')):
+        with pytest.raises(ValueError, match=re.escape(text)):
+            LaunchOptions(**{option: value})
+        with pytest.raises(ValueError, match=re.escape(text)):
+            launch(make_request('fcr-n-step', stop_s=1), **{option: value})
+    assert LaunchOptions(governor='modbus').graph_governor == 'external'
+    assert LaunchOptions().graph_governor == 'builtin'

@@ -37,21 +37,18 @@ from pathlib import Path
 
 import yaml
 
-from .. import DT
-from ..progress import format_duration as _duration
 from ..sim.warm import ticks
 from ..topics import (EVALUATOR, GOVERNOR, INJECTOR, LAUNCHER_PREFIX, PLANT, RECORDER,
                       RUN_STATUS)
 from . import dds
 from ..paths import unique_dir
 from .common import GO, GO_ENV, PARENT_ENV, Stop, localhost_only
+from .launch_progress import STEPPED_TICKS_PER_S, Progress  # noqa: F401 (importable here)
+from .supervision import HANG_GRACE_S, HangGuard, stop_all, supervise
 
 NODES = ((INJECTOR, 'injector'), (GOVERNOR, 'governor'), (PLANT, 'plant'),
          (EVALUATOR, 'evaluator'), (RECORDER, 'recorder'))
 
-#: Stepped-mode speed assumed for the up-front wall-time estimate (ticks per second, measured
-#: on a 2-core machine with other load; the progress lines then give the measured rate).
-STEPPED_TICKS_PER_S = {'single': 800.0, 'multi': 400.0}
 #: How long the launcher listens for another graph in the namespace before it claims it.
 #: KFR_TEST_CLAIM_WAIT_S replaces it for the test suite only, whose runs each have a ROS
 #: domain of their own (test/conftest.py); users pass ``launch(..., claim_wait_s=...)``.
@@ -61,54 +58,6 @@ CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S') or 2.0)
 #: recorder cannot be seen from outside it. The built-in graph waits for none: each of its
 #: nodes tells when its writers are matched (ros/common.MatchedGate).
 FOREIGN_SETTLE_S = 2.0
-
-
-#: How long past the watchdog a loop may be silent before the launcher's supervisor, which
-#: does not share it, ends the run (s).
-HANG_GRACE_S = 3.0
-
-
-class HangGuard:
-    """
-    The launcher's supervisor: a thread that shares no executor with the run. ``beats`` maps
-    a part's name to a function giving when it last showed life (``time.monotonic()``); when
-    one is older than ``limit_s``, ``on_hang(reason)`` is called once, from the thread, with a
-    reason naming the part and for how long it stopped.
-    """
-
-    def __init__(self, beats, limit_s, on_hang, period_s=0.2):
-        import threading
-        self.beats, self.limit_s, self.on_hang = beats, limit_s, on_hang
-        self.period_s = period_s
-        self.reason = None
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, name='kfr-hang-guard', daemon=True)
-
-    def start(self):
-        self.thread.start()
-        return self
-
-    def stop(self):
-        self._stop.set()
-
-    def check(self, now=None):
-        """The reason of a hang, or None (also what the thread calls)."""
-        now = time.monotonic() if now is None else now
-        for name, beat in self.beats.items():
-            last = beat()
-            if last is not None and now - last > self.limit_s:
-                return (f'supervisor: {name} stopped: no sign of life for {now - last:.1f} s '
-                        f'(limit: watchdog + {HANG_GRACE_S:g} s); the run is ended without '
-                        'its final result')
-        return None
-
-    def _run(self):
-        while not self._stop.wait(self.period_s):
-            reason = self.check()
-            if reason:
-                self.reason = reason
-                self.on_hang(reason)
-                return
 
 
 @dataclass
@@ -202,61 +151,6 @@ def params_yaml(tree):
     return yaml.dump(quoted(tree), Dumper=_ParamsDumper)
 
 
-class Progress:
-    """Expected wall time up front, then progress with counts and an ETA (stderr, sparse)."""
-
-    MIN_GAP_S = 5.0   # at most one line this often for the 10 % steps
-    MAX_GAP_S = 30.0  # and at least this often (the injector reports every 30 s too)
-
-    def __init__(self, request, mode, layout, enabled=True, stream=None, *, test=None,
-                 ticks=None):
-        """``request`` (a RunRequest) gives the test's name and ticks, or ``test`` and
-        ``ticks`` do (a RunSpec launched as given)."""
-        self.enabled = enabled
-        self.stream = stream or sys.stderr
-        self.test = test if test is not None else request.test.name
-        self.ticks = ticks if ticks is not None else len(request.signal.f)
-        self.mode = mode
-        self.layout = layout
-        self.printed_at = None
-        self.lines = 0
-
-    def expected_wall_s(self):
-        if self.mode == 'realtime':
-            return self.ticks * DT
-        return self.ticks / STEPPED_TICKS_PER_S[self.layout]
-
-    def say(self, text):
-        if self.enabled:
-            print(text, file=self.stream, flush=True)
-            self.lines += 1
-
-    def announce(self):
-        sim_s = self.ticks * DT
-        how = ('real time' if self.mode == 'realtime' else
-               f'stepped {self.layout}, estimated at {STEPPED_TICKS_PER_S[self.layout]:g} '
-               'ticks/s')
-        self.say(f'{self.test}: {self.ticks} ticks ({_duration(sim_s)} of signal); expected '
-                 f'wall time about {_duration(self.expected_wall_s())} ({how})')
-        self.printed_at = time.monotonic()
-
-    def update(self, status):
-        sent, elapsed = status.get('sent'), status.get('elapsed_s')
-        if not isinstance(sent, int) or not isinstance(elapsed, (int, float)) or sent <= 0:
-            return
-        now = time.monotonic()
-        gap = now - (self.printed_at or 0.0)
-        step = status.get('sent', 0) * 10 // max(1, self.ticks)
-        if gap < self.MIN_GAP_S or (gap < self.MAX_GAP_S and step == getattr(self, 'step', -1)):
-            return
-        self.step = step
-        rate = sent / elapsed if elapsed > 0 else 0.0
-        eta = (self.ticks - sent) / rate if rate > 0 else float('nan')
-        self.say(f'{self.test}: {sent}/{self.ticks} ticks ({100.0 * sent / self.ticks:.0f} %), '
-                 f'{_duration(elapsed)} elapsed, {rate:.0f} ticks/s, ETA {_duration(eta)}')
-        self.printed_at = now
-
-
 class _Watch:
     """The launcher's node: it claims the namespace and follows ``run/status``."""
 
@@ -325,23 +219,74 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     of silence fails the run naming the PLC; ``plc_limits`` overrides the I/O gate's limits
     (``{'plc_io_max_p99_s': 0.05, ...}``, EvaluationSettings).
     """
-    if mode not in ('stepped', 'realtime'):
-        raise ValueError(f'--mode {mode!r}: expected stepped or realtime')
-    if layout not in ('single', 'multi'):
-        raise ValueError(f'--layout {layout!r}: expected single or multi')
-    if governor not in ('builtin', 'external', 'modbus'):
-        raise ValueError(f'--governor {governor!r}: expected builtin, external or modbus')
+    return _launch(request, LaunchOptions(
+        mode=mode, layout=layout, governor=governor, namespace=namespace, domain_id=domain_id,
+        out=out, bag_name=bag_name, watchdog_s=watchdog_s, start_timeout_s=start_timeout_s,
+        t_fme_s=t_fme_s, network_interface=network_interface, progress=progress,
+        claim_wait_s=claim_wait_s, live_port=live_port, live_host=live_host, plc_map=plc_map,
+        plc_host=plc_host, plc_port=plc_port, plc_timeout_s=plc_timeout_s,
+        plc_limits=plc_limits, governor_timeout_s=governor_timeout_s))
+
+
+@dataclass
+class LaunchOptions:
+    """
+    How a run is launched: :func:`launch`'s keyword arguments (see there), checked once when
+    made, each error naming the option, its value and what was expected.
+    """
+
+    mode: str = 'stepped'
+    layout: str = 'single'
+    governor: str = 'builtin'
+    namespace: str = ''
+    domain_id: object = None
+    out: object = 'runs'
+    bag_name: object = None
+    watchdog_s: float = 5.0
+    start_timeout_s: float = 30.0
+    t_fme_s: float = 1.0
+    network_interface: str = 'loopback'
+    progress: bool = True
+    claim_wait_s: float = CLAIM_WAIT_S
+    live_port: int = 0
+    live_host: str = '127.0.0.1'
+    plc_map: object = None
+    plc_host: str = '127.0.0.1'
+    plc_port: object = None
+    plc_timeout_s: float = 0.5
+    plc_limits: object = None
+    governor_timeout_s: object = None
+
+    def __post_init__(self):
+        if self.mode not in ('stepped', 'realtime'):
+            raise ValueError(f'--mode {self.mode!r}: expected stepped or realtime')
+        if self.layout not in ('single', 'multi'):
+            raise ValueError(f'--layout {self.layout!r}: expected single or multi')
+        if self.governor not in ('builtin', 'external', 'modbus'):
+            raise ValueError(f'--governor {self.governor!r}: expected builtin, external or '
+                             'modbus')
+        if self.domain_id is not None and not 0 <= int(self.domain_id) <= 232:
+            raise ValueError(f'--domain-id {self.domain_id}: expected 0 to 232')
+
+    @property
+    def graph_governor(self):
+        """The governor as the graph sees it: ``builtin`` or ``external`` (a PLC's bridge
+        stands in for an external governor)."""
+        return 'external' if self.governor == 'modbus' else self.governor
+
+
+def _launch(request, opts):
+    """:func:`launch` with its options checked (:class:`LaunchOptions`)."""
     bridge = None
-    if governor == 'modbus':  # the PLC's bridge stands in for an external governor
+    if opts.governor == 'modbus':
         from .modbus_bridge import BridgeLaunch
-        bridge = BridgeLaunch(plc_map, plc_host, plc_port, plc_timeout_s, mode)
-        governor = 'external'
-    if domain_id is not None and not 0 <= int(domain_id) <= 232:
-        raise ValueError(f'--domain-id {domain_id}: expected 0 to 232')
-    interface = dds.check_interface(network_interface)
-    if live_port:
+        bridge = BridgeLaunch(opts.plc_map, opts.plc_host, opts.plc_port, opts.plc_timeout_s,
+                              opts.mode)
+    governor, mode, layout = opts.graph_governor, opts.mode, opts.layout
+    interface = dds.check_interface(opts.network_interface)
+    if opts.live_port:
         from ..live import check_port
-        check_port(live_port, live_host)  # a port in use: refused before any node starts
+        check_port(opts.live_port, opts.live_host)  # a port in use: refused before any node
     from ..sim.spec import RunSpec
     if isinstance(request, RunSpec):
         # A spec runs as given: the nodes are handed it whole (not turned into a request and
@@ -354,15 +299,15 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
         spec = RunSpec.from_request(request, mode=mode)
         _check_signal(request, spec)
         test_name, ticks = request.test.name, len(request.signal.f)
-    bag = unique_dir(out, bag_name or f'ros_{test_name.replace(":", "_")}')
-    Path(out).mkdir(parents=True, exist_ok=True)
+    bag = unique_dir(opts.out, opts.bag_name or f'ros_{test_name.replace(":", "_")}')
+    Path(opts.out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
-    params = _parameters(spec, mode, bag, watchdog_s, start_timeout_s, t_fme_s)
-    params.update({'run_id': run_id, 'governor': governor, 'live_port': int(live_port),
-                   'live_host': str(live_host),
-                   'governor_timeout_s': governor_timeout(governor_timeout_s, bridge)})
+    params = _parameters(spec, mode, bag, opts.watchdog_s, opts.start_timeout_s, opts.t_fme_s)
+    params.update({'run_id': run_id, 'governor': governor, 'live_port': int(opts.live_port),
+                   'live_host': str(opts.live_host),
+                   'governor_timeout_s': governor_timeout(opts.governor_timeout_s, bridge)})
     if bridge is not None:
-        params.update(bridge.graph_parameters(plc_limits))
+        params.update(bridge.graph_parameters(opts.plc_limits))
     # Discovery is per pair of endpoints: the injector seeing every peer does not mean that
     # the governor's setpoint writer has matched the plant (or the recorder) yet, and a
     # setpoint sent before it has is lost to that reader. Our nodes say when theirs have
@@ -371,16 +316,14 @@ def launch(request, mode='stepped', layout='single', governor='builtin', namespa
     # Partial scoring would stall the shared executor, and with it the real-time ticks.
     params['partial_results'] = not (mode == 'realtime' and layout == 'single')
     info = {'test': test_name, 'bag': str(bag), 'layout': layout, 'mode': mode}
-    shown = Progress(None, mode, layout, progress, test=test_name, ticks=ticks)
+    shown = Progress(None, mode, layout, opts.progress, test=test_name, ticks=ticks)
     started = time.monotonic()
     with dds.environment(interface):
         localhost_only()
         if layout == 'single':
-            code, message = _run_single(params, governor, namespace, domain_id, run_id, info,
-                                        shown, claim_wait_s, bridge)
+            code, message = _run_single(params, opts, run_id, info, shown, bridge)
         else:
-            code, message = _run_multi(params, governor, namespace, domain_id, bag, run_id,
-                                       info, shown, claim_wait_s, bridge)
+            code, message = _run_multi(params, opts, bag, run_id, info, shown, bridge)
     return _finish(bag, code, message, time.monotonic() - started, run_id)
 
 
@@ -416,9 +359,10 @@ def _check_signal(request, spec):
             '(stop_s to cut it) or replay the frequency (replay:PATH)')
 
 
-def _run_single(params, governor, namespace, domain_id, run_id, info, shown, claim_wait_s,
-                bridge=None):
+def _run_single(params, opts, run_id, info, shown, bridge=None):
     import rclpy
+    governor, namespace, domain_id = opts.graph_governor, opts.namespace, opts.domain_id
+    claim_wait_s = opts.claim_wait_s
     from rclpy.parameter import Parameter
 
     from .common import spin_until
@@ -498,9 +442,10 @@ def _run_single(params, governor, namespace, domain_id, run_id, info, shown, cla
             signal.signal(sig, handler)
 
 
-def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
-               claim_wait_s, bridge=None):
+def _run_multi(params, opts, bag, run_id, info, shown, bridge=None):
     import rclpy
+    governor, namespace, domain_id = opts.graph_governor, opts.namespace, opts.domain_id
+    claim_wait_s = opts.claim_wait_s
     logs = Path(str(bag) + '_logs')
     env = dict(os.environ)
     if domain_id is not None:
@@ -560,12 +505,12 @@ def _run_multi(params, governor, namespace, domain_id, bag, run_id, info, shown,
         if bridge is not None:
             bridge.attach(watch.node)
             bridge.start(logs, namespace, domain_id)
-        return _supervise(children, stop, logs, watch,
+        return supervise(children, stop, logs, watch,
                           float(params['watchdog_s']) + HANG_GRACE_S, bridge)
     finally:
         if bridge is not None:
             bridge.stop()
-        _stop_all(children)
+        stop_all(children)
         if not claimed:
             shutil.rmtree(logs, ignore_errors=True)  # refused or interrupted: nothing kept
         if watch is not None:
@@ -586,181 +531,4 @@ def _go(proc):
         pass
 
 
-def _tail(path, lines=5):
-    try:
-        text = Path(path).read_text().strip().splitlines()
-    except OSError:
-        return ''
-    return '\n'.join(text[-lines:])
-
-
-def _exit_text(code):
-    if code is not None and code < 0:
-        try:
-            return f'was killed by {signal.Signals(-code).name}'
-        except ValueError:
-            return f'was killed by signal {-code}'
-    return f'exited with code {code}'
-
-
-def _process_state(pid):
-    """'stopped' / 'zombie' / ... for a process, from /proc (None when unknown)."""
-    try:
-        stat = Path(f'/proc/{pid}/stat').read_text()
-    except OSError:
-        return None
-    state = stat[stat.rindex(')') + 2:].split()[0]
-    return {'T': 'stopped (SIGSTOP?)', 't': 'stopped by a debugger', 'Z': 'a zombie (it died)',
-            'D': 'blocked in I/O'}.get(state)
-
-
-def _injector_failed(proc, logs):
-    """Why the injector failed, never empty: its state (stopped, a zombie) or how it exited,
-    then its log's last lines (or that its log is empty)."""
-    code = proc.poll()
-    state = _process_state(proc.pid) if code is None else None
-    how = f'is {state}' if state else _exit_text(code) if code is not None else 'failed'
-    tail = _tail(logs / 'fcr_injector.log', 3)
-    return (f'fcr_injector failed: fcr_injector (pid {proc.pid}) {how}; '
-            + (f'its log ends: {tail}' if tail else f'its log {logs / "fcr_injector.log"} is '
-               'empty'))
-
-
-def _blame(reason, children):
-    """Add the process state of the nodes a failure names (a stopped plant says so)."""
-    notes = []
-    for name, (proc, _out) in children.items():
-        if name in reason:
-            state = _process_state(proc.pid) if proc.poll() is None else None
-            if state:
-                notes.append(f'{name} (pid {proc.pid}) is {state}')
-    return reason + (' [' + '; '.join(notes) + ']' if notes else '')
-
-
-def _beat_of(path):
-    """When the file at ``path`` was last touched, on the monotonic clock (None until it
-    exists: the injector creates it once it supervises the run)."""
-    try:
-        age = time.time() - path.stat().st_mtime
-    except OSError:
-        return None
-    return time.monotonic() - max(0.0, age)
-
-
-#: The recorder's own wait for the evaluator's final result after the run ended (its
-#: ``results_timeout_s`` default, ros/recorder.py).
-RECORDER_RESULTS_TIMEOUT_S = 10.0
-
-
-def _supervise(children, stop, logs, watch, hang_limit_s=None, bridge=None):
-    """
-    Wait for the run; the first failure is blamed: a node process that exits during the
-    run, or the injector's watchdog / isolation verdict on ``run/status`` (naming the node it
-    waited for), before the recorder that closes the bag after either.
-    """
-    recorder = children[RECORDER][0]
-    injector = children[INJECTOR][0]
-    failure = None
-    # The injector's supervision (its watchdog) runs in its own process: when that process
-    # stops, nothing of the run notices it but this loop (the injector touches the file).
-    # The recorder's likewise: a recorder that stops leaves the launcher waiting for its bag
-    # once the injector is done.
-    beats = {f'{name} (pid {children[name][0].pid})':
-             (lambda n=name: _beat_of(logs / f'{n}.heartbeat')
-              if children[n][0].poll() is None else None)
-             for name in (INJECTOR, RECORDER)}
-    guard = HangGuard(beats, hang_limit_s or 1e9, lambda _reason: None)
-    # Once the injector has ended well, the recorder closes the bag when its "done" status
-    # arrives (and the final result, within its results_timeout_s): give it that and the hang
-    # limit, then name it. A recorder still beating but never told the run ended would
-    # otherwise be waited for without end (seen under load: a lost final status).
-    injector_ended = None
-    recorder_limit_s = RECORDER_RESULTS_TIMEOUT_S + (hang_limit_s or HANG_GRACE_S)
-    while failure is None:
-        watch.spin(0.05)
-        hung = guard.check()
-        if hung:
-            failure = _blame(hung, children)
-            break
-        if injector_ended is None and injector.poll() == 0:
-            injector_ended = time.monotonic()
-        if injector_ended is not None and recorder.poll() is None and \
-                time.monotonic() - injector_ended > recorder_limit_s:
-            failure = (f'mcap_recorder (pid {recorder.pid}) did not close the bag within '
-                       f'{recorder_limit_s:.0f} s of fcr_injector ending (exit 0): the run\'s '
-                       'final status never reached it; the bag holds what was recorded')
-            break
-        if stop.requested:
-            _close_recorder(recorder)
-            return 130, 'interrupted'
-        reason = (bridge.failure() if bridge is not None else None) or watch.failed_reason()
-        if reason:
-            failure = _blame(reason, children)
-            break
-        if recorder.poll() is not None:
-            break
-        for name, (proc, _out) in children.items():
-            code = proc.poll()
-            if code is None or name == RECORDER or (name == INJECTOR and code == 0):
-                continue
-            if name == INJECTOR:
-                failure = watch.failed_reason() or _injector_failed(proc, logs)
-            else:
-                failure = (f'{name} (pid {proc.pid}) {_exit_text(code)} during the run; its '
-                           f'log ({logs / (name + ".log")}):\n{_tail(logs / (name + ".log"))}')
-            break
-    if failure is not None:
-        if bridge is not None and bridge.failure():
-            bridge.settle(watch.spin)
-        _close_recorder(recorder)
-        return 1, failure
-    # The recorder closed the bag: a finished run, or one the injector failed (its status
-    # may still be on its way) or a recorder that failed on its own.
-    deadline = time.monotonic() + 5
-    while injector.poll() is None and time.monotonic() < deadline:
-        watch.spin(0.05)
-    for _ in range(10):
-        if watch.status and watch.status.get('state') in ('done', 'failed'):
-            break
-        watch.spin(0.05)
-    reason = watch.failed_reason()
-    if reason:
-        return 1, _blame(reason, children)
-    if injector.returncode not in (0, None):
-        return 1, _injector_failed(injector, logs)
-    if recorder.returncode not in (0, None):
-        return 1, (f'mcap_recorder {_exit_text(recorder.returncode)}: '
-                   + _tail(logs / 'mcap_recorder.log'))
-    return 0, ''
-
-
-def _close_recorder(recorder):
-    if recorder.poll() is None:
-        recorder.send_signal(signal.SIGINT)
-        try:
-            recorder.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            recorder.kill()
-
-
-def _stop_all(children):
-    for name, (proc, _out) in children.items():
-        if proc.stdin is not None and not proc.stdin.closed:
-            try:
-                proc.stdin.close()  # one still waiting for "go" ends (common.wait_for_go)
-            except OSError:
-                pass
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            proc.send_signal(signal.SIGCONT)  # a stopped node gets the SIGTERM too
-    deadline = time.monotonic() + 5
-    for name, (proc, out) in children.items():
-        try:
-            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        out.close()
-
-
-__all__ = ['launch', 'LaunchResult']
+__all__ = ['launch', 'LaunchOptions', 'LaunchResult']
