@@ -268,3 +268,15 @@ def test_odd_fields_read_alike_whole_and_field_by_field(tmp_path, cell):
     path.write_bytes(('\r\n'.join(lines) + '\r\n').encode())
     whole, by_field = _read_both(path)
     assert _same(whole, by_field), (whole[:2], by_field[:2])
+
+
+@pytest.mark.parametrize('stamp', ['20260401T080000.200xyz', '20260401T080000.2 ',
+                                   '20260401T080000.200'])
+def test_a_log_of_time_stamps_alone_reads_alike_whole_and_field_by_field(tmp_path, stamp):
+    # A lone DateTime column has no comma to end its stamps: a longer second stamp was read
+    # by its first 19 characters whole (a log), and refused field by field.
+    path = tmp_path / NAME
+    path.write_text(f'DateTime10\r\n20260401T080000.100\r\n{stamp}\r\n'
+                    '20260401T080000.300\r\n')
+    whole, by_field = _read_both(path)
+    assert _same(whole, by_field), (whole[:2], by_field[:2])

@@ -433,8 +433,9 @@ def _plain_records(rows, width):
     if not 17 <= length <= 22 or (ends - starts < length).any():
         return None
     codes = buf[starts[:, None] + np.arange(length)]
-    if width > 1 and (buf[starts + length] != _COMMA).any():
-        return None  # time stamps of different lengths
+    ended = (buf[starts + length] != _COMMA) if width > 1 else (ends - starts != length)
+    if ended.any():
+        return None  # time stamps of different lengths (or more after one, in a lone column)
     local = _plain_stamps(codes)
     if local is None:
         return None
