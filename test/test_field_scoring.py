@@ -420,13 +420,12 @@ def test_live_evaluator_checkpoints_use_the_editions_activation_time(tmp_path):
 
 
 def test_fcr_d_mode_shift_only_periods_come_from_the_edition():
-    from kaplan_fcr_ros.signals.editions import required_sine_periods
+    from kaplan_fcr_ros.signals.editions import missing_sine_periods
     data = load_edition('2025')
-    tested = {10, 15, 25, 40, 50, 60, 70}
+    tested = [10, 15, 25, 40, 50, 60, 70]
 
     def missing(product, mode_shift=True, edition=data):
-        return [p for p in required_sine_periods(product, mode_shift, edition)
-                if p not in tested]
+        return missing_sine_periods(product, tested, mode_shift, edition)
     # FCR-D needs 90, 150 and 300 s only with mode shifting (edition fcr_d_mode_shift_only_s).
     assert missing('fcr-d-up', mode_shift=False) == []
     assert missing('fcr-d-up', mode_shift=True) == [90, 150, 300]

@@ -26,7 +26,7 @@ The rule, per product (docs/requirements.md, "The required test set"):
 
 from ..evaluation.events import endurance_of
 from ..kinds import names_a_single_test
-from ..signals.editions import load_edition, required_sine_periods
+from ..signals.editions import load_edition, missing_sine_periods
 from ..sim.spec import product_droop
 
 #: Loads closer than this (pu of guide-vane opening) count as one load.
@@ -177,9 +177,9 @@ def check_product(product, singles, sets, edition, mode_shift=True, fcr_n_tested
                             f'{borrowed_from} sine set ({_name(s)}): the edition lets one '
                             'FCR-D sine test cover both directions when up and down share '
                             'their parameters'})
-        have = {round(float(r['period_s']), 6) for s in found for r in (s.get('sine') or [])}
-        wanted = required_sine_periods(product, mode_shift, data)
-        absent = [p for p in wanted if round(p, 6) not in have]
+        absent = missing_sine_periods(
+            product, [r['period_s'] for s in found for r in (s.get('sine') or [])],
+            mode_shift, data)
         if absent:
             why = ''
             only = {float(x) for x in data['sequences']['sine'].get('fcr_d_mode_shift_only_s')

@@ -9,8 +9,8 @@ sine periods (one ``F(jw)``).
 import numpy as np
 
 from .. import DT
-from ..signals.editions import (DEFAULT_EDITION, load_edition, reduction_range,
-                                required_sine_periods)
+from ..signals.editions import (DEFAULT_EDITION, load_edition, missing_sine_periods,
+                                reduction_range)
 from .by_kind import scorer
 from .events import endurance_of
 from .latency import check_latencies
@@ -265,9 +265,7 @@ def score_sine_group(items, settings=None, edition=None, singles=None, mode_shif
         rows += single.sine
     rows.sort(key=lambda r: r['period_s'])
     result.sine = rows
-    have = {round(float(r['period_s']), 6) for r in rows}
-    missing = [p for p in required_sine_periods(product, mode_shift, data)
-               if round(p, 6) not in have]
+    missing = missing_sine_periods(product, [r['period_s'] for r in rows], mode_shift, data)
     if missing:
         result.notes.append(f'periods of the edition not in this set: '
                             f'{", ".join(f"{p:g}" for p in missing)} s')

@@ -275,7 +275,7 @@ class ReportProblem:
         n = len(self.pairs)
         by_id = {str(e['id']): k for k, e in self.entries.items()}
         out = [None] * len(value_sets)
-        held = [None] * len(requests)  # runs of sets not yet whole
+        held = [None] * len(requests)  # the runs of sets not scored yet
         started = time.monotonic()
         # Scored set by set as soon as its runs are in, and their signals let go: memory is
         # bounded by one batch of the batching rule, whatever the number of value sets.
@@ -286,7 +286,7 @@ class ReportProblem:
             for i in sorted({k // n for k in batch}):
                 if out[i] is None and all(held[i * n + j] is not None for j in range(n)):
                     out[i] = self._score(held[i * n:(i + 1) * n], by_id)
-                    held[i * n:(i + 1) * n] = [False] * n
+                    held[i * n:(i + 1) * n] = [None] * n  # its signals let go
         self.sim_seconds += time.monotonic() - started
         self.lanes += len(requests)
         return out

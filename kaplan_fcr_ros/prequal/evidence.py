@@ -7,7 +7,7 @@ lacks: ``provenance`` (:mod:`kaplan_fcr_ros.provenance`), ``completeness`` and a
 ``status``, ``missing`` and ``borrowed``, a test's ``origin``.
 """
 
-from ..core.status import row_verdict, status_of
+from ..core.status import row_verdict
 from ..core.summary import product_status
 from ..core.diagnosis import margin_basis
 
@@ -47,11 +47,6 @@ def product_status_of(summary):
     """A product's status word: the one its summary entry records, else (a document written
     before statuses were recorded) the rule that records it (core/summary.product_status)."""
     return summary.get('status') or product_status(summary)
-
-
-def test_status(test):
-    """A test's verdict word: the console's (core/status.status_of), one rule for both."""
-    return status_of(test)
 
 
 def _software(software):

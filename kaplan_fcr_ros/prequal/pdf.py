@@ -14,6 +14,7 @@ from pathlib import Path
 import matplotlib
 from fpdf import FPDF
 
+from ..core.status import status_of
 from . import evidence
 
 FONT_DIR = Path(matplotlib.get_data_path()) / 'fonts' / 'ttf'
@@ -306,7 +307,7 @@ def _tests(writer, document, images):
     writer.heading('Tests', keep_mm=40)
     for test in document['tests']:
         writer.heading(f'Test {test["id"]}: {test["test"]} \u2014 '
-                       f'{evidence.test_status(test)}', size=10, keep_mm=30)
+                       f'{status_of(test)}', size=10, keep_mm=30)
         writer.text(evidence.test_meta(test), size=7)
         if test.get('sine'):
             writer.table(evidence.sine_header(),

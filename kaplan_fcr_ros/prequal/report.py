@@ -14,6 +14,7 @@ import re
 import sys
 from pathlib import Path
 
+from ..core.status import status_of
 from ..procs import forked_map
 from ..signals.editions import load_edition
 from . import evidence, plots
@@ -281,7 +282,7 @@ def write_report(document, runs, sine_groups, out, workers=2, drawn=None):
     parts.append('<h2>Tests</h2>')
     for test in document['tests']:
         parts.append(f'<h3>Test {html.escape(test["id"])}: {html.escape(test["test"])} '
-                     f'&mdash; {evidence.test_status(test)}</h3>')
+                     f'&mdash; {status_of(test)}</h3>')
         parts.append(f'<p class="meta">{html.escape(evidence.test_meta(test))}</p>')
         if test.get('sine'):
             parts.append(_sine_table(test))

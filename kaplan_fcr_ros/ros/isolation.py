@@ -152,8 +152,9 @@ class NamespaceClaim:
 
     def check(self, wait_s, naming_s=1.5, work=None):
         """Listen up to ``wait_s``; on a conflict, up to ``naming_s`` more to learn names.
-        ``work()``, if given, runs after a first look that found no conflict: discovery goes on meanwhile (in the
-        middleware's threads), so the wait is not made longer by it unless it takes longer."""
+        ``work()``, if given, runs after a first look that found no conflict: discovery goes
+        on meanwhile (in the middleware's threads), so the wait is not made longer by it
+        unless it takes longer."""
         deadline = time.monotonic() + wait_s
         while True:
             self.executor.spin_once(timeout_sec=0.05)

@@ -165,3 +165,11 @@ def required_sine_periods(product, mode_shift=True, edition=DEFAULT_EDITION):
         only = {float(x) for x in sine.get('fcr_d_mode_shift_only_s') or []}
         wanted = [p for p in wanted if p not in only]
     return wanted
+
+
+def missing_sine_periods(product, periods, mode_shift=True, edition=DEFAULT_EDITION):
+    """The :func:`required_sine_periods` not among ``periods`` (s, compared to the
+    microsecond), in the table's order."""
+    have = {round(float(p), 6) for p in periods}
+    return [p for p in required_sine_periods(product, mode_shift, edition)
+            if round(p, 6) not in have]

@@ -27,7 +27,7 @@ from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..topics import SIGNAL_KEYS
 from ..unit_config import UnitConfig
 from .lanes import BATCH_KEYS, batch_key, build_lanes  # noqa: F401 (importable here as before)
-from .spec import RunRequest, cut_signal, _jsonable  # noqa: F401 (RunRequest: as before)
+from .spec import RunRequest, cut_signal  # noqa: F401 (RunRequest: importable as before)
 from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order: the ``key`` of each of
@@ -191,16 +191,14 @@ def simulate_batched(requests, max_lane_steps=MAX_LANE_STEPS, progress=False,
     """
     requests = list(requests)
     plan = batches(requests, max_lane_steps)
-    total = sum(max(len(requests[i].signal.f) for i in batch) for batch in plan)
-    done = 0
-    for batch in plan:
-        report = progress
-        if callable(progress):
-            def report(k, _steps, offset=done):
-                progress(offset + k, total)
+    longest = [max(len(requests[i].signal.f) for i in batch) for batch in plan]
+    total, done = sum(longest), 0
+    for batch, steps in zip(plan, longest):
+        report = (lambda k, _n, offset=done: progress(offset + k, total)) \
+            if callable(progress) else progress
         results = simulate([requests[i] for i in batch], progress=report, label=label,
                            record=record)
-        done += max(len(requests[i].signal.f) for i in batch)
+        done += steps
         yield batch, results
 
 

@@ -283,9 +283,9 @@ class RunSpec:
 class RunRequest:
     """Everything one lane needs: unit, test, operating point, signal and edition."""
 
-    unit: 'UnitConfig'
+    unit: object  # UnitConfig
     test: object  # TestSpec
-    op: 'OperatingPoint'
+    op: object  # OperatingPoint
     signal: object  # Signal
     edition: str = DEFAULT_EDITION
     endurance: bool = False

@@ -26,6 +26,7 @@ so their results are bit-identical. ``compiled=False`` steps the numpy blocks th
 import numpy as np
 
 from ..topics import SIGNAL_KEYS
+from .lanes import build_lanes
 from .notice import compiling_notice
 
 #: Plant outputs of one tick, in publishing order (``plant/power`` last).
@@ -66,7 +67,6 @@ class GovernorSide:
     @classmethod
     def from_requests(cls, requests, compiled=True):
         """The governor side of run requests (``sim.runner.RunRequest``), one lane each."""
-        from .lanes import build_lanes
         governor, plant, _models = build_lanes(list(requests))
         return cls(governor, plant.rated_power_mw, compiled)
 
@@ -139,7 +139,6 @@ class PlantSide:
     @classmethod
     def from_requests(cls, requests, compiled=True):
         """The plant side of run requests (``sim.runner.RunRequest``), one lane each."""
-        from .lanes import build_lanes
         _governor, plant, _models = build_lanes(list(requests))
         return cls(plant, compiled)
 
@@ -195,7 +194,6 @@ class Lockstep:
     @classmethod
     def from_requests(cls, requests, compiled=True):
         """Governor and plant of run requests (``sim.runner.RunRequest``), one lane each."""
-        from .lanes import build_lanes
         governor, plant, _models = build_lanes(list(requests))
         return cls(governor, plant, compiled)
 

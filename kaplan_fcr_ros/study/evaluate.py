@@ -184,8 +184,9 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
     -----
     Lanes are batched by ``sim.runner.simulate_batched`` (lanes of one ``batch_key``, the
     characteristic and head, at most ``max_lane_steps`` lane-steps per call; each lane runs
-    to its own length in the compiled core). A lane's result does not depend on the lanes beside it (``simulate``), so the rows do not
-    depend on how the sets are split into calls or chunks.
+    to its own length in the compiled core). A lane's result does not depend on the lanes
+    beside it (``simulate``), so the rows do not depend on how the sets are split into calls
+    or chunks.
     """
     entries = check_tests(list(tests))
     settings = settings or EvaluationSettings()
@@ -197,8 +198,6 @@ def evaluate_sets(unit, sets, tests, edition=DEFAULT_EDITION, t_fme=None, keep_r
     if not units:
         return ([], []) if keep_results else []
     templates = build_requests(entries, unit, edition)
-    position = {id(e): k for k, e in enumerate(entries)}
-    lane_entry = [position[id(e)] for e, _r in templates]
     ramps = [kind_of(r.test).mode_signals for _e, r in templates]
     lengths = [len(r.signal.f) for _e, r in templates]
     total = sum(lengths) * len(units)
