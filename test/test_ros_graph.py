@@ -429,8 +429,12 @@ def test_a_stopped_plant_is_blamed_not_the_recorder(tmp_path):
     proc = _launch_cli(['fcr-d-up-ramp', '--load', '0.45', '--layout', 'multi', '--domain-id',
                         str(d), '--namespace', 'g_stop', '--out', str(out), '--watchdog', '2'],
                        d)
-    assert _wait_for_bag(out) is not None, 'the run did not start'
-    time.sleep(2.0)
+    bag = _wait_for_bag(out)
+    assert bag is not None, 'the run did not start'
+    # Stopped mid-run: once ticks are recorded (a bag appears before the first tick; on a
+    # loaded machine 2 s after it the graph had not started, and the plant was stopped
+    # before its first tick: "graph incomplete", CI).
+    _wait_for_samples(bag, 'plant/power', 200)
     plant = [p for p in _pids_matching(str(out))
              if p in _pids_matching('kaplan_fcr_ros.ros.plant')]
     assert plant, 'no plant process found'
