@@ -107,8 +107,16 @@ def _normalised(document):
     for key in [k for k in doc['settings'] if k.startswith(('plc_io_max_',
                                                              'realtime_max_setpoint_'))]:
         doc['settings'].pop(key)
+    # And the governor's setpoint rules (issue 24: range, start, response), which the model
+    # governor always keeps: their figures are checked here, then left out.
+    doc['settings'].pop('start_setpoint_tolerance_pu')
+    doc['settings'].pop('response_min_setpoint_pu')
     for test in doc['tests']:
         assert test.pop('origin') == 'simulation', test['id']
+        judged = test.pop('setpoints', None) or [
+            s for p in test.get('periods') or [] for s in [p.get('setpoints')] if s]
+        for record in judged if isinstance(judged, list) else [judged]:
+            assert record['within_limits'] is True, test['id']
         if 'bag' in test:
             test['bag'] = Path(test['bag']).name
         if 'bags' in test:

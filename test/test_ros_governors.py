@@ -25,6 +25,7 @@ import pytest
 
 from conftest import claim_wait, domain_base
 
+from kaplan_fcr_ros.bag.reader import read_bag
 from kaplan_fcr_ros.cli import main as cli_main
 from kaplan_fcr_ros.evaluation.timing import loop_timing
 from kaplan_fcr_ros.ros.launcher import launch
@@ -145,6 +146,35 @@ def test_a_nan_setpoint_fails_the_run_naming_the_tick(tmp_path):
         '1 pu')
 
 
+@pytest.mark.parametrize('fault,words', [
+    ('offset', ['faulty_governor did not start at the operating point',
+                "setpoint 0.6500 pu at t = 0.00 s (setpoint 0), the operating point's 0.6000 pu"]),
+    ('local', ['faulty_governor did not respond to the test signal: its setpoint moved at '
+               'most 0 pu']),
+])
+def test_a_governor_off_the_operating_point_or_in_local_mode_is_named_live_and_offline(
+        tmp_path, fault, words):
+    # Before: the plant settled at the offset governor's first setpoint (0.65: another
+    # operating point, scored as if it were 0.6), and a governor in local mode was scored
+    # "FAIL linearity 1.0, |F| 0.000", exit 0, nothing said about the governor (issue 24).
+    ns = f'f_{fault}'
+    request = make_request('fcr-n-sine:10', 0.6, 0.04, stop_s=15)  # Y0 the governor's 0.6
+    with Governor(FAULTY, ns, args=[fault]):
+        result = _launch(request, ns, tmp_path, governor='external')
+    assert result.returncode == 0 and result.complete, result.message
+    live = result.results
+    assert live['evaluable'] is False and live['setpoints']['within_limits'] is False
+    for w in words:
+        assert w in ' '.join(live['notes']), live['notes']
+    # The plant started at the operating point (Y0 0.6: 0.6 pu GV), not at the governor's.
+    gv = read_bag(result.bag).topics[f'/{ns}/plant/gv_position'][1]
+    assert gv[0] == pytest.approx(0.6, abs=1e-12)
+    js = tmp_path / 'score.json'
+    assert cli_main(['score', str(result.bag), '--json', str(js)]) == 3
+    (offline,) = json.loads(js.read_text())
+    assert offline['setpoints'] == live['setpoints'] and offline['notes'] == live['notes']
+
+
 def test_check_governor_applies_the_same_rule_to_an_own_clock_governor():
     # Before: check-governor said "wrong rate" only at the end of the sequence, while launch
     # accepted the governor; now both refuse it with the same contract message.
@@ -187,7 +217,6 @@ def test_an_own_clock_governor_publishing_before_the_run_has_those_plant_ticks_l
     # A PLC publishes from its start; the plant ticks from its first setpoint, so it ran
     # during the graph's settle, before the first frequency. Before: those power samples were
     # paired with the first frequency ticks (the response shifted by as many ticks).
-    from kaplan_fcr_ros.bag.reader import read_bag
     from kaplan_fcr_ros.evaluation.recordings import load_bag
     request = make_request(f'replay:{replay_csv}', 0.6, 0.04)
     with Governor(OWN_CLOCK, 'rtearly', 'early:=true', 'load:=0.6'):
@@ -302,8 +331,6 @@ def test_a_plant_stopped_0_7_s_in_real_time_is_not_evaluable_named(tmp_path):
 
     def stop_plant():
         import warnings
-
-        from kaplan_fcr_ros.bag.reader import read_bag
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             pids = _pids_of(str(out / 'ros_bag_logs'), 'kaplan_fcr_ros.ros.plant')
@@ -374,8 +401,9 @@ def test_every_bag_scores_offline_as_it_scored_live(tmp_path, replay_csv, mode, 
     assert result.returncode == 0 and result.complete, result.message
     live = result.results
     assert code in (0, 3)  # 3: a real-time run the gate finds not evaluable (load)
-    for key in ('evaluable', 'passed', 'timing'):
+    for key in ('evaluable', 'passed', 'timing', 'setpoints'):
         assert offline.get(key) == live.get(key), key
+    assert live['setpoints']['within_limits'] is True, live['notes']
     assert len(offline['results']) == len(live['results'])
     for a, b in zip(offline['results'], live['results']):
         assert a['requirement'] == b['requirement'] and a['passed'] == b['passed']

@@ -13,11 +13,12 @@ from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..signals.catalog import parse_test
-from ..topics import (FREQUENCY, PLANT_SIGNAL_KEYS, PLANT_TIMING, RUN_STATUS, SCORED_TOPICS,
-                      TICK_TIMES, real_time_ticks)
+from ..topics import (FREQUENCY, GV_SETPOINT, PLANT_SIGNAL_KEYS, PLANT_TIMING, RUN_STATUS,
+                      SCORED_TOPICS, TICK_TIMES, real_time_ticks)
 from .by_kind import detect_events
 from .consistency import check_field_log
 from .plausibility import apply_plausibility, frequency_flags
+from .setpoints import run_setpoints, setpoint_record
 from ..signals.editions import DEFAULT_EDITION
 
 
@@ -103,6 +104,7 @@ def load_bag(path, plausibility=None):
         meta = with_loop_timing(meta, bag._json(TICK_TIMES.name), bag._json(PLANT_TIMING.name))
         t = np.arange(len(t_ns)) * (meta.get('dt_s') or 0.01)
     _latency_records(bag, meta)
+    _setpoint_record(bag, meta, sent, signals)
     # Real time: the plant keeps its own clock (it starts with its first setpoint), so its
     # topics may hold a few samples fewer than the frequency; the run is complete when the
     # injector's ticks are all there (as the live evaluator scores it).
@@ -118,6 +120,18 @@ def load_bag(path, plausibility=None):
     t, signals, _lines, more, meta['plausibility'] = apply_plausibility(
         t, signals, meta, plausibility)
     return t, signals, meta, notes + more
+
+
+def _setpoint_record(bag, meta, ticks, signals):
+    """The governor's setpoints judged as the live evaluator judged them
+    (``meta['setpoints']``, :mod:`.setpoints`): the run's own, in the order recorded."""
+    try:
+        _stamps, values = bag.topics[bag.find_topic(GV_SETPOINT.name)]
+    except ValueError:
+        return  # a bag without the governor's topic (field data imported): not judged
+    plant = (bag._json(PLANT_TIMING.name) or {}) if meta.get('mode') == 'realtime' else None
+    meta['setpoints'] = setpoint_record(run_setpoints(values, ticks, plant),
+                                        signals.get('frequency', ()), meta)
 
 
 def _latency_records(bag, meta):

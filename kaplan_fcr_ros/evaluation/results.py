@@ -75,6 +75,8 @@ class TestResult:
     assumptions: dict = field(default_factory=dict)  # e.g. {'fme': {...}} of sine scoring
     info: dict = field(default_factory=dict, repr=False)  # plot data, not in the JSON
     timing: dict = field(default_factory=dict)  # real-time runs: the timing gate's figures
+    #: The governor's setpoints judged (evaluation/setpoints.py: range, start, response).
+    setpoints: dict = field(default_factory=dict)
     #: The endurance variant (True/False), None when the data do not tell (in the JSON when
     #: known: the completeness of a test set counts endurance tests).
     endurance: object = None
@@ -110,6 +112,8 @@ class TestResult:
                                   for k, v in self.assumptions.items()}
         if self.timing:
             out['timing'] = _timing_dict(self.timing)
+        if self.setpoints:
+            out['setpoints'] = _timing_dict(self.setpoints)
         if self.endurance is not None:
             out['endurance'] = bool(self.endurance)
         return out

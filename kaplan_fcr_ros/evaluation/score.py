@@ -17,6 +17,7 @@ from .latency import check_latencies
 from .results import TestResult
 from .settings import EvaluationSettings
 from .series import NotEvaluable, check_series
+from .setpoints import check_setpoints, setpoint_record
 from .sine import score_sine_set
 
 
@@ -71,8 +72,14 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
         or (meta.get('consistency') or {}).get('not_evaluable')
     # The real-time gate comes first and its figures are always given (``result.timing``),
     # also when the run is rejected for another reason: the live evaluator gives them too.
+    if 'setpoints' not in meta and signals.get('gv_setpoint') is not None:
+        # An in-process run: its setpoints are a per-tick signal (a bag's and a live run's
+        # come in the order published, recordings.load_bag and the evaluator).
+        meta = dict(meta, setpoints=setpoint_record(signals['gv_setpoint'],
+                                                    signals.get('frequency', ()), meta))
     reasons = []
-    for check in (check_timing, check_latencies):  # the tick gate, then the latency gates
+    # The tick gate, the latency gates, then the governor's setpoints (range, start, response).
+    for check in (check_timing, check_latencies, check_setpoints):
         try:
             check(result, meta, settings, partial)
         except NotEvaluable as exc:

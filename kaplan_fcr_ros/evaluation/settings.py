@@ -46,6 +46,14 @@ limits when its median is at most ``plc_io_max_median_s`` (5 ms: half a tick), i
 percentile at most ``plc_io_max_p99_s`` (20 ms: two ticks) and its worst at most
 ``plc_io_max_s`` (0.1 s, the real-time gate's worst tick lateness), with at most
 ``plc_io_max_failed`` ticks without an answer (0). A run over a limit is not evaluable.
+
+The governor's setpoints (:mod:`kaplan_fcr_ros.evaluation.setpoints`, every run that recorded
+them): while the frequency holds at the start of the test signal each setpoint lies within
+``start_setpoint_tolerance_pu`` (0.01 pu of GV opening; the model governor's own setpoints
+move less than 0.002 pu in that window on the study's programme) of the operating point's;
+over a step, ramp or sine test the setpoint moves more than ``response_min_setpoint_pu``
+(0.001 pu; the model governor's least movement on the study's programme is 0.011 pu, on the
+10 s sine); every setpoint lies within 0..1 pu. A run breaking one is not evaluable.
 """
 
 from dataclasses import asdict, dataclass, replace
@@ -71,6 +79,8 @@ class EvaluationSettings:
     plc_io_max_p99_s: float = 0.02
     plc_io_max_s: float = 0.1
     plc_io_max_failed: int = 0
+    start_setpoint_tolerance_pu: float = 0.01
+    response_min_setpoint_pu: float = 0.001
 
     @property
     def applied_t_fme_s(self):

@@ -24,10 +24,12 @@ from ..errors import InputError
 from ..evaluation.recordings import (OPTIONAL_SIGNALS, SCORED_TOPICS, pair_by_count,
                                      real_time_ticks)
 from ..evaluation.score import score_run
+from ..evaluation.setpoints import run_setpoint_count, run_setpoints, setpoint_record
 from ..evaluation.settings import EvaluationSettings
 from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..evaluation.timing import with_loop_timing
-from ..topics import (BOOL, LATENCY_RECORDS, PLANT_SIGNAL_KEYS, PLANT_TIMING, POWER, RESULTS,
+from ..topics import (BOOL, GV_SETPOINT, LATENCY_RECORDS, PLANT_SIGNAL_KEYS, PLANT_TIMING,
+                      POWER, RESULTS,
                       RUN_METADATA, RUN_STATUS, TICK_TIMES, TOPIC_OF_SIGNAL, real_time_awaited)
 from .common import LATCHED, declare, node_main, qos
 
@@ -84,6 +86,10 @@ class FcrEvaluatorNode(Node):
         for topic in topics:
             self.create_subscription(Bool if topic.msgtype == BOOL else Float64, topic.name,
                                      self._appender(topic.key), qos(topic))
+        # The governor's setpoints in the order published (their range, start and response
+        # are judged: evaluation/setpoints.py); not a per-tick signal for an own-clock one.
+        self.setpoints = []
+        self.create_subscription(Float64, GV_SETPOINT.name, self._on_setpoint, qos(GV_SETPOINT))
         self.create_subscription(String, RUN_METADATA.name, self._on_metadata, LATCHED)
         self.create_subscription(String, RUN_STATUS.name, self._on_status, LATCHED)
         self.records = {}  # real time: fcr/tick_times and plant/timing, as they arrive
@@ -126,6 +132,18 @@ class FcrEvaluatorNode(Node):
             if self.expected_ticks is not None:
                 self._try_final()
         return append_other
+
+    def _on_setpoint(self, msg):
+        self.setpoints.append(msg.data)
+        if self.expected_ticks is not None:
+            self._try_final()
+
+    def _plant_record(self):
+        # Real time only: a stepped run's setpoints are one per tick (run_setpoint_count).
+        return (self.records.get(PLANT_TIMING.name) or {}) if self.mode_realtime else None
+
+    def _run_setpoints(self):
+        return run_setpoints(self.setpoints, self.expected_ticks, self._plant_record())
 
     def _on_metadata(self, msg):
         try:
@@ -190,6 +208,8 @@ class FcrEvaluatorNode(Node):
         if self.latency_topics:  # a record that never arrived is None: not evaluable
             meta = dict(meta, latency={LATENCY_RECORDS[n]: self.latency.get(LATENCY_RECORDS[n])
                                        for n in self.latency_topics})
+        meta = dict(meta, setpoints=setpoint_record(self._run_setpoints(),
+                                                    signals.get('frequency', ()), meta))
         return score_run(t, signals, meta, self.settings, partial=partial).to_dict()
 
     def publish(self, partial):
@@ -236,9 +256,15 @@ class FcrEvaluatorNode(Node):
             others, plant = real_time_awaited(self.expected_ticks,
                                               self.records.get(TICK_TIMES.name),
                                               self.records.get(PLANT_TIMING.name))
-        if all(len(v) >= (plant if k in PLANT_SIGNAL_KEYS else others)
-               for k, v in self.data.items() if v or k not in OPTIONAL_SIGNALS):
-            self.publish(partial=False)
+        if not all(len(v) >= (plant if k in PLANT_SIGNAL_KEYS else others)
+                   for k, v in self.data.items() if v or k not in OPTIONAL_SIGNALS):
+            return
+        # The setpoints the plant ran with (stepped: one per tick; real time: as far as the
+        # plant's record says) before the verdict on them.
+        needed = run_setpoint_count(self.expected_ticks, self._plant_record())
+        if self.setpoints and len(self.setpoints) < (needed or 0):
+            return
+        self.publish(partial=False)
 
     def _final_timeout(self):
         if self.final is None and self.done_at is not None and self.metadata is not None \

@@ -2,11 +2,13 @@
 kaplan_plant: the servo, turbine and waterway model.
 
 Each tick is one tick of the lockstep stepper's plant side (sim/stepper.PlantSide), the code
-``simulate()`` runs: stepped mode answers each ``governor/gv_setpoint`` with one sample of every
-output (Moore form: the outputs of the current state), then the state advances with that
-setpoint; the first setpoint sets the steady state. Real-time mode: a 100 Hz timer ticks with
-the latest setpoint received by then (the real-time rule, docs/governor.md). Outputs are
-published in ``PLANT_OUTPUTS`` order, ``plant/power`` last in each tick.
+``simulate()`` runs: stepped mode answers each ``governor/gv_setpoint`` with one sample of
+every output (Moore form: the outputs of the current state), then the state advances with
+that setpoint. The plant starts in the steady state of the run's operating point (where
+``simulate()`` starts: ``sim.lanes.start_setpoint``), not at the governor's first setpoint.
+Real-time mode: a 100 Hz timer ticks with the latest setpoint received by then (the
+real-time rule, docs/governor.md). Outputs are published in ``PLANT_OUTPUTS`` order,
+``plant/power`` last in each tick.
 
 Real time: the plant stamps every setpoint's arrival and every tick (when due, when run,
 which setpoint it used) with the monotonic clock, and the governor's optional tick echo
@@ -36,8 +38,14 @@ class KaplanPlantNode(Node):
                          parameter_overrides=parameter_overrides or [])
         from ..sim.stepper import PLANT_OUTPUTS, PlantSide
         self.params = declare_run(self)
-        self.spec, request = load_run(self.params, signal=False)  # the run, resolved once
+        self.spec, request = load_run(self.params)  # the run, resolved once
+        from ..sim.lanes import start_setpoint
+        # The steady state of the run's operating point, as simulate() starts (the model
+        # governor's setpoint at the signal's first frequency), whatever the governor sends
+        # first: a governor that starts elsewhere is judged, not followed into a wrong start.
+        self.start_setpoint = start_setpoint(request)
         self.side = PlantSide.from_requests([request]).warm()
+        self.side.settle(np.array([self.start_setpoint]))
         # PLANT_OUTPUTS order, plant/power last; each output on its topic (Topic.key). Power
         # first would start the next tick sooner, but then a governor's second (faulty)
         # answer to tick k often reached the injector after power k, inside the pause before

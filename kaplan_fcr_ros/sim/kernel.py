@@ -394,6 +394,18 @@ def plant_lane_tick(i, u, pf, pi, ring, tables, comb):
 
 
 @njit(cache=True, error_model='numpy')
+def plant_settle(u, pf, pi, ring, tables, comb):
+    """
+    Every lane in steady state at setpoint ``u`` (n,) before its first tick, which then only
+    takes the outputs and advances (``PI_TICKS`` counts this settling as one tick:
+    ``sim/stepper.PlantSide`` subtracts it).
+    """
+    for i in range(pf.shape[0]):
+        plant_reset(i, u[i], pf, pi, ring, tables, comb)
+        pi[i, PI_TICKS] = 1
+
+
+@njit(cache=True, error_model='numpy')
 def plant_tick(u, pf, pi, ring, tables, comb, out):
     """All lanes' plant tick: setpoints ``u`` (n,); outputs into ``out`` (5, n)."""
     for i in range(pf.shape[0]):

@@ -57,4 +57,20 @@ def build_lanes(requests):
     return governor, plant, models
 
 
-__all__ = ['BATCH_KEYS', 'batch_key', 'build_lanes']
+def start_setpoint(request, model=None):
+    """
+    The GV setpoint (pu) the run starts from: the model governor's at the first frequency of
+    the signal, in the steady state of the run's operating point, which is where
+    ``simulate()`` settles the plant on its first tick. The graph's plant starts there too,
+    whichever governor drives it (``sim.stepper.PlantSide.settle``), and a governor's own
+    start is judged against it (``evaluation/setpoints.py``).
+    """
+    import numpy as np
+    model = model or UnitModel(request.unit)
+    governor = FcrGovernor.from_params(GovernorParams.from_requests([request], [model]), 1, DT)
+    f0 = np.array([float(request.signal.f[0])])
+    governor.reset(f0)
+    return float(governor.step(f0)[0])
+
+
+__all__ = ['BATCH_KEYS', 'batch_key', 'build_lanes', 'start_setpoint']

@@ -324,6 +324,10 @@ class RunRequest:
             'dt_s': DT,
             'events': _jsonable(self.signal.events),
         }
+        if self.signal is not None and len(self.signal.f):
+            from .lanes import start_setpoint
+            meta['start'] = {'expected_pu': start_setpoint(self, model),
+                             'frequency_hz': float(self.signal.f[0])}
         if self.options:
             meta['options'] = _jsonable(dict(self.options))
         return meta

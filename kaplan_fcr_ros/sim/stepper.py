@@ -7,8 +7,10 @@ Tick ``k`` (time ``k * 10 ms``):
 2. the governor answers ``Y*_k``. At tick 0 it first settles at ``f_0`` (its own steady
    state) and has no plant feedback; from tick 1 on it uses the plant's power of tick
    ``k - 1``, converted from MW (as published on ``plant/power``) to pu of the rated power;
-3. the plant, at its first setpoint, settles at it (steady state); it then gives its outputs
-   of tick ``k`` (Moore form: from state only; power in MW) and advances with ``Y*_k``.
+3. the plant, at its first setpoint, settles at it (steady state), unless it was settled
+   before (:meth:`PlantSide.settle`: the graph's plant starts at the operating point,
+   whatever its governor sends first); it then gives its outputs of tick ``k`` (Moore form:
+   from state only; power in MW) and advances with ``Y*_k``.
 
 Everything that runs the model goes through :class:`GovernorSide` and :class:`PlantSide`:
 the in-process runner (:class:`Lockstep` over a whole batch), the governor and plant nodes
@@ -59,6 +61,7 @@ class GovernorSide:
                                               (governor.n,)).copy()
         self.compiled = bool(compiled)
         self._ticks = 0
+        self._settled = 0  # 1 once settle() set the start state (the kernel counts it a tick)
         if self.compiled:
             self._k = _k = _kernel()
             self.gf, self.gi, self.cam = _k.pack_governor(governor, self.rated_power_mw)
@@ -131,6 +134,7 @@ class PlantSide:
         self.plant = plant
         self.compiled = bool(compiled)
         self._ticks = 0
+        self._settled = 0  # 1 once settle() set the start state (the kernel counts it a tick)
         if self.compiled:
             self._k = _k = _kernel()
             self.pf, self.pi, self.ring, self.tables, self.comb = _k.pack_plant(plant)
@@ -149,12 +153,33 @@ class PlantSide:
             with compiling_notice(self._k.plant_tick):
                 self._k.plant_tick(u, self.pf.copy(), self.pi.copy(), self.ring.copy(),
                                    self.tables, self.comb, np.empty_like(self._out))
+                self._k.plant_settle(u, self.pf.copy(), self.pi.copy(), self.ring.copy(),
+                                     self.tables, self.comb)
+        return self
+
+    def settle(self, setpoint):
+        """
+        Start in the steady state at ``setpoint`` (n,), before the first tick (which then
+        does not settle at its own setpoint): the graph's plant starts at the run's
+        operating point (``sim.lanes.start_setpoint``), whatever the governor sends first.
+        """
+        u = np.ascontiguousarray(setpoint, dtype=float).reshape(-1)
+        if self.ticks:
+            raise RuntimeError('PlantSide.settle: the plant has ticked already')
+        if self.compiled:
+            self._k.plant_settle(u, self.pf, self.pi, self.ring, self.tables, self.comb)
+            self._settled = 1
+        else:
+            self.plant.reset(u)
+            self._settled = 1
         return self
 
     @property
     def ticks(self):
         """Setpoints answered so far."""
-        return int(self.pi[0, self._k.PI_TICKS]) if self.compiled else self._ticks
+        if self.compiled:
+            return int(self.pi[0, self._k.PI_TICKS]) - self._settled
+        return self._ticks
 
     def tick(self, setpoint):
         """
@@ -170,7 +195,7 @@ class PlantSide:
                     'flow': out[2].copy(), 'head': out[3].copy(), 'power_mw': out[4].copy()}
         u = np.asarray(setpoint, dtype=float)
         plant = self.plant
-        if self._ticks == 0:
+        if self._ticks == 0 and not self._settled:
             plant.reset(u)
         out = {'gv_position': plant.gv.measured.copy(),
                'runner_angle': plant.runner.measured.copy(),

@@ -25,6 +25,10 @@ class Faulty(Node):
             value = 1.5
         if self.fault == 'sign':
             value = 0.6 + (msg.data - 50.0)
+        if self.fault == 'offset':
+            value += 0.05  # 0.05 pu above the operating point (Y0 0.6) all along
+        if self.fault == 'local':
+            value = 0.6  # local mode: the load setpoint, whatever the frequency
         if self.fault == 'saturate':
             value = min(value, 0.75)  # a limit of its own: reached at 49.85 Hz
         self.pub.publish(Float64(data=value))
