@@ -274,15 +274,26 @@ def provenance(kind, *, unit=None, inputs=(), programme=None, manifest=None, edi
     return record
 
 
+#: The origin of a graph run whose governor was not the built-in one (a node or a PLC).
+GOVERNOR_UNDER_TEST = 'governor under test, simulated plant'
+
+
 def origin_of(metadata):
     """
-    ``'field measurement'`` or ``'simulation'`` for one run's ``run/metadata``.
+    ``'field measurement'``, ``'simulation'`` or, for a graph run against a governor other
+    than the built-in one (``governor.kind`` external: a node or a PLC through the bridge),
+    ``GOVERNOR_UNDER_TEST`` for one run's ``run/metadata``.
 
     Recorded data carry mode ``'field data'`` (a TSO CSV log read by ``score``, or imported
     into a bag by ``kaplan-fcr import-csv``); the bench's own runs carry ``'in-process'``,
     ``'stepped'`` or ``'realtime'`` (a bag from before the mode was recorded is in-process).
     """
-    return 'field measurement' if (metadata or {}).get('mode') == FIELD_MODE else 'simulation'
+    metadata = metadata or {}
+    if metadata.get('mode') == FIELD_MODE:
+        return 'field measurement'
+    if (metadata.get('governor') or {}).get('kind') == 'external':
+        return GOVERNOR_UNDER_TEST
+    return 'simulation'
 
 
 def origins_text(origins):

@@ -45,14 +45,14 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 #: The highest offset a test file adds to the base (test_ros_graph.py lists the blocks).
-MAX_DOMAIN_OFFSET = 81
+MAX_DOMAIN_OFFSET = 83
 #: Every domain id the suite uses stays within 1-101. A participant of domain d listens on
 #: UDP ports 7400 + 250 d + 10 ... (+ 2 per participant); for d from 102 to 214 they fall in
 #: Linux's ephemeral range (32768-60999), where any process's outgoing socket may already hold
 #: one (ROS 2's "About Domain ID" page gives 0-101 as the safe choice for this reason). The
 #: suite used 100-232 until a run of 20 rounds of two graphs at once failed in round 8: an
 #: evaluator and the injector of one graph never discovered each other within 30 s.
-#: Bases 1 to 20 keep base + offset <= 101; domain 0, every ROS user's default, is left alone.
+#: Bases 1 to 18 keep base + offset <= 101; domain 0, every ROS user's default, is left alone.
 LOWEST_DOMAIN = 1
 DOMAIN_BASES = 101 - MAX_DOMAIN_OFFSET - LOWEST_DOMAIN + 1
 

@@ -116,6 +116,10 @@ def test_a_record_without_an_expected_start_judges_the_range_and_the_response_on
     assert 'start' not in record and 'response' in record and 'range' in record
     replay = setpoint_record([0.6] * 100, [50.0] * 100, {'kind': 'replay'})
     assert 'response' not in replay  # a replay demands nothing in particular
+    held = setpoint_record([0.6] * 100, [50.0] * 100, {'kind': 'step'})
+    assert 'response' not in held  # nor a step cut before its step (--stop 1)
+    moved = setpoint_record([0.6] * 100, [50.0] * 50 + [49.9] * 50, {'kind': 'step'})
+    assert moved['response'] == {'max_movement_pu': 0.0}
     assert setpoint_record([], [], meta) is None
 
 

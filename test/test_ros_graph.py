@@ -30,14 +30,14 @@ from kaplan_fcr_ros.unit_config import UnitConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 # Distinct from other test sessions on this machine: KFR_TEST_DOMAIN_BASE pins a base,
-# otherwise the pid picks one (1-20, conftest). Offsets in use: 0-39 here (22-26: the
+# otherwise the pid picks one (1-18, conftest). Offsets in use: 0-39 here (22-26: the
 # issue 9 equivalence tests, each reusing its domain run after run in its own namespace;
 # 27: node processes import the launcher's package; 28: a node reads a parameters file;
 # 29: the start gate's reader table),
 # 40-49 test_ros_bags, 50-59 test_ros_plugin, 60-64 test_cli_exit, 65-67 test_ros_recorder,
 # 68-69 test_ros_plc, 70-71 test_readme, 72 test_install, 73 test_bag_selfdescribing,
-# 74 test_launch_file, 75-79 test_live, 80-81 test_ros_governors and test_ros_supervisor;
-# base + 81 stays <= 101, off Linux's ephemeral ports (conftest).
+# 74 test_launch_file, 75-79 test_live, 80-81 test_ros_governors and test_ros_supervisor,
+# 82-83 test_ros_programme; base + 83 stays <= 101, off Linux's ephemeral ports (conftest).
 BASE_DOMAIN = domain_base()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 

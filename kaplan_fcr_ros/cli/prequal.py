@@ -5,11 +5,11 @@ import sys
 from pathlib import Path
 
 from ..core.status import prequal_exit_code
-from ..errors import EXIT_INCOMPLETE
+from ..errors import EXIT_INCOMPLETE, InputError
 from ..paths import unique_dir
 from ..signals.editions import DEFAULT_EDITION, available_editions
-from .options import (T_FME, add_strict, check_out_dir, evaluation_settings, integer, slug,
-                      unit_from_args)
+from .options import (SECONDS, T_FME, add_graph_options, add_strict, check_out_dir,
+                      evaluation_settings, integer, slug, unit_from_args)
 
 
 def configure(subparsers):
@@ -29,7 +29,53 @@ def configure(subparsers):
                    help='results scored from the real unit (score --json): the report '
                         'compares them with this prediction')
     add_strict(p, 'exit 1 when a product does not prequalify')
+    graph = p.add_argument_group(
+        'the programme against the governor under test (on the node graph, one run after '
+        'another; docs/governor.md)')
+    add_graph_options(graph, plc=True)
+    graph.add_argument('--on-graph', action='store_true',
+                       help='run on the node graph with the built-in governor (implied by '
+                       '--governor external or modbus)')
+    graph.add_argument('--tests', default=None, metavar='IDS',
+                       help="run only these tests of the programme (its ids, comma-separated: "
+                       "'1,5-14')")
+    graph.add_argument('--stop', type=SECONDS, default=None, metavar='S',
+                       help='cut every test signal after S seconds (a dry run)')
+    graph.add_argument('--resume', action='store_true',
+                       help='continue the runs of the same command in --out after the last '
+                       'complete one')
     p.set_defaults(func=execute)
+
+
+def on_graph(args):
+    """Whether ``prequal`` runs on the node graph (against the governor under test); the
+    graph-only options are refused without it."""
+    graph = args.governor != 'builtin' or args.on_graph
+    if not graph:
+        given = [flag for flag, value in (('--tests', args.tests), ('--stop', args.stop),
+                                          ('--resume', args.resume),
+                                          ('--mode realtime', args.mode == 'realtime'),
+                                          ('--layout multi', args.layout == 'multi'))
+                 if value]
+        if given:
+            raise InputError(f'prequal {" ".join(given)}: applies to a programme on the node '
+                             'graph; add --governor external|modbus (your governor) or '
+                             '--on-graph (the built-in one)')
+    return graph
+
+
+def _run_on_graph(args, unit, out):
+    from ..ros.launcher import LaunchOptions
+    from ..ros.programme import run_on_graph
+    from .launch import plc_options
+    options = LaunchOptions(
+        mode=args.mode, layout=args.layout, governor=args.governor, namespace=args.namespace,
+        domain_id=args.domain_id, watchdog_s=args.watchdog, start_timeout_s=args.start_timeout,
+        network_interface=args.network_interface, governor_timeout_s=args.governor_timeout,
+        **{key: value for key, value in plc_options(args).items()})
+    return run_on_graph(args.programme, unit, args.edition, out, evaluation_settings(args),
+                        options, tests=args.tests, stop_s=args.stop, resume=args.resume,
+                        t_fme_s=args.t_fme if args.t_fme is not None else 1.0)
 
 
 def execute(args):
@@ -39,14 +85,26 @@ def execute(args):
         from ..identify.compare import load_measured
         load_measured(args.measured)  # a bad file is an input error before anything runs
     unit = unit_from_args(args)
+    graph = on_graph(args)
+    if graph and args.resume and not args.out:
+        raise InputError('prequal --resume: expected --out DIR, the folder of the runs to '
+                         'continue')
     out = Path(args.out) if args.out else unique_dir('prequal', slug(
         f'{unit.get("unit.name")}_{args.edition}'))
-    check_out_dir(out)
+    if not (graph and args.resume):
+        check_out_dir(out)
     from ..prequal.programme import ReportInterrupted
+    from ..ros.programme import ProgrammeAborted
     try:
-        document, scored, groups = run_programme(args.programme, unit, args.edition, out,
-                                                 evaluation_settings(args),
-                                                 workers=args.workers, report=True)
+        if graph:
+            document, scored, groups = _run_on_graph(args, unit, out)
+        else:
+            document, scored, groups = run_programme(args.programme, unit, args.edition, out,
+                                                     evaluation_settings(args),
+                                                     workers=args.workers, report=True)
+    except ProgrammeAborted as exc:  # a run could not start: the rest would not either
+        print(f'kaplan-fcr: prequal: incomplete: {exc}', file=sys.stderr)
+        return EXIT_INCOMPLETE
     except ReportInterrupted:
         print(f'prequal: report interrupted; {out / "results.json"} is complete, the report '
               f'in {out / "report"} is not')
@@ -54,7 +112,8 @@ def execute(args):
               file=sys.stderr)
         return EXIT_INCOMPLETE
     except KeyboardInterrupt:
-        print(f'prequal: incomplete (interrupted); what {out} holds is kept')
+        print(f'prequal: incomplete (interrupted); what {out} holds is kept'
+              + ('; continue with the same command and --resume' if graph else ''))
         if not (out / 'results.json').exists():
             from ..core.status import incomplete_document
             from ..output_files import write_atomic

@@ -20,8 +20,8 @@ published), the same for a live run, ``score`` of its bag and an in-process run:
 - **Response.** A test signal demands activation: a governor whose setpoint never moves more
   than ``EvaluationSettings.response_min_setpoint_pu`` from its first value over the whole run
   did not respond (a PLC left in local mode) and is named so, instead of scored as a unit
-  with no response. Replay runs (grid frequency) demand nothing in particular and are not
-  judged.
+  with no response. Replay runs (grid frequency) demand nothing in particular, nor does a
+  run cut before its frequency first moved (``--stop``): they are not judged on it.
 
 :func:`setpoint_record` makes the figures (``meta['setpoints']``); :func:`check_setpoints`
 judges them in ``score_run``.
@@ -82,7 +82,10 @@ def setpoint_record(setpoints, frequency, meta):
                            'first_pu': _num(u[0]), 'worst_tick': worst,
                            'worst_pu': _num(u[worst]),
                            'max_deviation_pu': _num(deviation[worst])}
-    if isinstance(meta, dict) and meta.get('kind') in RESPONSE_KINDS and finite.any():
+    f = np.asarray(frequency, dtype=float)
+    demanded = bool(len(f)) and bool(np.nanmax(np.abs(f - f[0])) > START_FREQUENCY_BAND_HZ)
+    if isinstance(meta, dict) and meta.get('kind') in RESPONSE_KINDS and finite.any() \
+            and demanded:
         moved = np.abs(u[finite] - u[finite][0])
         record['response'] = {'max_movement_pu': _num(np.max(moved))}
     return record

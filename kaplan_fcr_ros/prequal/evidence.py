@@ -83,6 +83,25 @@ def origins(document):
                      for origin, ids in sorted(by.items()))
 
 
+def describe_device(device):
+    """One line for a document's ``device_under_test`` (a programme run on the node graph,
+    :mod:`kaplan_fcr_ros.ros.programme`): the governor, how it ran, against what; '' for
+    none (an in-process programme, a campaign)."""
+    if not isinstance(device, dict):
+        return ''
+    kind = device.get('governor')
+    names = ', '.join(str(n) for n in device.get('names') or []) or 'name not recorded'
+    text = {'builtin': 'the built-in governor', 'external': f'governor node {names}',
+            'modbus': f'governor PLC {names}'}.get(kind, f'{kind} governor {names}')
+    plc = device.get('plc')
+    if isinstance(plc, dict):
+        port = plc.get('port') or "the map's port"
+        text += (f' at {plc.get("host")}:{port}, map {plc.get("map")} (SHA-256 '
+                 f'{plc.get("map_sha256")})')
+    return (f'{text}; on the node graph, {device.get("mode")} mode, {device.get("layout")} '
+            f'layout, namespace {device.get("namespace")}; against the simulated plant')
+
+
 def provenance_items(document):
     """
     ``[(label, text, monospace)]``: the provenance of the document, for a two-column table;
@@ -96,6 +115,9 @@ def provenance_items(document):
     items = [('Software', _software(record.get('software') or {}), False),
              ('Run date (UTC)', record.get('created') or 'not recorded', False),
              ('Kind of run', record.get('kind') or '', False)]
+    if document.get('device_under_test'):
+        items.append(('Device under test', describe_device(document['device_under_test']),
+                      False))
     unit = record.get('unit')
     if unit:
         items.append(('Unit file', unit.get('source') or 'built-in defaults (no unit file)',

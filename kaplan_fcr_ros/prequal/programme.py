@@ -22,7 +22,7 @@ from ..errors import InputError
 from ..kinds import kind_of, names_a_set
 from ..output_files import write_atomic
 from ..procs import forked_map, interrupt_deferred
-from ..provenance import provenance
+from ..provenance import origin_of, origins_text, provenance
 from ..progress import format_duration as _duration
 from ..signals.catalog import MAX_PERIOD_S, MIN_PERIOD_S, parse_test
 from ..signals.editions import DEFAULT_EDITION, load_edition
@@ -136,8 +136,9 @@ def check_entries(entries, where):
     return out
 
 
-def build_requests(entries, unit, edition):
-    """``[(entry, request)]``, one per run (a sine entry gives one per period)."""
+def build_requests(entries, unit, edition, stop_s=None):
+    """``[(entry, request)]``, one per run (a sine entry gives one per period); ``stop_s``:
+    every signal cut after that many seconds (a dry run on the graph)."""
     out = []
     for entry in entries:
         tests = ([f'{entry["test"]}:{p}' for p in entry['periods']]
@@ -145,7 +146,8 @@ def build_requests(entries, unit, edition):
         for test in tests:
             out.append((entry, make_request(test, float(entry['initial_gv']),
                                             float(entry['droop']), entry.get('fcr_n_droop'),
-                                            unit, edition, bool(entry.get('endurance')))))
+                                            unit, edition, bool(entry.get('endurance')),
+                                            stop_s=stop_s)))
     return out
 
 
@@ -356,26 +358,64 @@ def run_programme(programme=None, unit=None, edition=DEFAULT_EDITION, out='prequ
     return document, runs, sine_groups
 
 
+def programme_document(name, programme, unit, edition, settings, recordings, paths,
+                       head=None):
+    """
+    A programme's results document from its runs' Recordings (each with its entry's ``id``
+    and, for a sine period, ``group``; scored by the results core) and their bags: what the
+    in-process programme and the graph's (:mod:`kaplan_fcr_ros.ros.programme`) both write.
+    ``head``: keys the document gains at its top (``device_under_test``). Returns
+    ``(document, runs, sine_groups)`` (``runs``: ``(Recording, TestResult)`` pairs, for the
+    report). ``timing_s`` is left for the caller.
+    """
+    settings = settings or EvaluationSettings()
+    singles, sine_groups, members = score_recordings(recordings, settings, edition, unit=unit)
+    document = _document(name, programme, unit, edition, settings, singles, sine_groups,
+                         members, recordings, paths, head)
+    return document, [(rec, rec.result) for rec in recordings], sine_groups
+
+
 def _document(name, programme, unit, edition, settings, singles, sine_groups, members,
-              recordings, paths):
+              recordings, paths, head=None):
     """The programme's results document, with each test's bag (or bags, for a sine set)."""
     bag_of = {id(rec): p for rec, p in zip(recordings, paths)}
     for test, (rec,) in zip(singles, members):
-        test.extra.update(bag=bag_of[id(rec)], origin='simulation')  # all runs are simulated
+        test.extra.update(bag=bag_of[id(rec)], origin=origin_of(rec.metadata))
+        _governor_of(test, [rec])
     for group, recs in zip(sine_groups, members[len(singles):]):
-        group.extra.update(bags=[bag_of[id(r)] for r in recs], origin='simulation')
+        group.extra.update(bags=[bag_of[id(r)] for r in recs],
+                           origin=origins_text(origin_of(r.metadata) for r in recs))
+        _governor_of(group, recs)
     series = {test.id: {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': test.info}
               for test, (rec,) in zip(singles, members)}
     return build_document(
         singles, sine_groups, edition, settings, unit=unit,
-        head={'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
-              'unit_source': unit.source},
+        head=dict({'programme': name, 'edition': str(edition), 'unit': unit.to_dict(),
+                   'unit_source': unit.source}, **(head or {})),
         series=series, tail={'timing_s': {}},  # timing filled in by the caller
         provenance=provenance('programme', unit=unit, edition=edition,
                               programme=Path(programme or DEFAULT_PROGRAMME),
                               settings=settings))
 
 
-def _write_results(out, document):
+def _governor_of(test, recordings):
+    """A graph run's governor (kind, name) and mode in its test's entry, as its bag recorded
+    them: what the report names as the device under test (in-process runs have none)."""
+    seen = []
+    for rec in recordings:
+        gov = rec.metadata.get('governor') or {}
+        if gov:
+            item = {'kind': gov.get('kind'), 'name': gov.get('name'),
+                    'mode': rec.metadata.get('mode')}
+            if item not in seen:
+                seen.append(item)
+    if seen:
+        test.extra['governor'] = seen[0] if len(seen) == 1 else seen
+
+
+def write_results(out, document):
     """``out/results.json``, replaced whole (:func:`~kaplan_fcr_ros.output_files.write_atomic`)."""
-    write_atomic(out / 'results.json', json.dumps(document, indent=1))
+    write_atomic(Path(out) / 'results.json', json.dumps(document, indent=1))
+
+
+_write_results = write_results

@@ -261,8 +261,12 @@ def write_report(document, runs, sine_groups, out, workers=2, drawn=None):
                 f'{unit["rated_power_mw"]:g} MW at {unit["head_m"]:g} m head (unit file '
                 f'{html.escape(document["unit_source"])}). T_FME = {settings["t_fme_s"]:g} s; '
                 f'P_ss over the last {settings["steady_state_window_s"]:g} s of each hold. '
-                f'Simulated in {document["timing_s"]["simulation"]:.0f} s, '
-                f'{document["timing_s"]["total"]:.0f} s in all.</p>')
+                + (f'Run on the node graph against '
+                   f'{html.escape(evidence.describe_device(document["device_under_test"]))}, '
+                   f'{document["timing_s"]["simulation"]:.0f} s of runs, '
+                   if document.get('device_under_test') else
+                   f'Simulated in {document["timing_s"]["simulation"]:.0f} s, ')
+                + f'{document["timing_s"]["total"]:.0f} s in all.</p>')
     parts = [
         f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>FCR prequalification: '
         f'{title}</title><style>{CSS}</style></head><body>',
