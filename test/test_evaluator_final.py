@@ -22,7 +22,8 @@ def evaluator(power_samples, ticks=500):
         data={'frequency': [50.0] * ticks, 'power_mw': [1.0] * power_samples,
               'gv_position': [0.5] * power_samples, 'flow': [], 'performance_up': [],
               'performance_down': []},
-        publish=lambda partial: published.append(partial))
+        setpoints=[], publish=lambda partial: published.append(partial))
+    node._plant_record = lambda: FcrEvaluatorNode._plant_record(node)
     return node, published
 
 
@@ -83,3 +84,20 @@ def test_it_waits_for_the_plant_samples_before_the_run_too():
     assert published == [False]
     t, signals = FcrEvaluatorNode._arrays(node)
     assert len(t) == 500 and len(signals['power_mw']) == 500
+
+
+def test_it_waits_for_the_setpoints_the_plant_ran_with():
+    # The governor's setpoints are judged (evaluation/setpoints.py) on those the plant had
+    # received by its last tick (plant/timing "used"): the final result waits for them, and
+    # not for what the governor publishes after the run's end.
+    node, published = evaluator(power_samples=505)
+    node.records[PLANT_TIMING.name] = {'used': [-1] + list(range(499))}  # 499 setpoints used
+    node.setpoints = [0.5] * 498
+    FcrEvaluatorNode._try_final(node)
+    assert published == []  # the 499th still in flight
+    node.setpoints.append(0.5)
+    FcrEvaluatorNode._try_final(node)
+    assert published == [False]
+    assert len(FcrEvaluatorNode._run_setpoints(node)) == 499
+    node.setpoints += [0.7] * 50  # published after the end: not the run's
+    assert len(FcrEvaluatorNode._run_setpoints(node)) == 499

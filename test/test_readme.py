@@ -86,6 +86,8 @@ NOT_RUN = {
 }
 
 PREQUAL_START = r'prequal \w+: \d+ runs .*expected wall time about'
+GRAPH_START = (r'prequal \w+ on the graph \(\w+ governor, .*\): \d+ runs, .*expected wall time '
+               r'about')
 LAUNCH_START = r'\d+ ticks \(.* of signal\); expected wall time about'
 
 # Lines run for a bounded time (matched as the start of the command): reason, and the stderr
@@ -99,6 +101,9 @@ BOUNDED = {
     'kaplan-fcr prequal --unit identify/g1/unit.yaml --measured measured.json':
         ('a fourth full programme (the measured results are checked before anything runs)',
          PREQUAL_START),
+    'kaplan-fcr prequal --governor external --namespace g2 --out prequal/g2':
+        ('the study programme against the example governor on the graph (7.5 h of signal); '
+         'test_ros_programme runs programmes against a governor node and a PLC', GRAPH_START),
     'kaplan-fcr launch fcr-d-up-ramp --load 0.45 --layout multi':
         ('17.5 min of signal through five processes at about 400 ticks/s (4-5 min)',
          LAUNCH_START),
@@ -125,6 +130,8 @@ BOUNDED = {
 EXPECTED_CODE = {
     # README, section 2: the example campaign's one sine period is not evaluable as a set.
     'kaplan-fcr score --manifest examples/campaign.yaml': 3,
+    # docs/governor.md: a dry run of a step cut 5 s after its step: its holds not evaluable.
+    'kaplan-fcr prequal --governor external --namespace g2 --programme': 3,
 }
 
 # One fact of the output the README states, per line (start of the command): a regex the
@@ -215,6 +222,9 @@ FACTS = {
     'kaplan-fcr prequal --programme':
         r'(?m)^fcr-n\s+(prequalified: (yes|no)|.*\bincomplete\b)',
     'kaplan-fcr prequal': _prequal_written,
+    # docs/governor.md: the dry run's one step, run against the example governor and named.
+    'kaplan-fcr prequal --governor external --namespace g2 --programme':
+        r'\[1/1\] 1_fcr-n-step: not evaluable',
     'kaplan-fcr run replay:': _replay_flow_std,
     'kaplan-fcr run ': _bag_written,
     'kaplan-fcr unit capacity': _capacity_json,
@@ -509,7 +519,7 @@ class Session:
                     f'{err_log.read_text()[-3000:]}')
                 time.sleep(0.2)
             # let it work: ticks recorded (a launch), runs being simulated (a programme)
-            if started_pattern == LAUNCH_START:
+            if started_pattern in (LAUNCH_START, GRAPH_START):  # a graph run under way
                 self._wait_for_ticks(where, bags_before, proc, err_log)
             else:
                 time.sleep(WORK_S)

@@ -105,12 +105,15 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     bag = read_bag(result.bag)
     _t, latency = bag.series('plc/io_latency')
     _t, setpoints = bag.series('governor/gv_setpoint')
-    assert len(latency) == ticks  # one exchange per tick, measured
-    answered = latency[np.isfinite(latency)]  # NaN: a tick the PLC did not answer in time
-    assert np.all(answered > 0) and len(answered) >= 0.99 * ticks
-    assert len(setpoints) == len(answered)  # a setpoint per answer, none held over
     record = bag._json('plc/io_timing')
-    assert record['count'] == ticks and record['failed'] == ticks - len(answered)
+    # One exchange per tick, measured, but for the ticks skipped while an exchange took
+    # longer than a tick (the bridge works on the newest tick only: issue 27).
+    assert record['ticks'] == ticks and record['count'] + record['skipped'] == ticks
+    assert len(latency) == record['count'] >= 0.98 * ticks
+    answered = latency[np.isfinite(latency)]  # NaN: a tick the PLC did not answer in time
+    assert np.all(answered > 0) and len(answered) >= 0.99 * record['count']
+    assert len(setpoints) == len(answered)  # a setpoint per answer, none held over
+    assert record['failed'] == record['count'] - len(answered)
     assert record['requests_per_tick'] == 2  # the example map: one write, one read
     assert record['median_s'] == pytest.approx(float(np.median(answered)), rel=1e-12)
     assert record['max_s'] == pytest.approx(float(answered.max()), rel=1e-12)
@@ -121,7 +124,8 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     for key in ('median_s', 'p99_s', 'max_s'):
         assert gated[key] == pytest.approx(record[key], abs=1e-6)  # the JSON rounds to 1e-6
     within = record['median_s'] <= 0.005 and record['p99_s'] <= 0.02 and \
-        record['max_s'] <= 0.1 and record['failed'] == 0
+        record['max_s'] <= 0.1 and record['failed'] == 0 and \
+        record['skipped'] <= 0.01 * record['ticks']
     assert gated['within_limits'] is within
     notes = ' '.join(result.results['notes'])
     assert ('PLC I/O round trip' in notes) is (not within)
@@ -204,3 +208,87 @@ def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc)
     record = bag._json('plc/io_timing')
     assert record['failed'] >= 1 and 100 <= record['count'] - record['failed'] < 4000
     print(f'kill to launch end: {after:.2f} s; {result.message}')
+
+
+class FaultyPlcProcess(SoftPlcProcess):
+    """test/governors/slow_plc.py with a fault, on a free loopback port."""
+
+    def __init__(self, fault, arg):
+        self.port = free_port()
+        self.proc = subprocess.Popen(
+            [sys.executable, str(ROOT / 'test' / 'governors' / 'slow_plc.py'), str(self.port),
+             fault, str(arg)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True)
+        line = self.proc.stdout.readline()
+        assert line.startswith('soft PLC: ') and f'127.0.0.1:{self.port}' in line, line
+
+
+def _plc_launch(tmp_path, plc, ns, offset, stop_s):
+    request = make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=stop_s)
+    return launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
+                  plc_port=plc.port, plc_timeout_s=3.0, namespace=ns,
+                  domain_id=domain(offset), out=tmp_path, claim_wait_s=claim_wait(),
+                  progress=False, plc_limits={'plc_io_max_median_s': 0.05,
+                                              'plc_io_max_p99_s': 0.1, 'plc_io_max_s': 0.5,
+                                              'plc_io_max_failed': 14})
+
+
+def test_a_plc_slower_than_the_ticks_is_skipped_over_never_queued_and_named(tmp_path):
+    # Issue 27: a PLC answering every second setpoint read after 17 ms (I/O median and p99
+    # inside the gate, mean exchange over one 10 ms tick). Before: the bridge answered every
+    # queued frequency in turn, the frequency the PLC worked on was 2.7 s old after 40 s,
+    # latency "paired by arrival order" said 5.4 ms, and nothing was noted. Now the bridge
+    # exchanges for the newest tick only and echoes it: each setpoint's latency is that of
+    # its own tick (at most a few ticks, measured here), and the ticks skipped are gated.
+    plc = FaultyPlcProcess('slow', 17)
+    try:
+        result = _plc_launch(tmp_path, plc, 'plc_slow', 68, 10)
+    finally:
+        plc.stop()
+    assert result.returncode == 0, result.message
+    live = result.results
+    record = read_bag(result.bag)._json('plc/io_timing')
+    assert record['ticks'] == 1000 and record['skipped'] > 0.1 * 1000, record
+    assert record['count'] + record['skipped'] == record['ticks']
+    governor = live['timing']['governor']
+    assert governor['pairing'] == 'tick id'
+    # No backlog: the newest tick's frequency is at most one slow exchange (17 ms) plus a
+    # few ticks of a loaded machine behind (before: 2.7 s by the end of a 40 s run).
+    assert governor['latency_max_s'] < 0.1, governor
+    gated = live['timing']['latency']['plc_io']
+    assert gated['skipped'] == record['skipped'] and gated['max_skipped_share'] == 0.01
+    assert gated['within_limits'] is False and live['evaluable'] is False
+    assert f'{record["skipped"]} of 1000 ticks skipped' in ' '.join(live['notes'])
+
+
+@pytest.mark.parametrize('fault,arg,words', [
+    ('serve5', 3, 'plc_bridge published'),  # issue 27: outside 0..1 pu from 3 s
+    ('zero', 0, 'plc_bridge did not start at the operating point'),  # issue 24
+])
+def test_a_plc_serving_5_pu_or_0_until_the_frequency_moves_is_named(tmp_path, fault, arg,
+                                                                     words):
+    # Before: a PLC serving 5.0 pu for 850 ticks got no note (the servo's end stop hid it),
+    # and one whose setpoint register held 0.0 started the plant with the guide vanes closed
+    # (0.005 MW against 37 MW) and ended FAIL on linearity 9.5, exit 0.
+    plc = FaultyPlcProcess(fault, arg)
+    try:
+        result = _plc_launch(tmp_path, plc, f'plc_{fault}', 69, 5)
+    finally:
+        plc.stop()
+    assert result.returncode == 0, result.message
+    live = result.results
+    assert live['evaluable'] is False and live['setpoints']['within_limits'] is False
+    note = ' '.join(live['notes'])
+    assert words in note, note
+    if fault == 'serve5':
+        start = live['setpoints']['range']['first_outside_tick']
+        assert 'outside 0..1 pu, the first 5 pu' in note
+        assert 280 <= start <= 340, start  # 3 s after the first frequency, give or take
+    gv = read_bag(result.bag).series('plant/gv_position')[1]
+    assert gv[0] == pytest.approx(0.75, abs=1e-12)  # the plant started at the operating point
+    from kaplan_fcr_ros.cli import main as cli_main
+    js = tmp_path / 'score.json'
+    assert cli_main(['score', str(result.bag), '--json', str(js)]) == 3
+    import json
+    (offline,) = json.loads(js.read_text())
+    assert offline['setpoints'] == live['setpoints']

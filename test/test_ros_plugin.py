@@ -164,9 +164,14 @@ def test_external_setpoint_only_governor_records_no_mode_messages(external_ramp)
     assert len(recorded['gv_setpoint'][1]) == len(recorded['frequency'][1]) == 600
     assert len(recorded['performance_up'][1]) == 0  # declared by the recorder, never published
     assert len(recorded['performance_down'][1]) == 0
-    # Cut at 6 s: scored as far as it goes (the ramp's later windows are named).
+    # Its FCR-N law on an FCR-D up ramp at Y0 0.45 answers the ramp's 49.9 Hz start with
+    # 0.05 pu more than the operating point (FCR-D up acts beyond 49.9 Hz only): the start
+    # rule names it (issue 24; before, the plant settled at 0.5 and the run was scored as
+    # if from there).
     assert not result.results['evaluable']
-    assert any('data cover only 0.0-6.0 s' in n for n in result.results['notes'])
+    assert any('setpoint_only_governor did not start at the operating point: setpoint 0.5000 '
+               "pu at t = 0.00 s (setpoint 0), the operating point's 0.4500 pu" in n
+               for n in result.results['notes']), result.results['notes']
 
 
 def test_external_setpoint_only_governor_ramp_is_scored_but_requirement_13(ramp_run, tmp_path):
@@ -263,6 +268,7 @@ def _sine_run(d, ns, out):
                     namespace=ns, domain_id=d, out=out, claim_wait_s=claim_wait())
     assert result.returncode == 0, result.message
     _bag, recorded = signals_of(result.bag, ns)
+    assert result.results['setpoints']['start']['within_limits'], result.results['notes']
     return result.results['sine'][0]['phase_deg'], recorded['gv_setpoint'][1]
 
 
@@ -293,9 +299,14 @@ def test_a_run_after_check_governor_equals_a_run_on_a_fresh_governor(tmp_path):
     print(f'phase fresh {fresh_phase} deg, after the check {checked_phase} deg; setpoints '
           f'differ by at most {diff.max():.3g} pu (first {diff[0]:.3g} pu)')
     # Restored to 2e-4 of the 0.05 pu half-step (1e-5 pu): the run's setpoints are the fresh
-    # run's to 2e-5 pu (before: 0.005 pu off at the start), the phase the same to 0.5 deg.
+    # run's to 2e-5 pu (before: 0.005 pu off at the start, which the start rule names now).
+    # The phases are not compared since the plant starts at the operating point (issue 24)
+    # rather than at the governor's first setpoint: inside the backlash, the restored
+    # governor's 1e-5 pu offset from Y0 puts its 0.0026 pu movement against one edge of the
+    # band and not the fresh one's (seen: -32.1 deg fresh, 147.9 deg after the check), a
+    # property of a response smaller than the backlash, not of what the check leaves.
     assert diff.max() < 2e-5
-    assert checked_phase == pytest.approx(fresh_phase, abs=0.5)
+    assert diff[0] < 2e-5
 
 
 @pytest.mark.parametrize('args', [['--droop', 'nan'], ['--droop', '0'], ['--hold-max', 'nan'],

@@ -84,8 +84,10 @@ def score_recordings(recordings, settings=None, edition=None, lone_periods_as_ru
     mode_shift = unit_mode_shift(unit, [{'product': t.product, 'operating_point':
                                          t.operating_point} for t in singles]) if groups \
         else True
-    for (_product, group), recs in groups.items():
+    for (product, group), recs in groups.items():
         recs.sort(key=_period)
+        check_one_device(recs, f'{product} sine set' + (f' {group}' if group else ''))
+        _check_periods(recs, product)
         if lone_periods_as_runs and len(recs) == 1:
             result = _placed(recs[0].result, recs[0])
         else:
@@ -97,6 +99,71 @@ def score_recordings(recordings, settings=None, edition=None, lone_periods_as_ru
         sets.append(result)
         members.append(recs)
     return singles, sets, members
+
+
+def device_of(meta):
+    """What a run was recorded from, as far as its metadata tell: the governor (kind and
+    name; in-process runs and field logs name none), the mode and the unit (its keys)."""
+    gov = meta.get('governor') if isinstance(meta.get('governor'), dict) else {}
+    return {'governor': gov.get('kind'), 'name': gov.get('name'),
+            'mode': meta.get('mode') or 'in-process', 'unit': meta.get('unit')}
+
+
+def governor_entry(recordings):
+    """``{'governor': {kind, name, mode}}`` for a test's entry in a document when its runs
+    name their governor (graph runs: run/metadata ``governor``), else ``{}`` (in-process
+    runs and field logs): the device under test, as its bags recorded it."""
+    seen = []
+    for rec in recordings:
+        d = device_of(rec.metadata)
+        item = {'kind': d['governor'], 'name': d['name'], 'mode': d['mode']}
+        if d['governor'] and item not in seen:
+            seen.append(item)
+    return {'governor': seen[0] if len(seen) == 1 else seen} if seen else {}
+
+
+def _device_text(rec):
+    d = device_of(rec.metadata)
+    who = f'{d["governor"]} governor {d["name"]}' if d['governor'] else 'no governor named'
+    return f'{rec.path or rec.id or rec.metadata.get("test")} ({who}, mode {d["mode"]})'
+
+
+def check_one_device(recordings, where):
+    """
+    Refuse (InputError) recordings that are to be scored as one (a sine set's periods, a
+    campaign's tests) when they come from different governors, modes or units: one
+    ``F(jw)`` or one capacity of two devices is neither's. Names the first two that differ
+    and what differs.
+    """
+    from ..errors import InputError
+    if len(recordings) < 2:
+        return
+    first = recordings[0]
+    ref = device_of(first.metadata)
+    for rec in recordings[1:]:
+        this = device_of(rec.metadata)
+        differ = [k for k in ('governor', 'name', 'mode')
+                  if this[k] != ref[k]]
+        if ref['unit'] is not None and this['unit'] is not None and this['unit'] != ref['unit']:
+            differ.append('unit')
+        if differ:
+            raise InputError(
+                f'{where}: {_device_text(first)} and {_device_text(rec)} differ in '
+                f'{", ".join(differ)}: runs of different governors, modes or units are not '
+                'scored as one; score them apart')
+
+
+def _check_periods(recordings, product):
+    """Refuse a sine set that holds one period twice (which would weigh it twice)."""
+    from ..errors import InputError
+    seen = {}
+    for rec in recordings:
+        period = _period(rec)
+        if period in seen:
+            raise InputError(
+                f'{product} sine set: the {period:g} s period twice ({seen[period]} and '
+                f'{rec.path or rec.id}); keep one of them')
+        seen[period] = rec.path or rec.id
 
 
 def _placed(result, rec):

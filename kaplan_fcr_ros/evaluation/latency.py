@@ -10,7 +10,9 @@ arrived); :func:`check_latencies` judges each against ``EvaluationSettings.laten
 or missing, makes the run not evaluable, naming the record, the figure and the limit.
 
 Records today: ``plc_io``, the Modbus write+read round trip of the PLC bridge per tick
-(:mod:`kaplan_fcr_ros.ros.modbus_bridge`). Any other measured delay (a governor's setpoint
+(:mod:`kaplan_fcr_ros.ros.modbus_bridge`), with the ticks the bridge skipped (it exchanges
+for the newest tick only: a PLC slower than the tick rate is skipped over, never queued);
+more than ``skipped_share`` of the run's ticks skipped makes the run not evaluable. Any other measured delay (a governor's setpoint
 latency, say) gates the same way under its own name and limits.
 """
 
@@ -32,6 +34,8 @@ class LatencyLimits:
     p99_s: float
     max_s: float
     failed: int = 0
+    #: The largest share of the run's ticks the measuring node may skip (None: not gated).
+    skipped_share: object = None
 
 
 def summarize(samples_s):
@@ -68,6 +72,16 @@ def gate(name, record, limits):
     if failed > limits.failed:
         broken.append(f'{failed} of {record["count"]} ticks without an answer (at most '
                       f'{limits.failed} allowed)')
+    if limits.skipped_share is not None and record.get('skipped') is not None:
+        skipped = int(record['skipped'])
+        ticks = int(record.get('ticks') or record['count'] + skipped)
+        share = skipped / ticks if ticks else 0.0
+        figures.update(skipped=skipped, ticks=ticks, max_skipped_share=limits.skipped_share)
+        if share > limits.skipped_share:
+            broken.append(f'{skipped} of {ticks} ticks skipped ({share:.1%}; at most '
+                          f'{limits.skipped_share:.0%} allowed): an exchange took longer than '
+                          'a tick that often, so the PLC worked on fewer frequency samples '
+                          'than the test signal has')
     figures['within_limits'] = not broken
     if not broken:
         return figures, None

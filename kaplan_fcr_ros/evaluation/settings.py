@@ -45,7 +45,10 @@ named record. ``plc_io``, the PLC bridge's Modbus write+read round trip per tick
 limits when its median is at most ``plc_io_max_median_s`` (5 ms: half a tick), its 99th
 percentile at most ``plc_io_max_p99_s`` (20 ms: two ticks) and its worst at most
 ``plc_io_max_s`` (0.1 s, the real-time gate's worst tick lateness), with at most
-``plc_io_max_failed`` ticks without an answer (0). A run over a limit is not evaluable.
+``plc_io_max_failed`` ticks without an answer (0) and at most ``plc_io_max_skipped_share``
+of the run's ticks skipped (1 %: the bridge exchanges for the newest tick only, so a PLC
+slower than the tick rate is skipped over; it never works on a queue of old frequencies). A
+run over a limit is not evaluable.
 
 The governor's setpoints (:mod:`kaplan_fcr_ros.evaluation.setpoints`, every run that recorded
 them): while the frequency holds at the start of the test signal each setpoint lies within
@@ -79,6 +82,7 @@ class EvaluationSettings:
     plc_io_max_p99_s: float = 0.02
     plc_io_max_s: float = 0.1
     plc_io_max_failed: int = 0
+    plc_io_max_skipped_share: float = 0.01
     start_setpoint_tolerance_pu: float = 0.01
     response_min_setpoint_pu: float = 0.001
 
@@ -108,7 +112,8 @@ class EvaluationSettings:
             return LatencyLimits(getattr(self, f'{name}_max_median_s'),
                                  getattr(self, f'{name}_max_p99_s'),
                                  getattr(self, f'{name}_max_s'),
-                                 getattr(self, f'{name}_max_failed'))
+                                 getattr(self, f'{name}_max_failed'),
+                                 getattr(self, f'{name}_max_skipped_share', None))
         except AttributeError:
             raise ValueError(f'latency record {name!r}: no limits in EvaluationSettings') from None
 

@@ -36,7 +36,8 @@ import numpy as np
 import yaml
 
 from ..bag.tso_csv import read_tso_csv
-from ..core.document import build_document, score_recordings
+from ..core.document import (build_document, check_one_device, governor_entry,
+                             score_recordings)
 from ..core.recording import Recording
 from .. import safe_yaml
 from ..errors import InputError
@@ -430,11 +431,13 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
             raise InputError(text if str(entry.file) in text or entry.where in text
                              else f'{entry.where}: {text}') from None
         extra = {'file': str(entry.file), 'capacity_source': source,
-                 'origin': origin_of(meta)}
+                 'origin': origin_of(meta),
+                 **governor_entry([Recording(t, signals, meta)])}
         if entry.note:
             extra['note'] = entry.note
         recordings.append(Recording(t, signals, meta, list(notes), id=entry.id,
                                     path=str(entry.file), extra=extra))
+    check_one_device(recordings, f'campaign {name}')
     singles, groups, members = score_recordings(recordings, settings, edition, unit=unit)
     figures, series = [], {}
     for result, (rec,) in zip(singles, members):
@@ -448,7 +451,8 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
         group.extra = {'files': [str(r.path) for r in recs],
                        'capacity_source': {'kind': kinds.pop() if len(kinds) == 1 else 'mixed',
                                            'text': '; '.join(texts), 'periods': sources},
-                       'origin': origins_text(origin_of(r.metadata) for r in recs)}
+                       'origin': origins_text(origin_of(r.metadata) for r in recs),
+                       **governor_entry(recs)}
     head = {'programme': name, 'kind': 'campaign', 'edition': edition,
             'manifest': str(manifest) if manifest else None,
             'unit': unit.to_dict() if unit is not None else None,

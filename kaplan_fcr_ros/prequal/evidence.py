@@ -299,6 +299,9 @@ def test_meta(test):
     text += '. '
     if test.get('origin'):
         text += f'Origin: {test["origin"]}. '
+    governors = test.get('governor')
+    for gov in governors if isinstance(governors, list) else [governors] if governors else []:
+        text += f'Governor: {gov.get("kind")} {gov.get("name")}, {gov.get("mode")} mode. '
     if test.get('file'):
         text += f'File {test["file"]}. '
     if test.get('files'):

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from .. import safe_yaml
 from ..bag.writer import write_run
-from ..core.document import build_document, score_recordings
+from ..core.document import build_document, governor_entry, score_recordings
 from ..core.recording import Recording
 from ..core.summary import HARD, summarise  # noqa: F401 (their old home)
 from ..evaluation.settings import EvaluationSettings
@@ -380,12 +380,12 @@ def _document(name, programme, unit, edition, settings, singles, sine_groups, me
     """The programme's results document, with each test's bag (or bags, for a sine set)."""
     bag_of = {id(rec): p for rec, p in zip(recordings, paths)}
     for test, (rec,) in zip(singles, members):
-        test.extra.update(bag=bag_of[id(rec)], origin=origin_of(rec.metadata))
-        _governor_of(test, [rec])
+        test.extra.update(bag=bag_of[id(rec)], origin=origin_of(rec.metadata),
+                          **governor_entry([rec]))
     for group, recs in zip(sine_groups, members[len(singles):]):
         group.extra.update(bags=[bag_of[id(r)] for r in recs],
-                           origin=origins_text(origin_of(r.metadata) for r in recs))
-        _governor_of(group, recs)
+                           origin=origins_text(origin_of(r.metadata) for r in recs),
+                           **governor_entry(recs))
     series = {test.id: {'t': rec.t, 'gv': rec.signals.get('gv_position'), 'info': test.info}
               for test, (rec,) in zip(singles, members)}
     return build_document(
@@ -396,21 +396,6 @@ def _document(name, programme, unit, edition, settings, singles, sine_groups, me
         provenance=provenance('programme', unit=unit, edition=edition,
                               programme=Path(programme or DEFAULT_PROGRAMME),
                               settings=settings))
-
-
-def _governor_of(test, recordings):
-    """A graph run's governor (kind, name) and mode in its test's entry, as its bag recorded
-    them: what the report names as the device under test (in-process runs have none)."""
-    seen = []
-    for rec in recordings:
-        gov = rec.metadata.get('governor') or {}
-        if gov:
-            item = {'kind': gov.get('kind'), 'name': gov.get('name'),
-                    'mode': rec.metadata.get('mode')}
-            if item not in seen:
-                seen.append(item)
-    if seen:
-        test.extra['governor'] = seen[0] if len(seen) == 1 else seen
 
 
 def write_results(out, document):

@@ -65,7 +65,9 @@ class FcrEvaluatorNode(Node):
                   in (('plc_io_max_median_s', 's', 'PLC I/O gate: largest median round trip'),
                       ('plc_io_max_p99_s', 's', 'PLC I/O gate: largest 99th percentile'),
                       ('plc_io_max_s', 's', 'PLC I/O gate: largest round trip'),
-                      ('plc_io_max_failed', '', 'PLC I/O gate: most ticks without an answer'))}
+                      ('plc_io_max_failed', '', 'PLC I/O gate: most ticks without an answer'),
+                      ('plc_io_max_skipped_share', '', 'PLC I/O gate: largest share of ticks '
+                       'the bridge skipped'))}
         max_age = declare(self, 'realtime_max_setpoint_age_s',
                           defaults.realtime_max_setpoint_age_s, 's',
                           'real-time gate: oldest setpoint a plant tick may use')

@@ -3,11 +3,15 @@ plc_bridge: a governor PLC in the graph, over Modbus TCP (``launch --governor mo
 
 The PLC is the Modbus server and the bridge its client (:class:`~kaplan_fcr_ros.plc.link.
 PlcLink`): before the first tick it writes the run's load, droop and per-product enable flags
-(the map's ``setup`` and ``enable``, from ``run/operating_point``); then, for every
+(the map's ``setup`` and ``enable``, from ``run/operating_point``); then, for the newest
 ``fcr/frequency`` message (the tick rate, 100 Hz in real time), it writes the frequency and
 the plant's latest ``gv_position``, ``runner_angle`` and ``power``, reads the setpoint (and
-the PLC's scan counter, ``heartbeat``) and publishes it on ``governor/gv_setpoint``. The PLC
-computes on its own scan, so this is an own-clock governor: real-time runs only.
+the PLC's scan counter, ``heartbeat``) and publishes the tick's echo on ``governor/tick``
+and the setpoint on ``governor/gv_setpoint``. The PLC computes on its own scan, so this is
+an own-clock governor: real-time runs only. The exchanges run on a thread of their own, one
+at a time, always for the newest tick: a PLC slower than the tick rate makes the bridge skip
+ticks (``skipped`` in ``plc/io_timing``, gated), it never falls behind them; the plant pairs
+each setpoint with its tick by the echo, so its latency is that of the tick it answers.
 
 Measured: the round trip of each tick's exchange (first request sent to last answer, on a
 monotonic clock) on ``plc/io_latency`` (Float64, s; NaN for a tick the PLC did not answer),
@@ -32,13 +36,15 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
-from ..topics import (FREQUENCY, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS, OPERATING_POINT,
+from ..topics import (FREQUENCY, GOVERNOR_TICK, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS, OPERATING_POINT,
                       PLC_BRIDGE, PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS, POWER,
                       RUNNER_ANGLE, RUN_STATUS)
 from .common import LATCHED, declare, finished_future, mark_done, node_main, qos
@@ -85,6 +91,9 @@ class ModbusBridgeNode(Node):
                                  qos(OPERATING_POINT))
         self.create_subscription(String, RUN_STATUS.name, self._on_run_status, LATCHED)
         self.create_subscription(Float64, FREQUENCY.name, self._on_frequency, qos(FREQUENCY))
+        # The tick echo (docs/governor.md): each setpoint says which frequency tick its
+        # exchange was for, so the plant pairs it by tick, not by arrival order.
+        self.echo_pub = self.create_publisher(Clock, GOVERNOR_TICK.name, qos(GOVERNOR_TICK))
         self.operating_point = None
         self.connected = False
         self.set_up = False
@@ -102,6 +111,17 @@ class ModbusBridgeNode(Node):
         finished_future(self)
         self.failed = False
         self.reason = ''
+        # The exchanges run on a thread of their own, on the newest tick only: a PLC slower
+        # than the tick rate makes the bridge skip ticks (counted, gated), never queue them
+        # (each queued frequency answered in turn had the PLC work on a frequency seconds
+        # old while every I/O figure looked fine). Only that thread touches the link.
+        self.latest = None  # (tick, frequency) of the newest frequency message
+        self.done_tick = -1  # the tick of the last exchange (-1: none yet)
+        self.skipped = 0
+        self.wake = threading.Event()
+        self.stopping = False
+        self.worker = threading.Thread(target=self._work, name='plc_exchange', daemon=True)
+        self.worker.start()
         self.create_timer(0.1, self._supervise)
 
     # -- inputs ------------------------------------------------------------------------
@@ -157,18 +177,38 @@ class ModbusBridgeNode(Node):
             self.connected = False
 
     def _on_frequency(self, msg):
-        from ..plc.codec import CodecError
-        from ..plc.link import PlcError
         if self.failed:
             return
         self.ticks += 1
         if self.ticks == 1:
             self.first_tick_at = time.monotonic()
-        if not self.set_up:
-            self._try_setup()
+        self.latest = (self.ticks - 1, msg.data)
+        self.wake.set()
+
+    def _work(self):
+        """The exchange thread: the PLC's set-up, then one exchange for the newest tick each
+        time one arrived; the ticks that came meanwhile are skipped (counted)."""
+        while not self.stopping:
+            self.wake.wait(0.1)
+            self.wake.clear()
+            if self.failed or self.stopping:
+                continue
             if not self.set_up:
-                return self._missed('not set up: ' + (self.last_error or 'no operating point'))
-        values = dict(self.inputs, frequency=msg.data)
+                self._try_setup()
+            latest = self.latest
+            if latest is None or latest[0] <= self.done_tick or self.reported:
+                continue  # nothing new, or the run is over: no setpoint after its end
+            tick, frequency = latest
+            self.skipped += tick - self.done_tick - 1
+            self.done_tick = tick
+            self._exchange(tick, frequency)
+
+    def _exchange(self, tick, frequency):
+        from ..plc.codec import CodecError
+        from ..plc.link import PlcError
+        if not self.set_up:
+            return self._missed('not set up: ' + (self.last_error or 'no operating point'))
+        values = dict(self.inputs, frequency=frequency)
         try:
             exchange = self.link.exchange(values)
         except CodecError as exc:
@@ -178,14 +218,20 @@ class ModbusBridgeNode(Node):
             return self._missed(str(exc))
         now = time.monotonic()
         if self.last_good is None:
-            self.get_logger().info(f'{self.link.name}: first exchange at tick {self.ticks - 1}, '
+            self.get_logger().info(f'{self.link.name}: first exchange at tick {tick}, '
                                    f'round trip {exchange.round_trip_s * 1000:.2f} ms')
-        self.last_good, self.last_good_tick = now, self.ticks - 1
+        self.last_good, self.last_good_tick = now, tick
         self.samples.append(exchange.round_trip_s)
         self.latency_pub.publish(Float64(data=exchange.round_trip_s))
         beat = exchange.values.get('heartbeat')
         if beat is not None and beat != self.heartbeat:
             self.heartbeat, self.heartbeat_at = beat, now
+        if self.reported or self.failed:
+            return  # the run ended during the exchange
+        echo = Clock()
+        stamp = tick * 10_000_000
+        echo.clock.sec, echo.clock.nanosec = stamp // 10**9, stamp % 10**9
+        self.echo_pub.publish(echo)
         self.setpoint_pub.publish(Float64(data=float(exchange.setpoint)))
 
     def _missed(self, error):
@@ -223,8 +269,7 @@ class ModbusBridgeNode(Node):
             if time.monotonic() - self.failed_at > LINGER_S:
                 mark_done(self)
             return
-        if not self.set_up:
-            self._try_setup()
+        self.wake.set()  # the set-up is retried on the exchange thread
         self._check_silence()
 
     # -- end ---------------------------------------------------------------------------
@@ -233,7 +278,8 @@ class ModbusBridgeNode(Node):
         return dict({'schema': 1, 'record': LATENCY_RECORDS[PLC_IO_TIMING.name],
                      'plc': self.link.name, 'map': self.map_file,
                      'requests_per_tick': len(self.link.tick_requests),
-                     'request_timeout_s': self.link.timeout_s},
+                     'request_timeout_s': self.link.timeout_s,
+                     'ticks': self.ticks, 'skipped': self.skipped},
                     **summarize(self.samples))
 
     def _report(self):
@@ -260,6 +306,9 @@ class ModbusBridgeNode(Node):
             {'state': 'failed', 'plc': self.link.name, 'reason': reason, 'ticks': self.ticks})))
 
     def close(self):
+        self.stopping = True
+        self.wake.set()
+        self.worker.join(timeout=2.0)
         self.link.close()
 
 
@@ -311,9 +360,10 @@ class BridgeLaunch:
                   'latency_topics': [PLC_IO_TIMING.name]}
         for key, value in (limits or {}).items():
             if key not in ('plc_io_max_median_s', 'plc_io_max_p99_s', 'plc_io_max_s',
-                           'plc_io_max_failed'):
+                           'plc_io_max_failed', 'plc_io_max_skipped_share'):
                 raise ValueError(f'plc limits: {key!r}: expected plc_io_max_median_s, '
-                                 'plc_io_max_p99_s, plc_io_max_s or plc_io_max_failed')
+                                 'plc_io_max_p99_s, plc_io_max_s, plc_io_max_failed or '
+                                 'plc_io_max_skipped_share')
             params[key] = int(value) if key == 'plc_io_max_failed' else float(value)
         return params
 
