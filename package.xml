@@ -26,6 +26,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-fpdf2-pip</exec_depend>
+  <exec_depend>python3-markupsafe</exec_depend>
   <exec_depend>python3-zstandard-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>

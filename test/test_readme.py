@@ -101,7 +101,7 @@ BOUNDED = {
     'kaplan-fcr prequal --unit identify/g1/unit.yaml --measured measured.json':
         ('a fourth full programme (the measured results are checked before anything runs)',
          PREQUAL_START),
-    'kaplan-fcr prequal --governor external --namespace g2 --out prequal/g2':
+    'kaplan-fcr prequal --governor external --namespace vendor --out prequal/vendor':
         ('the study programme against the example governor on the graph (7.5 h of signal); '
          'test_ros_programme runs programmes against a governor node and a PLC', GRAPH_START),
     'kaplan-fcr launch fcr-d-up-ramp --load 0.45 --layout multi':
@@ -131,7 +131,7 @@ EXPECTED_CODE = {
     # README, section 2: the example campaign's one sine period is not evaluable as a set.
     'kaplan-fcr score --manifest examples/campaign.yaml': 3,
     # docs/governor.md: a dry run of a step cut 5 s after its step: its holds not evaluable.
-    'kaplan-fcr prequal --governor external --namespace g2 --programme': 3,
+    'kaplan-fcr prequal --governor external --namespace vendor --programme': 3,
 }
 
 # One fact of the output the README states, per line (start of the command): a regex the
@@ -223,7 +223,7 @@ FACTS = {
         r'(?m)^fcr-n\s+(prequalified: (yes|no)|.*\bincomplete\b)',
     'kaplan-fcr prequal': _prequal_written,
     # docs/governor.md: the dry run's one step, run against the example governor and named.
-    'kaplan-fcr prequal --governor external --namespace g2 --programme':
+    'kaplan-fcr prequal --governor external --namespace vendor --programme':
         r'\[1/1\] 1_fcr-n-step: not evaluable',
     'kaplan-fcr run replay:': _replay_flow_std,
     'kaplan-fcr run ': _bag_written,

@@ -11,7 +11,6 @@ summary), the products' statuses are compared too (``products``), so an incomple
 never "agrees" with a prequalified programme.
 """
 
-import html
 import json
 from pathlib import Path
 
@@ -78,23 +77,26 @@ def _v(passed):
 
 
 def html_section(comparison, source):
-    """The report's section for the comparison."""
+    """The report's section for the comparison (every value escaped: markupsafe's
+    ``Markup.format``, as the report itself is built)."""
+    from markupsafe import Markup
+    dash = Markup('&ndash;')
     body = []
     for r in comparison['rows']:
-        cls = '' if r['agree'] is None else (' class="pass"' if r['agree'] else ' class="fail"')
-        pm = '&ndash;' if r['predicted_margin'] is None else f'{r["predicted_margin"]:.3f}'
-        mm = '&ndash;' if r['measured_margin'] is None else f'{r["measured_margin"]:.3f}'
+        cls = '' if r['agree'] is None else ('pass' if r['agree'] else 'fail')
+        pm = dash if r['predicted_margin'] is None else f'{r["predicted_margin"]:.3f}'
+        mm = dash if r['measured_margin'] is None else f'{r["measured_margin"]:.3f}'
         agree = {None: 'not compared', True: 'yes', False: 'NO'}[r['agree']]
-        body.append(f'<tr><td class="l">{html.escape(r["product"])}</td><td>'
-                    f'{html.escape(r["requirement"])}</td><td>{_v(r["predicted_passed"])}</td>'
-                    f'<td>{pm}</td><td>{_v(r["measured_passed"])}</td><td>{mm}</td>'
-                    f'<td{cls}>{agree}</td></tr>')
-    return (f'<h2>Fitted model against the measured results</h2><p class="meta">Prediction: '
-            f'this programme on the unit file; measured: {html.escape(str(source))}. They '
-            f'agree on {comparison["agree"]} of {comparison["compared"]} requirements '
-            f'scored by both.</p><table><tr><th class="l">product</th><th>requirement</th>'
-            f'<th>model</th><th>model margin</th><th>measured</th><th>measured margin</th>'
-            f'<th>agree</th></tr>{"".join(body)}</table>')
+        body.append(Markup('<tr><td class="l">{}</td><td>{}</td><td>{}</td><td>{}</td>'
+                           '<td>{}</td><td>{}</td><td class="{}">{}</td></tr>').format(
+            r['product'], r['requirement'], Markup(_v(r['predicted_passed'])), pm,
+            Markup(_v(r['measured_passed'])), mm, cls, agree))
+    return Markup('<h2>Fitted model against the measured results</h2><p class="meta">'
+                  'Prediction: this programme on the unit file; measured: {}. They agree on '
+                  '{} of {} requirements scored by both.</p><table><tr><th class="l">product'
+                  '</th><th>requirement</th><th>model</th><th>model margin</th><th>measured'
+                  '</th><th>measured margin</th><th>agree</th></tr>{}</table>').format(
+        str(source), comparison['agree'], comparison['compared'], Markup('').join(body))
 
 
 def product_verdicts(predicted, measured):

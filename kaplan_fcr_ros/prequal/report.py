@@ -14,6 +14,8 @@ import re
 import sys
 from pathlib import Path
 
+from markupsafe import Markup
+
 from ..core.status import status_of
 from ..procs import forked_map
 from ..signals.editions import load_edition
@@ -42,35 +44,49 @@ background:#f6f6f6}
 FIGURES = {'step': plots.step_figure, 'ramp': plots.ramp_figure}
 
 
+def _h(template, *values, **named):
+    """
+    HTML of ``template`` (markup we wrote) with every value escaped: the one way a value
+    enters the page. A value that is already :class:`~markupsafe.Markup` (HTML made by this
+    function or :func:`_join`) is kept as it is; anything else (a unit name, a programme, an
+    edition's path, a manifest, a file name, a note) is escaped, whatever it holds.
+    """
+    return Markup(template).format(*values, **named)
+
+
+def _join(parts, sep=''):
+    """Parts joined into HTML, each one escaped unless it is Markup already."""
+    return Markup(sep).join(parts)
+
+
 def _fmt(x, digits=3):
-    return html.escape(evidence.plain(x, digits))
+    return evidence.plain(x, digits)
 
 
 def _cell(text, cls=''):
-    return f'<td class="{cls}">{html.escape(text)}</td>' if cls else \
-        f'<td>{html.escape(text)}</td>'
+    return _h('<td class="{}">{}</td>', cls, text) if cls else _h('<td>{}</td>', text)
 
 
 def _table(header, rows, left=()):
     """An HTML table: ``rows`` of ``[(text, css class)]``; columns ``left`` aligned left."""
-    head = ''.join(f'<th class="l">{html.escape(h)}</th>' if i in left else
-                   f'<th>{html.escape(h)}</th>' for i, h in enumerate(header))
-    body = ''.join('<tr>' + ''.join(_cell(text, cls) for text, cls in row) + '</tr>'
-                   for row in rows)
-    return f'<table><tr>{head}</tr>{body}</table>'
+    head = _join(_h('<th class="l">{}</th>', h) if i in left else _h('<th>{}</th>', h)
+                 for i, h in enumerate(header))
+    body = _join(_h('<tr>{}</tr>', _join(_cell(text, cls) for text, cls in row))
+                 for row in rows)
+    return _h('<table><tr>{}</tr>{}</table>', head, body)
 
 
 def _img(path):
     data = base64.b64encode(Path(path).read_bytes()).decode('ascii')
-    return f'<img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
+    return _h('<img alt="{}" src="data:image/png;base64,{}">', Path(path).stem, data)
 
 
 def _provenance(document):
     """The Provenance section: a two-column table, then the input logs with their hashes."""
-    rows = ''.join(f'<tr><th class="l">{html.escape(label)}</th><td class="l'
-                   f'{" mono" if mono else ""}">{html.escape(text)}</td></tr>'
-                   for label, text, mono in evidence.provenance_items(document))
-    parts = ['<h2>Provenance</h2>', f'<table>{rows}</table>']
+    rows = _join(_h('<tr><th class="l">{}</th><td class="{}">{}</td></tr>', label,
+                    'l mono' if mono else 'l', text)
+                 for label, text, mono in evidence.provenance_items(document))
+    parts = [Markup('<h2>Provenance</h2>'), _h('<table>{}</table>', rows)]
     inputs = evidence.input_rows(document)
     if inputs:
         parts.append(_table(['input log', 'kind', 'SHA-256'],
@@ -83,20 +99,20 @@ def _completeness(document):
     """The completeness statement: a warning box listing what is missing when incomplete."""
     c = evidence.completeness(document)
     if not c['known']:
-        return ['<div class="box unknown">This results document does not say whether the '
-                'programme is complete (written before completeness was recorded): check '
-                'the tests below against the programme required.</div>']
-    items = ''.join(f'<li>{html.escape(item)}</li>'
-                    for item in evidence.completeness_items(document))
+        return [Markup('<div class="box unknown">This results document does not say whether '
+                       'the programme is complete (written before completeness was '
+                       'recorded): check the tests below against the programme required.'
+                       '</div>')]
+    items = _join(_h('<li>{}</li>', item) for item in evidence.completeness_items(document))
     head, cls = ('Complete', 'box ok') if c['complete'] else ('WARNING: INCOMPLETE', 'box')
-    return [f'<div class="{cls}"><b>{head}.</b> {html.escape(c["text"])}'
-            + (f'<ul>{items}</ul>' if items else '') + '</div>']
+    return [_h('<div class="{}"><b>{}.</b> {}{}</div>', cls, head, c['text'],
+               _h('<ul>{}</ul>', items) if items else '')]
 
 
 def _summary_table(document):
     table = _table(evidence.summary_header(), evidence.summary_rows(document), left=(0,))
-    notes = ''.join(f'<li>{html.escape(n)}</li>' for n in evidence.borrowed_notes(document))
-    return table + (f'<p class="meta">Borrowed verdicts:</p><ul class="meta">{notes}</ul>'
+    notes = _join(_h('<li>{}</li>', n) for n in evidence.borrowed_notes(document))
+    return table + (_h('<p class="meta">Borrowed verdicts:</p><ul class="meta">{}</ul>', notes)
                     if notes else '')
 
 
@@ -106,16 +122,16 @@ def _points_table(summary):
     for s in summary.values():
         for p in s['points']:
             op = p['operating_point']
-            source = (f'<td class="l">{html.escape(p.get("capacity_source") or "")}</td>'
+            source = (_h('<td class="l">{}</td>', p.get('capacity_source') or '')
                       if sources else '')
-            rows.append(f'<tr><td class="l">{s["product"]}</td><td class="l">{p["test"]}</td>'
-                        f'<td>{_fmt(op.get("load_gv"), 2)}</td>'
-                        f'<td>{_fmt(p["dP_theo_mw"], 2)}</td><td>{_fmt(p["k_red"])}</td>'
-                        f'<td>{_fmt(p["capacity_mw"], 2)}</td>{source}</tr>')
-    head = '<th class="l">dP_theo from</th>' if sources else ''
-    return ('<table><tr><th class="l">product</th><th class="l">test</th><th>Y0</th>'
-            '<th>dP_theo (MW)</th><th>K_red</th><th>capacity if prequalified (MW)</th>'
-            + head + '</tr>' + ''.join(rows) + '</table>')
+            rows.append(_h('<tr><td class="l">{}</td><td class="l">{}</td><td>{}</td>'
+                           '<td>{}</td><td>{}</td><td>{}</td>{}</tr>', s['product'], p['test'],
+                           _fmt(op.get('load_gv'), 2), _fmt(p['dP_theo_mw'], 2),
+                           _fmt(p['k_red']), _fmt(p['capacity_mw'], 2), source))
+    head = Markup('<th class="l">dP_theo from</th>') if sources else ''
+    return _h('<table><tr><th class="l">product</th><th class="l">test</th><th>Y0</th>'
+              '<th>dP_theo (MW)</th><th>K_red</th><th>capacity if prequalified (MW)</th>'
+              '{}</tr>{}</table>', head, _join(rows))
 
 
 def _diagnosis(document):
@@ -126,17 +142,17 @@ def _diagnosis(document):
         summary = document['summary'].get(product, {})
         if not d['failures'] and not d['not_evaluable'] and not d['hints']:
             continue
-        parts.append(f'<h3>{html.escape(product)}</h3>')
+        parts.append(_h('<h3>{}</h3>', product))
         if d['failures']:
             rows = [[(text, 'l' if i in (0, 1, 2, 3, 6, 8) else '') for i, text in
                      enumerate(cells)] for cells in evidence.failure_rows(d['failures'])]
             parts.append(_table(evidence.failure_header(), rows, left=(0, 1, 2, 3, 6, 8)))
-        items = [f'<li>{html.escape(n["text"])}</li>' for n in d['not_evaluable']]
+        items = [_h('<li>{}</li>', n['text']) for n in d['not_evaluable']]
         if not summary.get('prequalified'):
-            items.append(f'<li><b>Capacity:</b> {html.escape(d["capacity"]["text"])}</li>')
-        items += [f'<li>{html.escape(h)}</li>' for h in d['hints']]
+            items.append(_h('<li><b>Capacity:</b> {}</li>', d['capacity']['text']))
+        items += [_h('<li>{}</li>', hint) for hint in d['hints']]
         if items:
-            parts.append('<ul>' + ''.join(items) + '</ul>')
+            parts.append(_h('<ul>{}</ul>', _join(items)))
     return parts
 
 
@@ -242,71 +258,67 @@ def write_report(document, runs, sine_groups, out, workers=2, drawn=None):
     sine_images = [p for i, p in zip(ids, paths) if i is None]
     unit = (document.get('unit') or {}).get('unit')
     settings = document['settings']
-    title = html.escape(unit['name'] if unit else document['programme'])
+    name = unit['name'] if unit else document['programme']
+    timing = document['timing_s']
+    hold = _h('T_FME = {:g} s; P_ss over the last {:g} s of each hold. ', settings['t_fme_s'],
+              settings['steady_state_window_s'])
     if document.get('kind') == 'campaign':
-        meta = (f'<p class="meta">Field campaign <b>{html.escape(document["programme"])}</b>'
-                + (f' (manifest {html.escape(document["manifest"])})'
-                   if document.get('manifest') else '') +
-                f', {len(document["tests"])} results, requirements edition '
-                f'<b>{document["edition"]}</b>; '
-                + (f'capacities not given are computed from unit file '
-                   f'{html.escape(document["unit_source"])} ({unit["rated_power_mw"]:g} MW at '
-                   f'{unit["head_m"]:g} m head). ' if unit else '') +
-                f'T_FME = {settings["t_fme_s"]:g} s; P_ss over the last '
-                f'{settings["steady_state_window_s"]:g} s of each hold. Scored in '
-                f'{document["timing_s"]["total"]:.0f} s.</p>')
+        meta = _h('<p class="meta">Field campaign <b>{}</b>{}, {} results, requirements '
+                  'edition <b>{}</b>; {}{}Scored in {:.0f} s.</p>', document['programme'],
+                  _h(' (manifest {})', document['manifest']) if document.get('manifest')
+                  else '', len(document['tests']), document['edition'],
+                  _h('capacities not given are computed from unit file {} ({:g} MW at {:g} m '
+                     'head). ', document['unit_source'], unit['rated_power_mw'],
+                     unit['head_m']) if unit else '', hold, timing['total'])
     else:
-        meta = (f'<p class="meta">Programme <b>{html.escape(document["programme"])}</b>, '
-                f'requirements edition <b>{document["edition"]}</b>, '
-                f'{unit["rated_power_mw"]:g} MW at {unit["head_m"]:g} m head (unit file '
-                f'{html.escape(document["unit_source"])}). T_FME = {settings["t_fme_s"]:g} s; '
-                f'P_ss over the last {settings["steady_state_window_s"]:g} s of each hold. '
-                + (f'Run on the node graph against '
-                   f'{html.escape(evidence.describe_device(document["device_under_test"]))}, '
-                   f'{document["timing_s"]["simulation"]:.0f} s of runs, '
-                   if document.get('device_under_test') else
-                   f'Simulated in {document["timing_s"]["simulation"]:.0f} s, ')
-                + f'{document["timing_s"]["total"]:.0f} s in all.</p>')
+        device = document.get('device_under_test')
+        ran = (_h('Run on the node graph against {}, {:.0f} s of runs, ',
+                  evidence.describe_device(device), timing['simulation']) if device else
+               _h('Simulated in {:.0f} s, ', timing['simulation']))
+        meta = _h('<p class="meta">Programme <b>{}</b>, requirements edition <b>{}</b>, {:g} MW '
+                  'at {:g} m head (unit file {}). {}{}{:.0f} s in all.</p>',
+                  document['programme'], document['edition'], unit['rated_power_mw'],
+                  unit['head_m'], document['unit_source'], hold, ran, timing['total'])
     parts = [
-        f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>FCR prequalification: '
-        f'{title}</title><style>{CSS}</style></head><body>',
-        f'<h1>FCR prequalification report: {title}</h1>', meta,
+        _h('<!DOCTYPE html><html><head><meta charset="utf-8"><title>FCR prequalification: '
+           '{}</title><style>{}</style></head><body>', name, Markup(CSS)),
+        _h('<h1>FCR prequalification report: {}</h1>', name), meta,
     ]
     parts += _completeness(document)
     parts += _provenance(document)
-    parts += ['<h2>Summary</h2>', _summary_table(document),
-              '<h3>Capacity per tested operating point</h3>', _points_table(document['summary'])]
+    parts += [Markup('<h2>Summary</h2>'), _summary_table(document),
+              Markup('<h3>Capacity per tested operating point</h3>'),
+              _points_table(document['summary'])]
     diagnosis = _diagnosis(document)
     if diagnosis:
-        parts.append('<h2>Why it fails, and what would help</h2>')
+        parts.append(Markup('<h2>Why it fails, and what would help</h2>'))
         parts += diagnosis
     if sine_images:
-        parts.append('<h2>Frequency response</h2>')
+        parts.append(Markup('<h2>Frequency response</h2>'))
         parts += [functools.partial(_img, p) for p in sine_images]
-    parts.append('<h2>Tests</h2>')
+    parts.append(Markup('<h2>Tests</h2>'))
     for test in document['tests']:
-        parts.append(f'<h3>Test {html.escape(test["id"])}: {html.escape(test["test"])} '
-                     f'&mdash; {status_of(test)}</h3>')
-        parts.append(f'<p class="meta">{html.escape(evidence.test_meta(test))}</p>')
+        parts.append(_h('<h3>Test {}: {} &mdash; {}</h3>', test['id'], test['test'],
+                        status_of(test)))
+        parts.append(_h('<p class="meta">{}</p>', evidence.test_meta(test)))
         if test.get('sine'):
             parts.append(_sine_table(test))
         parts.append(_test_table(document, test))
         if test['id'] in images and not test.get('sine'):
             parts.append(functools.partial(_img, images[test['id']]))
-    parts.append('</body></html>')
+    parts.append(Markup('</body></html>'))
     pdf_error = None
     try:
         from .pdf import write_pdf
     except ImportError as exc:  # a venv made before fpdf2 was pinned: the HTML still stands
         pdf_error = exc
     else:
-        write_pdf(document, out / 'report.pdf', title=f'FCR prequalification report: '
-                  f'{unit["name"] if unit else document["programme"]}',
+        write_pdf(document, out / 'report.pdf', title=f'FCR prequalification report: {name}',
                   meta=html_to_text(meta), sine_images=sine_images, images=images,
                   wait=figures.wait)
     figures.all()
     path = out / 'report.html'
-    path.write_text('\n'.join(part() if callable(part) else part for part in parts))
+    path.write_text(_join((part() if callable(part) else part for part in parts), '\n'))
     if pdf_error is not None:
         print(f'report: {out / "report.pdf"} not written: {pdf_error} (install the pinned '
               'requirements: pip install -r requirements.txt)', file=sys.stderr)
