@@ -26,7 +26,9 @@ import pytest
 from conftest import claim_wait, domain_base
 
 from kaplan_fcr_ros.bag.reader import read_bag
+from kaplan_fcr_ros.bag.tso_csv import export_bag, read_tso_csv
 from kaplan_fcr_ros.cli import main as cli_main
+from kaplan_fcr_ros.evaluation.recordings import load_bag
 from kaplan_fcr_ros.evaluation.timing import loop_timing
 from kaplan_fcr_ros.ros.launcher import launch
 from kaplan_fcr_ros.sim import make_request
@@ -412,6 +414,30 @@ def test_every_bag_scores_offline_as_it_scored_live(tmp_path, replay_csv, mode, 
                 assert a[k] == pytest.approx(b[k], abs=1e-9), (a['requirement'], k)
             else:
                 assert a[k] == b[k]
+    # export-csv writes the tick grid (equally spaced DateTimes, the nominal 100 Hz in the
+    # name: before, a real-time bag's arrival stamps gave "DateTime ... is not after the
+    # previous record" in score and "100.026Hz" in the name), and score reads it back.
+    csv = export_bag(result.bag, tmp_path / 'csv')
+    assert '_100Hz_' in csv.name, csv.name
+    log = read_tso_csv(csv)
+    assert np.allclose(np.diff(log.t), 0.01, atol=1e-6)  # the tick grid, in every mode
+    scored_t, scored, _meta, _notes = load_bag(result.bag)
+    assert len(log.t) == len(scored_t)  # the ticks score scores
+    assert np.allclose(log.columns['InsAcPow'], scored['power_mw'], atol=0.005)  # 0.01 MW
+    power = log.columns['InsAcPow']
+    assert np.isfinite(power).all() and np.isfinite(log.columns['GuideVane']).all()
+    js = tmp_path / 'csv.json'
+    assert cli_main(['score', str(csv), '--test', f'replay:{csv}', '--capacity', '10',
+                     '--json', str(js)]) == 0
+    (from_csv,) = json.loads(js.read_text())
+    assert from_csv['evaluable'] is True and from_csv['passed'] is None  # a replay: no verdict
+    # The same rows as the bag's, to the file's resolution (power 0.01 MW, GV 0.001 %),
+    # when the bag's were scored (a loaded machine can fail a real-time run's timing gate,
+    # which a CSV does not carry).
+    rows = {r['quantity']: r['value'] for r in offline['results']}
+    if offline['evaluable']:
+        for r in from_csv['results']:
+            assert r['value'] == pytest.approx(rows[r['quantity']], abs=0.01), r['quantity']
     if mode == 'realtime':
         assert live['timing']['governor']['pairing'] == (
             'tick id' if governor == 'builtin' else 'arrival order')

@@ -141,6 +141,24 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
           f'{record["failed"]} unanswered; tick gate '
           f'{result.results["timing"]["late_share"]:.2%} late, worst '
           f'{result.results["timing"]["lateness_max_s"] * 1000:.1f} ms')
+    # export-csv of the real-time PLC bag scores back (issue 27: before, exit 2, "DateTime
+    # ... is not after the previous record", and "100.026Hz" in the name): the tick grid, and
+    # the sine's figures as the bag's to the file's resolution.
+    from kaplan_fcr_ros.bag.tso_csv import export_bag
+    from kaplan_fcr_ros.cli import main as cli_main
+    import json
+    csv = export_bag(result.bag, tmp_path / 'csv')
+    assert '_100Hz_' in csv.name
+    js = tmp_path / 'csv.json'
+    assert cli_main(['score', str(csv), '--capacity', str(result.results['capacity_mw']),
+                     '--json', str(js)]) in (0, 3)
+    (from_csv,) = json.loads(js.read_text())
+    assert from_csv['sine'], from_csv['notes']
+    (row,) = from_csv['sine']
+    if result.results.get('sine'):  # absent when the live gates found the run not evaluable
+        (bag_row,) = result.results['sine']
+        assert row['phase_deg'] == pytest.approx(bag_row['phase_deg'], abs=1.0)
+        assert row['amplitude_mw'] == pytest.approx(bag_row['amplitude_mw'], abs=0.02)
     if not (within and result.results['timing']['within_limits']):
         pytest.skip('the machine did not keep real time (tick or I/O gate, figures above): '
                     'the verdict is not comparable')

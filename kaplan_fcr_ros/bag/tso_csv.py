@@ -720,39 +720,32 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
     from .reader import read_bag
     bag = read_bag(bag_path)
     meta = bag.metadata or {}
-    t, f = bag.series(FREQUENCY.name)
-    native = 1.0 / float(np.median(np.diff(t)))
+    keys = {POWER.name: 'InsAcPow', GV_POSITION.name: 'GuideVane',
+            RUNNER_ANGLE.name: 'BladeAng', GV_SETPOINT.name: 'ContSetP',
+            PERF_UP.name: 'PerfModeUp', PERF_DOWN.name: 'PerfModeDown'}
+    if meta.get('mode') == 'realtime':
+        # Stamps are arrival times, different on every topic: the samples go on the tick
+        # grid as `score` pairs them (sample i of a per-tick topic is tick i), so that the
+        # file scores as the bag does (before: arrival stamps in DateTime, "not after the
+        # previous record", and a rate of 100.026 Hz in the name).
+        t, f, raw = _real_time_columns(bag, keys)
+        native = 1.0 / float(meta.get('dt_s') or 0.01)
+    else:
+        t, f = bag.series(FREQUENCY.name)
+        native = 1.0 / float(np.median(np.diff(t)))
+        t_ns = bag.topics[bag.find_topic(FREQUENCY.name)][0]
+        raw = {column: _on_ticks(bag, topic, t_ns) for topic, column in keys.items()}
     step = max(1, int(round(native / rate_hz))) if rate_hz else 1
     idx = slice(None, None, step)
-
-    t_ns = bag.topics[bag.find_topic(FREQUENCY.name)][0]
-
-    def column(topic, scale=1.0):
-        """A topic's values on the frequency's ticks; blank (NaN) where it has none."""
-        out = np.full(len(t), np.nan)
-        try:
-            stamps, values = bag.topics[bag.find_topic(topic)]
-        except ValueError:
-            return out[idx]  # not in the bag (an optional topic)
-        values = np.asarray(values, dtype=float)
-        if len(stamps) == len(t_ns) and np.array_equal(stamps, t_ns):
-            out[:] = values
-        elif len(stamps):  # a topic not published, or not on every tick: match stamps
-            at = np.clip(np.searchsorted(t_ns, stamps), 0, len(t_ns) - 1)
-            hit = t_ns[at] == stamps
-            out[at[hit]] = values[hit]
-        return out[idx] * scale
-
+    scale = {'GuideVane': 100.0, 'BladeAng': 100.0, 'ContSetP': 100.0}
     columns = {
-        'InsAcPow': column(POWER.name),
+        'InsAcPow': raw['InsAcPow'][idx],
         'GridFreq': np.asarray(f)[idx],
         'ApplFreqSig': np.asarray(f)[idx],
         'CalcBaseline': np.full(len(t[idx]), meta.get('baseline_mw', np.nan) or np.nan),
-        'GuideVane': column(GV_POSITION.name, 100.0),
-        'BladeAng': column(RUNNER_ANGLE.name, 100.0),
-        'ContSetP': column(GV_SETPOINT.name, 100.0),
-        'PerfModeUp': column(PERF_UP.name),
-        'PerfModeDown': column(PERF_DOWN.name),
+        **{c: raw[c][idx] * scale[c] for c in ('GuideVane', 'BladeAng', 'ContSetP')},
+        'PerfModeUp': raw['PerfModeUp'][idx],
+        'PerfModeDown': raw['PerfModeDown'][idx],
     }
     decimals = {'InsAcPow': 2, 'GridFreq': 3, 'ApplFreqSig': 3, 'CalcBaseline': 2,
                 'GuideVane': 3, 'BladeAng': 3, 'ContSetP': 3, 'PerfModeUp': 0,
@@ -782,6 +775,66 @@ def export_bag(bag_path, out_dir, rate_hz=None, area='SE3'):
         i += 1
     return write_tso_csv(path, tt - tt[0], columns, DEFAULT_START,
                          period if test_type.startswith('Sine') else 0.0, decimals)
+
+
+def _on_ticks(bag, topic, t_ns):
+    """A topic's values on the frequency's tick stamps; blank (NaN) where it has none."""
+    out = np.full(len(t_ns), np.nan)
+    try:
+        stamps, values = bag.topics[bag.find_topic(topic)]
+    except ValueError:
+        return out  # not in the bag (an optional topic)
+    values = np.asarray(values, dtype=float)
+    if len(stamps) == len(t_ns) and np.array_equal(stamps, t_ns):
+        out[:] = values
+    elif len(stamps):  # a topic not published, or not on every tick: match stamps
+        at = np.clip(np.searchsorted(t_ns, stamps), 0, len(t_ns) - 1)
+        hit = t_ns[at] == stamps
+        out[at[hit]] = values[hit]
+    return out
+
+
+def _real_time_columns(bag, keys):
+    """
+    A real-time bag's samples on its tick grid, ``(t, frequency, {column: values})``: the
+    ticks `score` scores, paired as it pairs them (:func:`.pairing.pair_by_count`: frequency
+    tick k with plant sample k after those the plant ran before the run), and the setpoint
+    each plant tick ran with (``plant/timing``'s ``used``; blank without that record).
+    """
+    from ..topics import (FREQUENCY, GV_POSITION, GV_SETPOINT, PERF_DOWN, PERF_UP,
+                          PLANT_TIMING, POWER, RUNNER_ANGLE, TICK_TIMES, real_time_ticks)
+    from .pairing import pair_by_count
+    meta = bag.metadata or {}
+
+    def values(topic):
+        try:
+            return np.asarray(bag.topics[bag.find_topic(topic)][1])
+        except ValueError:
+            return np.zeros(0)
+    topics = {'frequency': FREQUENCY, 'power_mw': POWER, 'gv_position': GV_POSITION,
+              'runner_angle': RUNNER_ANGLE, 'performance_up': PERF_UP,
+              'performance_down': PERF_DOWN}
+    plant = bag._json(PLANT_TIMING.name)
+    ticks_run, skip = real_time_ticks(bag._json(TICK_TIMES.name), plant)
+    n, signals, _notes = pair_by_count({k: values(t.name) for k, t in topics.items()},
+                                       ticks_run, skip)
+
+    def column(key):
+        got = signals.get(key)
+        return np.full(n, np.nan) if got is None else np.asarray(got, dtype=float)
+    setpoint = np.full(n, np.nan)
+    used = plant.get('used') if isinstance(plant, dict) else None
+    if isinstance(used, list) and used:
+        arrivals = np.asarray(values(GV_SETPOINT.name), dtype=float)
+        which = np.asarray(used[skip:skip + n], dtype=np.int64)
+        ok = (which >= 0) & (which < len(arrivals))
+        part = setpoint[:len(which)]
+        part[ok] = arrivals[which[ok]]
+    raw = {keys[topic.name]: column(key) for key, topic in topics.items()
+           if topic.name in keys}
+    raw[keys[GV_SETPOINT.name]] = setpoint
+    t = np.arange(n) * float(meta.get('dt_s') or 0.01)
+    return t, column('frequency'), raw
 
 
 def operating_point_suffix(meta):
