@@ -95,6 +95,9 @@ def _with(path, value):
      "runner_angle: address 4 (holding register 4) is also gv_position's"),
     (('signals', 'heartbeat', 'address'), 101,
      "heartbeat: address 101 (holding register 101) is also gv_setpoint's"),
+    # issue 27: a float heartbeat could hold NaN, which never counts as stuck
+    (('signals', 'heartbeat', 'type'), 'float32',
+     "signals.heartbeat.type: 'float32': expected int16 or uint16 (a scan counter)"),
 ])
 def test_map_errors_name_the_field_the_value_and_what_was_expected(path, value, message):
     with pytest.raises(InputError) as err:

@@ -8,7 +8,6 @@ round trip measured is from the first request sent to the last answer received, 
 monotonic clock (``time.perf_counter``): the I/O time the link adds to the control loop.
 """
 
-import logging
 import time
 from dataclasses import dataclass
 
@@ -36,15 +35,15 @@ class PlcLink:
     """Modbus TCP client for one PLC and its register map (``regmap``)."""
 
     def __init__(self, regmap, host='127.0.0.1', port=None, timeout_s=REQUEST_TIMEOUT_S):
-        from pymodbus.client import ModbusTcpClient
+        from .modbus import ModbusTcp
         self.regmap = regmap
         self.host = host
         self.port = int(port or regmap.port)
         self.timeout_s = float(timeout_s)
-        # pymodbus logs every failed request at error level; the bridge reports them itself.
-        logging.getLogger('pymodbus').setLevel(logging.CRITICAL)
-        self.client = ModbusTcpClient(host, port=self.port, timeout=self.timeout_s, retries=0,
-                                      reconnect_delay=0, reconnect_delay_max=0)
+        # A strict client (plc/modbus.py): every answer checked against its request, each
+        # fault named at once (pymodbus's client matched answers itself and said only "No
+        # response received" after its timeout for a wrong transaction or unit id).
+        self.client = ModbusTcp(host, self.port, regmap.unit_id, self.timeout_s)
         self.tick_requests = regmap.tick_requests()
         self.setup_requests = regmap.setup_requests()
 
@@ -54,12 +53,11 @@ class PlcLink:
 
     def connect(self):
         try:
-            ok = self.client.connect()
-        except Exception as exc:  # noqa: BLE001 (pymodbus raises several kinds)
-            raise PlcError(f'{self.name}: cannot connect ({exc})') from None
-        if not ok:
-            raise PlcError(f'{self.name}: cannot connect (connection refused or no route; is '
-                           'the PLC or `kaplan-fcr soft-plc` running on that address and port?)')
+            self.client.connect()
+        except OSError as exc:
+            raise PlcError(f'{self.name}: cannot connect ({exc}: connection refused or no '
+                           'route; is the PLC or `kaplan-fcr soft-plc` running on that address '
+                           'and port?)') from None
 
     def close(self):
         self.client.close()
@@ -75,19 +73,11 @@ class PlcLink:
         return Exchange(values, time.perf_counter() - start)
 
     def _run(self, requests, values):
-        unit = self.regmap.unit_id
         got = {}
         for request in requests:
             if request.function in (3, 4):
-                read = (self.client.read_holding_registers if request.function == 3 else
-                        self.client.read_input_registers)
-                response = self._call(request, read, request.address, count=request.count,
-                                      device_id=unit)
-                registers = list(response.registers)
-                if len(registers) < request.count:
-                    raise PlcError(f'{self.name}: function {request.function} at address '
-                                   f'{request.address}: {len(registers)} registers for '
-                                   f'{request.count} asked')
+                registers = self._call(request, self.client.read, request.function,
+                                       request.address, request.count)
                 for entry in request.entries:
                     offset = entry.address - request.address
                     got[entry.name] = entry.decode(registers[offset:offset + entry.size])
@@ -97,32 +87,17 @@ class PlcLink:
                 if entry.name not in values:
                     raise PlcError(f'{self.name}: no value for {entry.name}')
                 words += entry.encode(values[entry.name])
-            if request.function == 16:
-                self._call(request, self.client.write_registers, request.address, words,
-                           device_id=unit)
-            elif request.function == 6:
-                self._call(request, self.client.write_register, request.address, words[0],
-                           device_id=unit)
-            elif request.function == 15:
-                self._call(request, self.client.write_coils, request.address, words,
-                           device_id=unit)
-            else:
-                self._call(request, self.client.write_coil, request.address, words[0],
-                           device_id=unit)
+            self._call(request, self.client.write, request.function, request.address, words)
         return got
 
-    def _call(self, request, method, *args, **kwargs):
+    def _call(self, request, method, *args):
+        from .modbus import ModbusFault
         names = '+'.join(e.name for e in request.entries)
         try:
-            response = method(*args, **kwargs)
-        except Exception as exc:  # noqa: BLE001 (ConnectionException, ModbusIOException, ...)
+            return method(*args)
+        except ModbusFault as fault:
             raise PlcError(f'{self.name}: function {request.function} at address '
-                           f'{request.address} ({names}) failed: {exc}') from None
-        if response.isError():
-            raise PlcError(f'{self.name}: function {request.function} at address '
-                           f'{request.address} ({names}) answered with an exception: '
-                           f'{response}')
-        return response
+                           f'{request.address} ({names}): {fault}') from None
 
 
 __all__ = ['PlcLink', 'PlcError', 'Exchange', 'REQUEST_TIMEOUT_S']

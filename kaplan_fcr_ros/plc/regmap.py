@@ -252,6 +252,12 @@ def parse_map(data, source='register map'):
     for name in REQUIRED:
         if name not in signals:
             raise _error(source, f'signals.{name}', None, 'an entry (it is required)')
+    beat = signals.get('heartbeat')
+    if beat is not None and isinstance(beat.codec, Float32Codec):
+        # A scan counter counts: a float one could hold NaN, which never equals itself and
+        # so would never count as stuck (a PLC in STOP passed as alive).
+        raise _error(source, 'signals.heartbeat.type', 'float32',
+                     'int16 or uint16 (a scan counter)')
     setup = _section(source, data, 'setup', SETUP_VALUES, lambda n: 'write')
     enable = _section(source, data, 'enable', PRODUCTS, lambda n: 'write', coil_ok=True)
     regmap = RegisterMap(source, unit_id, port, signals, setup, enable)
