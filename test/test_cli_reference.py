@@ -32,9 +32,10 @@ def test_the_reference_does_not_depend_on_the_terminal_width(monkeypatch):
 def test_every_command_and_option_has_its_entry_with_its_help():
     text = markdown()
     sections = {s.split('\n', 1)[0]: s for s in text.split('\n## ')[1:]}
-    # 1 top level + 17 commands (characteristic: issue 18; layout and serve: issue 17;
-    # soft-plc: issue 15) + bag recover + unit show and capacity (kaplan-fcr --help)
-    assert len(sections) == 21
+    # 1 top level + 18 commands (characteristic: issue 18; layout and serve: issue 17;
+    # soft-plc: issue 15; plc: issue 24) + bag recover + unit show and capacity + plc check
+    # (kaplan-fcr --help)
+    assert len(sections) == 23
     for parser, _summary, _children in commands(build_parser()):
         section = sections[parser.prog]
         assert f'usage: {parser.prog} ' in section

@@ -140,3 +140,56 @@ def test_a_good_answer_reads_and_the_link_names_the_plc_and_the_request():
     finally:
         link.close()
         wrong.close()
+
+
+def _conforming(t, u, p):
+    """A PLC answering every read with zeros and every write with its echo."""
+    function = p[0]
+    if function in (3, 4):
+        count = struct.unpack('>H', p[3:5])[0]
+        return frame(t, u, bytes([function, 2 * count]) + b'\0' * (2 * count))
+    return frame(t, u, p[:5])
+
+
+def test_plc_check_reads_and_writes_every_entry_once_and_names_a_refusal(capsys):
+    from kaplan_fcr_ros.cli import main as cli_main
+    good = RawPlc(_conforming)
+    try:
+        assert cli_main(['plc', 'check', '--map', str(EXAMPLE), '--plc-port',
+                         str(good.port)]) == 0
+    finally:
+        good.close()
+    out = capsys.readouterr().out
+    # The example map: set-up (load_gv+droop; the enable coils), then a tick's two requests.
+    assert 'function 16 at address 0 (frequency+power+gv_position+runner_angle): ok' in out
+    assert 'function 3 at address 100 (gv_setpoint+heartbeat): ok' in out
+    assert f'every entry of {EXAMPLE} answered (' in out
+    # Before: an illegal address came 10 s into the graph as "no answer for 0.50 s ...
+    # ExceptionResponse(... exception_code=2)" after 51 retries.
+    bad = RawPlc(lambda t, u, p: frame(t, u, bytes([p[0] | 0x80, 2])) if p[0] == 3 else
+                 _conforming(t, u, p))
+    try:
+        assert cli_main(['plc', 'check', '--map', str(EXAMPLE), '--plc-port',
+                         str(bad.port)]) == 3
+    finally:
+        bad.close()
+    err = capsys.readouterr().err
+    assert 'function 3 at address 100 (gv_setpoint+heartbeat): function 3: exception 2 ' \
+        '(illegal data address)' in err, err
+
+
+def test_launch_checks_the_plc_before_any_node_starts():
+    from kaplan_fcr_ros.ros.launcher import launch
+    from kaplan_fcr_ros.sim import make_request
+    bad = RawPlc(lambda t, u, p: frame(t, u, bytes([p[0] | 0x80, 3])))
+    try:
+        started = time.monotonic()
+        result = launch(make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=5), mode='realtime',
+                        governor='modbus', plc_map=EXAMPLE, plc_port=bad.port,
+                        progress=False, out='/nonexistent-not-created')
+        took = time.monotonic() - started
+    finally:
+        bad.close()
+    assert result.returncode == 1 and not result.bag.exists() and took < 2.0
+    assert result.message.startswith('plc check failed before the run: PLC 127.0.0.1:')
+    assert 'exception 3 (illegal data value)' in result.message

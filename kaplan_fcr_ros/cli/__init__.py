@@ -34,7 +34,7 @@ from ..output_files import last_written, output_errno, track_writes
 from ..paths import claim_dir, unique_dir  # noqa: F401  (kaplan_fcr_ros.cli.unique_dir)
 from ..unit_config import UnitConfig, parse_set  # noqa: F401
 from . import (bag, characteristic, check_governor, compare, export_csv, identify, import_csv,
-               launch, live, prequal, run, score, soft_plc, sweep, tune, unit)
+               launch, live, plc, prequal, run, score, soft_plc, sweep, tune, unit)
 from .launch import launch_complete  # noqa: F401
 from .options import (AREA, CAPACITY, DOMAIN_ID, DROOP, LOAD, NAMESPACE,  # noqa: F401
                       PERIOD, SECONDS, T_FME, TEST_DEFAULTS, Parser, area, bag_name,
@@ -43,7 +43,7 @@ from .output import print_result  # noqa: F401
 
 #: The command modules in the order ``kaplan-fcr --help`` lists them.
 COMMANDS = (run, launch, check_governor, score, prequal, compare, tune, sweep, identify,
-            characteristic, import_csv, export_csv, bag, unit, live, soft_plc)
+            characteristic, import_csv, export_csv, bag, unit, live, soft_plc, plc)
 
 
 def build_parser():

@@ -72,6 +72,23 @@ class PlcLink:
         values = self._run(self.tick_requests, inputs)
         return Exchange(values, time.perf_counter() - start)
 
+    def check(self, setup_values, inputs):
+        """
+        Every request of the map once, before a run: the set-up writes (``setup_values``),
+        then a tick's writes (``inputs``: frequency, power...) and reads. Returns
+        ``[(request, round trip s)]``; PlcError names the first that fails (an illegal
+        address, too many registers, a connection another client holds...), so that a map
+        that does not fit the PLC is said before any graph starts.
+        """
+        self.connect()
+        values = dict(setup_values, **inputs)
+        done = []
+        for request in self.setup_requests + self.tick_requests:
+            start = time.perf_counter()
+            self._run([request], values)
+            done.append((request, time.perf_counter() - start))
+        return done
+
     def _run(self, requests, values):
         got = {}
         for request in requests:
@@ -100,4 +117,31 @@ class PlcLink:
                            f'{request.address} ({names}): {fault}') from None
 
 
-__all__ = ['PlcLink', 'PlcError', 'Exchange', 'REQUEST_TIMEOUT_S']
+def setup_values(op):
+    """The PLC's set-up values of a run, from its ``run/operating_point`` record: the initial
+    GV opening, the FCR-N droop and the per-product enable flags."""
+    droops = op.get('droops') or {}
+    return {'load_gv': float(op.get('initial_gv') or 0.0),
+            'droop': float(droops.get('fcr-n') or op.get('droop') or 0.0),
+            'fcr-n': bool(op.get('fcr_n')), 'fcr-d-up': bool(op.get('fcr_d')),
+            'fcr-d-down': bool(op.get('fcr_d'))}
+
+
+def check_plc(regmap, host, port, timeout_s, op):
+    """
+    ``kaplan-fcr plc check`` and the launcher's check before a run: every entry of the map
+    read or written once (the set-up for operating point ``op``; a tick at 50 Hz with the
+    plant at the operating point). Returns ``(link name, [(request, round trip s)])``;
+    PlcError names the first request that fails and why.
+    """
+    link = PlcLink(regmap, host, port, timeout_s)
+    try:
+        load = float(op.get('initial_gv') or 0.0)
+        inputs = {'frequency': 50.0, 'power': float(op.get('baseline_mw') or 0.0),
+                  'gv_position': load, 'runner_angle': load}
+        return link.name, link.check(setup_values(op), inputs)
+    finally:
+        link.close()
+
+
+__all__ = ['PlcLink', 'PlcError', 'Exchange', 'REQUEST_TIMEOUT_S', 'check_plc', 'setup_values']

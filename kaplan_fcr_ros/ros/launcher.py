@@ -299,7 +299,16 @@ def _launch(request, opts):
         spec = RunSpec.from_request(request, mode=mode)
         _check_signal(request, spec)
         test_name, ticks = request.test.name, len(request.signal.f)
+        resolved = request
     bag = unique_dir(opts.out, opts.bag_name or f'ros_{test_name.replace(":", "_")}')
+    if bridge is not None:
+        # Every entry of the map once, before any node starts (``kaplan-fcr plc check``): a
+        # wrong address, too many registers or a PLC that does not answer is named now,
+        # not seconds into the graph as a silent PLC.
+        from .common import operating_point
+        failure = bridge.check(operating_point(resolved, mode))
+        if failure:
+            return LaunchResult(Path(bag), 1, failure)
     Path(opts.out).mkdir(parents=True, exist_ok=True)
     run_id = uuid.uuid4().hex[:12]
     params = _parameters(spec, mode, bag, opts.watchdog_s, opts.start_timeout_s, opts.t_fme_s)

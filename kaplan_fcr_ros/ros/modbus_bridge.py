@@ -149,12 +149,8 @@ class ModbusBridgeNode(Node):
 
     # -- the link ----------------------------------------------------------------------
     def _setup_values(self):
-        op = self.operating_point or {}
-        droops = op.get('droops') or {}
-        return {'load_gv': float(op.get('initial_gv') or 0.0),
-                'droop': float(droops.get('fcr-n') or op.get('droop') or 0.0),
-                'fcr-n': bool(op.get('fcr_n')), 'fcr-d-up': bool(op.get('fcr_d')),
-                'fcr-d-down': bool(op.get('fcr_d'))}
+        from ..plc.link import setup_values
+        return setup_values(self.operating_point or {})
 
     def _try_setup(self):
         from ..plc.codec import CodecError
@@ -351,6 +347,17 @@ class BridgeLaunch:
     @property
     def name(self):
         return f'PLC {self.host}:{self.port} (unit {self.regmap.unit_id})'
+
+    def check(self, op):
+        """Every entry of the map once before the graph starts (:func:`check_plc`, with the
+        request timeout of the bridge's link): an unfit map or an unreachable PLC is said
+        at once. Returns None, or the sentence that fails the run."""
+        from ..plc.link import REQUEST_TIMEOUT_S, PlcError, check_plc
+        try:
+            check_plc(self.regmap, self.host, self.port, REQUEST_TIMEOUT_S, op)
+        except PlcError as exc:
+            return f'plc check failed before the run: {exc}'
+        return None
 
     def graph_parameters(self, limits=None):
         """Parameters of the other nodes for a run with this bridge (``limits``: the
