@@ -168,6 +168,17 @@ def check_run_metadata(meta, where='run/metadata'):
         value = events['stationary_periods']
         _need(_is_number(value) and value >= 1, where, 'events.stationary_periods', value,
               'a number of periods >= 1')
+    if meta.get('dt_s') is not None:
+        _need(1e-4 <= meta['dt_s'] <= 1.0, where, 'dt_s', meta['dt_s'],
+              'a tick from 0.0001 to 1 s (the bench records 0.01)')
+    kind = meta.get('kind')  # another kind (a grid-frequency recording...) is not scored
+    if events.get('kind') is not None and kind is not None:
+        _need(events['kind'] == kind, where, 'kind', kind,
+              f"the kind its events are of (events.kind is {events['kind']!r})")
+    if meta.get('mode') not in (None, 'field data'):
+        # A run of the bench carries what its kind is scored from (field logs have their
+        # events detected on loading; a log without them is not evaluable, not refused).
+        _need_events(meta, events, kind, where)
     timing = meta.get('timing')
     if timing is not None:
         for key in ('ticks', 'late_ticks'):
@@ -181,6 +192,20 @@ def check_run_metadata(meta, where='run/metadata'):
             _need(0.0 <= timing['late_share'] <= 1.0, where, 'timing.late_share',
                   timing['late_share'], 'a share in [0, 1]')
     return meta
+
+
+def _need_events(meta, events, kind, where):
+    """What the claimed kind is scored from, in a bench run's metadata: a step's hold
+    windows, a ramp's ramps, a sine's period."""
+    if kind == 'step':
+        _need(bool(events.get('windows')), where, 'events.windows', events.get('windows'),
+              'the hold windows a step test is scored on (an object of name: [start_s, end_s])')
+    elif kind == 'ramp':
+        _need(bool(events.get('ramps')), where, 'events.ramps', events.get('ramps'),
+              'the ramps a ramp test is scored on (a non-empty list)')
+    elif kind == 'sine':  # its stationary part defaults to the last periods (sine.py)
+        _need(_is_number(meta.get('period_s')) and meta['period_s'] > 0, where, 'period_s',
+              meta.get('period_s'), 'the sine period (s), > 0')
 
 
 # -- MCAP records -------------------------------------------------------------------------

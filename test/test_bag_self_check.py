@@ -1,0 +1,68 @@
+"""
+Bags checked against themselves (issue 27 item 7): a bench run's ``run/metadata`` must carry
+what its claimed kind is scored from, and its kind must be the one its events are of; ``dt_s``
+must be a tick the bench can have. Each doctored bag is refused by ``score`` and by
+``launch --spec`` (both read it through bag/reader.check_run_metadata) with exit 2 and the key
+named, never a traceback. Before: no or empty events gave "internal error (a bug)" KeyError
+'ramps', a ramp bag claiming to be a step KeyError 'windows', a ramp bag claiming to be a sine
+was scored as a sine (FAIL, linearity 4.7), and dt_s 1e-12 "Maximum allowed size exceeded".
+
+The bags are a 60 s in-process FCR-D up ramp and a 30 s FCR-N sine, their metadata edited.
+"""
+
+import copy
+
+import pytest
+
+from kaplan_fcr_ros.bag.writer import write_run
+from kaplan_fcr_ros.cli import main as cli_main
+from kaplan_fcr_ros.sim import make_request, simulate
+
+
+@pytest.fixture(scope='module')
+def runs():
+    return simulate([make_request('fcr-d-up-ramp', 0.45, 0.04, stop_s=60),
+                     make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=30)], progress=False)
+
+
+CASES = [
+    ('no events', 0, {'events': KeyError}, "key 'events.ramps' is None; expected the ramps a "
+     'ramp test is scored on'),
+    ('empty events', 0, {'events': {}}, "key 'events.ramps' is None"),
+    ('a ramp claiming to be a sine', 0, {'kind': 'sine', 'test': 'fcr-n-sine:10',
+                                         'period_s': 10},
+     "key 'kind' is 'sine'; expected the kind its events are of (events.kind is 'ramp')"),
+    ('a ramp claiming to be a step', 0, {'kind': 'step', 'test': 'fcr-n-step'},
+     "key 'kind' is 'step'; expected the kind its events are of (events.kind is 'ramp')"),
+    ('a step without windows', 0, {'kind': 'step', 'test': 'fcr-n-step', 'events': {}},
+     "key 'events.windows' is None; expected the hold windows a step test is scored on"),
+    ('a tick of 1e-12 s', 0, {'dt_s': 1e-12}, "key 'dt_s' is 1e-12; expected a tick from "
+     '0.0001 to 1 s'),
+    ('a sine without its period', 1, {'period_s': None}, "key 'period_s' is None; expected "
+     'the sine period (s), > 0'),
+]
+
+
+@pytest.mark.parametrize('case,which,changes,words', CASES, ids=[c[0] for c in CASES])
+def test_a_doctored_bag_is_refused_naming_the_key_by_score_and_launch_spec(
+        runs, tmp_path, capsys, case, which, changes, words):
+    run = copy.deepcopy(runs[which])
+    for key, value in changes.items():
+        if value is KeyError:
+            run.metadata.pop(key)
+        else:
+            run.metadata[key] = value
+    bag = str(write_run(tmp_path / 'bag', run))
+    assert cli_main(['score', bag]) == 2
+    err = capsys.readouterr().err
+    assert f'bag {bag}: run/metadata: {words}' in err, err
+    assert 'internal error' not in err and 'Traceback' not in err
+    assert cli_main(['launch', '--spec', bag, '--out', str(tmp_path / 'runs')]) == 2
+    err = capsys.readouterr().err
+    assert words in err and 'internal error' not in err, err
+
+
+def test_the_bench_s_own_bags_pass(runs, tmp_path):
+    for run in runs:
+        bag = str(write_run(tmp_path / run.metadata['kind'], run))
+        assert cli_main(['score', bag]) in (0, 3)  # scored (cut short: not evaluable)
