@@ -66,3 +66,31 @@ def test_the_bench_s_own_bags_pass(runs, tmp_path):
     for run in runs:
         bag = str(write_run(tmp_path / run.metadata['kind'], run))
         assert cli_main(['score', bag]) in (0, 3)  # scored (cut short: not evaluable)
+
+
+def test_a_second_mcap_dropped_into_a_bag_or_a_topic_under_two_namespaces_is_refused(
+        runs, tmp_path, capsys):
+    import shutil
+
+    import yaml
+    # Before: the file was merged into the bag by channel id and scored as one run, and the
+    # second namespace's power gave an IndexError.
+    ramp = runs[0]
+    bag = write_run(tmp_path / 'bag', ramp)
+    other = write_run(tmp_path / 'other', ramp, namespace='second')
+    (extra,) = other.glob('*.mcap')
+    shutil.copy(extra, bag / 'dropped.mcap')
+    assert cli_main(['score', str(bag)]) == 2
+    (own,) = [p.name for p in bag.glob('*.mcap') if p.name != 'dropped.mcap']
+    assert (f'bag {bag}: dropped.mcap is not one of the files its metadata.yaml lists ({own}): '
+            'a file of another run?') in capsys.readouterr().err
+    # Listed in metadata.yaml as the bag's own (a split bag's files share their channels),
+    # its channel ids name the topics of another namespace: files of two runs.
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    info['rosbag2_bagfile_information']['relative_file_paths'].append('dropped.mcap')
+    (bag / 'metadata.yaml').write_text(yaml.safe_dump(info))
+    assert cli_main(['score', str(bag)]) == 2
+    err = capsys.readouterr().err
+    assert f'bag {bag}: dropped.mcap: channel 1 is /run/metadata in one file of the bag and ' \
+        '/second/run/metadata in another: files of different runs' in err, err
+    assert 'internal error' not in err

@@ -59,8 +59,8 @@ class Bag:
             raise ValueError(f'bag {self.path}: no topic {relative!r} (has '
                              f'{", ".join(sorted(self.topics)) or "none"})')
         if len(matches) > 1:
-            raise ValueError(f'bag {self.path}: topic {relative!r} under several namespaces '
-                             f'({", ".join(matches)}); name one')
+            raise AmbiguousTopic(f'bag {self.path}: topic {relative!r} under several '
+                                 f'namespaces ({", ".join(matches)}); name one')
         return matches[0]
 
     def series(self, name):
@@ -206,6 +206,10 @@ def _need_events(meta, events, kind, where):
     elif kind == 'sine':  # its stationary part defaults to the last periods (sine.py)
         _need(_is_number(meta.get('period_s')) and meta['period_s'] > 0, where, 'period_s',
               meta.get('period_s'), 'the sine period (s), > 0')
+
+
+class AmbiguousTopic(ValueError):
+    """A bag holds a topic under more than one namespace (two runs in one bag?)."""
 
 
 # -- MCAP records -------------------------------------------------------------------------
@@ -429,7 +433,13 @@ class _Collector:
                 while pos < stop:
                     key, pos = _string(buf, pos, stop)
                     meta[key], pos = _string(buf, pos, stop)
-                self.channels.setdefault(cid, (topic, schema_id, encoding, meta))
+                known = self.channels.setdefault(cid, (topic, schema_id, encoding, meta))
+                if known[0] != topic:
+                    # Files of one bag (a split) share their channels; two files whose
+                    # channel ids name different topics are of different runs, and would be
+                    # merged by id into topics neither recorded.
+                    raise InputError(f'channel {cid} is {known[0]} in one file of the bag and '
+                                     f'{topic} in another: files of different runs')
                 self.messages.setdefault(cid, ([], [], [], []))
             elif opcode == SCHEMA:
                 (sid,) = struct.unpack_from('<H', buf, body)
@@ -535,7 +545,29 @@ def _mcap_files(path):
         raise ValueError(f'bag {path}: holds no .mcap file')
     for file in files:  # a link to /dev/zero or a FIFO is refused before anything reads it
         check_file(file, f'bag {path}: {file.name}', MCAP_BYTES, 'an .mcap file')
+    listed = _listed_files(path)
+    extra = [f.name for f in files if f.name not in listed]
+    if listed and extra and len(extra) < len(files):
+        # A file beside the bag's own was merged into it by channel id, and scored as one run.
+        raise ValueError(f'bag {path}: {", ".join(extra)} is not one of the files its '
+                         f'metadata.yaml lists ({", ".join(sorted(listed))}): a file of another '
+                         'run? Move it out (or score it on its own)')
     return files
+
+
+def _listed_files(path):
+    """The .mcap files a bag's metadata.yaml lists (``relative_file_paths``), by name; empty
+    when it has none or cannot be read (the files found are then the bag)."""
+    meta = Path(path) / 'metadata.yaml'
+    if not meta.is_file():
+        return set()
+    try:
+        from ..safe_yaml import loads
+        info = loads(meta.read_text(errors='replace'), f'bag {path}: metadata.yaml')
+        names = info['rosbag2_bagfile_information']['relative_file_paths']
+        return {Path(str(n)).name for n in names if str(n).endswith('.mcap')}
+    except (InputError, OSError, KeyError, TypeError):
+        return set()
 
 
 def read_bag(path):
@@ -544,7 +576,12 @@ def read_bag(path):
     bag = Bag(path)
     collector = _Collector(fast=True)
     for file in _mcap_files(path):
-        complete, _end, reason = scan_mcap(file, collector, lenient=True)
+        try:
+            complete, _end, reason = scan_mcap(file, collector, lenient=True)
+        except InputError as exc:
+            if str(exc).startswith('channel '):  # files of two runs (the collector's check)
+                raise InputError(f'bag {path}: {file.name}: {exc}') from None
+            raise
         if not complete:
             bag.truncated = True
             warnings.warn(f'bag {file}: ends early ({reason}: cut short by a crash?); reading '

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag.reader import read_bag
+from ..bag.reader import AmbiguousTopic, read_bag
 from ..bag.tso_csv import read_tso_csv
 from ..errors import InputError
 from ..kinds import kind_of, names_a_set
@@ -78,6 +78,14 @@ def load_bag(path, plausibility=None):
     if meta is None:
         raise ValueError(f'bag {path}: holds no run/metadata; import field data with '
                          '`kaplan-fcr import-csv`')
+    for topic in SCORED_TOPICS.values():  # one run per bag: a topic twice is refused
+        try:
+            bag.find_topic(topic)
+        except AmbiguousTopic as exc:
+            raise ValueError(f'{exc}: a bag holds one run (a copy of a topic under another '
+                             'namespace would be read as the run\'s or not at all)') from None
+        except ValueError:
+            pass  # absent: an optional topic, or named below
     t_ns, _f = bag.topics[bag.find_topic(FREQUENCY.name)]
     sent = len(t_ns)  # the frequency ticks the injector sent (and the recorder received)
     dt_ns = int(round((meta.get('dt_s') or 0.01) * 1e9))
