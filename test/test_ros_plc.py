@@ -301,7 +301,8 @@ def test_a_plc_serving_5_pu_or_0_until_the_frequency_moves_is_named(tmp_path, fa
     if fault == 'serve5':
         start = live['setpoints']['range']['first_outside_tick']
         assert 'outside 0..1 pu, the first 5 pu' in note
-        assert 280 <= start <= 340, start  # 3 s after the first frequency, give or take
+        # 3 s after the sine first moved 0.01 Hz (0.16 s in), give or take a loaded machine
+        assert 300 <= start <= 360, start
     gv = read_bag(result.bag).series('plant/gv_position')[1]
     assert gv[0] == pytest.approx(0.75, abs=1e-12)  # the plant started at the operating point
     from kaplan_fcr_ros.cli import main as cli_main

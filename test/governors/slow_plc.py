@@ -4,8 +4,8 @@ The soft PLC with a fault, on loopback:
 
 - ``slow``: every second setpoint read answered after ``ARG`` ms (issue 27's attack: a PLC
   whose I/O median and p99 look fine while its mean exchange exceeds a tick);
-- ``serve5``: the setpoint register serves 5.0 pu from ``ARG`` s after the bench first wrote
-  a frequency (issue 27: outside the contract's 0..1 pu);
+- ``serve5``: the setpoint register serves 5.0 pu from ``ARG`` s after the frequency first
+  moved 0.01 Hz from 50 Hz (issue 27: outside the contract's 0..1 pu);
 - ``zero``: the setpoint register holds 0.0 until the frequency first moves 0.01 Hz from
   50 Hz (issue 24: a PLC that does not start at the operating point).
 
@@ -40,9 +40,9 @@ class SlowPlc(SoftPlc):
         if 'frequency' not in self.written:
             return
         now = time.monotonic()
-        self.first_frequency_at = self.first_frequency_at or now
-        self.moved = self.moved or abs(self.value('frequency') - 50.0) > 0.01
-        if self.fault == 'serve5' and now - self.first_frequency_at >= self.arg:
+        if not self.moved and abs(self.value('frequency') - 50.0) > 0.01:
+            self.moved, self.first_frequency_at = True, now  # the test signal under way
+        if self.fault == 'serve5' and self.moved and now - self.first_frequency_at >= self.arg:
             self._write('gv_setpoint', 5.0)
         if self.fault == 'zero' and not self.moved:
             self._write('gv_setpoint', 0.0)
