@@ -56,6 +56,11 @@ ROW_QUANTITIES = ('dP_ss', 'dP_7.5s', 'E_7.5s', 'E_overshoot')
 DEFAULT_UNCERTAINTY = {'MW': (0.01, 0.05), 'MWs': (0.02, 0.5), 'gain': (0.02, 0.002),
                        'phase_deg': (0.0, 2.0)}
 Z_MAX = 3.0
+#: The columns a CSV report may have (its quantities: ROW_QUANTITIES, sine gain and phase).
+REPORT_COLUMNS = ('test', 'load_gv', 'droop', 'fcr_n_droop', 'period_s', 'quantity', 'value',
+                  'uncertainty')
+#: The most runs (tests, each sine period one) one report is fitted on.
+MAX_REPORT_RUNS = 64
 CHI2_P_MIN = 1e-3
 
 
@@ -182,7 +187,11 @@ def _from_csv(path, text):
     if not rows or not need <= {k.strip() for k in rows[0]}:
         raise InputError(f'--report {path}: expected a header with {", ".join(sorted(need))} '
                          '(and optionally fcr_n_droop, period_s, uncertainty)')
-    entries, targets = {}, []
+    unknown = [k.strip() for k in rows[0] if k and k.strip() not in REPORT_COLUMNS]
+    if unknown:
+        raise InputError(f'--report {path}, line 1: unknown column(s) {", ".join(unknown)}; '
+                         f'expected {", ".join(REPORT_COLUMNS)}')
+    entries, targets, seen = {}, [], {}
     for n, raw in enumerate(rows, start=2):
         row = {k.strip(): (v or '').strip() for k, v in raw.items() if k}
         name = row['test']
@@ -214,9 +223,19 @@ def _from_csv(path, text):
             'MWs' if q.startswith('E_') else 'MW')
         unc = _number(path, n, 'uncertainty', row.get('uncertainty'),
                       default_uncertainty(kind, value))
-        if not unc > 0:
+        if not 1e-6 <= unc <= 1e6:
             raise InputError(f'--report {path}, line {n}, column uncertainty: {unc:g}; '
-                             'expected > 0')
+                             'expected 1e-6 to 1e6 (in the quantity\'s unit)')
+        if not abs(value) <= 1e6:
+            raise InputError(f'--report {path}, line {n}, column value: {value:g}; expected '
+                             'at most 1e6 in size (MW, MWs, a gain or degrees)')
+        where = (key, q, period)
+        if where in seen:
+            raise InputError(f'--report {path}, line {n}: {q} of {name} at Y0 {load:g}'
+                             + (f', {period:g} s' if period is not None else '') +
+                             f' is given on line {seen[where]} too; expected each quantity of '
+                             'a test once')
+        seen[where] = n
         targets.append(Target(key, q, period, value, unc, kind))
     return entries, targets
 
@@ -245,6 +264,12 @@ def load_report(path):
         raise InputError(f'--report {path}: no step, ramp or sine quantity to fit '
                          f'({", ".join(ROW_QUANTITIES)}, sine gain and phase)')
     checked = check_entries(list(entries.values()), f'--report {path}')
+    runs = sum(len(e.get('periods') or [0]) for e in checked)
+    if runs > MAX_REPORT_RUNS:
+        raise InputError(f'--report {path}: {len(checked)} tests, {runs} runs (a sine period is '
+                         f'one); at most {MAX_REPORT_RUNS} are fitted (the runs of one parameter '
+                         'set are simulated and scored together, and their signals held until '
+                         "then; the study's programme is 32): fit a part of the report")
     return dict(zip(entries, checked)), targets
 
 

@@ -51,6 +51,9 @@ FOLDS = 5
 #: Largest distance (pu of GV and blade angle) from a grid node inside the data's hull, or
 #: from a cam point, to the nearest measured point.
 MAX_GAP = 0.1
+#: The most index-test points ``characteristic`` fits (docs/unit_file.md): a real campaign
+#: has tens to hundreds; at this many the fit takes about 35 s and 0.3 GB on 2 cores.
+MAX_POINTS = 5000
 #: The operating region checked for sparse data: blade angles within this of the cam (pu).
 CAM_BAND = 0.1
 MIN_POINTS = 20
@@ -100,6 +103,11 @@ def read_points(path):
     if not rows:
         raise InputError(f'{path}: empty; expected a header and index-test points')
     header = rows[0]
+    if len(rows) - 1 > MAX_POINTS:
+        raise InputError(f'{path}: {len(rows) - 1} points; at most {MAX_POINTS} are fitted (the '
+                         "thin-plate spline's memory grows with the square of the points and "
+                         'its time with the cube): average neighbouring points, or keep '
+                         f'one point in {math.ceil((len(rows) - 1) / MAX_POINTS)}')
     gv_name, gv_i = _pick(header, list(GV_COLUMNS), path, 'GV opening')
     bl_name, bl_i = _pick(header, list(BLADE_COLUMNS), path, 'blade angle')
     _p, p_i = _pick(header, POWER_COLUMNS, path, 'power')
