@@ -79,3 +79,18 @@ def test_one_device_passes_and_single_tests_of_several_devices_are_scored_apart(
         check_one_device([recs[0], Recording(None, None, dict(recs[1].metadata,
                                                               mode='realtime'))],
                          'campaign x')
+
+
+def test_a_real_time_sine_set_keeps_each_period_s_timing_gates(tmp_path, sines):
+    # Issue 24: score of a PLC sine set dropped "timing" from results.json (ramps kept it).
+    import json
+    timing = {'ticks': 1500, 'late_ticks': 0, 'late_threshold_s': 0.005,
+              'lateness_max_s': 0.002}
+    bags = [_bag(tmp_path, run, f'p{i}', governor=PLC, mode='realtime', timing=timing)
+            for i, run in enumerate(sines)]
+    js = tmp_path / 'set.json'
+    assert cli_main(['score', *bags, '--json', str(js)]) == 3  # cut short: not evaluable
+    (scored,) = json.loads(js.read_text())
+    periods = scored['timing']['periods']
+    assert [p['period_s'] for p in periods] == [10.0, 15.0]
+    assert all(p['within_limits'] is True and p['ticks'] == 1500 for p in periods)

@@ -266,6 +266,9 @@ def score_sine_group(items, settings=None, edition=None, singles=None, mode_shif
             raise ValueError(f'sine group: mixes {product} and {meta.get("product")}')
         single = singles[i] if singles is not None else \
             score_run(t, signals, meta, settings, edition)
+        if single.timing:  # a real-time period's gates, kept in the set (a PLC's too)
+            result.timing.setdefault('periods', []).append(
+                dict(single.timing, period_s=meta.get('period_s')))
         if not single.evaluable:
             result.notes += [f'{meta.get("period_s")} s: {n}' for n in single.notes]
             continue
