@@ -51,9 +51,9 @@ def select_tests(entries, tests, where='--tests'):
     ids = [str(e['id']) for e in entries]
     unknown = [t for t in wanted if t not in ids]
     if not wanted or unknown:
-        raise InputError(f'{where} {tests!r}: ' + (f'no test {", ".join(unknown)} in the '
-                         if unknown else 'no ids in it; ') + f'expected ids of the '
-                         f'programme ({", ".join(ids)}), comma-separated')
+        what = (f'no test {", ".join(unknown)} in the programme' if unknown else 'no id')
+        raise InputError(f'{where} {tests!r}: {what}; expected its ids ({", ".join(ids)}), '
+                         'comma-separated')
     return [e for e in entries if str(e['id']) in wanted]
 
 
