@@ -12,8 +12,9 @@ or missing, makes the run not evaluable, naming the record, the figure and the l
 Records today: ``plc_io``, the Modbus write+read round trip of the PLC bridge per tick
 (:mod:`kaplan_fcr_ros.ros.modbus_bridge`), with the ticks the bridge skipped (it exchanges
 for the newest tick only: a PLC slower than the tick rate is skipped over, never queued);
-more than ``skipped_share`` of the run's ticks skipped makes the run not evaluable. Any other measured delay (a governor's setpoint
-latency, say) gates the same way under its own name and limits.
+more than ``skipped_share`` of the run's ticks skipped makes the run not evaluable. Any other
+measured delay (a governor's setpoint latency, say) gates the same way under its own name and
+limits.
 """
 
 from dataclasses import dataclass

@@ -44,9 +44,9 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64, String
 
-from ..topics import (FREQUENCY, GOVERNOR_TICK, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS, OPERATING_POINT,
-                      PLC_BRIDGE, PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS, POWER,
-                      RUNNER_ANGLE, RUN_STATUS)
+from ..topics import (FREQUENCY, GOVERNOR_TICK, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS,
+                      OPERATING_POINT, PLC_BRIDGE, PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS,
+                      POWER, RUNNER_ANGLE, RUN_STATUS)
 from .common import LATCHED, declare, finished_future, mark_done, node_main, qos
 
 #: Default silence of the PLC that fails the run (s): 50 ticks.
