@@ -117,7 +117,6 @@ class ModbusBridgeNode(Node):
         # old while every I/O figure looked fine). Only that thread touches the link.
         self.latest = None  # (tick, frequency) of the newest frequency message
         self.done_tick = -1  # the tick of the last exchange (-1: none yet)
-        self.skipped = 0
         self.wake = threading.Event()
         self.stopping = False
         self.worker = threading.Thread(target=self._work, name='plc_exchange', daemon=True)
@@ -195,7 +194,6 @@ class ModbusBridgeNode(Node):
             if latest is None or latest[0] <= self.done_tick or self.reported:
                 continue  # nothing new, or the run is over: no setpoint after its end
             tick, frequency = latest
-            self.skipped += tick - self.done_tick - 1
             self.done_tick = tick
             self._exchange(tick, frequency)
 
@@ -271,12 +269,15 @@ class ModbusBridgeNode(Node):
     # -- end ---------------------------------------------------------------------------
     def summary(self):
         from ..evaluation.latency import summarize
+        samples, ticks = list(self.samples), self.ticks  # one moment (the exchange thread runs)
         return dict({'schema': 1, 'record': LATENCY_RECORDS[PLC_IO_TIMING.name],
                      'plc': self.link.name, 'map': self.map_file,
                      'requests_per_tick': len(self.link.tick_requests),
                      'request_timeout_s': self.link.timeout_s,
-                     'ticks': self.ticks, 'skipped': self.skipped},
-                    **summarize(self.samples))
+                     # Skipped: the ticks no exchange was made for (while one took longer
+                     # than a tick, and one left at the run's end): count + skipped = ticks.
+                     'ticks': ticks, 'skipped': max(0, ticks - len(samples))},
+                    **summarize(samples))
 
     def _report(self):
         if self.reported:
