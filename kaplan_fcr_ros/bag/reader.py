@@ -26,7 +26,7 @@ import numpy as np
 import zstandard
 
 from ..errors import InputError
-from ..input_files import MCAP_BYTES, check_file, read_bytes
+from ..input_files import CONFIG_BYTES, MCAP_BYTES, check_file, read_bytes, read_text
 from ..topics import BOOL, CLOCK, FLOAT64, RESULTS, RUN_METADATA, STRING
 from . import cdr
 
@@ -555,15 +555,21 @@ def _mcap_files(path):
     return files
 
 
+def metadata_text(bag_dir):
+    """A bag's ``metadata.yaml`` text; InputError when it is no regular file of at most
+    1 MB (a FIFO there would block the read, /dev/zero never end it)."""
+    return read_text(bag_dir / 'metadata.yaml', f'bag {bag_dir}: metadata.yaml', CONFIG_BYTES,
+                     'a rosbag2 metadata.yaml')
+
+
 def _listed_files(path):
     """The .mcap files a bag's metadata.yaml lists (``relative_file_paths``), by name; empty
     when it has none or cannot be read (the files found are then the bag)."""
-    meta = Path(path) / 'metadata.yaml'
-    if not meta.is_file():
+    if not (Path(path) / 'metadata.yaml').exists():
         return set()
     try:
         from ..safe_yaml import loads
-        info = loads(meta.read_text(errors='replace'), f'bag {path}: metadata.yaml')
+        info = loads(metadata_text(Path(path)), f'bag {path}: metadata.yaml')
         names = info['rosbag2_bagfile_information']['relative_file_paths']
         return {Path(str(n)).name for n in names if str(n).endswith('.mcap')}
     except (InputError, OSError, KeyError, TypeError):

@@ -20,8 +20,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import InputError
-from ..input_files import CONFIG_BYTES, read_text
-from .reader import MAGIC, _Collector, _mcap_files, scan_mcap
+from .reader import MAGIC, _Collector, _mcap_files, metadata_text, scan_mcap
 from .writer import McapFile, bag_info
 
 _LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
@@ -114,16 +113,9 @@ def _rewrite(file, collector, library):
     return len(merged)
 
 
-def _metadata_text(bag_dir):
-    """A bag's ``metadata.yaml`` text; InputError when it is no regular file of at most
-    1 MB (a FIFO there would block the read, /dev/zero never end it)."""
-    return read_text(bag_dir / 'metadata.yaml', f'bag {bag_dir}: metadata.yaml', CONFIG_BYTES,
-                     'a rosbag2 metadata.yaml')
-
-
 def _metadata_agrees(path, files, topics, first, last):
     try:
-        info = yaml.safe_load(_metadata_text(path))['rosbag2_bagfile_information']
+        info = yaml.safe_load(metadata_text(path))['rosbag2_bagfile_information']
         have = {t['topic_metadata']['name']: t['message_count']
                 for t in info['topics_with_message_count']}
         duration = info['duration']['nanoseconds']
@@ -208,7 +200,7 @@ def _summary_message_count(file):
 
 def _metadata_message_count(bag_dir):
     try:
-        info = yaml.load(_metadata_text(Path(bag_dir)), Loader=_LOADER)
+        info = yaml.load(metadata_text(Path(bag_dir)), Loader=_LOADER)
         return int(info['rosbag2_bagfile_information']['message_count'])
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):  # InputError too
         return None

@@ -109,7 +109,7 @@ def run_setpoint_count(ticks, plant_timing=None):
 def run_setpoints(setpoints, ticks, plant_timing=None):
     """The run's own setpoints of all received (:func:`run_setpoint_count`)."""
     n = run_setpoint_count(ticks, plant_timing)
-    return list(setpoints) if n is None else list(setpoints)[:n]
+    return setpoints if n is None else setpoints[:n]  # a list or an array, not copied
 
 
 def _num(x):

@@ -431,12 +431,13 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
             raise InputError(text if str(entry.file) in text or entry.where in text
                              else f'{entry.where}: {text}') from None
         extra = {'file': str(entry.file), 'capacity_source': source,
-                 'origin': origin_of(meta),
-                 **governor_entry([Recording(t, signals, meta)])}
+                 'origin': origin_of(meta)}
         if entry.note:
             extra['note'] = entry.note
-        recordings.append(Recording(t, signals, meta, list(notes), id=entry.id,
-                                    path=str(entry.file), extra=extra))
+        rec = Recording(t, signals, meta, list(notes), id=entry.id, path=str(entry.file),
+                        extra=extra)
+        extra.update(governor_entry([rec]))
+        recordings.append(rec)
     check_one_device(recordings, f'campaign {name}')
     singles, groups, members = score_recordings(recordings, settings, edition, unit=unit)
     figures, series = [], {}

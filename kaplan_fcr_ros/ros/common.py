@@ -9,11 +9,31 @@ import time
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from .. import DT
 
 from ..signals.editions import DEFAULT_EDITION
 from ..topics import OPERATING_POINT, SIGNAL_QOS_DEPTH, volatile_readers
 from ..procs import die_with_parent
 from ..unit_config import UnitConfig, parse_set
+
+
+#: Nanoseconds of one tick (10 ms): tick k is ``clock`` k x 10 ms.
+NS_PER_TICK = int(round(DT * 1e9))
+
+
+def tick_clock(k):
+    """The ``clock`` message of tick ``k``: the injector's ``clock`` and a governor's tick
+    echo (``governor/tick``) carry it."""
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(int(k) * NS_PER_TICK, 1_000_000_000)
+    return msg
+
+
+def clock_tick(msg):
+    """The tick a ``clock`` message names (the inverse of :func:`tick_clock`)."""
+    return int(round((msg.clock.sec * 1_000_000_000 + msg.clock.nanosec) / NS_PER_TICK))
 
 
 def qos(topic):

@@ -18,7 +18,7 @@ from std_msgs.msg import Bool, Float64
 
 from ..sim.warm import ticks
 from ..topics import FREQUENCY, GOVERNOR_TICK, GV_SETPOINT, PERF_DOWN, PERF_UP, POWER
-from .common import MatchedGate, declare_run, load_run, node_main, qos
+from .common import MatchedGate, declare_run, load_run, node_main, qos, tick_clock
 
 
 class FcrGovernorNode(Node):
@@ -69,10 +69,7 @@ class FcrGovernorNode(Node):
             f = np.array([self.pending.popleft()])
             u, performance = self.side.tick(f, self.power_mw)
             if self.echo_pub is not None:
-                echo = Clock()
-                stamp = self.ticks * 10_000_000
-                echo.clock.sec, echo.clock.nanosec = stamp // 10**9, stamp % 10**9
-                self.echo_pub.publish(echo)
+                self.echo_pub.publish(tick_clock(self.ticks))
             self.ticks += 1
             # The setpoint first: the plant's answer to it is what the next tick waits for.
             self.setpoint_pub.publish(Float64(data=float(u[0])))

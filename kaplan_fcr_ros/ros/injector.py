@@ -32,7 +32,8 @@ from ..topics import (CLOCK_TOPIC, EVALUATOR, FREQUENCY, GOVERNOR, GV_SETPOINT, 
                       PLANT, POWER, RECORDER, RECORDER_TAP, RUN_METADATA, RUN_STATUS,
                       TICK_TIMES, absolute, volatile_readers)
 from .common import (LATCHED, PacedTicker, declare, declare_run, endpoints, finished_future,
-                     load_run, mark_done, node_main, operating_point, qos, status, touch)
+                     load_run, mark_done, node_main, operating_point, qos, status, tick_clock,
+                     touch)
 from .isolation import UNKNOWN, ClaimListener, duplicate_nodes, foreign_publishers
 
 LATE_S = 0.005
@@ -428,11 +429,7 @@ class FcrInjector(Node):
 
     # -- ticks -------------------------------------------------------------------------
     def _publish_tick(self, k):
-        stamp = k * 10_000_000
-        clock = Clock()
-        clock.clock.sec = stamp // 1_000_000_000
-        clock.clock.nanosec = stamp % 1_000_000_000
-        self.clock_pub.publish(clock)
+        self.clock_pub.publish(tick_clock(k))
         self.freq_pub.publish(Float64(data=float(self.frequency[k])))
 
     def _send(self):

@@ -47,7 +47,8 @@ from std_msgs.msg import Float64, String
 from ..topics import (FREQUENCY, GOVERNOR_TICK, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS,
                       OPERATING_POINT, PLC_BRIDGE, PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS,
                       POWER, RUNNER_ANGLE, RUN_STATUS)
-from .common import LATCHED, declare, finished_future, mark_done, node_main, qos
+from .common import (LATCHED, declare, finished_future, mark_done, node_main, qos,
+                     tick_clock)
 
 #: Default silence of the PLC that fails the run (s): 50 ticks.
 PLC_TIMEOUT_S = 0.5
@@ -222,10 +223,7 @@ class ModbusBridgeNode(Node):
             self.heartbeat, self.heartbeat_at = beat, now
         if self.reported or self.failed:
             return  # the run ended during the exchange
-        echo = Clock()
-        stamp = tick * 10_000_000
-        echo.clock.sec, echo.clock.nanosec = stamp // 10**9, stamp % 10**9
-        self.echo_pub.publish(echo)
+        self.echo_pub.publish(tick_clock(tick))
         self.setpoint_pub.publish(Float64(data=float(exchange.setpoint)))
 
     def _missed(self, error):

@@ -28,8 +28,8 @@ from std_msgs.msg import Float64, String
 from .. import DT
 from ..sim.warm import ticks
 from ..topics import GOVERNOR_TICK, GV_SETPOINT, PLANT_TIMING, RUN_STATUS, TOPIC_OF_SIGNAL
-from .common import (LATCHED, MatchedGate, PacedTicker, declare, declare_run, load_run,
-                     node_main, qos)
+from .common import (LATCHED, MatchedGate, PacedTicker, clock_tick, declare, declare_run,
+                     load_run, node_main, qos)
 
 
 class KaplanPlantNode(Node):
@@ -82,8 +82,7 @@ class KaplanPlantNode(Node):
             self.arrivals.append(time.monotonic())
 
     def _on_echo(self, msg):
-        self.echoes.append(int(round((msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
-                                     / 10_000_000)))
+        self.echoes.append(clock_tick(msg))
 
     def _realtime_tick(self, k, _lateness_s):
         """One tick on the 100 Hz schedule; when it was due, when it ran and its setpoint

@@ -15,7 +15,6 @@ scored from the bags by the results core (what ``score`` of the bags gives), wit
 programme's own test ids, and names the device under test.
 """
 
-import hashlib
 import json
 import shutil
 import tempfile
@@ -23,6 +22,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from .. import DT
 from ..core.recording import Recording
 from ..errors import InputError
 from ..kinds import kind_of
@@ -57,24 +57,23 @@ def select_tests(entries, tests, where='--tests'):
     return [e for e in entries if str(e['id']) in wanted]
 
 
-def _sha256(path):
-    try:
-        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    except OSError:
+def _plc_of(opts):
+    """A PLC run's device: address, port and map (with its SHA-256); None for a node."""
+    if opts.governor != 'modbus':
         return None
+    from ..provenance import sha256_input
+    return {'host': opts.plc_host, 'port': opts.plc_port,
+            'map': str(Path(opts.plc_map).resolve()), 'map_sha256': sha256_input(opts.plc_map)}
 
 
 def run_record(programme_path, unit, edition, tests, stop_s, opts):
     """What a folder's runs are of (``graph_run.json``): compared key by key on resume."""
-    plc = None
-    if opts.governor == 'modbus':
-        plc = {'map': str(Path(opts.plc_map).resolve()), 'map_sha256': _sha256(opts.plc_map),
-               'host': opts.plc_host, 'port': opts.plc_port}
+    from ..provenance import sha256_input
     return {'schema': 1, 'programme': str(Path(programme_path).resolve()),
-            'programme_sha256': _sha256(programme_path),
+            'programme_sha256': sha256_input(programme_path),
             'unit': unit.to_dict(), 'edition': str(edition), 'tests': tests,
             'stop_s': stop_s, 'governor': opts.governor, 'mode': opts.mode,
-            'layout': opts.layout, 'namespace': opts.namespace, 'plc': plc}
+            'layout': opts.layout, 'namespace': opts.namespace, 'plc': _plc_of(opts)}
 
 
 def _check_resume(out, record):
@@ -188,18 +187,15 @@ def run_on_graph(programme=None, unit=None, edition=None, out='prequal', setting
         return Progress(request, opts.mode, opts.layout, False).expected_wall_s() + \
             STARTUP_S[opts.layout]
     left = sum(expected(r) for _e, r, _b in pending)
-    signal_s = sum(len(r.signal.f) for _e, r in pairs) * 0.01
+    signal_s = sum(len(r.signal.f) for _e, r in pairs) * DT
     shown.say(f'prequal {name} on the graph ({opts.governor} governor, {opts.mode} '
               f'{opts.layout}): {len(pairs)} runs, {format_duration(signal_s)} of test signal'
               + (f', {len(pairs) - len(pending)} complete already (kept)' if
                  len(pending) < len(pairs) else '')
               + f'; expected wall time about {format_duration(left)}')
-    jobs = tempfile.TemporaryDirectory(prefix='kfr_programme_')  # each launch's job, result
-    try:
+    with tempfile.TemporaryDirectory(prefix='kfr_programme_') as jobs:  # each launch's files
         graph_s = _run_pending(pending, opts, out, bags, t_fme_s, shown, started, left,
-                               expected, Path(jobs.name))
-    finally:
-        jobs.cleanup()
+                               expected, Path(jobs))
     return _document_of_bags(name, programme_path, unit, edition, settings, pairs, paths,
                              opts, out, started, graph_s, report)
 
@@ -366,9 +362,7 @@ def device_under_test(opts, metadata):
     out = {'governor': opts.governor, 'names': names, 'mode': opts.mode,
            'layout': opts.layout, 'namespace': opts.namespace or '/'}
     if opts.governor == 'modbus':
-        out['plc'] = {'host': opts.plc_host, 'port': opts.plc_port,
-                      'map': str(Path(opts.plc_map).resolve()),
-                      'map_sha256': _sha256(opts.plc_map)}
+        out['plc'] = _plc_of(opts)
     return out
 
 
