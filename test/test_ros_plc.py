@@ -301,8 +301,11 @@ def test_a_plc_serving_5_pu_or_0_until_the_frequency_moves_is_named(tmp_path, fa
     if fault == 'serve5':
         start = live['setpoints']['range']['first_outside_tick']
         assert 'outside 0..1 pu, the first 5 pu' in note
-        # 3 s after the sine first moved 0.01 Hz (0.16 s in), give or take a loaded machine
-        assert 300 <= start <= 360, start
+        # 3 s after the sine first moved 0.01 Hz (0.16 s in), give or take a loaded machine.
+        # The index counts the bridge's setpoints, one per exchange: the ticks it skipped
+        # before (a loaded machine; CI saw 280 with some skipped) are not in it.
+        skipped = read_bag(result.bag)._json('plc/io_timing')['skipped']
+        assert 300 - skipped <= start <= 360, (start, skipped)
     gv = read_bag(result.bag).series('plant/gv_position')[1]
     assert gv[0] == pytest.approx(0.75, abs=1e-12)  # the plant started at the operating point
     from kaplan_fcr_ros.cli import main as cli_main
