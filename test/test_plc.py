@@ -48,7 +48,7 @@ def test_the_example_map_loads_and_costs_two_requests_a_tick():
     assert [e.name for e in requests[0].entries] == ['frequency', 'power', 'gv_position',
                                                      'runner_angle']
     assert sorted(regmap.enable) == ['fcr-d-down', 'fcr-d-up', 'fcr-n']
-    assert sorted(regmap.setup) == ['droop', 'load_gv']
+    assert sorted(regmap.setup) == ['droop_fcr_n', 'load_gv']
 
 
 def _with(path, value):
@@ -70,8 +70,9 @@ def _with(path, value):
      'signals.frequency.function: 3: expected a write function code: 6 or 16'),
     (('signals', 'gv_setpoint', 'function'), 16,
      'signals.gv_setpoint.function: 16: expected a read function code: 3 or 4'),
-    (('signals', 'power', 'type'), 'int32',
-     "signals.power.type: 'int32': expected int16 or uint16 or float32"),
+    (('signals', 'power', 'type'), 'int64',
+     "signals.power.type: 'int64': expected int16 or uint16 or int32 or uint32 or float32 or "
+     "bits"),
     (('signals', 'power', 'word_order'), 'middle',
      "signals.power.word_order: 'middle': expected big or little"),
     (('signals', 'gv_position', 'scale'), 0,
@@ -97,7 +98,8 @@ def _with(path, value):
      "heartbeat: address 101 (holding register 101) is also gv_setpoint's"),
     # issue 27: a float heartbeat could hold NaN, which never counts as stuck
     (('signals', 'heartbeat', 'type'), 'float32',
-     "signals.heartbeat.type: 'float32': expected int16 or uint16 (a scan counter)"),
+     "signals.heartbeat.type: 'float32': expected int16, uint16, int32, uint32 (a scan "
+     "counter)"),
 ])
 def test_map_errors_name_the_field_the_value_and_what_was_expected(path, value, message):
     with pytest.raises(InputError) as err:
@@ -226,7 +228,7 @@ def test_the_soft_plcs_pi_droop_is_the_model_governors_fcr_n_path(test, load, dr
 def test_the_soft_plc_answers_with_its_pi_droop(soft_plc):
     plc, link = soft_plc
     link.connect()
-    link.setup({'load_gv': 0.75, 'droop': 0.04, 'fcr-n': True, 'fcr-d-up': False,
+    link.setup({'load_gv': 0.75, 'droop_fcr_n': 0.04, 'fcr-n': True, 'fcr-d-up': False,
                 'fcr-d-down': False})
     time.sleep(0.05)  # a few scans: the PLC has taken the load (the read sees the last scan)
     first = link.exchange(INPUTS)
@@ -242,7 +244,7 @@ def test_the_soft_plc_answers_with_its_pi_droop(soft_plc):
     assert later.setpoint - 0.75 == pytest.approx(0.0101, abs=0.001)
     assert later.values['heartbeat'] - first.values['heartbeat'] >= 30  # 100 Hz scan
     assert 0 < first.round_trip_s < 0.5
-    link.setup({'load_gv': 0.75, 'droop': 0.04, 'fcr-n': False, 'fcr-d-up': False,
+    link.setup({'load_gv': 0.75, 'droop_fcr_n': 0.04, 'fcr-n': False, 'fcr-d-up': False,
                 'fcr-d-down': False})
     time.sleep(0.1)
     assert link.exchange(INPUTS).setpoint == 0.75  # FCR-N off: the load (float32 exact)

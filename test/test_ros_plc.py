@@ -39,6 +39,7 @@ from kaplan_fcr_ros.sim import make_request, simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / 'config' / 'plc' / 'example_map.yaml'
+FIELD = ROOT / 'config' / 'plc' / 'control_word_map.yaml'
 BASE_DOMAIN = domain_base()
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # A process of the loaded machine was seen to stall 0.6 s: the soft PLC's scan too (its
@@ -58,10 +59,11 @@ def free_port():
 class SoftPlcProcess:
     """``kaplan-fcr soft-plc`` on a free loopback port, started and ended by the test."""
 
-    def __init__(self):
+    def __init__(self, regmap=EXAMPLE):
         self.port = free_port()
         self.proc = subprocess.Popen(
-            [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'soft-plc', '--port', str(self.port)],
+            [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'soft-plc', '--port', str(self.port),
+             '--map', str(regmap)],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         line = self.proc.stdout.readline()
         assert line.startswith('soft PLC: ') and f'127.0.0.1:{self.port}' in line, line
@@ -182,6 +184,47 @@ def test_a_full_fcr_n_sine_test_over_modbus_in_real_time(tmp_path, soft_plc):
     assert result.results['passed'] is expected['passed'] is True
 
 
+def test_a_plc_with_field_layout_runs_through_the_bridge(tmp_path):
+    # Issue 24: a PLC keeping the frequency as uint32 mHz (low word first), a control word
+    # with the remote request and a watchdog bit, a status word with remote confirmed and
+    # the performance modes, a tick echo, a 1-based map of at most 8 registers a request.
+    # Before, such a map was refused (no 32-bit integers, no bits, no handshake).
+    plc = SoftPlcProcess(FIELD)
+    try:
+        result = _plc_launch(tmp_path, plc, 'plc_field', 69, 5, regmap=FIELD)
+        assert result.returncode == 0, result.message
+        assert result.complete
+        bag = read_bag(result.bag)
+        # the handshake: remote asked for and confirmed before the set-up; released after
+        from kaplan_fcr_ros.plc.link import PlcLink
+        from kaplan_fcr_ros.plc.regmap import load_map
+        regmap = load_map(FIELD)
+        status = regmap.signals['status']
+        link = PlcLink(regmap, '127.0.0.1', plc.port)
+        link.connect()
+        word = link.client.read(status.function, status.address, 1)[0]
+        link.client.close()
+    finally:
+        plc.stop()
+    assert bag._json('plc/status')['state'] == 'connected'
+    assert word & 1 == 0  # status bit 0 (remote) off: the bench released the PLC at the end
+    record = bag._json('plc/io_timing')
+    assert record['requests_per_tick'] == 2 and record['ticks'] == 500
+    # the tick echo: each setpoint paired with the tick the PLC's scan computed it from
+    # (its scan delay in the latency), never a later one than the bridge had sent
+    governor = result.results['timing']['governor']
+    assert governor['pairing'] == 'tick id', governor
+    echo = np.array(bag._json('plant/timing')['echo'])
+    assert len(echo) == governor['setpoints'] and np.all(np.diff(echo) >= 0)
+    assert echo[-1] <= record['ticks'] - 1
+    # the performance modes read back from the status word, one sample per tick
+    _t, up = bag.series('governor/performance_mode_up')
+    _t, down = bag.series('governor/performance_mode_down')
+    assert len(up) == len(down) >= record['count'] and not up.any() and not down.any()
+    # the unit started at the operating point and followed the PLC's setpoints
+    assert result.results['setpoints']['within_limits'] is True, result.results['notes']
+
+
 def test_killing_the_soft_plc_fails_the_run_within_the_limit(tmp_path, soft_plc):
     request = make_request('fcr-n-sine:20', 0.75, 0.04, stop_s=40)
     killed = {}
@@ -241,9 +284,9 @@ class FaultyPlcProcess(SoftPlcProcess):
         assert line.startswith('soft PLC: ') and f'127.0.0.1:{self.port}' in line, line
 
 
-def _plc_launch(tmp_path, plc, ns, offset, stop_s):
+def _plc_launch(tmp_path, plc, ns, offset, stop_s, regmap=EXAMPLE):
     request = make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=stop_s)
-    return launch(request, mode='realtime', governor='modbus', plc_map=EXAMPLE,
+    return launch(request, mode='realtime', governor='modbus', plc_map=regmap,
                   plc_port=plc.port, plc_timeout_s=3.0, namespace=ns,
                   domain_id=domain(offset), out=tmp_path, claim_wait_s=claim_wait(),
                   progress=False, plc_limits={'plc_io_max_median_s': 0.05,

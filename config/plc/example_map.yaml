@@ -16,8 +16,8 @@ signals:
   gv_setpoint:  {function: 3, address: 100, type: float32, word_order: big}    # pu
   heartbeat:    {function: 3, address: 102, type: uint16}    # scan counter, must keep moving
 setup:            # written once before the first tick, from the run's operating point
-  load_gv: {function: 16, address: 10, type: float32}   # initial GV opening, pu
-  droop:   {function: 16, address: 12, type: float32}   # FCR-N droop, pu (0.04 = 4 %)
+  load_gv:     {function: 16, address: 10, type: float32}   # initial GV opening, pu
+  droop_fcr_n: {function: 16, address: 12, type: float32}   # FCR-N droop, pu (0.04 = 4 %)
 enable:           # per-product enable flags (coils), written once: on = the product is tested
   fcr-n:      {function: 5, address: 0}
   fcr-d-up:   {function: 5, address: 1}

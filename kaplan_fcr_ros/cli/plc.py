@@ -11,8 +11,9 @@ def configure(subparsers):
     p = subparsers.add_parser('plc', help='a governor PLC over Modbus TCP: check its map')
     commands = p.add_subparsers(dest='plc_command', required=True, metavar='COMMAND')
     check = commands.add_parser(
-        'check', help='read or write every entry of the register map once (the set-up, then '
-        'one tick at 50 Hz), naming the first that fails')
+        'check', help='read or write every entry of the register map once (the remote-mode '
+        'handshake where mapped, the set-up, then one tick at 50 Hz, then the release), naming '
+        'the first that fails')
     check.add_argument('--map', required=True, metavar='FILE', help='the register map')
     check.add_argument('--plc-host', default='127.0.0.1', metavar='ADDR')
     check.add_argument('--plc-port', type=int, default=None, metavar='N',
@@ -39,9 +40,7 @@ def execute(args):
     except PlcError as exc:
         print(f'kaplan-fcr: plc check: {exc}', file=sys.stderr)
         return EXIT_INCOMPLETE
-    for request, took in done:
-        names = '+'.join(e.name for e in request.entries)
-        print(f'{name}: function {request.function} at address {request.address} '
-              f'({names}): ok, {took * 1000:.2f} ms')
-    print(f'{name}: every entry of {args.map} answered ({len(done)} requests)')
+    for what, took in done:
+        print(f'{name}: {what}: ok, {took * 1000:.2f} ms')
+    print(f'{name}: every entry of {args.map} answered ({len(done)} steps)')
     return EXIT_OK

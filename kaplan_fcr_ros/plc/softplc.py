@@ -10,10 +10,17 @@ clock (a fixed schedule from the first scan, ``time.monotonic``), independent of
 clients, as a PLC's cycle does.
 
 The load and droop come from the command line until a client writes them (the bench does,
-from the run's operating point, when the map has a ``setup`` entry for them); a change resets
-the controller (bumpless at the new load). An enable flag written 0 turns the FCR-N
-controller off (setpoint = load). The soft PLC runs the FCR-N controller only: on an FCR-D
-test it gives the FCR-N response.
+from the run's operating point, when the map has a ``setup`` entry for them: ``load_gv``, and
+``droop_fcr_n`` or else ``droop``); a change resets the controller (bumpless at the new load).
+An ``fcr-n`` enable (coil, or bit of the control word) written 0 turns the FCR-N controller
+off (setpoint = load). The soft PLC runs the FCR-N controller only: on an FCR-D test it gives
+the FCR-N response.
+
+With a control and a status word in the map it behaves as a governor PLC in a test set-up
+does: its status ``remote`` bit follows the control word's ``remote`` request; while remote, a
+control ``watchdog`` bit that stops toggling for ``watchdog_s`` sets the status ``fault`` bit
+(until remote is released). With ``tick`` and ``tick_echo`` mapped, each scan copies the tick
+number it computed from to ``tick_echo``.
 
 ``kaplan-fcr soft-plc --map FILE`` runs one (:func:`serve`).
 """
@@ -25,15 +32,20 @@ import time
 from .pi_droop import PiDroop
 
 SCAN_S = 0.01
+#: A control watchdog bit unchanged this long while remote sets the fault bit (s).
+WATCHDOG_S = 1.0
 
 
 class SoftPlc:
     """The PLC's memory, scan and controller for one register map."""
 
     def __init__(self, regmap, load_gv=0.6, droop=0.04, gain=0.25, feedback_time_s=31.0,
-                 scan_s=SCAN_S):
+                 scan_s=SCAN_S, watchdog_s=WATCHDOG_S):
         self.regmap = regmap
         self.scan_s = float(scan_s)
+        self.watchdog_s = float(watchdog_s)
+        self.state = {'remote': self.regmap.control_bit('remote') is None, 'fault': False}
+        self.watchdog = None  # (bit, scan time it last changed)
         self.settings = dict(load_gv=float(load_gv), droop=float(droop))
         self.gain, self.feedback_time_s = float(gain), float(feedback_time_s)
         self.memory = {'holding': {}, 'input': {}, 'coil': {}}
@@ -45,14 +57,19 @@ class SoftPlc:
         self.controller = self._controller()
         self._write('gv_setpoint', self.controller.load_gv)
         self._write('heartbeat', 0)
+        self._write_status()
 
-    def _controller(self):
-        enabled = True
+    def _enabled(self):
         entry = self.regmap.enable.get('fcr-n')
         if entry is not None and entry.name in self.written:
-            enabled = bool(self._read_raw(entry)[0])
+            return bool(self._read_raw(entry)[0])
+        if self.regmap.control_bit('fcr-n') is not None and 'control' in self.written:
+            return self.value('control')['fcr-n']
+        return True
+
+    def _controller(self):
         return PiDroop(self.settings['load_gv'], self.settings['droop'], self.gain,
-                       self.feedback_time_s, self.scan_s, enabled)
+                       self.feedback_time_s, self.scan_s, self._enabled())
 
     # -- memory ------------------------------------------------------------------------
     def _read_raw(self, entry):
@@ -71,8 +88,8 @@ class SoftPlc:
         entry = self._entry(name)
         if entry is None:
             return
-        if entry.name == 'heartbeat':
-            words = [int(value) & 0xFFFF]
+        if entry.name in ('heartbeat', 'tick_echo'):
+            words = entry.codec.wrapped(value)
         else:
             words = entry.encode(value)
         table = self.memory[entry.table]
@@ -97,26 +114,54 @@ class SoftPlc:
         return [table.get(a, 0) for a in range(address, address + count)]
 
     # -- scan --------------------------------------------------------------------------
-    def scan(self):
+    def _write_status(self):
+        if 'status' in self.regmap.signals:
+            self._write('status', self.state)
+
+    def _follow_control(self, now):
+        """The control word: remote mode as asked; the watchdog while remote."""
+        if 'control' not in self.written:
+            return
+        control = self.value('control')
+        if self.regmap.control_bit('remote') is not None:
+            if control['remote'] and not self.state['remote']:
+                self.watchdog = None
+            if not control['remote']:
+                self.state['fault'] = False  # released: a new request starts clean
+            self.state['remote'] = control['remote']
+        if self.regmap.control_bit('watchdog') is None or not self.state['remote']:
+            return
+        bit = control['watchdog']
+        if self.watchdog is None or self.watchdog[0] != bit:
+            self.watchdog = (bit, now)
+        elif now - self.watchdog[1] > self.watchdog_s:
+            self.state['fault'] = True
+
+    def scan(self, now=None):
         """One PLC cycle: read the inputs, step the controller, write the outputs."""
+        self._follow_control(time.monotonic() if now is None else now)
         changed = False
-        for name in ('load_gv', 'droop'):
-            if name in self.written:
-                value = self.value(name)
+        targets = {'load_gv': 'load_gv', 'droop': 'droop'}
+        if 'droop_fcr_n' in self.written:
+            targets['droop'] = 'droop_fcr_n'  # the product's own droop before the tested one
+        for name, source in targets.items():
+            if source in self.written:
+                value = self.value(source)
                 if math.isfinite(value) and value != self.settings[name] and \
                         (name != 'droop' or value > 0):
                     self.settings[name] = value
                     changed = True
-        enable = self.regmap.enable.get('fcr-n')
-        if enable is not None and enable.name in self.written and \
-                bool(self._read_raw(enable)[0]) != self.controller.enabled:
+        if self._enabled() != self.controller.enabled:
             changed = True
         if changed:
             self.controller = self._controller()
         frequency = self.value('frequency') if 'frequency' in self.written else 50.0
+        tick = self.value('tick') if 'tick' in self.written else 0
         self._write('gv_setpoint', self.controller.step(frequency))
+        self._write('tick_echo', tick)
         self.scans += 1
         self._write('heartbeat', self.scans)
+        self._write_status()
 
     async def run_scans(self, stop_after_s=None):
         first = time.monotonic()

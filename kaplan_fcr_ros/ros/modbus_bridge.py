@@ -2,12 +2,16 @@
 plc_bridge: a governor PLC in the graph, over Modbus TCP (``launch --governor modbus``).
 
 The PLC is the Modbus server and the bridge its client (:class:`~kaplan_fcr_ros.plc.link.
-PlcLink`): before the first tick it writes the run's load, droop and per-product enable flags
-(the map's ``setup`` and ``enable``, from ``run/operating_point``); then, for the newest
+PlcLink`): before the first tick it performs the remote-mode handshake (when the map has a
+control or status word), writes the run's load, droops and enable flags (the map's ``setup``
+and ``enable``, from ``run/operating_point``) and keeps the PLC's watchdog bit toggling until
+the first tick; then, for the newest
 ``fcr/frequency`` message (the tick rate, 100 Hz in real time), it writes the frequency and
 the plant's latest ``gv_position``, ``runner_angle`` and ``power``, reads the setpoint (and
 the PLC's scan counter, ``heartbeat``) and publishes the tick's echo on ``governor/tick``
-and the setpoint on ``governor/gv_setpoint``. The PLC computes on its own scan, so this is
+and the setpoint on ``governor/gv_setpoint`` (the echo is the PLC's own ``tick_echo`` when
+mapped: the tick its scan computed from; the status word's performance-mode bits go out on
+``governor/performance_mode_*``, one per tick). The PLC computes on its own scan, so this is
 an own-clock governor: real-time runs only. The exchanges run on a thread of their own, one
 at a time, always for the newest tick: a PLC slower than the tick rate makes the bridge skip
 ticks (``skipped`` in ``plc/io_timing``, gated), it never falls behind them; the plant pairs
@@ -42,11 +46,11 @@ from pathlib import Path
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Bool, Float64, String
 
 from ..topics import (FREQUENCY, GOVERNOR_TICK, GV_POSITION, GV_SETPOINT, LATENCY_RECORDS,
-                      OPERATING_POINT, PLC_BRIDGE, PLC_IO_LATENCY, PLC_IO_TIMING, PLC_STATUS,
-                      POWER, RUNNER_ANGLE, RUN_STATUS)
+                      OPERATING_POINT, PERF_DOWN, PERF_UP, PLC_BRIDGE, PLC_IO_LATENCY,
+                      PLC_IO_TIMING, PLC_STATUS, POWER, RUNNER_ANGLE, RUN_STATUS)
 from .common import (LATCHED, declare, finished_future, mark_done, node_main, qos,
                      tick_clock)
 
@@ -95,6 +99,13 @@ class ModbusBridgeNode(Node):
         # The tick echo (docs/governor.md): each setpoint says which frequency tick its
         # exchange was for, so the plant pairs it by tick, not by arrival order.
         self.echo_pub = self.create_publisher(Clock, GOVERNOR_TICK.name, qos(GOVERNOR_TICK))
+        # The PLC's performance modes (its status word's bits), one sample per frequency
+        # tick as the governor contract asks: a skipped tick repeats the latest read.
+        self.mode_pubs = [(self.create_publisher(Bool, topic.name, qos(topic)), bit)
+                          for topic, bit in ((PERF_UP, 'performance_up'),
+                                             (PERF_DOWN, 'performance_down'))
+                          if self.regmap.status_bit(bit) is not None]
+        self.modes_sent = 0  # ticks whose performance modes have been published
         self.operating_point = None
         self.connected = False
         self.set_up = False
@@ -154,7 +165,7 @@ class ModbusBridgeNode(Node):
 
     def _try_setup(self):
         from ..plc.codec import CodecError
-        from ..plc.link import PlcError
+        from ..plc.link import PlcError, PlcStateError
         try:
             if not self.connected:
                 self.link.connect()
@@ -168,6 +179,8 @@ class ModbusBridgeNode(Node):
                 self.get_logger().info(f'{self.link.name}: connected, setup written')
         except CodecError as exc:
             self._fail(f'register map {self.map_file}: {exc}')
+        except PlcStateError as exc:
+            self._fail(str(exc))
         except PlcError as exc:
             self.last_error = str(exc)
             self.connected = False
@@ -192,22 +205,33 @@ class ModbusBridgeNode(Node):
             if not self.set_up:
                 self._try_setup()
             latest = self.latest
+            if latest is None and self.set_up and not self.reported:
+                self._keepalive()  # the graph is starting: keep the PLC's watchdog fed
             if latest is None or latest[0] <= self.done_tick or self.reported:
                 continue  # nothing new, or the run is over: no setpoint after its end
             tick, frequency = latest
             self.done_tick = tick
             self._exchange(tick, frequency)
 
+    def _keepalive(self):
+        from ..plc.link import PlcError
+        try:
+            self.link.keepalive()
+        except PlcError as exc:
+            self.last_error = str(exc)
+
     def _exchange(self, tick, frequency):
         from ..plc.codec import CodecError
-        from ..plc.link import PlcError
+        from ..plc.link import PlcError, PlcStateError
         if not self.set_up:
             return self._missed('not set up: ' + (self.last_error or 'no operating point'))
         values = dict(self.inputs, frequency=frequency)
         try:
-            exchange = self.link.exchange(values)
+            exchange = self.link.exchange(values, tick)
         except CodecError as exc:
             return self._fail(f'register map {self.map_file}: {exc}')
+        except PlcStateError as exc:
+            return self._fail(str(exc))
         except PlcError as exc:
             self.last_error = str(exc)
             return self._missed(str(exc))
@@ -223,8 +247,16 @@ class ModbusBridgeNode(Node):
             self.heartbeat, self.heartbeat_at = beat, now
         if self.reported or self.failed:
             return  # the run ended during the exchange
-        self.echo_pub.publish(tick_clock(tick))
+        # The tick the setpoint answers: the PLC's own echo when the map has one (its scan
+        # delay is then in the latency), else the tick of this exchange.
+        self.echo_pub.publish(tick_clock(exchange.tick))
         self.setpoint_pub.publish(Float64(data=float(exchange.setpoint)))
+        if self.mode_pubs:
+            status = exchange.status
+            for _ in range(tick + 1 - self.modes_sent):
+                for pub, bit in self.mode_pubs:
+                    pub.publish(Bool(data=bool(status.get(bit))))
+            self.modes_sent = tick + 1
 
     def _missed(self, error):
         self.samples.append(math.nan)
