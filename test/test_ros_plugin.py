@@ -8,6 +8,10 @@ test/governors/setpoint_only_governor.py publishes only ``governor/gv_setpoint``
   passes, an inverted one fails) and hands the governor back in the steady state it started
   from (a run after the check equals a run on a freshly started governor).
 
+- ``check-governor`` as a conformance test of each product (issue 24): the operating point
+  handed per phase, FCR-N dead band, FCR-D thresholds and droops, the tick echo and the
+  performance modes, with a governor written from the docs and the same with faults.
+
 ROS domain ids: ``domain(50)`` to ``domain(59)`` (test_ros_graph's scheme).
 """
 
@@ -217,23 +221,29 @@ def test_check_governor_passes_a_slow_integrating_governor_and_measures_its_droo
     # Pure integrating (no proportional part), T_feedback 31 s, droop 4 %. Before: "wrong
     # sign" (50.0 Hz: 0.7500, 49.9 Hz: 0.7553, 50.1 Hz: 0.7501 pu after 4 s holds).
     d, ns = domain(51), 'p_plugin_slow'
-    governor = _governor(d, ns, 'load:=0.75', 'droop:=0.04', 'gain:=0.0',
+    governor = _governor(d, ns, 'load:=0.6', 'droop:=0.08', 'gain:=0.0',
                          'feedback_time_s:=31.0')
     try:
-        check, stats = _check(d, ns, '--droop', '0.04')
+        check, stats = _check(d, ns, '--droop', '0.04', '--load', '0.75')
     finally:
         _stop(governor)
     assert check.returncode == 0, check.stdout + check.stderr
     assert 'wrong sign' not in check.stdout
-    # Static response: (0.1 Hz / 50 Hz) / 0.04 = 0.05 pu GV either side of 0.75.
-    assert float(stats['setpoint_at_49_9_hz']) == pytest.approx(0.80, abs=0.001)
-    assert float(stats['setpoint_at_50_1_hz']) == pytest.approx(0.70, abs=0.001)
-    # Measured static droop within 2 % of the configured 0.04 (what is left unsettled).
-    assert float(stats['static_droop_gv']) == pytest.approx(0.04, rel=0.02)
-    assert stats['droop_basis'] == 'guide-vane' and float(stats['droop_deviation']) < 0.02
+    # It took the operating point handed (Y0 0.75, 4 %), not its own parameters (0.6, 8 %).
+    assert float(stats['setpoint_at_50_hz']) == pytest.approx(0.75, abs=1e-9)
+    # Static response: (0.1 Hz / 50 Hz) / 0.04 = 0.05 pu GV either side of 0.75; the levels
+    # are the first-order approach's limit (Aitken on 1 s means 5 s apart: exact for this
+    # governor, whose approach is one exponential), so 1e-6 pu.
+    assert float(stats['setpoint_at_49_9_hz']) == pytest.approx(0.80, abs=1e-6)
+    assert float(stats['setpoint_at_50_1_hz']) == pytest.approx(0.70, abs=1e-6)
+    assert float(stats['static_droop_gv']) == pytest.approx(0.04, rel=1e-4)
+    assert stats['droop_basis'] == 'guide-vane' and float(stats['droop_deviation']) < 1e-4
+    assert float(stats['fcr_n_dead_band_hz']) < 1e-5  # no dead band: 10 mHz gives 0.005 pu
     assert stats['restored'] == 'True'
-    # A 31 s lag needs long holds: 4 s would not do (at least 100 s each).
-    assert float(stats['hold_49_9_hz_s']) > 100 and float(stats['hold_50_1_hz_s']) > 100
+    # A 31 s lag settles to 0.2 % in about three minutes; its limit is known after 16 s (the
+    # three means and one more gap): each hold ends there (before: 181 s each).
+    assert 16 <= float(stats['hold_49_9_hz_s']) <= 20
+    assert 16 <= float(stats['hold_50_1_hz_s']) <= 20
 
 
 def test_check_governor_fails_an_inverted_slow_governor():
@@ -249,18 +259,91 @@ def test_check_governor_fails_an_inverted_slow_governor():
 
 
 def test_check_governor_flags_a_droop_other_than_the_configured_one():
+    # A governor on its own settings (it does not read run/operating_point): 8 % where the
+    # check hands and expects 4 %. (The example governor reads the operating point, so the
+    # check's 4 % reaches it and it conforms: test_ros_graph.)
     d, ns = domain(53), 'p_plugin_droop'
-    governor = subprocess.Popen([sys.executable, str(ROOT / 'examples' / 'simple_governor.py'),
-                                 '--ros-args', '-p', 'load:=0.6', '-p', 'droop:=0.08', '-r',
-                                 f'__ns:=/{ns}'], env=env_for(d))
+    governor = _governor(d, ns, 'load:=0.6', 'droop:=0.08', 'feedback_time_s:=2.0',
+                         'operating_point_topic:=false')
     try:
         check, stats = _check(d, ns, '--droop', '0.04', '--strict')
     finally:
         _stop(governor)
     assert check.returncode == 1  # --strict (exit-code convention): does not conform
-    # The example: a 2 s lag on (50 - f) / 50 / droop, so the measured droop is its 0.08.
-    assert float(stats['static_droop_gv']) == pytest.approx(0.08, rel=0.01)
+    assert float(stats['static_droop_gv']) == pytest.approx(0.08, rel=1e-3)
     assert 'FAIL: static droop' in check.stdout and 'configured 0.04' in check.stdout
+    assert 'not read by the governor' in check.stdout
+
+
+PRODUCT = ROOT / 'test' / 'governors' / 'product_governor.py'
+ALL = ('--products', 'fcr-n,fcr-d-up,fcr-d-down')
+
+
+def _product(domain_id, namespace, *params):
+    args = [a for p in params for a in ('-p', p)]
+    return subprocess.Popen([sys.executable, str(PRODUCT), '--ros-args', *args,
+                             '-r', f'__ns:=/{namespace}'], env=env_for(domain_id))
+
+
+def test_check_governor_is_a_conformance_test_of_each_product():
+    # Issue 24, item 7: a governor written from docs/governor.md (a droop per product with a
+    # 1 s lag, configured from run/operating_point, with the tick echo and the performance
+    # modes) checked on FCR-N and both FCR-D directions, each phase opened by its operating
+    # point. Expected values: its static droops are the ones handed (0.04, 0.08), it has no
+    # dead band and no FCR-D response inside 49.9 / 50.1 Hz (product_governor.py).
+    d, ns = domain(57), 'p_plugin_products'
+    governor = _product(d, ns, 'echo:=true', 'modes:=true')
+    try:
+        check, stats = _check(d, ns, *ALL, '--load', '0.7', '--droop', '0.04',
+                              '--fcr-d-droop', '0.08', '--strict')
+    finally:
+        _stop(governor)
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert 'governor conforms (fcr-n, fcr-d-up, fcr-d-down)' in check.stdout
+    for key in ('setpoint_at_50_hz', 'fcr_d_up_setpoint_at_50_hz',
+                'fcr_d_down_setpoint_at_50_hz'):
+        assert float(stats[key]) == pytest.approx(0.7, abs=1e-9), key  # re-initialised
+    assert float(stats['static_droop_gv']) == pytest.approx(0.04, rel=1e-4)
+    assert float(stats['fcr_d_up_static_droop_gv']) == pytest.approx(0.08, rel=1e-4)
+    assert float(stats['fcr_d_down_static_droop_gv']) == pytest.approx(0.08, rel=1e-4)
+    # 0.2 Hz beyond the threshold: (0.2 / 50) / 0.08 = 0.05 pu
+    assert float(stats['fcr_d_up_setpoint_at_49_7_hz']) == pytest.approx(0.75, abs=1e-6)
+    assert float(stats['fcr_d_down_setpoint_at_50_3_hz']) == pytest.approx(0.65, abs=1e-6)
+    assert float(stats['fcr_d_up_threshold_move_pu']) < 1e-12  # to rounding: none
+    assert float(stats['fcr_n_dead_band_hz']) < 1e-5
+    assert "tick_echo: each setpoint's own tick" in check.stdout
+    # on below 49.7 Hz (0.1 Hz beyond the threshold, mode shifting on): the 49.7 Hz hold
+    assert re.search(r'performance_mode_up: [1-9][0-9.]* s on', check.stdout), check.stdout
+    # "in a few minutes": every product in under two and a half minutes of sim time
+    assert float(stats['sim_time_s']) < 150
+    assert int(stats['frequency_messages']) == int(stats['setpoints'])
+
+
+def test_check_governor_names_a_dead_band_an_early_fcr_d_a_wrong_echo_and_a_wrong_start():
+    # The same governor with five faults, each named (product_governor.py's parameters):
+    # an 8 mHz FCR-N dead band (at 49.99 Hz 20 % of a proportional response), FCR-D acting
+    # from 50 Hz (at 49.92 Hz 0.02 pu), the echo one tick ahead, performance mode up always
+    # on (also where FCR-D is off), and its own Y0 0.6 kept where 0.7 is handed.
+    d, ns = domain(58), 'p_plugin_faults'
+    governor = _product(d, ns, 'echo:=true', 'modes:=true', 'dead_band_hz:=0.008',
+                        'fcr_d_threshold_hz:=0.0', 'echo_offset:=1', 'modes_always:=true',
+                        'own_load:=true')
+    try:
+        check, stats = _check(d, ns, '--products', 'fcr-n,fcr-d-up', '--load', '0.7',
+                              '--strict')
+    finally:
+        _stop(governor)
+    assert check.returncode == 1, check.stdout + check.stderr
+    out = check.stdout
+    assert float(stats['fcr_n_dead_band_hz']) == pytest.approx(0.008, abs=2e-4)
+    assert 'FAIL: FCR-N dead band about 8.0 mHz' in out, out
+    # 0.02 pu static, 99.3 % of it after 5 s of a 1 s lag: 0.0199
+    assert 'FAIL: fcr-d-up: responded inside its threshold: the setpoint moved 0.0199' in out
+    assert 'governor/tick: echo 1 for frequency message 0, which is tick 0 of its run' in out
+    assert 'governor/performance_mode_up on at message 0 in the fcr-n phase' in out
+    assert re.search(r'FAIL: fcr-n: did not start at the operating point handed on '
+                     r'/p_plugin_faults/run/operating_point: setpoint 0\.6000 pu at message 0',
+                     out), out
 
 
 def _sine_run(d, ns, out):
