@@ -5,11 +5,14 @@ client subscribed to every topic as the shipped layout is, reading as fast as it
 process of its own (as the Foxglove app would be; in the launcher's process it would take
 the GIL from the graph).
 
-    python bench/bench_live.py [--stop 120] [--repeats 3]
+    python bench/bench_live.py [--stop 120] [--repeats 3] [--idle 200]
 
 Prints ticks per second and the ratio; no pass/fail (target: --live slows a stepped run by
 at most 10 %). Runs alternate (off, on, off, on, ...) so that the machine's load drifts
-into both alike; the median of each is compared.
+into both alike; the median of each is compared. With ``--idle N`` the "on" runs also have
+N clients that subscribe to every topic and never read (issue 27's attack: before, 200 of
+them took a run from 12-15x to 2.9x real time and held its end; target: at least half the
+speed of the run without them, and the run ends by itself).
 """
 
 import argparse
@@ -46,7 +49,18 @@ def watch(port, namespace, counts):
     counts.put(sum(len(v) for v in client.received.values()))
 
 
-def one(stop_s, live, n):
+def hold_idle(port, namespace, n):
+    """``n`` clients that subscribe to everything and never read, until killed."""
+    import time
+
+    from foxglove_client import idle_client
+    clients = [idle_client(f'ws://127.0.0.1:{port}', [f'/{namespace}/plant/power'], 300)
+               for _ in range(n)]
+    while clients:
+        time.sleep(1)
+
+
+def one(stop_s, live, n, idle=0):
     port = free_port() if live else 0
     spawn = multiprocessing.get_context('spawn')  # a fresh interpreter, no rclpy state
     counts = spawn.Queue()
@@ -55,17 +69,25 @@ def one(stop_s, live, n):
         target=watch, args=(port, namespace, counts), daemon=True) if live else None
     if client:
         client.start()
+    idlers = spawn.Process(target=hold_idle, args=(port, namespace, idle), daemon=True) \
+        if live and idle else None
+    if idlers:
+        idlers.start()
     with tempfile.TemporaryDirectory() as out:
         result = launch(make_request('fcr-n-sine:40', 0.75, 0.04, stop_s=stop_s),
                         namespace=namespace, domain_id=DOMAIN, out=out, progress=False,
                         claim_wait_s=0.3, live_port=port)
+    if idlers:
+        idlers.kill()
+        idlers.join(10)
     got = counts.get(timeout=120) if client else 0
     if client:
         client.join(60)
     status = result.status or {}
     # the injector's figure: ticks over the run's own time (graph start-up aside)
     rate = status['real_time_factor'] * 100
-    print(f'run {n}: live {"on " if live else "off"}  {status["ticks"]} ticks at '
+    print(f'run {n}: live {"on " if live else "off"}{f" +{idle} idle" if idle and live else ""}  '
+          f'{status["ticks"]} ticks at '
           f'{rate:.0f} ticks/s ({result.wall_s:.1f} s with start-up)'
           + (f', client got {got} messages' if live else ''), flush=True)
     return rate
@@ -103,16 +125,20 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--stop', type=float, default=120.0, help='sim seconds per run')
     parser.add_argument('--repeats', type=int, default=3)
+    parser.add_argument('--idle', type=int, default=0,
+                        help='clients that subscribe and never read, beside the reading one')
     args = parser.parse_args()
     log_cost()
     rates = {False: [], True: []}
     for n in range(args.repeats):
         for live in (False, True):
-            rates[live].append(one(args.stop, live, 2 * n + live + 1))
+            rates[live].append(one(args.stop, live, 2 * n + live + 1, args.idle))
     off, on = statistics.median(rates[False]), statistics.median(rates[True])
+    idle = f' and {args.idle} idle clients' if args.idle else ''
     print(f'stepped speed, median of {args.repeats}: without --live {off:.0f} ticks/s '
-          f'({off / 100:.1f}x real time), with --live {on:.0f} ticks/s ({on / 100:.1f}x); '
-          f'with/without = {on / off:.3f} (slowdown {100 * (1 - on / off):.1f} %)')
+          f'({off / 100:.1f}x real time), with --live{idle} {on:.0f} ticks/s '
+          f'({on / 100:.1f}x); with/without = {on / off:.3f} (slowdown '
+          f'{100 * (1 - on / off):.1f} %)')
 
 
 if __name__ == '__main__':

@@ -13,16 +13,26 @@ the requirement limits, GV and runner, setpoint, mode flags and the evaluator's 
 
 Loopback by default, as DDS (docs/ros_graph.md: "Loopback only"); a host must be given to
 listen on another address. No rclpy here.
+
+No client can hold the run or the view: at most ``MAX_CLIENTS`` clients get data (each
+message is sent to each of them, never broadcast; the others are counted and get nothing),
+each client's queue holds at most ``BACKLOG`` messages (the oldest dropped), closing waits at
+most ``CLOSE_GRACE_S`` for subscribed clients to take their queues and ``STOP_LIMIT_S`` for
+the server to stop (a client that never reads holds the SDK's stop: it is then left to the
+process's end), and the server's repeated log lines (one per invalid message or broken
+pipe) are printed once each and counted.
 """
 
 import json
+import logging
+import re
+import sys
 import threading
 import time
 from pathlib import Path
 
 from .bag import cdr
 from .errors import InputError
-from .input_files import MCAP_BYTES, check_file, open_file
 from .signals.editions import DEFAULT_EDITION, load_edition
 
 DEFAULT_PORT = 8765
@@ -35,6 +45,47 @@ LIMITS_TOPIC = 'live/limits'
 BACKLOG = 1 << 16
 #: How long a subscribed client is given to receive its queue when the view closes (s).
 CLOSE_GRACE_S = 1.0
+#: How long closing waits for the server to stop (s): the SDK's stop waits for every client
+#: to take what is queued for it, so one that subscribed and never reads would hold it (and
+#: the run) for as long as it stays connected.
+STOP_LIMIT_S = 2.0
+#: Clients that get data at once (the first to subscribe; a slot frees when a client has
+#: unsubscribed everything or left). Each costs a copy of every message it subscribed.
+MAX_CLIENTS = 4
+
+
+class _RepeatFilter(logging.Filter):
+    """The Foxglove server's log lines (WARNING and above), each kind once: the client's
+    address taken out, a line seen before is counted instead of printed."""
+
+    ADDRESS = re.compile(r'\d{1,3}(\.\d{1,3}){3}:\d+|\[[0-9a-f:]+\]:\d+')
+
+    def __init__(self):
+        super().__init__()
+        self.seen = set()
+        self.repeated = 0
+
+    def filter(self, record):
+        key = (record.name, record.levelno, self.ADDRESS.sub('ADDR', record.getMessage()))
+        if key in self.seen:
+            self.repeated += 1
+            return False
+        self.seen.add(key)
+        return True
+
+
+_REPEATS = _RepeatFilter()
+
+
+class _Stderr(logging.Handler):
+    """Writes to ``sys.stderr`` as it is at each record (a StreamHandler keeps the stream of
+    its creation)."""
+
+    def emit(self, record):
+        try:
+            print(self.format(record), file=sys.stderr, flush=True)
+        except Exception:  # pragma: no cover - logging must not raise
+            self.handleError(record)
 
 
 def _foxglove():
@@ -43,6 +94,17 @@ def _foxglove():
         from foxglove.websocket import ServerListener
     except ImportError:  # pragma: no cover - a declared dependency
         raise InputError('the live view needs foxglove-sdk (pip install foxglove-sdk)') from None
+    logger = logging.getLogger('foxglove')
+    if not logger.handlers:
+        # The SDK logs through Python's logging once set_log_level is called (its first call
+        # counts): to stderr, warnings and errors only, repeats counted (_RepeatFilter).
+        handler = _Stderr()
+        handler.setFormatter(logging.Formatter('live view: %(message)s'))
+        handler.addFilter(_REPEATS)
+        logger.addHandler(handler)
+        logger.propagate = False
+        logger.setLevel(logging.WARNING)
+        foxglove.set_log_level('WARNING')
     return foxglove, ServerListener
 
 
@@ -72,18 +134,20 @@ class LiveView:
         self._limits = None  # (channel, JSON bytes): sent once a second of stamps
         self._next_limits = 0
         view = self
-
-        self._subscriptions = 0
+        # Who gets what: channel id -> the admitted clients subscribed to it; the admitted
+        # clients and their subscriptions; the clients refused (beyond MAX_CLIENTS).
+        self._subscribers = {}
+        self._admitted = {}  # client id -> set of channel ids
+        self.refused = set()
+        self.dropped_at_close = False
 
         class _Replay(listener_base):
             def on_subscribe(self, client, channel):
-                with view._lock:
-                    view._subscriptions += 1
-                view._replay(client, channel)
+                if view._admit(client.id, channel.id):
+                    view._replay(client, channel)
 
             def on_unsubscribe(self, client, channel):
-                with view._lock:
-                    view._subscriptions -= 1
+                view._leave(client.id, channel.id)
 
         try:
             self._server = foxglove.start_server(name=name, host=host, port=int(port),
@@ -100,6 +164,33 @@ class LiveView:
     @property
     def url(self):
         return f'ws://{self.host}:{self.port}'
+
+    def _admit(self, client, channel):
+        """A subscription of ``client``: taken (True) when the client is one of the first
+        ``MAX_CLIENTS`` or already admitted; else the client is counted as refused."""
+        with self._lock:
+            if client not in self._admitted:
+                if len(self._admitted) >= MAX_CLIENTS:
+                    if not self.refused:  # the first one said, the others counted
+                        print(f'live view: client {client} refused: {MAX_CLIENTS} clients are '
+                              'served already (it gets no data; more are counted)',
+                              file=sys.stderr, flush=True)
+                    self.refused.add(client)
+                    return False
+                self._admitted[client] = set()
+            self._admitted[client].add(channel)
+            self._subscribers[channel] = self._subscribers.get(channel, frozenset()) | {client}
+            return True
+
+    def _leave(self, client, channel):
+        with self._lock:
+            channels = self._admitted.get(client)
+            if channels is None:
+                return
+            channels.discard(channel)
+            self._subscribers[channel] = self._subscribers.get(channel, frozenset()) - {client}
+            if not channels:
+                del self._admitted[client]  # a slot for the next client
 
     def add_topic(self, name, msgtype, latched=False):
         """Advertise a topic (absolute name) of ``msgtype`` with its ros2msg schema."""
@@ -132,7 +223,7 @@ class LiveView:
             return
         if self._limits is not None and stamp_ns >= self._next_limits:
             self._next_limits = (stamp_ns // 1_000_000_000 + 1) * 1_000_000_000
-            self._limits[0].log(self._limits[1], log_time=int(stamp_ns))
+            self._send(self._limits[0], self._limits[1], int(stamp_ns))
             with self._lock:
                 self._latched[self._limits[0].id()] = (int(stamp_ns), self._limits[1])
         data = bytes(data)
@@ -141,7 +232,13 @@ class LiveView:
         if name in self._latched_topics:
             with self._lock:
                 self._latched[channel.id()] = (int(stamp_ns), data)
-        channel.log(data, log_time=int(stamp_ns))
+        self._send(channel, data, int(stamp_ns))
+
+    def _send(self, channel, data, stamp_ns):
+        """To each admitted client subscribed to ``channel``, one by one (a broadcast would
+        reach every subscribed client, refused ones too)."""
+        for client in self._subscribers.get(channel.id(), ()):
+            channel.log(data, log_time=stamp_ns, sink_id=client)
 
     def _limits_of(self, data):
         """The limits of the edition the run's metadata names (its own the moment it comes)."""
@@ -159,16 +256,36 @@ class LiveView:
             by_id[channel.id].log(last[1], log_time=last[0], sink_id=client.id)
 
     def close(self):
-        """Stop serving; a subscribed client first gets ``CLOSE_GRACE_S`` to receive what is
-        still queued for it (stopping the server drops a client's queue: a client of `serve`
-        at full speed, on a loaded machine, missed the bag's last 10 power samples)."""
+        """
+        Stop serving, in bounded time: a subscribed client first gets ``CLOSE_GRACE_S`` to
+        receive what is still queued for it (stopping the server drops a client's queue: a
+        client of `serve` at full speed, on a loaded machine, missed the bag's last 10 power
+        samples), then the server ``STOP_LIMIT_S`` to stop. A server still stopping then
+        (a client holds it) is left to the end of the process, said on stderr
+        (``dropped_at_close``). The server's repeated log lines are counted there too.
+        """
         with self._lock:
-            subscribed = self._subscriptions > 0
+            subscribed = bool(self._admitted)
         if subscribed:
             time.sleep(CLOSE_GRACE_S)
         for channel in self._channels.values():
             channel.close()
-        self._server.stop()
+        stopper = threading.Thread(target=self._server.stop, name='live_view_stop',
+                                   daemon=True)
+        stopper.start()
+        stopper.join(STOP_LIMIT_S)
+        if stopper.is_alive():
+            self.dropped_at_close = True
+            print(f'live view: a client did not take its data within {CLOSE_GRACE_S:g} s; '
+                  'closed without it (its connection ends with this process)',
+                  file=sys.stderr, flush=True)
+        if _REPEATS.repeated:
+            print(f'live view: {_REPEATS.repeated} more log line(s) of the Foxglove server '
+                  'like those above not printed', file=sys.stderr, flush=True)
+            _REPEATS.repeated = 0
+        if self.refused:
+            print(f'live view: {len(self.refused)} client(s) beyond the {MAX_CLIENTS} served '
+                  'got no data', file=sys.stderr, flush=True)
 
 
 def _absolute(name, namespace):
@@ -176,53 +293,87 @@ def _absolute(name, namespace):
     return absolute(name, namespace)
 
 
+#: The longest gap between two messages of a bag that ``serve`` plays (s of log time): a run
+#: has messages every tick; a stamp far beyond the others is a doctored or corrupt file (one
+#: stamped 2**63 ns once made the playback sleep for 0.3 years).
+MAX_GAP_S = 600.0
+
+
+def bag_messages(path):
+    """
+    Every message of a bag (a directory or an .mcap file) read through the checked reader
+    ``score`` uses (bag/reader.py: file types and sizes, chunk limits, channels against the
+    bag's metadata.yaml), as ``(channels, messages)``: ``{channel id: (topic, schema name,
+    latched)}`` and ``[(log time, channel id, CDR bytes)]`` in log-time order (file order
+    within a stamp). InputError when a message lies more than ``MAX_GAP_S`` after the one
+    before it.
+    """
+    import numpy as np
+
+    from .bag.reader import _Collector, _mcap_files, scan_mcap
+    path = Path(path)
+    try:
+        files = _mcap_files(path)
+    except ValueError as exc:
+        raise InputError(f'serve: {exc}') from None
+    collector = _Collector(fast=False)
+    collector.keep_order = True
+    for file in files:
+        scan_mcap(file, collector, lenient=True)
+    channels = {}
+    for cid, (topic, schema_id, _enc, meta) in collector.channels.items():
+        name = collector.schemas.get(schema_id, ('',))[0]
+        if name in cdr.SCHEMAS:
+            channels[cid] = (topic, name, 'transient_local' in meta.get('offered_qos_profiles',
+                                                                        ''))
+    rows = []
+    for cid in channels:
+        stamps, blobs = collector.messages.get(cid, ([], []))[:2]
+        order = collector.order.get(cid, [])
+        rows += [(int(t), int(o), cid, bytes(b)) for t, o, b in zip(stamps, order, blobs)]
+    rows.sort(key=lambda r: (r[0], r[1]))
+    if rows:
+        stamps = np.array([r[0] for r in rows], dtype=np.float64)
+        gaps = np.diff(stamps) * 1e-9
+        if len(gaps) and gaps.max() > MAX_GAP_S:
+            k = int(np.argmax(gaps)) + 1
+            topic = channels[rows[k][2]][0]
+            raise InputError(f'serve: {path}: a message of {topic} stamped {rows[k][0]} ns, '
+                             f'{gaps[k - 1]:.3g} s after the one before it (at most '
+                             f'{MAX_GAP_S:g} s between messages of a run): a doctored or '
+                             'corrupt bag')
+    return channels, [(t, cid, data) for t, _o, cid, data in rows]
+
+
 def serve_bag(path, port=DEFAULT_PORT, host=DEFAULT_HOST, speed=1.0, ready=None,
               stop=None):
     """
-    Play a recorded bag to the live view: every message of its ``.mcap`` file (CDR as
-    recorded) at its log time, ``speed`` times real time (0: as fast as possible), then
-    return the number of messages sent. ``ready(view)`` is called once the server listens;
-    ``stop`` (a threading.Event) ends the playback early.
+    Play a recorded bag to the live view: every message of its ``.mcap`` files (CDR as
+    recorded, read and checked by :func:`bag_messages`) at its log time, ``speed`` times real
+    time (0: as fast as possible), then return the number of messages sent. ``ready(view)``
+    is called once the server listens; ``stop`` (a threading.Event) ends the playback early.
     """
-    from mcap.reader import make_reader
-    path = Path(path)
-    files = sorted(path.glob('*.mcap')) if path.is_dir() else [path]
-    if not files or not path.exists():
-        raise InputError(f'serve: {path}: not a bag (no .mcap file)')
-    for file in files:  # a device, a FIFO or an oversized file: refused before serving
-        check_file(file, f'serve: {file}', MCAP_BYTES, 'an MCAP file')
     if speed < 0:
         raise InputError(f'serve: --speed {speed}: expected a factor >= 0 (0 = no waiting)')
+    channels, messages = bag_messages(path)
     view = LiveView(port, host)
     sent = 0
     try:
-        for file in files:
-            with open_file(file, f'serve: {file}', MCAP_BYTES, 'an MCAP file') as fh:
-                reader = make_reader(fh)
-                summary = reader.get_summary()
-                for channel in (summary.channels.values() if summary else ()):
-                    schema = summary.schemas.get(channel.schema_id)
-                    if schema is not None and schema.name in cdr.SCHEMAS:
-                        qos = channel.metadata.get('offered_qos_profiles', '')
-                        view.add_topic(channel.topic, schema.name, 'transient_local' in qos)
+        for topic, name, latched in channels.values():
+            view.add_topic(topic, name, latched)
         if ready is not None:
             ready(view)
         start_wall = time.monotonic()
-        first = None
-        for file in files:
-            with open_file(file, f'serve: {file}', MCAP_BYTES, 'an MCAP file') as fh:
-                for _schema, channel, message in make_reader(fh).iter_messages(
-                        log_time_order=True):
-                    if stop is not None and stop.is_set():
-                        return sent
-                    first = message.log_time if first is None else first
-                    if speed > 0:
-                        due = start_wall + (message.log_time - first) / 1e9 / speed
-                        wait = due - time.monotonic()
-                        if wait > 0:
-                            time.sleep(wait)
-                    view.log(channel.topic, message.log_time, message.data)
-                    sent += 1
+        first = messages[0][0] if messages else 0
+        for log_time, cid, data in messages:
+            if stop is not None and stop.is_set():
+                return sent
+            if speed > 0:
+                wait = start_wall + (log_time - first) / 1e9 / speed - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+            view.log(channels[cid][0], log_time, data)
+            sent += 1
         return sent
     finally:
         view.close()
@@ -303,5 +454,5 @@ def write_layout(path, namespace='', edition=DEFAULT_EDITION):
     return path
 
 
-__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'LIMITS_TOPIC', 'LiveView', 'check_port',
+__all__ = ['DEFAULT_HOST', 'DEFAULT_PORT', 'LIMITS_TOPIC', 'LiveView', 'bag_messages', 'check_port',
            'frequency_limits', 'layout', 'serve_bag', 'write_layout']

@@ -18,12 +18,12 @@ MESSAGE_DATA = 1
 
 
 class FoxgloveClient:
-    def __init__(self, url, timeout_s=60.0):
+    def __init__(self, url, timeout_s=60.0, max_queue=16):
         deadline = time.monotonic() + timeout_s
         while True:
             try:
                 self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5,
-                                  max_size=None)
+                                  max_size=None, max_queue=max_queue)
                 break
             except OSError:
                 if time.monotonic() > deadline:
@@ -73,3 +73,13 @@ class FoxgloveClient:
 
     def close(self):
         self.ws.close()
+
+
+def idle_client(url, topics, timeout_s=60.0):
+    """A client that subscribes to ``topics`` (and every other advertised one) and then never
+    reads: its receive queue holds one frame, so once it is full the connection stops
+    reading from the socket and the server's sends back up (the attack of issue 27)."""
+    client = FoxgloveClient(url, timeout_s, max_queue=1)
+    client.wait_for(topics, timeout_s)
+    client.subscribe(*client.channels)
+    return client

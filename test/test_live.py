@@ -11,6 +11,7 @@ ROS domain ids: ``KFR_TEST_DOMAIN_BASE`` + 75 (test_ros_graph's scheme).
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -142,7 +143,7 @@ def test_layout_names_the_live_topics(tmp_path):
 
 @pytest.mark.parametrize('args, message', [
     (['launch', 'fcr-n-step', '--live', '0'], "--live: '0': expected a TCP port from 1 to 65535"),
-    (['serve', 'nowhere'], 'serve: nowhere: not a bag (no .mcap file)'),
+    (['serve', 'nowhere'], 'serve: bag nowhere: no such bag directory or .mcap file'),
 ])
 def test_bad_input(capsys, args, message):
     with pytest.raises(SystemExit) as exc:
@@ -163,3 +164,149 @@ def test_a_port_in_use_is_refused_before_the_run(capsys, tmp_path):
     err = capsys.readouterr().err
     assert f'--live {port}: cannot listen on 127.0.0.1:{port} (Address already in use)' in err
     assert not list(tmp_path.iterdir())  # nothing started, nothing recorded
+
+
+# -- no client can hold the view (issue 27, item 6) -----------------------------------------
+def _view_with_power(namespace):
+    from kaplan_fcr_ros.live import LiveView
+    view = LiveView(0, namespace=namespace)
+    view.add_topic(f'/{namespace}/plant/power', 'std_msgs/msg/Float64')
+    return view
+
+
+def _admitted(view, n, timeout_s=30.0):
+    import time
+    deadline = time.monotonic() + timeout_s
+    while len(view._admitted) + len(view.refused) < n and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return len(view._admitted)
+
+
+def test_a_client_that_never_reads_cannot_hold_the_view(capfd):
+    # Before: closing waited for the SDK's stop, which waits for every client to take its
+    # queue: a client that subscribed and never read held it (and `launch --live`) for as
+    # long as it stayed connected. Now closing takes at most the grace and the stop limit.
+    import time
+
+    from foxglove_client import idle_client
+    from kaplan_fcr_ros.live import CLOSE_GRACE_S, STOP_LIMIT_S
+    view = _view_with_power('lv_idle')
+    idle = idle_client(view.url, ['/lv_idle/plant/power'])
+    assert _admitted(view, 1) == 1
+    data = cdr.encode_float64(50.0)
+    for k in range(200_000):  # 200 000 messages: far more than its socket buffers hold
+        view.log('/lv_idle/plant/power', k * 10_000_000, data)
+    started = time.monotonic()
+    view.close()
+    took = time.monotonic() - started
+    assert took < CLOSE_GRACE_S + STOP_LIMIT_S + 1.0, took  # bounded by construction
+    assert view.dropped_at_close
+    assert 'live view: a client did not take its data' in capfd.readouterr().err
+
+
+def test_clients_beyond_the_cap_get_nothing_and_a_slot_frees_when_one_leaves(capfd):
+    from kaplan_fcr_ros.live import MAX_CLIENTS
+    view = _view_with_power('lv_cap')
+    topic = '/lv_cap/plant/power'
+    clients = []
+    try:
+        for _ in range(MAX_CLIENTS + 1):
+            client = FoxgloveClient(view.url)
+            client.wait_for([topic])
+            client.subscribe(topic)
+            clients.append(client)
+            _admitted(view, len(clients))
+        assert len(view._admitted) == MAX_CLIENTS and len(view.refused) == 1
+        view.log(topic, 10, cdr.encode_float64(1.0))
+        for client in clients:
+            client.read(until=lambda c=client: c.received[topic], timeout_s=2.0)
+        assert [len(c.received[topic]) for c in clients] == [1] * MAX_CLIENTS + [0]
+        # the first one leaves: the next to subscribe is served
+        clients[0].close()
+        import time
+        deadline = time.monotonic() + 10
+        while len(view._admitted) == MAX_CLIENTS and time.monotonic() < deadline:
+            time.sleep(0.01)
+        late = FoxgloveClient(view.url)
+        late.wait_for([topic])
+        late.subscribe(topic)
+        clients.append(late)
+        _admitted(view, MAX_CLIENTS + 1)
+        view.log(topic, 20, cdr.encode_float64(2.0))
+        late.read(until=lambda: late.received[topic], timeout_s=5.0)
+        assert [stamp for stamp, _ in late.received[topic]] == [20]
+    finally:
+        for client in clients[1:]:
+            client.close()
+        view.close()
+    err = capfd.readouterr().err
+    assert err.count('refused: 4 clients are served already') == 1
+    assert 'live view: 1 client(s) beyond the 4 served got no data' in err
+
+
+def test_the_servers_repeated_log_lines_are_printed_once_and_counted(capfd):
+    # Before: one stderr line per invalid message or broken pipe (154 297 in one launch).
+    view = _view_with_power('lv_spam')
+    client = FoxgloveClient(view.url)
+    try:
+        for _ in range(500):
+            client.ws.send('not json')
+        client.ws.send('{"op": "subscribe", "subscriptions": []}')  # a valid one: all read
+        import time
+        time.sleep(0.5)
+    finally:
+        client.close()
+        view.close()
+    err = capfd.readouterr().err
+    assert err.count('Invalid message from') == 1, err[-2000:]
+    found = re.search(r'live view: (\d+) more log line\(s\) of the Foxglove server', err)
+    assert found and int(found.group(1)) >= 499, err[-2000:]
+
+
+def test_serve_reads_through_the_checked_reader_and_refuses_far_stamps(tmp_path, capsys):
+    from kaplan_fcr_ros.bag.writer import BagWriter
+    # a message stamped 2**63 ns: before, serve slept about 0.3 years before sending it
+    bag = tmp_path / 'far.mcap'
+    with BagWriter(bag) as writer:
+        writer.add_topic('/plant/power', 'std_msgs/msg/Float64')
+        for k in range(10):
+            writer.write('/plant/power', k * 10_000_000, cdr.encode_float64(1.0))
+        writer.write('/plant/power', 2 ** 63, cdr.encode_float64(1.0))
+    assert main(['serve', str(bag), '--port', str(free_port())]) == 2
+    err = capsys.readouterr().err
+    assert 'a message of /plant/power stamped 9223372036854775808 ns' in err, err
+    assert 'at most 600 s between messages of a run' in err
+    # a chunk that declares 3 GiB from a few bytes: refused as score refuses it, before
+    # anything is decompressed (before: 50 s of decompression, then a struct.error)
+    from test_bag import _hostile_mcap
+    hostile = _hostile_mcap(tmp_path / 'bomb.mcap')
+    assert main(['serve', str(hostile), '--port', str(free_port())]) == 2
+    err = capsys.readouterr().err
+    assert 'declares' in err and 'decompressed bytes' in err, err
+
+
+def test_launch_live_with_a_client_that_never_reads_ends_by_itself(tmp_path):
+    # Issue 27: `launch --live` with a client that subscribed and never read hung in the
+    # view's shutdown after its ticks, Ctrl-C did not end it, and the run was recorded as
+    # "incomplete (interrupted)". Now it ends on its own with its verdict.
+    from foxglove_client import idle_client
+    port, ns = free_port(), 'lv_idle_launch'
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', **claim_env())
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', 'fcr-n-sine:10', '--stop', '20',
+         '--live', str(port), '--domain-id', str(BASE_DOMAIN + 75), '--namespace', ns,
+         '--out', str(tmp_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    try:
+        idle = idle_client(f'ws://127.0.0.1:{port}', [f'/{ns}/plant/power'], timeout_s=300)
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    # 20 s of a 10 s sine cannot be scored (too few stationary periods): the verdict says so,
+    # exit 3, the run complete, not interrupted
+    assert proc.returncode == 3, out
+    assert 'fcr-n-sine:10 (2025): not evaluable' in out and 'stationary periods' in out, out
+    assert 'interrupted' not in out and 'incomplete' not in out, out
+    del idle
