@@ -6,6 +6,8 @@ must be a tick the bench can have. Each doctored bag is refused by ``score`` and
 named, never a traceback. Before: no or empty events gave "internal error (a bug)" KeyError
 'ramps', a ramp bag claiming to be a step KeyError 'windows', a ramp bag claiming to be a sine
 was scored as a sine (FAIL, linearity 4.7), and dt_s 1e-12 "Maximum allowed size exceeded".
+Numbers beyond any run's range (a capacity of 1e12 MW, a load of 3 pu, a ramp at -1e9 s or
+to 5000 Hz) are refused the same way.
 
 The bags are a 60 s in-process FCR-D up ramp and a 30 s FCR-N sine, their metadata edited.
 """
@@ -40,6 +42,25 @@ CASES = [
      '0.0001 to 1 s'),
     ('a sine without its period', 1, {'period_s': None}, "key 'period_s' is None; expected "
      'the sine period (s), > 0'),
+    # numbers out of any run's range (issue 27 item 7): before, scored as they stood
+    ('a capacity of 1e12 MW', 0, {'capacity_mw': 1e12},
+     "key 'capacity_mw' is 1000000000000.0; expected MW, 0 to 10 000"),
+    ('a negative capacity', 1, {'capacity_mw': -3.9},
+     "key 'capacity_mw' is -3.9; expected MW, 0 to 10 000"),
+    ('a period of 1e9 s', 1, {'period_s': 1e9},
+     "key 'period_s' is 1000000000.0; expected s, 0.001 to 100 000"),
+    ('a load of 3 pu', 1, {'operating_point': {'load_gv': 3.0, 'fcr_n_droop': 0.04,
+                                               'fcr_d_droop': 0.0, 'lfsm': False,
+                                               'mode_shift': True}},
+     "key 'operating_point.load_gv' is 3.0; expected a GV opening in pu, 0 to 1"),
+    ('a negative droop', 1, {'operating_point': {'load_gv': 0.75, 'fcr_n_droop': -0.04,
+                                                 'fcr_d_droop': 0.0, 'lfsm': False,
+                                                 'mode_shift': True}},
+     "key 'operating_point.fcr_n_droop' is -0.04; expected a droop in pu, 0 to 1"),
+    ('a ramp that starts at -1e9 s', 0, {'events': 'ramp_start'},
+     "key 'events.ramps[0].start_s' is -1000000000.0; expected a time in s, 0 to 1e+06"),
+    ('a ramp to 5000 Hz', 0, {'events': 'ramp_target'},
+     "key 'events.ramps[0].target_hz' is 5000.0; expected a frequency in Hz, 45 to 55"),
 ]
 
 
@@ -50,6 +71,10 @@ def test_a_doctored_bag_is_refused_naming_the_key_by_score_and_launch_spec(
     for key, value in changes.items():
         if value is KeyError:
             run.metadata.pop(key)
+        elif value == 'ramp_start':
+            run.metadata['events']['ramps'][0]['start_s'] = -1e9
+        elif value == 'ramp_target':
+            run.metadata['events']['ramps'][0]['target_hz'] = 5000.0
         else:
             run.metadata[key] = value
     bag = str(write_run(tmp_path / 'bag', run))

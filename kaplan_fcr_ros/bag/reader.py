@@ -103,6 +103,18 @@ _NUMBERS = ('capacity_mw', 'fcr_n_capacity_mw', 'period_s', 'baseline_mw', 'dt_s
 _DICTS = ('operating_point', 'events', 'timing', 'unit', 'software')
 _TIMING_NUMBERS = ('late_threshold_s', 'start_delay_s', 'late_share', 'lateness_max_s',
                    'lateness_p99_s', 'jitter_std_s')
+#: The ranges a bench run's numbers can have: (low, high, what). Wider than any unit or test
+#: of the bench (the largest hydro units are under 1 GW; the longest test is 1.5 h); beyond
+#: them a number is doctored or corrupt, and would be scored as it stands.
+_RANGES = {'capacity_mw': (0.0, 1e4, 'MW, 0 to 10 000'),
+           'fcr_n_capacity_mw': (0.0, 1e4, 'MW, 0 to 10 000'),
+           'baseline_mw': (0.0, 1e5, 'MW, 0 to 100 000'),
+           'period_s': (1e-3, 1e5, 's, 0.001 to 100 000')}
+_OP_RANGES = {'load_gv': (0.0, 1.0, 'a GV opening in pu, 0 to 1'),
+              'fcr_n_droop': (0.0, 1.0, 'a droop in pu, 0 to 1 (0.04 = 4 %)'),
+              'fcr_d_droop': (0.0, 1.0, 'a droop in pu, 0 to 1 (0.04 = 4 %)')}
+#: Times of a run's events (s): from its start to well beyond the longest test.
+_EVENT_TIME_S = (0.0, 1e6)
 
 
 def _is_number(value):
@@ -133,9 +145,17 @@ def check_run_metadata(meta, where='run/metadata'):
     for key in _NUMBERS:
         if meta.get(key) is not None:
             _need(_is_number(meta[key]), where, key, meta[key], 'a finite number or null')
+    for key, (low, high, what) in _RANGES.items():
+        if meta.get(key) is not None:
+            _need(low <= meta[key] <= high, where, key, meta[key], what)
     for key in _DICTS:
         if meta.get(key) is not None:
             _need(isinstance(meta[key], dict), where, key, meta[key], 'a JSON object')
+    for key, (low, high, what) in _OP_RANGES.items():
+        value = (meta.get('operating_point') or {}).get(key)
+        if value is not None:
+            _need(_is_number(value) and low <= value <= high, where,
+                  f'operating_point.{key}', value, what)
     events = meta.get('events') or {}
     windows = events.get('windows')
     if windows is not None:
@@ -145,8 +165,9 @@ def check_run_metadata(meta, where='run/metadata'):
             # [start_s, end_s], or with the hold's frequency [start_s, end_s, f_hz] as the
             # sequences (and so every FCR-N step bag and imported step CSV) write them.
             _need(isinstance(span, list) and len(span) in (2, 3) and all(map(_is_number, span))
-                  and span[0] < span[1], where, f'events.windows.{name}', span,
-                  '[start_s, end_s] or [start_s, end_s, f_hz] with start < end')
+                  and _EVENT_TIME_S[0] <= span[0] < span[1] <= _EVENT_TIME_S[1], where,
+                  f'events.windows.{name}', span, '[start_s, end_s] or [start_s, end_s, '
+                  f'f_hz] with {_EVENT_TIME_S[0]:g} <= start < end <= {_EVENT_TIME_S[1]:g}')
     ramps = events.get('ramps')
     if ramps is not None:
         _need(isinstance(ramps, list), where, 'events.ramps', ramps, 'a list of ramps')
@@ -155,19 +176,23 @@ def check_run_metadata(meta, where='run/metadata'):
             _need(_is_number(ramp.get('ramp')) and float(ramp['ramp']).is_integer(), where,
                   f'events.ramps[{i}].ramp', ramp.get('ramp'), 'the ramp number')
             for key in ('start_s', 'hold_until_s'):
-                _need(_is_number(ramp.get(key)), where, f'events.ramps[{i}].{key}',
-                      ramp.get(key), 'a finite number (s)')
+                _need(_is_number(ramp.get(key)) and
+                      _EVENT_TIME_S[0] <= ramp[key] <= _EVENT_TIME_S[1], where,
+                      f'events.ramps[{i}].{key}', ramp.get(key),
+                      f'a time in s, {_EVENT_TIME_S[0]:g} to {_EVENT_TIME_S[1]:g}')
             if 'target_hz' in ramp:
-                _need(_is_number(ramp['target_hz']), where, f'events.ramps[{i}].target_hz',
-                      ramp['target_hz'], 'a finite number (Hz)')
+                _need(_is_number(ramp['target_hz']) and 45.0 <= ramp['target_hz'] <= 55.0,
+                      where, f'events.ramps[{i}].target_hz', ramp['target_hz'],
+                      'a frequency in Hz, 45 to 55')
     for key in ('stationary_start_s',):
         if events.get(key) is not None:
-            _need(_is_number(events[key]), where, f'events.{key}', events[key],
-                  'a finite number (s)')
+            _need(_is_number(events[key]) and
+                  _EVENT_TIME_S[0] <= events[key] <= _EVENT_TIME_S[1], where, f'events.{key}',
+                  events[key], f'a time in s, {_EVENT_TIME_S[0]:g} to {_EVENT_TIME_S[1]:g}')
     if events.get('stationary_periods') is not None:
         value = events['stationary_periods']
-        _need(_is_number(value) and value >= 1, where, 'events.stationary_periods', value,
-              'a number of periods >= 1')
+        _need(_is_number(value) and 1 <= value <= 1e5, where, 'events.stationary_periods',
+              value, 'a number of periods, 1 to 100 000')
     if meta.get('dt_s') is not None:
         _need(1e-4 <= meta['dt_s'] <= 1.0, where, 'dt_s', meta['dt_s'],
               'a tick from 0.0001 to 1 s (the bench records 0.01)')
@@ -182,8 +207,8 @@ def check_run_metadata(meta, where='run/metadata'):
     timing = meta.get('timing')
     if timing is not None:
         for key in ('ticks', 'late_ticks'):
-            _need(_is_number(timing.get(key)) and timing[key] >= 0, where, f'timing.{key}',
-                  timing.get(key), 'a count >= 0')
+            _need(_is_number(timing.get(key)) and 0 <= timing[key] <= 1e9, where,
+                  f'timing.{key}', timing.get(key), 'a count, 0 to 1e9')
         for key in _TIMING_NUMBERS:
             if key in timing:
                 _need(_is_number(timing[key]), where, f'timing.{key}', timing[key],
