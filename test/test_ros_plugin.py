@@ -421,3 +421,41 @@ def test_setpoint_only_governor_takes_its_operating_point_from_the_graph(tmp_pat
     # (1 + K) with K = 0.25, tau = (1 + K) * 0.1 s, w = 2 pi / 10 s: 0.997.
     half = (u[-2000:].max() - u[-2000:].min()) / 2
     assert half == pytest.approx(0.997 * 0.025, rel=0.01)
+
+
+def test_a_governor_ramping_in_over_5_s_is_settled_by_the_settle_phase_live_and_offline(
+        tmp_path):
+    # Issue 24, item 4: a governor that starts 0.05 pu below each operating point and ramps
+    # in over 5 s (product_governor.py ramp_in_s). Without a settle phase its start is named
+    # (not evaluable); with the 20 s phase prequal --governor gives every test, it is at the
+    # operating point and the unit steady when the test signal starts: judged so, and
+    # `score` of the bag says the same. (Seen: the unit steady from 8.2 s, the ramp-in, the
+    # governor's 1 s lag and the runner's following; the GV 0.0035 pu below the setpoint,
+    # the servo's backlash approached from below.)
+    d = domain(59)  # a namespace per run (a launch's claim stays while its process lives)
+    governors = [_product(d, ns, 'ramp_in_s:=5.0') for ns in ('p_ramp_plain', 'p_ramp_settled')]
+    try:
+        named = launch(make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=30),
+                       governor='external', namespace='p_ramp_plain', domain_id=d,
+                       out=tmp_path / 'plain', claim_wait_s=claim_wait())
+        settled = launch(make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=30, settle_s=20),
+                         governor='external', namespace='p_ramp_settled', domain_id=d,
+                         out=tmp_path / 'settled', claim_wait_s=claim_wait())
+    finally:
+        for governor in governors:
+            _stop(governor)
+    assert named.returncode == 0 and settled.returncode == 0, (named.message, settled.message)
+    assert named.results['evaluable'] is False
+    assert 'product_governor did not start at the operating point: setpoint 0.7000 pu at ' \
+        't = 0.00 s' in ' '.join(named.results['notes'])
+    live = settled.results
+    assert live['setpoints']['start']['within_limits'] is True, live['notes']
+    assert live['settle']['steady'] is True and live['settle']['settle_s'] == 20.0
+    assert 6.0 <= live['settle']['steady_from_s'] <= 12.0
+    assert live['settle']['gv_pu'] == pytest.approx(0.75, abs=0.004)  # within the backlash
+    assert 'settle' not in named.results
+    out = tmp_path / 'score.json'
+    assert main(['score', str(settled.bag), '--json', str(out)]) in (0, 3)
+    (offline,) = json.loads(out.read_text())
+    assert offline['settle'] == live['settle'] and offline['setpoints'] == live['setpoints']
+    assert offline['evaluable'] == live['evaluable']

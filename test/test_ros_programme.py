@@ -66,8 +66,10 @@ def test_prequal_runs_a_programme_against_a_governor_node_handed_each_operating_
     # Every signal cut at 35 s: nothing is evaluable (a dry run), so exit 3, and every run
     # recorded whole.
     assert proc.returncode == 3, stderr
+    # (each test after the default 20 s settle phase of a governor under test)
     assert 'prequal vendor on the graph (external governor, stepped single): 3 runs, ' \
-        '105 s of test signal; expected wall time about' in stderr
+        '105 s of test signal, each after a 20 s settle phase; expected wall time about' \
+        in stderr
     for i, name in enumerate(['1-2_fcr-n-sine_10', '1-2_fcr-n-sine_15', '3_fcr-d-up-ramp']):
         assert f'[{i + 1}/3] {name}: ' in stderr
         assert (out / 'bags' / name / 'metadata.yaml').exists(), name
@@ -106,7 +108,7 @@ def test_a_real_time_programme_against_a_plc_interrupted_resumes_after_its_last_
     plc = SoftPlcProcess()
     args = ['--governor', 'modbus', '--mode', 'realtime', '--map', str(EXAMPLE_MAP),
             '--plc-port', str(plc.port), '--plc-timeout', '3', '--namespace', 'pq_plc',
-            '--programme', str(programme), '--stop', '5', '--out', str(out)]
+            '--programme', str(programme), '--stop', '5', '--settle', '2', '--out', str(out)]
     try:
         proc = _prequal(args, d)
         lines = []
@@ -131,7 +133,8 @@ def test_a_real_time_programme_against_a_plc_interrupted_resumes_after_its_last_
     finally:
         plc.stop()
     assert proc.returncode in (0, 3), stderr
-    assert '2 runs, 10 s of test signal, 1 complete already (kept)' in stderr, stderr
+    assert '2 runs, 10 s of test signal, each after a 2 s settle phase, 1 complete already ' \
+        '(kept)' in stderr, stderr
     assert '[1/1] 1-2_fcr-n-sine_15: ' in stderr
     assert mcap.stat().st_mtime_ns == stamp  # the first run was not run again
     document = json.loads((out / 'results.json').read_text())
@@ -142,7 +145,8 @@ def test_a_real_time_programme_against_a_plc_interrupted_resumes_after_its_last_
     assert device['plc']['map'] == str(EXAMPLE_MAP.resolve()) and len(
         device['plc']['map_sha256']) == 64
     # A resume with another command is refused, naming what differs.
-    proc = _prequal(args[:-4] + ['--stop', '6', '--out', str(out), '--resume'], d)
+    proc = _prequal(args[:-6] + ['--stop', '6', '--settle', '2', '--out', str(out),
+                                 '--resume'], d)
     _stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert 'holds runs of another programme or governor (stop_s differ' in stderr, stderr

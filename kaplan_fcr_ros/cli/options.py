@@ -163,6 +163,9 @@ def add_graph_options(p, plc=False):
     else:
         p.add_argument('--governor', default='builtin', choices=('builtin', 'external'),
                        help='external: wait for your own governor node instead')
+    p.add_argument('--settle', type=number(0.0, 600.0, unit=' s'), default=None, metavar='S',
+                   help='hold the first frequency S seconds before the test signal; the unit '
+                   'must be steady at its end (default 0; prequal --governor: 20)')
     p.add_argument('--namespace', default='', type=namespace,
                    help='namespace isolating this run')
     p.add_argument('--domain-id', type=DOMAIN_ID, default=None,
@@ -315,7 +318,7 @@ def run_request(args):
                 setattr(args, key, value)
         return make_request(args.test, args.load, args.droop, args.fcr_n_droop,
                             unit_from_args(args), args.edition, args.endurance,
-                            stop_s=args.stop)
+                            stop_s=args.stop, settle_s=getattr(args, 'settle', None))
     from ..sim.spec import RunSpec
     given = [name for name, value in (
         ('TEST', args.test), ('--load', args.load), ('--droop', args.droop),
@@ -323,13 +326,15 @@ def run_request(args):
         ('--unit', args.unit), ('--edition', args.edition)) if value is not None]
     if given:
         raise InputError(f'--spec {args.spec} gives the whole run; {", ".join(given)} cannot '
-                         'change it (only --set and --stop can)')
+                         'change it (only --set, --stop and --settle can)')
     spec = RunSpec.load(args.spec)
     if args.set:
         unit = spec.unit_config().with_overrides(parse_set(args.set))
         spec = spec.with_(unit=unit.to_dict(), characteristic=str(unit.characteristic_path))
     if args.stop is not None:
         spec = spec.with_(options={'stop_s': args.stop})
+    if getattr(args, 'settle', None) is not None:
+        spec = spec.with_(options={'settle_s': args.settle or None})
     request = spec.to_request()
     args.edition = request.edition
     return request

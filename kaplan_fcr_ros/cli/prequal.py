@@ -53,6 +53,7 @@ def on_graph(args):
     graph = args.governor != 'builtin' or args.on_graph
     if not graph:
         given = [flag for flag, value in (('--tests', args.tests), ('--stop', args.stop),
+                                          ('--settle', args.settle is not None),
                                           ('--resume', args.resume),
                                           ('--mode realtime', args.mode == 'realtime'),
                                           ('--layout multi', args.layout == 'multi'))
@@ -66,16 +67,19 @@ def on_graph(args):
 
 def _run_on_graph(args, unit, out):
     from ..ros.launcher import LaunchOptions
-    from ..ros.programme import run_on_graph
+    from ..ros.programme import DEFAULT_SETTLE_S, run_on_graph
     from .launch import plc_options
     options = LaunchOptions(
         mode=args.mode, layout=args.layout, governor=args.governor, namespace=args.namespace,
         domain_id=args.domain_id, watchdog_s=args.watchdog, start_timeout_s=args.start_timeout,
         network_interface=args.network_interface, governor_timeout_s=args.governor_timeout,
         **{key: value for key, value in plc_options(args).items()})
+    settle = args.settle if args.settle is not None else \
+        (DEFAULT_SETTLE_S if args.governor != 'builtin' else 0.0)
     return run_on_graph(args.programme, unit, args.edition, out, evaluation_settings(args),
                         options, tests=args.tests, stop_s=args.stop, resume=args.resume,
-                        t_fme_s=args.t_fme if args.t_fme is not None else 1.0)
+                        t_fme_s=args.t_fme if args.t_fme is not None else 1.0,
+                        settle_s=settle)
 
 
 def execute(args):

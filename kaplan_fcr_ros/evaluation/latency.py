@@ -89,7 +89,7 @@ def gate(name, record, limits):
     return figures, f'{what} too slow: ' + ', '.join(broken)
 
 
-def check_latencies(result, meta, settings, partial=False):
+def check_latencies(result, meta, settings, partial=False, _signals=None):
     """Gate every latency record in ``meta['latency']`` (see the module docstring)."""
     records = meta.get('latency')
     if not isinstance(records, dict) or not records or partial:

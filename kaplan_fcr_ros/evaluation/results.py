@@ -77,6 +77,8 @@ class TestResult:
     timing: dict = field(default_factory=dict)  # real-time runs: the timing gate's figures
     #: The governor's setpoints judged (evaluation/setpoints.py: range, start, response).
     setpoints: dict = field(default_factory=dict)
+    #: The settle phase before the test signal, when the run had one (evaluation/settle.py).
+    settle: dict = field(default_factory=dict)
     #: The endurance variant (True/False), None when the data do not tell (in the JSON when
     #: known: the completeness of a test set counts endurance tests).
     endurance: object = None
@@ -114,6 +116,8 @@ class TestResult:
             out['timing'] = _timing_dict(self.timing)
         if self.setpoints:
             out['setpoints'] = _timing_dict(self.setpoints)
+        if self.settle:
+            out['settle'] = _timing_dict(self.settle)
         if self.endurance is not None:
             out['endurance'] = bool(self.endurance)
         return out

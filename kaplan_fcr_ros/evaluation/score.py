@@ -17,6 +17,7 @@ from .latency import check_latencies
 from .results import TestResult
 from .settings import EvaluationSettings
 from .series import NotEvaluable, check_series
+from .settle import check_settle
 from .setpoints import check_setpoints, setpoint_record
 from .sine import score_sine_set
 
@@ -78,10 +79,11 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
         meta = dict(meta, setpoints=setpoint_record(signals['gv_setpoint'],
                                                     signals.get('frequency', ()), meta))
     reasons = []
-    # The tick gate, the latency gates, then the governor's setpoints (range, start, response).
-    for check in (check_timing, check_latencies, check_setpoints):
+    # The tick gate, the latency gates, then the governor's setpoints (range, start, response)
+    # and the unit's state at the end of the settle phase.
+    for check in (check_timing, check_latencies, check_setpoints, _check_settle):
         try:
-            check(result, meta, settings, partial)
+            check(result, meta, settings, partial, signals)
         except NotEvaluable as exc:
             reasons.append(str(exc))
     reasons += [rejected] if rejected else []
@@ -99,7 +101,11 @@ def score_run(t, signals, meta, settings=None, edition=None, partial=False):
     return result
 
 
-def check_timing(result, meta, settings, partial=False):
+def _check_settle(result, meta, _settings, _partial, signals):
+    check_settle(result, meta, signals.get('power_mw'), signals.get('gv_position'))
+
+
+def check_timing(result, meta, settings, partial=False, _signals=None):
     """
     The real-time quality gate: a run recorded in real time (``meta['mode'] == 'realtime'``)
     is scored only when its ticks kept time (``settings.realtime_max_late_share`` and

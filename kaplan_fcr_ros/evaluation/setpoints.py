@@ -33,6 +33,7 @@ import numpy as np
 
 from .. import DT
 from .series import NotEvaluable
+from .settle import settle_ticks
 
 #: How far outside 0..1 pu a setpoint may lie (rounding only: the contract's range is 0..1).
 SETPOINT_RANGE_TOLERANCE_PU = 1e-6
@@ -46,12 +47,20 @@ RESPONSE_KINDS = ('step', 'ramp', 'sine')
 
 def start_window_ticks(frequency):
     """The ticks of the start window of a frequency signal (see the module's doc)."""
+    return start_window(frequency)[1]
+
+
+def start_window(frequency, first=0):
+    """``(first tick, end tick)`` of the start window of a frequency signal from tick
+    ``first`` (the end of a settle phase's steady window's start; 0 without one): until the
+    frequency first moves, at most ``START_WINDOW_MAX_S`` and at least one tick."""
     f = np.asarray(frequency, dtype=float)
     if not len(f):
-        return 0
+        return 0, 0
+    first = min(int(first), len(f) - 1)
     moved = np.flatnonzero(np.abs(f - f[0]) > START_FREQUENCY_BAND_HZ)
     end = int(moved[0]) if len(moved) else len(f)
-    return max(1, min(end, int(round(START_WINDOW_MAX_S / DT))))
+    return first, max(first + 1, min(end, first + int(round(START_WINDOW_MAX_S / DT))))
 
 
 def setpoint_record(setpoints, frequency, meta):
@@ -75,13 +84,17 @@ def setpoint_record(setpoints, frequency, meta):
     start = (meta.get('start') or {}) if isinstance(meta, dict) else {}
     expected = start.get('expected_pu')
     if isinstance(expected, (int, float)) and math.isfinite(expected):
-        window = min(len(u), start_window_ticks(frequency))
-        deviation = np.abs(u[:window] - float(expected))
-        worst = int(np.nanargmax(deviation)) if np.isfinite(deviation).any() else 0
-        record['start'] = {'expected_pu': float(expected), 'window_ticks': int(window),
-                           'first_pu': _num(u[0]), 'worst_tick': worst,
-                           'worst_pu': _num(u[worst]),
-                           'max_deviation_pu': _num(deviation[worst])}
+        # With a settle phase, the window starts at its steady window: the governor may use
+        # the phase to get to the operating point (evaluation/settle.py).
+        n_settle, n_steady = settle_ticks(meta)
+        first, end = start_window(frequency, n_settle - n_steady)
+        first, end = min(first, len(u) - 1), min(len(u), end)
+        deviation = np.abs(u[first:end] - float(expected))
+        worst = first + (int(np.nanargmax(deviation)) if np.isfinite(deviation).any() else 0)
+        record['start'] = {'expected_pu': float(expected), 'window_ticks': int(end - first),
+                           'first_tick': int(first), 'first_pu': _num(u[first]),
+                           'worst_tick': worst, 'worst_pu': _num(u[worst]),
+                           'max_deviation_pu': _num(abs(u[worst] - float(expected)))}
     f = np.asarray(frequency, dtype=float)
     demanded = bool(len(f)) and bool(np.nanmax(np.abs(f - f[0])) > START_FREQUENCY_BAND_HZ)
     if isinstance(meta, dict) and meta.get('kind') in RESPONSE_KINDS and finite.any() \
@@ -117,7 +130,7 @@ def _num(x):
     return x if math.isfinite(x) else None
 
 
-def check_setpoints(result, meta, settings, partial=False):
+def check_setpoints(result, meta, settings, partial=False, _signals=None):
     """
     Judge ``meta['setpoints']`` (:func:`setpoint_record`): its figures, with the limits and
     ``within_limits``, go to ``result.setpoints``; NotEvaluable names every rule broken.
@@ -153,7 +166,7 @@ def check_setpoints(result, meta, settings, partial=False):
                 f'{name} did not start at the operating point: setpoint '
                 f'{_pu(start["worst_pu"])} at t = {k * DT:.2f} s (setpoint {k}), the '
                 f'operating point\'s {start["expected_pu"]:.4f} pu (at most {tol:g} pu off '
-                f'while the frequency holds, the first {start["window_ticks"] * DT:.2f} s); '
+                f'while the frequency holds, {_window(start)}); '
                 + ('it started there and moved while the frequency held'
                    if moving else f'its first setpoint was {_pu(start["first_pu"])}')
                 + ': the governor must start from the operating point it is handed '
@@ -174,6 +187,14 @@ def check_setpoints(result, meta, settings, partial=False):
     result.setpoints = figures
     if problems:
         raise NotEvaluable('; '.join(problems))
+
+
+def _window(start):
+    first = start.get('first_tick') or 0
+    span = start['window_ticks'] * DT
+    if not first:
+        return f'the first {span:.2f} s'
+    return f'the {span:.2f} s from t = {first * DT:.2f} s, the end of the settle phase on'
 
 
 def _pu(value):

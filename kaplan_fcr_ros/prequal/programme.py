@@ -136,9 +136,10 @@ def check_entries(entries, where):
     return out
 
 
-def build_requests(entries, unit, edition, stop_s=None):
+def build_requests(entries, unit, edition, stop_s=None, settle_s=None):
     """``[(entry, request)]``, one per run (a sine entry gives one per period); ``stop_s``:
-    every signal cut after that many seconds (a dry run on the graph)."""
+    every signal cut after that many seconds (a dry run on the graph); ``settle_s``: a
+    settle phase before each (the programme against a governor under test)."""
     out = []
     for entry in entries:
         tests = ([f'{entry["test"]}:{p}' for p in entry['periods']]
@@ -147,7 +148,7 @@ def build_requests(entries, unit, edition, stop_s=None):
             out.append((entry, make_request(test, float(entry['initial_gv']),
                                             float(entry['droop']), entry.get('fcr_n_droop'),
                                             unit, edition, bool(entry.get('endurance')),
-                                            stop_s=stop_s)))
+                                            stop_s=stop_s, settle_s=settle_s)))
     return out
 
 

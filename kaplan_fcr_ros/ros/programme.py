@@ -66,14 +66,16 @@ def _plc_of(opts):
             'map': str(Path(opts.plc_map).resolve()), 'map_sha256': sha256_input(opts.plc_map)}
 
 
-def run_record(programme_path, unit, edition, tests, stop_s, opts):
-    """What a folder's runs are of (``graph_run.json``): compared key by key on resume."""
+def run_record(programme_path, unit, edition, tests, stop_s, opts, settle_s=0.0):
+    """What a folder's runs are of (``graph_run.json``): compared key by key on resume
+    (``settle_s``: a folder of before the settle phase has none, and equals 0)."""
     from ..provenance import sha256_input
     return {'schema': 1, 'programme': str(Path(programme_path).resolve()),
             'programme_sha256': sha256_input(programme_path),
             'unit': unit.to_dict(), 'edition': str(edition), 'tests': tests,
-            'stop_s': stop_s, 'governor': opts.governor, 'mode': opts.mode,
-            'layout': opts.layout, 'namespace': opts.namespace, 'plc': _plc_of(opts)}
+            'stop_s': stop_s, 'settle_s': float(settle_s or 0.0), 'governor': opts.governor,
+            'mode': opts.mode, 'layout': opts.layout, 'namespace': opts.namespace,
+            'plc': _plc_of(opts)}
 
 
 def _check_resume(out, record):
@@ -83,6 +85,7 @@ def _check_resume(out, record):
     except (OSError, ValueError):
         raise InputError(f'--resume: {path} missing or unreadable: {out} holds no graph '
                          'programme to continue (start one without --resume)') from None
+    before.setdefault('settle_s', 0.0)  # a folder of before the settle phase
     differ = [k for k in record if before.get(k) != record[k]]
     if differ:
         raise InputError(f'--resume: {out} holds runs of another programme or governor '
@@ -131,16 +134,21 @@ def _verdict(result):
     return {True: 'pass', False: 'FAIL', None: 'scored'}[live.get('passed')]
 
 
+#: The settle phase of each test of ``prequal --governor`` (s; evaluation/settle.py).
+DEFAULT_SETTLE_S = 20.0
+
+
 def run_on_graph(programme=None, unit=None, edition=None, out='prequal', settings=None,
                  opts=None, tests=None, stop_s=None, resume=False, t_fme_s=1.0,
-                 progress=True, report=True):
+                 progress=True, report=True, settle_s=0.0):
     """
     Run programme ``programme`` (a path; default the study's) on the graph, each run with
     the launch options ``opts`` (:class:`~kaplan_fcr_ros.ros.launcher.LaunchOptions`: the
     governor, mode, layout, namespace, domain, PLC...), score the bags and write
     ``out/results.json`` and the report. ``tests``: ids to run (``'1,5-14'``); ``stop_s``:
-    cut every signal after that many seconds (a dry run); ``resume``: continue the runs of
-    the same command in ``out``.
+    cut every signal after that many seconds (a dry run); ``settle_s``: a settle phase of
+    that many seconds before each test signal (``prequal --governor``: ``DEFAULT_SETTLE_S``);
+    ``resume``: continue the runs of the same command in ``out``.
 
     Returns ``(document, runs, sine_groups)`` as
     :func:`~kaplan_fcr_ros.prequal.programme.run_programme` does. Raises KeyboardInterrupt
@@ -158,13 +166,13 @@ def run_on_graph(programme=None, unit=None, edition=None, out='prequal', setting
     programme_path = Path(programme or DEFAULT_PROGRAMME)
     name, entries = load_programme(programme_path)
     entries = select_tests(entries, tests)
-    pairs = build_requests(entries, unit, edition, stop_s=stop_s)
+    pairs = build_requests(entries, unit, edition, stop_s=stop_s, settle_s=settle_s)
     out = Path(out)
     bags = out / 'bags'
     if opts.governor == 'modbus':  # the map and the PLC options refused before any run
         from .modbus_bridge import BridgeLaunch
         BridgeLaunch(opts.plc_map, opts.plc_host, opts.plc_port, opts.plc_timeout_s, opts.mode)
-    record = run_record(programme_path, unit, edition, tests, stop_s, opts)
+    record = run_record(programme_path, unit, edition, tests, stop_s, opts, settle_s)
     if resume:
         _check_resume(out, record)
     elif bags.exists() and any(bags.iterdir()):
@@ -187,9 +195,11 @@ def run_on_graph(programme=None, unit=None, edition=None, out='prequal', setting
         return Progress(request, opts.mode, opts.layout, False).expected_wall_s() + \
             STARTUP_S[opts.layout]
     left = sum(expected(r) for _e, r, _b in pending)
-    signal_s = sum(len(r.signal.f) for _e, r in pairs) * DT
+    settle_ticks = int(round((settle_s or 0.0) / DT))
+    signal_s = sum(len(r.signal.f) - settle_ticks for _e, r in pairs) * DT
     shown.say(f'prequal {name} on the graph ({opts.governor} governor, {opts.mode} '
               f'{opts.layout}): {len(pairs)} runs, {format_duration(signal_s)} of test signal'
+              + (f', each after a {settle_s:g} s settle phase' if settle_ticks else '')
               + (f', {len(pairs) - len(pending)} complete already (kept)' if
                  len(pending) < len(pairs) else '')
               + f'; expected wall time about {format_duration(left)}')

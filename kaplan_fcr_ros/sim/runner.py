@@ -27,7 +27,7 @@ from ..signals.editions import DEFAULT_EDITION, load_edition
 from ..topics import SIGNAL_KEYS
 from ..unit_config import UnitConfig
 from .lanes import BATCH_KEYS, batch_key, build_lanes  # noqa: F401 (importable here as before)
-from .spec import RunRequest, cut_signal  # noqa: F401 (RunRequest: importable as before)
+from .spec import RunRequest, cut_signal, with_settle_option  # noqa: F401 (importable)
 from .stepper import Lockstep
 
 #: Recorded signals per tick, in topic order: the ``key`` of each of
@@ -54,9 +54,10 @@ class RunResult:
 
 
 def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,
-                 edition=DEFAULT_EDITION, endurance=False, stop_s=None):
+                 edition=DEFAULT_EDITION, endurance=False, stop_s=None, settle_s=None):
     """Build a :class:`RunRequest` from command-line style arguments (``stop_s``: cut the
-    signal after that many seconds, recorded as the run option ``stop_s``)."""
+    signal after that many seconds, recorded as the run option ``stop_s``; ``settle_s``: a
+    settle phase of that many seconds before it, the run option ``settle_s``)."""
     test = parse_test(test) if isinstance(test, str) else test
     unit = unit or UnitConfig.load()
     load_edition(edition)
@@ -66,7 +67,8 @@ def make_request(test, load=0.6, droop=0.04, fcr_n_droop=None, unit=None,
     if stop_s is not None:
         signal = cut_signal(signal, stop_s)
         options['stop_s'] = float(stop_s)
-    return RunRequest(unit, test, op, signal, str(edition), endurance, options)
+    request = RunRequest(unit, test, op, signal, str(edition), endurance, options)
+    return with_settle_option(request, settle_s)
 
 
 #: The unit keys every lane of one ``simulate`` batch must share: the compiled kernel holds

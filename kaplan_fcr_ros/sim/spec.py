@@ -25,7 +25,8 @@ from ..signals.editions import DEFAULT_EDITION
 SCHEMA = 1
 #: Options a spec may carry (key: what it means).
 OPTIONS = {'stop_s': 'cut the signal after this many seconds (sim time)',
-           'replay_bag': 'replay: take the frequency as recorded in this bag'}
+           'replay_bag': 'replay: take the frequency as recorded in this bag',
+           'settle_s': 'hold the first frequency this many seconds before the test signal'}
 _CHARACTERISTIC = 'unit.characteristic'
 
 
@@ -101,6 +102,7 @@ class RunSpec:
             raise InputError(f'run spec: options.stop_s {stop!r}, expected seconds > 0')
         if stop is None:
             self.options.pop('stop_s', None)
+        check_settle(self.options.get('settle_s'), 'run spec: options.settle_s')
 
     # -- building ----------------------------------------------------------------------
     @classmethod
@@ -266,7 +268,10 @@ class RunSpec:
         else:
             signal = build_signal(test, self.edition, self.endurance,
                                   combination=op.fcr_n_droop > 0)
-        return cut_signal(signal, self.options.get('stop_s'))
+        signal = cut_signal(signal, self.options.get('stop_s'))
+        if bag:
+            return signal  # a replay of a bag: its settle phase, if any, was recorded
+        return settled(signal, self.options.get('settle_s'))
 
     def to_request(self, signal=True):
         """The :class:`~kaplan_fcr_ros.sim.runner.RunRequest` the spec describes
@@ -328,6 +333,9 @@ class RunRequest:
             from .lanes import start_setpoint
             meta['start'] = {'expected_pu': start_setpoint(self, model),
                              'frequency_hz': float(self.signal.f[0])}
+        if self.options.get('settle_s'):
+            from ..evaluation.settle import settle_spec
+            meta['settle'] = settle_spec(float(self.options['settle_s']), meta)
         if self.options:
             meta['options'] = _jsonable(dict(self.options))
         return meta
@@ -357,6 +365,38 @@ def cut_signal(signal, stop_s):
     if n >= len(signal.f):
         return signal
     return type(signal)(signal.t[:n].copy(), signal.f[:n].copy(), dict(signal.events))
+
+
+def check_settle(settle_s, where='--settle'):
+    """A settle time (s): None, or a number 0 to ``MAX_SETTLE_S``; InputError otherwise."""
+    from ..signals.signal import MAX_SETTLE_S
+    if settle_s is None:
+        return None
+    if isinstance(settle_s, bool) or not (isinstance(settle_s, (int, float)) and
+                                          math.isfinite(settle_s) and
+                                          0 <= settle_s <= MAX_SETTLE_S):
+        raise InputError(f'{where} {settle_s!r}: expected seconds of sim time, 0 to '
+                         f'{MAX_SETTLE_S:g}')
+    return float(settle_s)
+
+
+def settled(signal, settle_s):
+    """``signal`` with its settle phase (signals/signal.with_settle) when ``settle_s``."""
+    if not settle_s:
+        return signal
+    from ..signals.signal import with_settle
+    return with_settle(signal, check_settle(settle_s))
+
+
+def with_settle_option(request, settle_s):
+    """``request`` with a settle phase of ``settle_s`` seconds before its test signal (the
+    run option ``settle_s``, which every node that rebuilds the signal from the spec
+    applies the same way). 0 or None: ``request`` as it is."""
+    import dataclasses
+    if not check_settle(settle_s) or request.options.get('settle_s'):
+        return request
+    return dataclasses.replace(request, signal=settled(request.signal, settle_s),
+                               options=dict(request.options, settle_s=float(settle_s)))
 
 
 def _recorded_frequency(path, test):

@@ -14,7 +14,8 @@ beyond the threshold is more than 0.1 Hz). Faults, for check-governor's tests:
 ``dead_band_hz`` (an FCR-N dead band), ``fcr_d_threshold_hz`` (FCR-D acting beyond this
 distance from 50 Hz instead of 0.1 Hz), ``echo_offset`` (the echo off by that many ticks),
 ``modes_always`` (performance mode up on all the time), ``own_load`` (its ``load`` parameter
-kept, the operating point's ``initial_gv`` ignored).
+kept, the operating point's ``initial_gv`` ignored), ``ramp_in_s`` (after each operating point
+it starts 0.05 pu below it and ramps in over that many seconds of ticks).
 
     python3 test/governors/product_governor.py --ros-args -r __ns:=/unit1
 """
@@ -42,6 +43,7 @@ class ProductGovernor(Node):
         self.echo_offset = self.declare_parameter('echo_offset', 0).value
         self.modes_always = self.declare_parameter('modes_always', False).value
         self.own_load = self.declare_parameter('own_load', False).value
+        self.ramp_in_s = self.declare_parameter('ramp_in_s', 0.0).value
         self.pub = self.create_publisher(Float64, 'governor/gv_setpoint', 1000)
         self.echo_pub = self.create_publisher(Clock, 'governor/tick', 1000) \
             if self.declare_parameter('echo', False).value else None
@@ -93,8 +95,11 @@ class ProductGovernor(Node):
             echo.clock.sec, echo.clock.nanosec = divmod((self.tick + self.echo_offset) *
                                                         10_000_000, 1_000_000_000)
             self.echo_pub.publish(echo)
+        ramp = 0.0
+        if self.ramp_in_s > 0:
+            ramp = -0.05 * max(0.0, 1.0 - self.tick * 0.01 / self.ramp_in_s)
         self.tick += 1
-        self.pub.publish(Float64(data=max(0.0, min(1.0, self.load + self.state))))
+        self.pub.publish(Float64(data=max(0.0, min(1.0, self.load + self.state + ramp))))
         if self.mode_pubs is not None:
             for pub, on in zip(self.mode_pubs, self.modes(msg.data)):
                 pub.publish(Bool(data=bool(on)))
