@@ -94,3 +94,24 @@ def test_a_real_time_sine_set_keeps_each_period_s_timing_gates(tmp_path, sines):
     periods = scored['timing']['periods']
     assert [p['period_s'] for p in periods] == [10.0, 15.0]
     assert all(p['within_limits'] is True and p['ticks'] == 1500 for p in periods)
+
+
+def test_a_campaign_of_bags_names_the_unit_its_recordings_say(tmp_path, sines, capsys):
+    # Issue 24 item 2: `score DIR --out` of bench bags wrote "Field campaign" and `unit:
+    # null`. The bags say which unit they are of (run/metadata `unit`): the document says it
+    # (`recorded_unit`), and the report calls them recorded runs, not a field campaign.
+    import json
+    for run in sines:
+        _bag(tmp_path / 'bags', run, run.metadata['test'].replace(':', '_'), governor=NODE,
+             mode='stepped')
+    out = tmp_path / 'out'
+    assert cli_main(['score', str(tmp_path / 'bags'), '--out', str(out)]) in (0, 3)
+    document = json.loads((out / 'results.json').read_text())
+    assert document['recorded_unit']['name'] == 'study_unit'
+    assert document['recorded_unit']['rated_power_mw'] == sines[0].metadata['unit']['unit'][
+        'rated_power_mw']
+    assert document['field_data'] is False and document['unit'] is None  # no --unit given
+    html = (out / 'report.html').read_text()
+    assert 'Campaign of recorded runs <b>campaign</b> of unit <b>study_unit</b> (as its ' \
+        'recordings say)' in html
+    assert 'Field campaign' not in html

@@ -27,6 +27,7 @@ header row of keys, one entry per line, ``#`` comment lines, blank fields not gi
 
 import csv
 import io
+import json
 import os
 import time
 from dataclasses import dataclass, field
@@ -404,6 +405,17 @@ def entries_from_paths(paths):
     return [Entry(Path(p), str(p), id=str(i + 1)) for i, p in enumerate(expand(paths))]
 
 
+def recorded_unit(recordings):
+    """The unit the recordings say they are of (its file's ``unit`` section: name, rated
+    power, head...), when they all name the same one; None for field logs (they carry no
+    unit file) or recordings of several (``check_one_device`` refuses those)."""
+    units = {json.dumps((r.metadata.get('unit') or {}).get('unit'), sort_keys=True)
+             for r in recordings}
+    if len(units) != 1:
+        return None
+    return json.loads(units.pop())
+
+
 def score_campaign(entries, name='campaign', unit=None, edition=None, settings=None,
                    manifest=None, **options):
     """
@@ -457,7 +469,9 @@ def score_campaign(entries, name='campaign', unit=None, edition=None, settings=N
     head = {'programme': name, 'kind': 'campaign', 'edition': edition,
             'manifest': str(manifest) if manifest else None,
             'unit': unit.to_dict() if unit is not None else None,
-            'unit_source': str(unit.source) if unit is not None else None}
+            'unit_source': str(unit.source) if unit is not None else None,
+            'recorded_unit': recorded_unit(recordings),
+            'field_data': any(r.metadata.get('mode') == 'field data' for r in recordings)}
     document = build_document(singles, groups, edition, settings, unit=unit, head=head,
                               series=series,
                               provenance=provenance('campaign', unit=unit, edition=edition,

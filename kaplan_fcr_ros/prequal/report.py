@@ -263,10 +263,17 @@ def write_report(document, runs, sine_groups, out, workers=2, drawn=None):
     hold = _h('T_FME = {:g} s; P_ss over the last {:g} s of each hold. ', settings['t_fme_s'],
               settings['steady_state_window_s'])
     if document.get('kind') == 'campaign':
-        meta = _h('<p class="meta">Field campaign <b>{}</b>{}, {} results, requirements '
-                  'edition <b>{}</b>; {}{}Scored in {:.0f} s.</p>', document['programme'],
+        recorded = document.get('recorded_unit') or {}
+        field = document.get('field_data', True)  # a document of before: field logs
+        meta = _h('<p class="meta">{} <b>{}</b>{}{}, {} results, requirements '
+                  'edition <b>{}</b>; {}{}Scored in {:.0f} s.</p>',
+                  'Field campaign' if field else 'Campaign of recorded runs',
+                  document['programme'],
                   _h(' (manifest {})', document['manifest']) if document.get('manifest')
-                  else '', len(document['tests']), document['edition'],
+                  else '',
+                  _h(' of unit <b>{}</b> (as its recordings say)', recorded['name'])
+                  if recorded.get('name') and not unit else '',
+                  len(document['tests']), document['edition'],
                   _h('capacities not given are computed from unit file {} ({:g} MW at {:g} m '
                      'head). ', document['unit_source'], unit['rated_power_mw'],
                      unit['head_m']) if unit else '', hold, timing['total'])
