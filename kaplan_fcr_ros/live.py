@@ -311,7 +311,10 @@ def bag_messages(path):
     import numpy as np
 
     from .bag.reader import _Collector, _mcap_files, scan_mcap
+    from .input_files import MCAP_BYTES, check_file
     path = Path(path)
+    if path.exists() and not path.is_dir():  # a device, a FIFO: named as what it is
+        check_file(path, f'serve: {path}', MCAP_BYTES, 'an MCAP file')
     try:
         files = _mcap_files(path)
     except ValueError as exc:

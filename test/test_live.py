@@ -201,6 +201,7 @@ def test_a_client_that_never_reads_cannot_hold_the_view(capfd):
     took = time.monotonic() - started
     assert took < CLOSE_GRACE_S + STOP_LIMIT_S + 1.0, took  # bounded by construction
     assert view.dropped_at_close
+    idle.ws.socket.close()  # the client goes: the server left stopping can finish
     assert 'live view: a client did not take its data' in capfd.readouterr().err
 
 
@@ -310,3 +311,33 @@ def test_launch_live_with_a_client_that_never_reads_ends_by_itself(tmp_path):
     assert 'fcr-n-sine:10 (2025): not evaluable' in out and 'stationary periods' in out, out
     assert 'interrupted' not in out and 'incomplete' not in out, out
     del idle
+
+
+def test_ctrl_c_ends_a_live_launch_whose_client_never_reads(tmp_path):
+    # Issue 27: Ctrl-C printed "interrupted" but did not end such a run.
+    import signal
+    import time
+
+    from foxglove_client import idle_client
+    port, ns = free_port(), 'lv_idle_sigint'
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', **claim_env())
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', 'fcr-n-sine:10',
+         '--live', str(port), '--domain-id', str(BASE_DOMAIN + 75), '--namespace', ns,
+         '--out', str(tmp_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    try:
+        idle = idle_client(f'ws://127.0.0.1:{port}', [f'/{ns}/plant/power'], timeout_s=300)
+        time.sleep(2.0)  # ticking, the client's queue filling
+        proc.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        out, _ = proc.communicate(timeout=120)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 3, out  # incomplete: interrupted
+    assert 'interrupted' in out, out
+    assert took < 30, (took, out)  # the grace, the stop limit and the teardown
+    idle.ws.socket.close()
