@@ -45,16 +45,22 @@ def bag_messages(bag, topic):
                 make_reader(fh).iter_messages(topics=[topic], log_time_order=False)]
 
 
+def _live_launch(tmp_path, port, ns, *extra):
+    """``kaplan-fcr launch fcr-n-sine:10 --live PORT`` under ``ns`` (``extra``: more
+    options), stdout and stderr together."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', **claim_env())
+    return subprocess.Popen(
+        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', 'fcr-n-sine:10', *extra,
+         '--live', str(port), '--domain-id', str(BASE_DOMAIN + 75), '--namespace', ns,
+         '--out', str(tmp_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+
+
 def test_launch_live_equals_the_bag(tmp_path):
     port, ns = free_port(), 'lv_live'
     power, meta = f'/{ns}/plant/power', f'/{ns}/run/metadata'
     limits = absolute(LIMITS_TOPIC, ns)
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', **claim_env())
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', 'fcr-n-sine:10', '--stop', '20',
-         '--live', str(port), '--domain-id', str(BASE_DOMAIN + 75), '--namespace', ns,
-         '--out', str(tmp_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True)
+    proc = _live_launch(tmp_path, port, ns, '--stop', '20')
     try:
         client = FoxgloveClient(f'ws://127.0.0.1:{port}', timeout_s=300)
         client.wait_for([power, meta])
@@ -292,12 +298,7 @@ def test_launch_live_with_a_client_that_never_reads_ends_by_itself(tmp_path):
     # "incomplete (interrupted)". Now it ends on its own with its verdict.
     from foxglove_client import idle_client
     port, ns = free_port(), 'lv_idle_launch'
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', **claim_env())
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', 'fcr-n-sine:10', '--stop', '20',
-         '--live', str(port), '--domain-id', str(BASE_DOMAIN + 75), '--namespace', ns,
-         '--out', str(tmp_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True)
+    proc = _live_launch(tmp_path, port, ns, '--stop', '20')
     try:
         idle = idle_client(f'ws://127.0.0.1:{port}', [f'/{ns}/plant/power'], timeout_s=300)
         out, _ = proc.communicate(timeout=300)
@@ -320,12 +321,7 @@ def test_ctrl_c_ends_a_live_launch_whose_client_never_reads(tmp_path):
 
     from foxglove_client import idle_client
     port, ns = free_port(), 'lv_idle_sigint'
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', **claim_env())
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'kaplan_fcr_ros.cli', 'launch', 'fcr-n-sine:10',
-         '--live', str(port), '--domain-id', str(BASE_DOMAIN + 75), '--namespace', ns,
-         '--out', str(tmp_path)], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True)
+    proc = _live_launch(tmp_path, port, ns)
     try:
         idle = idle_client(f'ws://127.0.0.1:{port}', [f'/{ns}/plant/power'], timeout_s=300)
         time.sleep(2.0)  # ticking, the client's queue filling
