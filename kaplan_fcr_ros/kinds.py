@@ -80,16 +80,30 @@ def _fcr_n_alone(spec, load, droop, fcr_n_droop=None, mode_shift=True):
     return OperatingPoint(load, fcr_n_droop=droop, mode_shift=False)
 
 
+def droops_of(spec, droop, fcr_n_droop=None):
+    """
+    The droops a test of ``spec`` runs with, ``{'fcr_n_droop', 'fcr_d_droop'}`` (pu, 0 =
+    off): ``droop`` for its own product; beside an FCR-D test, FCR-N's only for the kinds that
+    combine them (the ramps' combination steps), else off. The one droop-to-operating-point
+    rule: the kinds' operating points below and a campaign's CSV tests (``droop`` None when
+    not given) take it from here.
+    """
+    if spec.product == 'fcr-n':
+        return {'fcr_n_droop': droop, 'fcr_d_droop': 0.0}
+    combined = kind_of(spec).combination and fcr_n_droop
+    return {'fcr_d_droop': droop, 'fcr_n_droop': fcr_n_droop if combined else 0.0}
+
+
 def _sine_point(spec, load, droop, fcr_n_droop=None, mode_shift=True):
     """Sines run the tested product alone; FCR-D sines with mode shifting blocked."""
     if spec.product == 'fcr-n':
         return _fcr_n_alone(spec, load, droop)
-    return OperatingPoint(load, fcr_d_droop=droop, mode_shift=False)
+    return OperatingPoint(load, **droops_of(spec, droop), mode_shift=False)
 
 
 def _ramp_point(spec, load, droop, fcr_n_droop=None, mode_shift=True):
     """FCR-D ramps: LFSM on, the unit's mode shifting; FCR-N beside it for combination tests."""
-    return OperatingPoint(load, fcr_n_droop=fcr_n_droop or 0.0, fcr_d_droop=droop, lfsm=True,
+    return OperatingPoint(load, **droops_of(spec, droop, fcr_n_droop), lfsm=True,
                           mode_shift=mode_shift)
 
 

@@ -48,7 +48,7 @@ from ..evaluation.recordings import (csv_metadata, csv_signals, field_log_consis
                                      load_bag)
 from ..evaluation.series import NotEvaluable
 from ..evaluation.settings import EvaluationSettings
-from ..kinds import kind_of, names_a_set
+from ..kinds import droops_of, kind_of, names_a_set
 from ..provenance import origin_of, origins_text, provenance
 from ..signals.catalog import parse_test
 from ..signals.editions import DEFAULT_EDITION
@@ -279,14 +279,7 @@ def operating_point(entry, log, spec, droop, fcr_n_droop):
                 break
         else:
             y0, how = None, None
-    op = {'load_gv': y0}
-    if spec.product == 'fcr-n':
-        op.update(fcr_n_droop=droop, fcr_d_droop=0.0)
-    else:
-        op.update(fcr_d_droop=droop,
-                  fcr_n_droop=fcr_n_droop if kind_of(spec).combination and fcr_n_droop
-                  else 0.0)
-    return op, how
+    return dict({'load_gv': y0}, **droops_of(spec, droop, fcr_n_droop)), how
 
 
 def _droop_text(entry, key, value):
