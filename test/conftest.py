@@ -20,13 +20,13 @@ Test-only environment (nothing here changes what a user runs):
 - ``KFR_TEST_DOMAIN_BASE``: base of the ROS domain ids of the ROS tests (test_ros_graph.py,
   domain()); give every parallel session its own base (the workers of one parallel run share
   one, below).
-- ``KFR_TEST_CLAIM_WAIT_S``: how long a test's launch listens for another graph in its
-  namespace before it claims it (0.3 s here; 2 s, ``ros/launcher.CLAIM_WAIT_S``, for users).
-  Every test launch has a domain id and namespace of its own, so nothing else can be there
-  and the listening is pure waiting. In-process launches pass ``claim_wait_s=claim_wait()``
-  (the launcher's own option); CLI subprocesses get ``claim_env()`` in their environment,
-  which the launcher reads at import (only this variable name, meant for the suite). Tests
-  of the refusal itself (test_ros_graph: a second graph in a namespace) use neither and keep
+- ``KFR_CLAIM_WAIT_S`` (the launcher's documented setting, ros/launcher.claim_wait_default):
+  how long a test's launch listens for another graph in its namespace before it claims it
+  (0.3 s here; 2 s by default for users). Every test launch has a domain id and namespace of
+  its own, so nothing else can be there and the listening is pure waiting. In-process
+  launches pass ``claim_wait_s=claim_wait()`` (the launcher's own option); CLI subprocesses
+  get ``claim_env()`` in their environment, which the launcher reads at import. Tests of the
+  refusal itself (test_ros_graph: a second graph in a namespace) use neither and keep
   the full wait. Not set in ``os.environ``: a test opts in.
 """
 
@@ -93,7 +93,7 @@ def pytest_collection_modifyitems(config, items):
 
 
 #: Listening time of a test launch before it claims its namespace (see the docstring).
-CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S', '0.3'))
+CLAIM_WAIT_S = float(os.environ.get('KFR_CLAIM_WAIT_S', '0.3'))
 
 
 def claim_wait():
@@ -103,7 +103,7 @@ def claim_wait():
 
 def claim_env():
     """The environment entry that gives a launching subprocess the same short claim wait."""
-    return {'KFR_TEST_CLAIM_WAIT_S': str(CLAIM_WAIT_S)}
+    return {'KFR_CLAIM_WAIT_S': str(CLAIM_WAIT_S)}
 
 
 

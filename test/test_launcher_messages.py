@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 
+import pytest
+
 from kaplan_fcr_ros.ros.supervision import injector_failed as _injector_failed
 
 
@@ -132,3 +134,16 @@ def test_launch_options_are_checked_once_naming_option_value_and_expectation():
             launch(make_request('fcr-n-step', stop_s=1), **{option: value})
     assert LaunchOptions(governor='modbus').graph_governor == 'external'
     assert LaunchOptions().graph_governor == 'builtin'
+
+
+@pytest.mark.parametrize('value', ['0', '-1', 'abc', '61', 'nan'])
+def test_a_claim_wait_out_of_range_is_refused_naming_the_variable(value):
+    # KFR_CLAIM_WAIT_S (docs/ros_graph.md): the documented setting that replaced the suite's
+    # own knob; a value that is no wait is refused, naming it.
+    from kaplan_fcr_ros.errors import InputError
+    from kaplan_fcr_ros.ros.launcher import claim_wait_default
+    with pytest.raises(InputError, match=rf"KFR_CLAIM_WAIT_S='{value}': expected seconds"):
+        claim_wait_default({'KFR_CLAIM_WAIT_S': value})
+    assert claim_wait_default({}) == 2.0
+    assert claim_wait_default({'KFR_CLAIM_WAIT_S': '0.3'}) == 0.3
+    assert claim_wait_default({'KFR_TEST_CLAIM_WAIT_S': '0.5'}) == 0.5  # its name before

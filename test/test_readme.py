@@ -25,7 +25,7 @@ ROS isolation (the only changes made to the text before it runs): every command 
 g1`, `__ns:=/g1`, `namespace='g1'`) gets the prefix KFR_TEST_NS_PREFIX (default ``r_``), so
 parallel test sessions on one machine cannot see each other.
 
-The environment also gets KFR_TEST_CLAIM_WAIT_S (test/conftest.py): a launch listens 0.3 s
+The environment also gets KFR_CLAIM_WAIT_S=0.3 (test/conftest.py): a launch listens 0.3 s
 instead of 2 s for another graph in its namespace before it claims it, as nothing else shares
 the domain above.
 

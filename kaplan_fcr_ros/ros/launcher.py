@@ -25,6 +25,7 @@ as the recorder that closed the bag after it); progress with an ETA goes to stde
 """
 
 import json
+import math
 import os
 import shutil
 import signal
@@ -49,10 +50,30 @@ from .supervision import HANG_GRACE_S, HangGuard, stop_all, supervise
 NODES = ((INJECTOR, 'injector'), (GOVERNOR, 'governor'), (PLANT, 'plant'),
          (EVALUATOR, 'evaluator'), (RECORDER, 'recorder'))
 
+def claim_wait_default(environ=os.environ):
+    """
+    How long a launch listens for another graph in its namespace before it claims it (s):
+    ``KFR_CLAIM_WAIT_S`` when set (more than 0, at most 60), else 2 s. On a machine or a ROS
+    domain of its own a shorter wait starts each run sooner (the test suite, whose runs each
+    have a domain of their own, uses 0.3 s); ``launch(..., claim_wait_s=...)`` sets it per
+    run. ``KFR_TEST_CLAIM_WAIT_S``, its name before, is read too.
+    """
+    from ..errors import InputError
+    for name in ('KFR_CLAIM_WAIT_S', 'KFR_TEST_CLAIM_WAIT_S'):
+        text = environ.get(name)
+        if text:
+            try:
+                value = float(text)
+            except ValueError:
+                value = math.nan
+            if not 0 < value <= 60:
+                raise InputError(f'{name}={text!r}: expected seconds, more than 0, at most 60')
+            return value
+    return 2.0
+
+
 #: How long the launcher listens for another graph in the namespace before it claims it.
-#: KFR_TEST_CLAIM_WAIT_S replaces it for the test suite only, whose runs each have a ROS
-#: domain of their own (test/conftest.py); users pass ``launch(..., claim_wait_s=...)``.
-CLAIM_WAIT_S = float(os.environ.get('KFR_TEST_CLAIM_WAIT_S') or 2.0)
+CLAIM_WAIT_S = claim_wait_default()
 #: Wait after the graph is complete before the first tick (s) when the governor is not ours
 #: (an external node, a PLC bridge): whether its writers have matched the plant and the
 #: recorder cannot be seen from outside it. The built-in graph waits for none: each of its
