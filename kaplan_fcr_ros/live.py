@@ -45,10 +45,20 @@ LIMITS_TOPIC = 'live/limits'
 BACKLOG = 1 << 16
 #: How long a subscribed client is given to receive its queue when the view closes (s).
 CLOSE_GRACE_S = 1.0
+#: ``serve --wait-client``: the playback starts this long after the first subscription (s).
+SUBSCRIBE_GRACE_S = 0.5
 #: How long closing waits for the server to stop (s): the SDK's stop waits for every client
 #: to take what is queued for it, so one that subscribed and never reads would hold it (and
 #: the run) for as long as it stays connected.
 STOP_LIMIT_S = 2.0
+#: The WebSocket subprotocol the server speaks, and what a client that offers another gets.
+SUBPROTOCOL = 'foxglove.sdk.v1'
+HANDSHAKE_HINT = (f'the live view speaks the Foxglove WebSocket protocol under the subprotocol '
+                  f'name {SUBPROTOCOL} (foxglove-sdk, as foxglove_bridge 3.x); a client that '
+                  'offers only foxglove.websocket.v1, the same protocol under its older name '
+                  '(PlotJuggler, older Foxglove Studio, Lichtblick before its December 2025 '
+                  'release), is refused by the server: use the Foxglove app or a current '
+                  'Lichtblick')
 #: Clients that get data at once (the first to subscribe; a slot frees when a client has
 #: unsubscribed everything or left). Each costs a copy of every message it subscribed.
 MAX_CLIENTS = 4
@@ -66,11 +76,14 @@ class _RepeatFilter(logging.Filter):
         self.repeated = 0
 
     def filter(self, record):
-        key = (record.name, record.levelno, self.ADDRESS.sub('ADDR', record.getMessage()))
+        text = record.getMessage()
+        key = (record.name, record.levelno, self.ADDRESS.sub('ADDR', text))
         if key in self.seen:
             self.repeated += 1
             return False
         self.seen.add(key)
+        if 'handshake failed' in text:  # the first time: why, and what to do
+            record.msg, record.args = f'{text}: {HANDSHAKE_HINT}', ()
         return True
 
 
@@ -348,24 +361,57 @@ def bag_messages(path):
     return channels, [(t, cid, data) for t, _o, cid, data in rows]
 
 
+def _bag_run(channels, messages):
+    """``(namespace, edition)`` of a bag's run: the namespace its ``run/metadata`` is under
+    (without the leading slash) and the edition that record names (None when there is none,
+    or it names no edition this version knows: no limits are drawn then)."""
+    from .topics import RUN_METADATA
+    suffix = '/' + RUN_METADATA.name
+    for cid, (topic, _name, _latched) in channels.items():
+        if topic.endswith(suffix):
+            namespace = topic[:-len(suffix)].strip('/')
+            data = next((d for _t, c, d in messages if c == cid), None)
+            try:
+                edition = str(json.loads(cdr.decode_string(data)).get('edition'))
+                load_edition(edition)
+            except (TypeError, ValueError, AttributeError, InputError, KeyError):
+                edition = None
+            return namespace, edition
+    return '', None
+
+
 def serve_bag(path, port=DEFAULT_PORT, host=DEFAULT_HOST, speed=1.0, ready=None,
-              stop=None):
+              stop=None, wait_client=False):
     """
     Play a recorded bag to the live view: every message of its ``.mcap`` files (CDR as
     recorded, read and checked by :func:`bag_messages`) at its log time, ``speed`` times real
     time (0: as fast as possible), then return the number of messages sent. ``ready(view)``
-    is called once the server listens; ``stop`` (a threading.Event) ends the playback early.
+    is called once the server listens; ``stop`` (a threading.Event) ends the playback early;
+    ``wait_client``: the playback starts when the first client has subscribed (``serve
+    --wait-client``). The frequency limits of the run's edition are served on ``live/limits``
+    from the start, under the bag's namespace, as a live run serves them.
     """
     if speed < 0:
         raise InputError(f'serve: --speed {speed}: expected a factor >= 0 (0 = no waiting)')
     channels, messages = bag_messages(path)
-    view = LiveView(port, host)
+    namespace, edition = _bag_run(channels, messages)
+    view = LiveView(port, host, namespace=namespace)
     sent = 0
     try:
         for topic, name, latched in channels.values():
             view.add_topic(topic, name, latched)
+        if edition is not None:
+            view.set_limits(namespace, edition)
         if ready is not None:
             ready(view)
+        if wait_client:
+            while not view._admitted:
+                if stop is not None and stop.is_set():
+                    return sent
+                time.sleep(0.05)
+            # The server tells of a subscription before it has taken it (a message sent at
+            # once is not delivered), and a client subscribes channel by channel.
+            time.sleep(SUBSCRIBE_GRACE_S)
         start_wall = time.monotonic()
         first = messages[0][0] if messages else 0
         for log_time, cid, data in messages:

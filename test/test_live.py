@@ -97,24 +97,18 @@ def test_launch_live_equals_the_bag(tmp_path):
 def test_serve_plays_the_bag(cli_run):
     bag, _ = cli_run('fcr-n-sine:10', '--load', '0.75', '--droop', '0.04')
     port = free_port()
-    subscribed = threading.Event()
     done = {}
 
-    def ready(_view):
-        assert subscribed.wait(120), 'the client did not subscribe'
-
-    def serve():
-        done['sent'] = serve_bag(bag, port=port, speed=0, ready=ready)
+    def serve():  # the playback starts once the client has subscribed (--wait-client)
+        done['sent'] = serve_bag(bag, port=port, speed=0, wait_client=True)
     thread = threading.Thread(target=serve)
     thread.start()
     try:
         client = FoxgloveClient(f'ws://127.0.0.1:{port}')
         client.wait_for(['/plant/power', '/evaluator/results'])
         client.subscribe('/plant/power', '/evaluator/results')
-        subscribed.set()
         client.read()
     finally:
-        subscribed.set()
         thread.join(600)
     # 20 000 ticks on 10 topics, run/metadata and the results (conftest: cli_run's bag).
     assert done['sent'] == 200_002
@@ -337,3 +331,56 @@ def test_ctrl_c_ends_a_live_launch_whose_client_never_reads(tmp_path):
     assert 'interrupted' in out, out
     assert took < 30, (took, out)  # the grace, the stop limit and the teardown
     idle.ws.socket.close()
+
+
+def test_a_client_offering_only_the_old_subprotocol_is_told_why(capfd):
+    # Issue 25: clients offering only `foxglove.websocket.v1` (PlotJuggler, older Foxglove
+    # Studio) got HTTP 400 and "Dropping client ... handshake failed", nothing else. The
+    # SDK's server accepts `foxglove.sdk.v1` only (no setting); the first refusal now says
+    # which subprotocol it speaks and what to use.
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    from kaplan_fcr_ros.live import SUBPROTOCOL
+    view = _view_with_power('lv_old')
+    try:
+        for _ in range(3):
+            with pytest.raises(InvalidStatus):
+                connect(view.url, subprotocols=['foxglove.websocket.v1'], open_timeout=5)
+        client = FoxgloveClient(view.url)  # the new name is served
+        client.wait_for(['/lv_old/plant/power'])
+        client.close()
+        import time
+        time.sleep(0.3)
+    finally:
+        view.close()
+    err = capfd.readouterr().err
+    assert SUBPROTOCOL == 'foxglove.sdk.v1'
+    assert err.count('handshake failed') == 1, err  # once; the other two counted
+    assert 'speaks the Foxglove WebSocket protocol under the subprotocol name ' \
+        'foxglove.sdk.v1' in err and 'offers only foxglove.websocket.v1' in err, err
+
+
+def test_serve_waits_for_a_client_and_draws_the_limits_under_the_bags_namespace(cli_run,
+                                                                                   tmp_path):
+    # Issue 25: `serve` started at once (a client 0.4 s late missed the first 0.74 s) and
+    # served no live/limits, so the layout's limit lines stayed empty on playback.
+    import time
+    bag, _ = cli_run('fcr-n-sine:10', '--load', '0.75', '--droop', '0.04')
+    port, done = free_port(), {}
+
+    def serve():
+        done['sent'] = serve_bag(bag, port=port, speed=0, wait_client=True)
+    thread = threading.Thread(target=serve)
+    thread.start()
+    try:
+        time.sleep(1.0)  # a client that comes late
+        client = FoxgloveClient(f'ws://127.0.0.1:{port}')
+        client.wait_for(['/plant/power', '/live/limits'])
+        client.subscribe('/plant/power', '/live/limits')
+        client.read()
+    finally:
+        thread.join(600)
+    assert client.received['/plant/power'] == bag_messages(bag, '/plant/power')  # all of it
+    limits = [json.loads(data) for _stamp, data in client.received['/live/limits']]
+    assert limits and limits[0]['fcr_n_low_hz'] == pytest.approx(49.9)

@@ -28,6 +28,8 @@ def configure(subparsers):
                    help=f'address to listen on (default {DEFAULT_HOST}: this machine only)')
     p.add_argument('--speed', type=number(0.0, 1000.0), default=1.0, metavar='X',
                    help='playback speed, times real time (default 1; 0: no waiting)')
+    p.add_argument('--wait-client', action='store_true',
+                   help='start the playback when the first client has subscribed')
     p.set_defaults(func=execute_serve)
 
 
@@ -43,14 +45,17 @@ def execute_layout(args):
 
 def execute_serve(args):
     """Run ``kaplan-fcr serve``; returns the exit code (3 when stopped by Ctrl-C)."""
-    from ..live import serve_bag
+    from ..live import SUBPROTOCOL, serve_bag
     stop = threading.Event()
 
     def ready(view):
         print(f'serving {args.bag} on {view.url} (Foxglove: Open connection, Foxglove '
-              'WebSocket); Ctrl-C stops', flush=True)
+              f'WebSocket; subprotocol {SUBPROTOCOL})'
+              + ('; waiting for a client' if args.wait_client else '') + '; Ctrl-C stops',
+              flush=True)
     try:
-        sent = serve_bag(args.bag, args.port, args.host, args.speed, ready=ready, stop=stop)
+        sent = serve_bag(args.bag, args.port, args.host, args.speed, ready=ready, stop=stop,
+                         wait_client=args.wait_client)
     except KeyboardInterrupt:
         stop.set()
         print('serve: stopped', flush=True)
