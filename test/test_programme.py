@@ -121,6 +121,16 @@ def _normalised(document):
             test['bag'] = Path(test['bag']).name
         if 'bags' in test:
             test['bags'] = [Path(b).name for b in test['bags']]
+        # And which way each limit goes (issue 25): checked against the limit's shape, then
+        # left out.
+        for row in test.get('results') or []:
+            bound = row.pop('bound', None)
+            if bound is not None:
+                assert (bound == 'within') is isinstance(row['limit'], list), row
+                assert bound in ('>=', '<=', '>', 'within'), row
+    for product in (doc.get('diagnosis') or {}).values():
+        for failure in product.get('failures') or []:
+            assert failure.pop('bound', None) in (None, '>=', '<=', '>', 'within'), failure
     return doc
 
 

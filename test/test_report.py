@@ -145,7 +145,8 @@ def test_margins_are_in_percent_of_their_basis_in_every_table(short):
     why = html.split('<h2>Why it fails, and what would help</h2>')[1].split('<h2>')[0]
     assert f'<td>{shown}</td><td class="l">the limit</td>' in why  # the failing rows
     assert '<th>margin (%)</th><th class="l">margin of</th>' in tests
-    assert f'stability_margin 0.236 0.430 {shown} the limit FAIL' in pdf
+    # the limit says which way it goes (issue 25: ">= 0.43", not "0.430")
+    assert f'stability_margin 0.236 >= 0.43 {shown} the limit FAIL' in pdf
 
 
 def test_the_pdf_holds_the_summary_the_tests_and_the_figures(short):
@@ -158,3 +159,28 @@ def test_the_pdf_holds_the_summary_the_tests_and_the_figures(short):
                  'Test 2-4: fcr-n-sine', 'dP_ss_down', 'incomplete',
                  f'run {document["provenance"]["created"]}'):
         assert text in pdf, text
+
+
+def test_a_prequalified_product_s_failing_cells_say_k_red_in_html_and_pdf(short):
+    # Issue 25: FCR-D down of the study programme is "prequalified 5.91 MW" while its
+    # Requirement 1 and 1b cells said FAIL, and only the console said why ("reduced by
+    # K_red, within its allowed range"). Here the short programme's FCR-N entry is made such
+    # a product (prequalified, Requirement 1 failing at full dP_theo, K_red,ss 0.95): each of
+    # its reducible cells says "FAIL (K_red)" and a note under the table says why; a HARD
+    # requirement (8) failing is not marked (it fails the product).
+    _out, document, _scored, _groups = short
+    doc = copy.deepcopy(document)
+    entry = doc['summary']['fcr-n']
+    entry['requirements'].update({'1': False})
+    entry.update(prequalified=True, status='prequalified', k_red_ss=0.95)
+    from kaplan_fcr_ros.prequal import evidence
+    assert evidence.reduced_requirements(entry) == ['1']
+    html, pdf = _write(short, 'k_red', doc)
+    note = 'fcr-n, Requirement 1: FAIL (K_red): fails at the full dP_theo; the product is ' \
+        'prequalified at the capacity reduced by K_red,ss 0.950'
+    assert 'FAIL (K_red)' in html and note in html
+    assert 'FAIL (K_red)' in pdf and 'Reduced by K_red: ' + note in pdf
+    hard = copy.deepcopy(entry)
+    hard['requirements']['8'] = False
+    assert evidence.reduced_requirements(hard) == ['1']  # 8 has no reduction factor
+    assert evidence.reduced_requirements(dict(entry, prequalified=False)) == []

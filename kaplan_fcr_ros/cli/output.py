@@ -2,7 +2,7 @@
 
 import sys
 
-from ..core.status import incomplete_result, row_verdict, status_of, unchecked
+from ..core.status import incomplete_result, limit_text, row_verdict, status_of, unchecked
 from ..errors import EXIT_INCOMPLETE
 from .options import write_json
 
@@ -22,9 +22,8 @@ def print_result(test):
         print('  partial rows so far (no verdict can be drawn from them):')
     for r in test.get('results', []):
         verdict = row_verdict(r['passed'])
-        limit = r['limit'] if r['limit'] is not None else '-'
         print(f'  {r["requirement"]:>9} {r["quantity"]:<26} {r["value"]!s:>12} {r["unit"]:<10}'
-              f' limit {limit!s:<26} {verdict}')
+              f' limit {limit_text(r):<28} {verdict}')
     if test.get('sine'):
         from ..core.diagnosis import sine_lines
         for line in sine_lines(test):

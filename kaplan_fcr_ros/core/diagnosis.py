@@ -72,6 +72,8 @@ def _limit_text(row):
     limit, value = row['limit'], row['value']
     if isinstance(limit, list):
         return f'{_g(limit[0])} .. {_g(limit[1])}'
+    if row.get('bound') in ('>=', '<=', '>'):  # said by the row (documents of before: guessed)
+        return f'{row["bound"]} {_g(limit)}'
     if limit is None or value is None:
         return _g(limit)
     return f'>= {_g(limit)}' if value < limit else f'<= {_g(limit)}'
@@ -99,8 +101,8 @@ def failure(test, row):
         text += f' ({row["note"]})'
     return {'requirement': row['requirement'], 'test': test['test'], 'id': test.get('id'),
             'direction': direction, 'quantity': row['quantity'], 'value': row['value'],
-            'limit': row['limit'], 'unit': row['unit'], 'margin': margin,
-            'margin_basis': basis, 'text': text}
+            'limit': row['limit'], 'bound': row.get('bound'), 'unit': row['unit'],
+            'margin': margin, 'margin_basis': basis, 'text': text}
 
 
 def failures(document, product):

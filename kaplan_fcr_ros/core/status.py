@@ -39,6 +39,26 @@ def status_of(test):
     return 'pass' if test['passed'] else 'FAIL'
 
 
+def limit_text(row, digits=5):
+    """
+    A result row's limit as it reads: ``>= 0.195``, ``<= -2.918``, ``> 0``, ``within
+    [-3.6859, -2.918]`` (its ``bound``; a row without one shows the number alone), each number to
+    ``digits`` significant digits; ``-`` without a limit. The console and the report tables
+    say it this one way.
+    """
+    limit = row.get('limit')
+    if limit is None:
+        return '-'
+
+    def num(x):
+        return '-' if x is None else f'{float(x):.{digits}g}'
+    if isinstance(limit, (list, tuple)):
+        text = f'[{", ".join(num(x) for x in limit)}]'
+        return f'within {text}' if row.get('bound') == 'within' else text
+    bound = row.get('bound')
+    return f'{bound} {num(limit)}' if bound in ('>=', '<=', '>', '<') else num(limit)
+
+
 def row_verdict(passed, unchecked='-'):
     """
     The verdict word of one requirement row: ``pass``, ``FAIL``, or ``unchecked`` (the

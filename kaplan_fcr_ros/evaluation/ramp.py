@@ -73,11 +73,11 @@ def score_mode_shifting(t, f, modes, ramps, sign, limits, mode_shift_enabled):
     """
     if modes is None:
         return [Result('13', 'mode_sequence', None, 0, 'violations', None,
-                       note='no performance-mode signal recorded')]
+                       note='no performance-mode signal recorded', bound='<=')]
     spans = _intervals(t, modes)
     if not mode_shift_enabled and not spans:
         return [Result('13', 'mode_sequence', 0, 0, 'violations', None,
-                       note='mode shifting disabled on this unit: not applicable')]
+                       note='mode shifting disabled on this unit: not applicable', bound='<=')]
     r = _by_number(ramps)
     dt = float(np.median(np.diff(t)))
     rows = []
@@ -116,7 +116,7 @@ def score_mode_shifting(t, f, modes, ramps, sign, limits, mode_shift_enabled):
     if any_on(r[6]['start_s'], r[6]['hold_until_s']):
         violations.append('not in stability mode in ramp 6')
     rows.append(Result('13', 'mode_sequence', len(violations), 0, 'violations',
-                       not violations, None, '; '.join(violations)))
+                       not violations, None, '; '.join(violations), bound='<='))
     return rows
 
 

@@ -7,7 +7,9 @@ JSON shape (``TestResult.to_dict``)::
      "evaluable", "notes", "results": [{"requirement", "quantity", "value", "limit", "unit",
      "passed", "margin"}], "sine": [...], "reduction": {...}, "assumptions": {...}}
 
-``limit`` is a number (a bound; which side is told by the requirement) or ``[low, high]``.
+``limit`` is a number (a bound) or ``[low, high]``; ``bound`` says which way it goes
+(``>=``, ``<=``, ``>`` or ``within``; absent for a row whose limit its requirement alone
+tells).
 ``margin`` is signed and normalised (positive passes): for a bound, the distance to it divided
 by ``|dP_theo|`` or by the limit itself; for a margin requirement, the reported margin.
 ``passed`` is None where a row is informational or could not be evaluated.
@@ -26,11 +28,16 @@ class Result:
     passed: object  # True, False or None (informational / not evaluable)
     margin: object = None
     note: str = ''
+    #: Which way the limit goes: '>=' (at least), '<=' (at most), '>' (more than), 'within'
+    #: ([low, high]); '' for a row whose limit is told by its requirement alone.
+    bound: str = ''
 
     def to_dict(self):
         out = {'requirement': self.requirement, 'quantity': self.quantity,
                'value': _num(self.value), 'limit': _num(self.limit), 'unit': self.unit,
                'passed': self.passed, 'margin': _num(self.margin)}
+        if self.bound:
+            out['bound'] = self.bound
         if self.note:
             out['note'] = self.note
         return out
@@ -151,14 +158,15 @@ def bounded(requirement, quantity, value, low, high, unit, scale):
     """A row checking ``low <= value <= high``; margin in units of ``scale``."""
     passed = bool(low <= value <= high)
     margin = min(value - low, high - value) / scale if scale else None
-    return Result(requirement, quantity, value, [low, high], unit, passed, margin)
+    return Result(requirement, quantity, value, [low, high], unit, passed, margin,
+                  bound='within')
 
 
 def at_least(requirement, quantity, value, limit, unit, scale):
     return Result(requirement, quantity, value, limit, unit, bool(value >= limit),
-                  (value - limit) / scale if scale else None)
+                  (value - limit) / scale if scale else None, bound='>=')
 
 
 def at_most(requirement, quantity, value, limit, unit, scale):
     return Result(requirement, quantity, value, limit, unit, bool(value <= limit),
-                  (limit - value) / scale if scale else None)
+                  (limit - value) / scale if scale else None, bound='<=')

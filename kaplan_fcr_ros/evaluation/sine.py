@@ -229,7 +229,7 @@ def score_sine_set(rows, product, limits, power, settings, k_min, k_max=1.0):
     results = []
     row = Result('8', 'stability_margin', margin, stab['margin'], '',
                  bool(margin >= stab['margin_reduced'] and right),
-                 (margin - stab['margin']) / stab['margin'])
+                 (margin - stab['margin']) / stab['margin'], bound='>=')
     k_granted = 1.0
     if not right:
         row.note = 'Nyquist curve passes left of -1'
@@ -244,7 +244,7 @@ def score_sine_set(rows, product, limits, power, settings, k_min, k_max=1.0):
     # The verdict: between the tested periods, on Requirement 8's curve (w, F).
     p_margin, worst, curves = performance(w, F, perf_case, perf_limits)
     results.append(Result('9', 'performance_margin', p_margin, 0.0, '', bool(p_margin > 0),
-                          p_margin, f'between the tested periods {lo:g}-{hi:g} s'))
+                          p_margin, f'between the tested periods {lo:g}-{hi:g} s', bound='>'))
     results.append(Result('9', 'performance_worst_period_s', worst, None, 's', None))
     # Kept for results read by older scripts: the same margin under its former name.
     results.append(Result('9', 'performance_margin_tested_range', p_margin, None, '', None,

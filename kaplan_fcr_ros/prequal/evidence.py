@@ -7,8 +7,8 @@ lacks: ``provenance`` (:mod:`kaplan_fcr_ros.provenance`), ``completeness`` and a
 ``status``, ``missing`` and ``borrowed``, a test's ``origin``.
 """
 
-from ..core.status import row_verdict
-from ..core.summary import product_status
+from ..core.status import limit_text, row_verdict
+from ..core.summary import HARD, product_status
 from ..core.diagnosis import margin_basis
 
 #: Requirements in the order the summary shows them.
@@ -201,6 +201,25 @@ def completeness_items(document):
     return items
 
 
+def reduced_requirements(entry):
+    """The requirements of a product's summary ``entry`` that fail at the full capacity while
+    the product is prequalified: those with a reduction factor (not ``HARD``), which the
+    capacity reduced by K_red answers (the console says "reduced by K_red")."""
+    if not entry.get('prequalified'):
+        return []
+    return [r for r, ok in entry['requirements'].items() if ok is False and r not in HARD]
+
+
+def reduced_notes(document):
+    """Under the summary: why a prequalified product's cell says FAIL (K_red)."""
+    return [f'{s["product"]}, {", ".join(f"Requirement {r}" for r in reduced)}: FAIL (K_red): '
+            f'fails at the full dP_theo; the product is prequalified at the capacity reduced '
+            f'by K_red,ss {plain(s["k_red_ss"])} and K_red,dyn {plain(s["k_red_dyn"])}, within '
+            'their allowed range'
+            for s in document['summary'].values()
+            for reduced in [reduced_requirements(s)] if reduced]
+
+
 def borrowed_notes(document):
     """Under the summary: which verdicts are borrowed, from where, and why."""
     return [f'{product}, {_requirements(b)}: borrowed from {b.get("from", "")}: '
@@ -241,8 +260,11 @@ def summary_rows(document):
     rows = []
     for product, s in document['summary'].items():
         cells = [(s['product'], 'l')]
+        reduced = set(reduced_requirements(s))
         for r in REQUIREMENT_ORDER:
             text, cls = verdict(s['requirements'].get(r))
+            if r in reduced:
+                text = f'{text} (K_red)'
             if (product, r) in borrowed:
                 text, cls = f'{text} (borrowed)', f'{cls} borrowed'
             cells.append((text, cls))
@@ -261,7 +283,7 @@ def failure_header():
 
 def failure_rows(failures):
     return [[f['requirement'], f'{f["id"]} {f["test"]}', f['direction'], f['quantity'],
-             plain(f['value']), plain(f['limit']), f['unit'], percent(f['margin']),
+             plain(f['value']), limit_text(f), f['unit'], percent(f['margin']),
              f['margin_basis']] for f in failures]
 
 
@@ -282,7 +304,7 @@ def test_rows(document, test):
             note = '; '.join(n for n in (note, f'also the verdict of {item["product"]} '
                                          '(borrowed)') if n)
         text, cls = verdict(r['passed'])
-        rows.append(([r['requirement'], r['quantity'], plain(r['value']), plain(r['limit']),
+        rows.append(([r['requirement'], r['quantity'], plain(r['value']), limit_text(r),
                       r['unit'], percent(r['margin']),
                       margin_basis(r) if r['margin'] is not None else '', text, note], cls))
     return rows

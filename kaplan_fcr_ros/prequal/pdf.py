@@ -263,6 +263,9 @@ def _summary(writer, document):
     header = evidence.summary_header()
     widths = [20] + [15.5] * len(evidence.REQUIREMENT_ORDER) + [15, 15, 26, 18]
     writer.table(header, evidence.summary_rows(document), widths, size=6.5)
+    reduced = evidence.reduced_notes(document)
+    if reduced:
+        writer.text('Reduced by K_red: ' + '; '.join(reduced), size=7)
     notes = evidence.borrowed_notes(document)
     if notes:
         writer.text('Borrowed verdicts: ' + '; '.join(notes), size=7)

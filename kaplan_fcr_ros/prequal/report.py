@@ -111,9 +111,12 @@ def _completeness(document):
 
 def _summary_table(document):
     table = _table(evidence.summary_header(), evidence.summary_rows(document), left=(0,))
+    reduced = _join(_h('<li>{}</li>', n) for n in evidence.reduced_notes(document))
     notes = _join(_h('<li>{}</li>', n) for n in evidence.borrowed_notes(document))
-    return table + (_h('<p class="meta">Borrowed verdicts:</p><ul class="meta">{}</ul>', notes)
-                    if notes else '')
+    return table + (_h('<p class="meta">Reduced by K_red:</p><ul class="meta">{}</ul>',
+                       reduced) if reduced else '') + \
+        (_h('<p class="meta">Borrowed verdicts:</p><ul class="meta">{}</ul>', notes)
+         if notes else '')
 
 
 def _points_table(summary):
