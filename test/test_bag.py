@@ -618,3 +618,24 @@ def test_a_message_its_chunk_does_not_index_is_still_read(tmp_path):
         bag._counts['/plant/power'] = 101
     _t, power = read_bag(tmp_path / 'b').series('plant/power')
     np.testing.assert_array_equal(power, np.append(np.arange(100.0), -1.0))
+
+
+def test_a_cut_bag_is_said_in_one_line_not_as_a_python_warning(tmp_path):
+    # Issue 25: `score` of a bag cut short printed Python's two-line UserWarning (file name,
+    # line number and the source line of warnings.warn); now the tool's own one line.
+    import subprocess
+    import sys
+
+    from kaplan_fcr_ros.bag.writer import write_run
+    from kaplan_fcr_ros.sim import make_request, simulate
+    (run,) = simulate([make_request('fcr-n-sine:10', 0.75, 0.04, stop_s=15)], progress=False)
+    bag = write_run(tmp_path / 'bag', run)
+    (mcap,) = bag.glob('*.mcap')
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:-100])  # the footer and the end of the summary gone
+    done = subprocess.run([sys.executable, '-m', 'kaplan_fcr_ros.cli', 'score', str(bag)],
+                          capture_output=True, text=True, timeout=120)
+    warning = [line for line in done.stderr.splitlines() if 'ends early' in line]
+    assert len(warning) == 1, done.stderr
+    assert warning[0].startswith(f'kaplan-fcr: warning: bag {mcap}: ends early'), done.stderr
+    assert 'UserWarning' not in done.stderr and 'warnings.warn' not in done.stderr

@@ -123,8 +123,16 @@ def test_a_governor_answering_twice_or_an_extra_nan_fails_the_stepped_run_named(
                       rf'/{ns}/governor/gv_setpoint for (\d+) frequency message\(s\): a '
                       r'second answer to frequency message (\d+) \(two setpoints for one '
                       r'message\)', result.message)
+    # Or, for 'double' at tick 0, in the probe pause before tick 1 (core/contract.PROBE_TICKS):
+    # its second answer to message 0 then comes while every message is answered, and is
+    # named as an extra setpoint in the pause (seen in CI on a loaded machine).
+    paused = re.match(r'governor contract: faulty_governor published setpoint (\d+) on '
+                      rf'/{ns}/governor/gv_setpoint for (\d+) frequency message\(s\): while '
+                      r'the bench paused', result.message)
     if second:
         assert tick <= int(second.group(3)) <= tick + 1, result.message
+    elif paused and fault == 'double':
+        assert int(paused.group(1)) == int(paused.group(2)) + 1, result.message
     else:
         assert fault == 'extra_nan', result.message
         assert result.message.startswith(

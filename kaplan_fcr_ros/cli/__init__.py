@@ -25,6 +25,8 @@ import io
 import os
 import sys
 import traceback
+import warnings
+from pathlib import Path
 
 from .. import __version__
 from ..core.status import (exit_code, incomplete_result, prequal_exit_code,  # noqa: F401
@@ -72,6 +74,7 @@ def main(argv=None):
     if sys.stdout is sys.__stdout__ and sys.stdout is not None:
         sys.stdout = ClosedPipeTolerant(sys.stdout)
     track_writes()
+    warnings.formatwarning = _one_line_warning
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -83,6 +86,18 @@ def main(argv=None):
         # results are some 2 * 10^5 of them; the interpreter's final collections took ~0.8 s).
         gc.freeze()
     return code
+
+
+_FORMAT_WARNING = warnings.formatwarning
+_PACKAGE = str(Path(__file__).resolve().parents[1])
+
+
+def _one_line_warning(message, category, filename, lineno, line=None):
+    """The tool's own warnings (a bag cut short...) as one line, ``kaplan-fcr: warning:
+    ...``, not Python's two with a file name and source line; others as Python shows them."""
+    if issubclass(category, UserWarning) and str(filename).startswith(_PACKAGE):
+        return f'kaplan-fcr: warning: {message}\n'
+    return _FORMAT_WARNING(message, category, filename, lineno, line)
 
 
 def _execute(args):

@@ -5,7 +5,7 @@ from pathlib import Path
 from ..errors import EXIT_OK
 from ..paths import unique_dir
 from ..signals.editions import DEFAULT_EDITION, available_editions
-from .options import T_FME, check_out_dir, evaluation_settings, slug
+from .options import FME_HELP, T_FME, check_out_dir, evaluation_settings, slug
 
 
 def configure(subparsers):
@@ -17,7 +17,7 @@ def configure(subparsers):
     p.add_argument('--programme', default=None, metavar='FILE',
                    help='programme YAML (default config/programmes/study.yaml)')
     p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
-    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S', help=FME_HELP)
     p.add_argument('--out', default=None, metavar='DIR',
                    help='output folder (default compare/<cases>)')
     p.set_defaults(func=execute)

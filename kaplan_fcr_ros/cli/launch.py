@@ -5,8 +5,8 @@ import sys
 
 from ..core.status import exit_code, with_status
 from ..live import DEFAULT_HOST, DEFAULT_PORT
-from .options import (T_FME, add_graph_options, add_test_options, bag_name, check_run_outputs,
-                      run_request, write_json)
+from .options import (FME_HELP, T_FME, add_graph_options, add_test_options, bag_name,
+                      check_run_outputs, run_request, write_json)
 from .output import print_result, report_incomplete
 
 
@@ -16,7 +16,7 @@ def configure(subparsers):
     add_test_options(p)
     add_graph_options(p, plc=True)
     p.add_argument('--json', metavar='FILE', help='write the final results JSON here')
-    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S', help=FME_HELP)
     p.add_argument('--live', type=live_port, nargs='?', const=DEFAULT_PORT, default=0,
                    metavar='PORT', help='serve every topic to Foxglove over its WebSocket '
                    f'protocol while the run goes on (default port {DEFAULT_PORT})')

@@ -97,6 +97,10 @@ def edition_arg(text):
                                      f'{", ".join(available_editions())} or an edition YAML file')
 
 
+#: The help of every --t-fme: what FME is, and its default.
+FME_HELP = ('time constant of the frequency measurement equipment (FME) the sine scoring '
+            'assumes, s (default 1 s: the TSOs\' assumption for a test signal that bypasses '
+            'the FME; 0: none)')
 LOAD = number(0.0, 1.0, low_open=True, unit=' pu')
 DROOP = number(0.0, 1.0, unit=' pu')
 SECONDS = number(0.0, 86400.0, low_open=True, unit=' s')

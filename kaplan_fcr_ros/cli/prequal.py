@@ -8,8 +8,8 @@ from ..core.status import prequal_exit_code
 from ..errors import EXIT_INCOMPLETE, InputError
 from ..paths import unique_dir
 from ..signals.editions import DEFAULT_EDITION, available_editions
-from .options import (SECONDS, T_FME, add_graph_options, add_strict, check_out_dir,
-                      evaluation_settings, integer, slug, unit_from_args)
+from .options import (FME_HELP, SECONDS, T_FME, add_graph_options, add_strict,
+                      check_out_dir, evaluation_settings, integer, slug, unit_from_args)
 
 
 def configure(subparsers):
@@ -20,7 +20,7 @@ def configure(subparsers):
     p.add_argument('--unit', default=None, metavar='FILE')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
     p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
-    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S', help=FME_HELP)
     p.add_argument('--out', default=None, metavar='DIR',
                    help='output folder (default prequal/<unit>_<edition>)')
     p.add_argument('--workers', type=integer(1, 64), default=2,

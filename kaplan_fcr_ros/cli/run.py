@@ -6,8 +6,8 @@ from ..core.status import exit_code, with_status
 from ..errors import OutputError
 from ..paths import claim_dir
 from . import launch
-from .options import (T_FME, add_graph_options, add_test_options, bag_name, check_run_outputs,
-                      evaluation_settings, run_request, write_json)
+from .options import (FME_HELP, T_FME, add_graph_options, add_test_options, bag_name,
+                      check_run_outputs, evaluation_settings, run_request, write_json)
 from .output import print_result, report_incomplete
 
 
@@ -16,8 +16,7 @@ def configure(subparsers):
     p = subparsers.add_parser('run', help='simulate one test in-process and record it to a bag')
     add_test_options(p)
     p.add_argument('--json', metavar='FILE', help='write the results JSON here')
-    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S',
-                   help='FME time constant for sine scoring (default 1 s)')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S', help=FME_HELP)
     p.set_defaults(func=execute)
 
     p.add_argument('--backend', default='inprocess', choices=('inprocess', 'ros'),

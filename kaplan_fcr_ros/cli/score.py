@@ -13,9 +13,9 @@ from ..core.status import document_exit_code, exit_code, with_status
 from ..errors import InputError
 from ..paths import unique_dir
 from ..signals.editions import DEFAULT_EDITION, available_editions
-from .options import (T_FME, add_csv_options, add_strict, check_out_dir, check_out_file,
-                      csv_read_options, edition_arg, evaluation_settings, slug, unit_from_args,
-                      write_json)
+from .options import (FME_HELP, T_FME, add_csv_options, add_strict, check_out_dir,
+                      check_out_file, csv_read_options, edition_arg, evaluation_settings, slug,
+                      unit_from_args, write_json)
 from .output import print_result
 
 
@@ -42,8 +42,7 @@ def configure(subparsers):
     p.add_argument('--edition', default=None, type=edition_arg, metavar='EDITION',
                    help=f"requirements edition: {', '.join(available_editions())} or an "
                         "edition YAML file (default: the bag's, or 2025)")
-    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S',
-                   help='FME time constant multiplied into F(jw) (default 1 s; 0 = off)')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S', help=FME_HELP)
     p.add_argument('--fme-in-loop', action='store_true',
                    help='the test signal went through the frequency measurement equipment: '
                         'no F_FME correction of sine results (field tests injecting at the '

@@ -5,7 +5,8 @@ from pathlib import Path
 from ..errors import EXIT_OK
 from ..paths import unique_dir
 from ..signals.editions import DEFAULT_EDITION, available_editions
-from .options import T_FME, check_out_dir, evaluation_settings, integer, slug, unit_from_args
+from .options import (FME_HELP, T_FME, check_out_dir, evaluation_settings, integer, slug,
+                      unit_from_args)
 
 
 def configure(subparsers):
@@ -19,7 +20,7 @@ def configure(subparsers):
     p.add_argument('--parameters', default=None, metavar='KEY[=LOW:HIGH],...',
                    help='unit keys to tune (default: K and T_feedback of both governor modes)')
     p.add_argument('--edition', default=DEFAULT_EDITION, choices=available_editions())
-    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S')
+    p.add_argument('--t-fme', type=T_FME, default=None, metavar='S', help=FME_HELP)
     p.add_argument('--out', default=None, metavar='DIR',
                    help='output folder (default tune/<unit>)')
     p.add_argument('--seed', type=integer(0, 2**32 - 1), default=1)

@@ -310,11 +310,22 @@ def test_rows(document, test):
     return rows
 
 
+def droop_text(product, droop):
+    """``FCR-N droop 4 %`` (droops in % in the report, as on the console), ``FCR-D off`` for
+    a product off in the run (droop 0), ``FCR-D droop -`` where the record does not say."""
+    if droop is None:
+        return f'{product} droop -'
+    if not droop:
+        return f'{product} off'
+    return f'{product} droop {100 * float(droop):.3g} %'
+
+
 def test_meta(test):
     """The line under a test's heading: operating point, dP_theo, files, origin, notes."""
     op = test['operating_point']
-    text = (f'Y0 = {plain(op.get("load_gv"), 2)}, FCR-N droop {plain(op.get("fcr_n_droop"), 4)}'
-            f', FCR-D droop {plain(op.get("fcr_d_droop"), 4)}, dP_theo = '
+    text = (f'Y0 = {plain(op.get("load_gv"), 2)} pu GV opening, '
+            f'{droop_text("FCR-N", op.get("fcr_n_droop"))}, '
+            f'{droop_text("FCR-D", op.get("fcr_d_droop"))}, dP_theo = '
             f'{plain(test["capacity_mw"], 3)} MW')
     if test.get('capacity_source'):
         text += f' ({test["capacity_source"]["text"]})'
