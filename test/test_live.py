@@ -16,6 +16,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
@@ -94,24 +95,31 @@ def test_launch_live_equals_the_bag(tmp_path):
                                    cdr.SCHEMAS['std_msgs/msg/Float64'])
 
 
-def test_serve_plays_the_bag(cli_run):
-    bag, _ = cli_run('fcr-n-sine:10', '--load', '0.75', '--droop', '0.04')
-    port = free_port()
+def _served(bag, port, topics, late_s=0.0):
+    """``serve_bag`` of ``bag`` at full speed, waiting for a client (``--wait-client``), and a
+    client that connects ``late_s`` later, subscribes to ``topics`` and reads to the end:
+    ``(client, messages sent)``."""
     done = {}
-
-    def serve():  # the playback starts once the client has subscribed (--wait-client)
-        done['sent'] = serve_bag(bag, port=port, speed=0, wait_client=True)
-    thread = threading.Thread(target=serve)
+    thread = threading.Thread(target=lambda: done.update(
+        sent=serve_bag(bag, port=port, speed=0, wait_client=True)))
     thread.start()
     try:
+        time.sleep(late_s)
         client = FoxgloveClient(f'ws://127.0.0.1:{port}')
-        client.wait_for(['/plant/power', '/evaluator/results'])
-        client.subscribe('/plant/power', '/evaluator/results')
+        client.wait_for(topics)
+        client.subscribe(*topics)
         client.read()
     finally:
         thread.join(600)
+    return client, done['sent']
+
+
+def test_serve_plays_the_bag(cli_run):
+    bag, _ = cli_run('fcr-n-sine:10', '--load', '0.75', '--droop', '0.04')
+    port = free_port()
+    client, sent = _served(bag, port, ['/plant/power', '/evaluator/results'])
     # 20 000 ticks on 10 topics, run/metadata and the results (conftest: cli_run's bag).
-    assert done['sent'] == 200_002
+    assert sent == 200_002
     assert client.received['/plant/power'] == bag_messages(bag, '/plant/power')
     assert client.received['/evaluator/results'] == bag_messages(bag, '/evaluator/results')
 
@@ -175,7 +183,6 @@ def _view_with_power(namespace):
 
 
 def _admitted(view, n, timeout_s=30.0):
-    import time
     deadline = time.monotonic() + timeout_s
     while len(view._admitted) + len(view.refused) < n and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -186,7 +193,6 @@ def test_a_client_that_never_reads_cannot_hold_the_view(capfd):
     # Before: closing waited for the SDK's stop, which waits for every client to take its
     # queue: a client that subscribed and never read held it (and `launch --live`) for as
     # long as it stayed connected. Now closing takes at most the grace and the stop limit.
-    import time
 
     from foxglove_client import idle_client
     from kaplan_fcr_ros.live import CLOSE_GRACE_S, STOP_LIMIT_S
@@ -224,7 +230,6 @@ def test_clients_beyond_the_cap_get_nothing_and_a_slot_frees_when_one_leaves(cap
         assert [len(c.received[topic]) for c in clients] == [1] * MAX_CLIENTS + [0]
         # the first one leaves: the next to subscribe is served
         clients[0].close()
-        import time
         deadline = time.monotonic() + 10
         while len(view._admitted) == MAX_CLIENTS and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -253,7 +258,6 @@ def test_the_servers_repeated_log_lines_are_printed_once_and_counted(capfd):
         for _ in range(500):
             client.ws.send('not json')
         client.ws.send('{"op": "subscribe", "subscriptions": []}')  # a valid one: all read
-        import time
         time.sleep(0.5)
     finally:
         client.close()
@@ -311,7 +315,6 @@ def test_launch_live_with_a_client_that_never_reads_ends_by_itself(tmp_path):
 def test_ctrl_c_ends_a_live_launch_whose_client_never_reads(tmp_path):
     # Issue 27: Ctrl-C printed "interrupted" but did not end such a run.
     import signal
-    import time
 
     from foxglove_client import idle_client
     port, ns = free_port(), 'lv_idle_sigint'
@@ -350,7 +353,6 @@ def test_a_client_offering_only_the_old_subprotocol_is_told_why(capfd):
         client = FoxgloveClient(view.url)  # the new name is served
         client.wait_for(['/lv_old/plant/power'])
         client.close()
-        import time
         time.sleep(0.3)
     finally:
         view.close()
@@ -365,22 +367,8 @@ def test_serve_waits_for_a_client_and_draws_the_limits_under_the_bags_namespace(
                                                                                    tmp_path):
     # Issue 25: `serve` started at once (a client 0.4 s late missed the first 0.74 s) and
     # served no live/limits, so the layout's limit lines stayed empty on playback.
-    import time
     bag, _ = cli_run('fcr-n-sine:10', '--load', '0.75', '--droop', '0.04')
-    port, done = free_port(), {}
-
-    def serve():
-        done['sent'] = serve_bag(bag, port=port, speed=0, wait_client=True)
-    thread = threading.Thread(target=serve)
-    thread.start()
-    try:
-        time.sleep(1.0)  # a client that comes late
-        client = FoxgloveClient(f'ws://127.0.0.1:{port}')
-        client.wait_for(['/plant/power', '/live/limits'])
-        client.subscribe('/plant/power', '/live/limits')
-        client.read()
-    finally:
-        thread.join(600)
+    client, _sent = _served(bag, free_port(), ['/plant/power', '/live/limits'], late_s=1.0)
     assert client.received['/plant/power'] == bag_messages(bag, '/plant/power')  # all of it
     limits = [json.loads(data) for _stamp, data in client.received['/live/limits']]
     assert limits and limits[0]['fcr_n_low_hz'] == pytest.approx(49.9)

@@ -51,8 +51,8 @@ def test_the_example_map_loads_and_costs_two_requests_a_tick():
     assert sorted(regmap.setup) == ['droop_fcr_n', 'load_gv']
 
 
-def _with(path, value):
-    data = example()
+def edited(data, path, value):
+    """``data`` with the key at ``path`` set to ``value`` (removed for ``KeyError``)."""
     node = data
     for key in path[:-1]:
         node = node[key]
@@ -61,6 +61,10 @@ def _with(path, value):
     else:
         node[path[-1]] = value
     return data
+
+
+def _with(path, value):
+    return edited(example(), path, value)
 
 
 @pytest.mark.parametrize('path, value, message', [

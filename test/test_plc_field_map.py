@@ -10,8 +10,6 @@ big`` ("ABCD"), low first with ``little`` ("CDAB"); 49.95 Hz as uint32 mHz is ra
 0x0000C31E. Droops: ``run/operating_point`` of the requests built here (docs/governor.md).
 """
 
-import copy
-import socket
 import threading
 import time
 
@@ -27,6 +25,7 @@ from kaplan_fcr_ros.ros.common import operating_point
 from kaplan_fcr_ros.safe_yaml import load as load_yaml
 from kaplan_fcr_ros.sim import make_request
 from kaplan_fcr_ros.unit_config import PACKAGE_ROOT
+from test_plc import edited, free_port
 
 FIELD = PACKAGE_ROOT / 'config' / 'plc' / 'control_word_map.yaml'
 EXAMPLE = PACKAGE_ROOT / 'config' / 'plc' / 'example_map.yaml'
@@ -90,15 +89,7 @@ def test_the_field_layout_map_loads_1_based_and_split_by_its_request_limit():
 
 
 def _field(path, value):
-    data = copy.deepcopy(load_yaml(FIELD))
-    node = data
-    for key in path[:-1]:
-        node = node.setdefault(key, {})
-    if value is KeyError:
-        del node[path[-1]]
-    else:
-        node[path[-1]] = value
-    return data
+    return edited(load_yaml(FIELD), path, value)
 
 
 @pytest.mark.parametrize('path, value, message', [
@@ -173,12 +164,6 @@ def test_set_up_values_mean_one_thing_in_every_test():
 
 
 # -- the soft PLC serving the field layout ---------------------------------------------------
-def free_port():
-    with socket.socket() as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
 class LocalPlc(SoftPlc):
     """A PLC whose local/remote switch is at local: it never confirms remote mode (or, with
     ``leave_after`` scans, leaves it)."""

@@ -110,12 +110,11 @@ class PlcLink:
         self.control['remote'] = True
         control = regmap.signals.get('control')
         if control is not None:
-            self._run([Request(control.function, control.address, 1, (control,))],
-                      {'control': self.control})
+            self._write_control()
         status = regmap.signals.get('status')
         if status is None:
             return time.perf_counter() - start
-        request = Request(status.function, status.address, 1, (status,))
+        request = _alone(status)
         deadline = time.monotonic() + regmap.handshake_timeout_s
         while True:
             word = self._run([request], {})['status']
@@ -140,8 +139,11 @@ class PlcLink:
         if control is None or self.regmap.control_bit('watchdog') is None:
             return
         self.control['watchdog'] = not self.control['watchdog']
-        self._run([Request(control.function, control.address, 1, (control,))],
-                  {'control': self.control})
+        self._write_control()
+
+    def _write_control(self):
+        """The control word alone, as ``self.control`` holds it (one request)."""
+        self._run([_alone(self.regmap.signals['control'])], {'control': self.control})
 
     def release(self):
         """After the run: the control word written with remote mode off (best effort: the
@@ -151,8 +153,7 @@ class PlcLink:
             return
         self.control = {'remote': False, 'watchdog': False}
         try:
-            self._run([Request(control.function, control.address, 1, (control,))],
-                      {'control': self.control})
+            self._write_control()
         except PlcError:
             pass
 
@@ -244,6 +245,11 @@ class PlcLink:
             return method(*args)
         except ModbusFault as fault:
             raise PlcError(f'{self.name}: {describe(request, self.regmap)}: {fault}') from None
+
+
+def _alone(entry):
+    """A request of ``entry`` by itself (the control or status word outside a tick's)."""
+    return Request(entry.function, entry.address, entry.size, (entry,))
 
 
 def describe(request, regmap=None):

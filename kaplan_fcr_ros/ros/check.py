@@ -44,6 +44,7 @@ of three minutes; a governor whose approach is not first order simply holds long
 ``hold_max_s``).
 """
 
+import json
 import math
 import time
 import uuid
@@ -384,6 +385,7 @@ class _Check:
         self.reads_op = node.count_subscribers(OPERATING_POINT.name) >= 1
         self.ramp = None
         self.levels = {}
+        self.start_level = None  # the first phase's 50 Hz level
 
     # -- the operating point ---------------------------------------------------------------
     def hand(self, product):
@@ -391,7 +393,7 @@ class _Check:
         ticks count from 0 from here."""
         op = phase_operating_point(product, self.load, self.droop or 0.04,
                                    self.fcr_d_droop or 0.08)
-        self.node.op_pub.publish(String(data=_json(op)))
+        self.node.op_pub.publish(String(data=json.dumps(op)))
         deadline = time.monotonic() + HAND_OVER_S
         while time.monotonic() < deadline and not self.node.op_pub.wait_for_all_acked(
                 Duration(seconds=0)):
@@ -621,8 +623,7 @@ class _Check:
         if outside.any():
             problems.append(f'{int(outside.sum())} setpoints outside [0, 1] pu (e.g. '
                             f'{values[outside][0]:g} at message {int(np.argmax(outside))})')
-        stats['saturated'] = saturation(run.f, values, self.ramp, self.start_level
-                                        if hasattr(self, 'start_level') else None)
+        stats['saturated'] = saturation(run.f, values, self.ramp, self.start_level)
         self.judge_modes(len(run.u))
         self.judge_echo()
 
@@ -684,11 +685,6 @@ def run_level_p(run):
     return run.level(of=run.p)
 
 
-def _json(data):
-    import json
-    return json.dumps(data)
-
-
 #: A setpoint this close to 0 or 1 pu is at the guide vanes' limit.
 BOUND_PU = 1e-9
 #: Setpoints that stay within ``FLAT_PU`` for ``FLAT_S`` while the frequency ramps have
@@ -727,5 +723,3 @@ def saturation(f, u, ramp=None, start_level=None):
                          f'{fseg[-1]:.1f} Hz: a limit in the governor; its response beyond '
                          'that frequency is the limit\'s, not its droop\'s')
     return notes
-
-
